@@ -1,0 +1,72 @@
+"""The command channel: surgeon motion -> IR camera -> network -> the arm's controller.
+
+Nothing on this path depends on what the arm does, so an episode's received reference
+is computed whole at reset (vectorised), and ``step`` only reads it. This module is
+shared by the single-axis, batched and 4-DOF envs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from telesurg_env.channels import LinkParams, draw_arrivals, newest_arrived
+from telesurg_env.params import IRCameraParams
+from telesurg_env.references import Reference
+from telesurg_env.sensors import ir_frames
+
+__all__ = ["CommandTrace", "command_trace"]
+
+_TIME_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class CommandTrace:
+    """One episode of the command channel, sampled at the control instants.
+
+    Attributes
+    ----------
+    surgeon_m : ndarray, shape (n + 1,)
+        The surgeon's true position at ``t_k = k dt``.
+    received_m : ndarray, shape (n + 1,)
+        The reference as the arm's controller holds it at ``t_k``.
+    """
+
+    surgeon_m: np.ndarray
+    received_m: np.ndarray
+
+
+def command_trace(
+    reference: Reference,
+    *,
+    n_steps: int,
+    dt: float,
+    camera: IRCameraParams | None,
+    link: LinkParams,
+    rng: np.random.Generator,
+) -> CommandTrace:
+    """Draw one episode of the command channel.
+
+    With ``camera=None`` the sender samples the true motion at the control instants
+    (ideal sensing); otherwise each camera frame (at ``camera.frame_rate_hz``) is one
+    packet. Before the first packet arrives the controller holds the surgeon's initial
+    position (the link was up, at rest, before the episode).
+    """
+    motion = reference.realize(rng)
+    t_ctrl = np.arange(n_steps + 1) * dt
+    surgeon = np.asarray(motion(t_ctrl), dtype=np.float64)
+    if camera is None:
+        send_t = t_ctrl
+        values = surgeon
+        sent = np.ones(send_t.shape, dtype=bool)
+    else:
+        n_frames = int(np.floor(t_ctrl[-1] * camera.frame_rate_hz + 1e-9)) + 1
+        send_t = np.arange(n_frames) / camera.frame_rate_hz
+        values, sent = ir_frames(np.asarray(motion(send_t), dtype=np.float64), camera, rng)
+    arrivals = draw_arrivals(send_t, link, rng)
+    arrivals = np.where(sent, arrivals, np.inf)
+    idx = newest_arrived(arrivals, t_ctrl, _TIME_TOL * dt)
+    initial = surgeon[0]
+    received = np.where(idx >= 0, values[np.maximum(idx, 0)], initial)
+    return CommandTrace(surgeon_m=surgeon, received_m=received)

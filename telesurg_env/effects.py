@@ -1,0 +1,295 @@
+"""Physical effects beyond the paper's model, as plug-ins of the simulator.
+
+Each effect is one small frozen dataclass with named parameters (units in the names)
+and a fixed ``name`` that tools read (the identification workflow reports these
+names). The simulator asks each effect for one of four things:
+
+* ``friction_v(ops, speed, direction, x)``: a friction magnitude, in volts of
+  armature-voltage equivalent (V = R_a/K_a x torque), opposing the motion;
+* ``limit_voltage(ops, c, v_m, velocity)``: a limit on the terminal voltage;
+* ``input_delay_s``: a dead time on the input (added to the actuation latency);
+* ``single_channel_encoder``: the paper's encoder that counts in the direction of
+  the command.
+
+The same objects are used by the simulator and by the identification code, so an
+identified model goes straight back into ``gym.make(..., effects=[...])``.
+
+The friction effects act on top of the paper's deadzone, which stays in place.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+from telesurg_env.ops import Ops
+from telesurg_env.plant import PlantConstants
+
+__all__ = [
+    "EFFECTS",
+    "AsymmetricFriction",
+    "CoulombFriction",
+    "CurrentLimit",
+    "Effect",
+    "EncoderDirectionError",
+    "PositionDependentFriction",
+    "StribeckFriction",
+    "TransportDelay",
+    "make_effect",
+]
+
+
+@dataclass(frozen=True)
+class Effect:
+    """Base class: an effect that changes nothing until a subclass says so."""
+
+    name: ClassVar[str] = "none"
+    #: Whether the effect makes the dynamics state dependent (needs substeps).
+    needs_substeps: ClassVar[bool] = False
+    #: Whether the effect replaces the encoder by the paper's single-channel one.
+    single_channel_encoder: ClassVar[bool] = False
+
+    @property
+    def input_delay_s(self) -> float:
+        """Dead time this effect adds on the input (s)."""
+        return 0.0
+
+    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
+        """Friction magnitude (V equivalent, >= 0) at ``speed`` >= 0 moving in
+        ``direction`` (+1 / -1) at position ``x``."""
+        return 0.0 * speed
+
+    def limit_voltage(self, ops: Ops, c: PlantConstants, v_m: Any, velocity: Any) -> Any:
+        """Terminal voltage after this effect's limit (default: unchanged)."""
+        return v_m
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The effect's parameters, by field name."""
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    def _check_range(self, field_name: str, lo: float, hi: float) -> None:
+        value = getattr(self, field_name)
+        if not isinstance(value, (int, float)) or not lo <= value <= hi:
+            raise ValueError(
+                f"{type(self).__name__}.{field_name} must be in [{lo}, {hi}], got {value!r}"
+            )
+
+
+@dataclass(frozen=True)
+class CoulombFriction(Effect):
+    """Kinetic (Coulomb) friction of constant magnitude opposing the velocity.
+
+    Parameters
+    ----------
+    level_v : float
+        Friction as armature-voltage equivalent (V); the test library draws 0.5-3 V.
+    """
+
+    name: ClassVar[str] = "coulomb_friction"
+    needs_substeps: ClassVar[bool] = True
+    level_v: float = 1.0
+
+    def __post_init__(self) -> None:
+        self._check_range("level_v", 0.0, 13.8)
+
+    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
+        return self.level_v + 0.0 * speed
+
+
+@dataclass(frozen=True)
+class StribeckFriction(Effect):
+    """Friction falling from a breakaway level to a lower running level with speed.
+
+    ``f(v) = running_v + breakaway_excess_v * exp(-(|v| / stribeck_velocity_m_s)^2)``
+    (the classic Stribeck curve; Armstrong-Helouvry et al., Automatica 30(7), 1994).
+
+    Parameters
+    ----------
+    running_v : float
+        Running (Coulomb) level, V equivalent.
+    breakaway_excess_v : float
+        Breakaway minus running level, V (the test library draws 1-3 V).
+    stribeck_velocity_m_s : float
+        Stribeck velocity (the test library draws 5-20 mm/s).
+    """
+
+    name: ClassVar[str] = "stribeck_friction"
+    needs_substeps: ClassVar[bool] = True
+    running_v: float = 0.5
+    breakaway_excess_v: float = 2.0
+    stribeck_velocity_m_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        self._check_range("running_v", 0.0, 13.8)
+        self._check_range("breakaway_excess_v", 0.0, 13.8)
+        self._check_range("stribeck_velocity_m_s", 1e-5, 1.0)
+
+    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
+        r = speed / self.stribeck_velocity_m_s
+        return self.running_v + self.breakaway_excess_v * ops.exp(-r * r)
+
+
+@dataclass(frozen=True)
+class AsymmetricFriction(Effect):
+    """Coulomb friction that differs by direction of motion.
+
+    Parameters
+    ----------
+    positive_v, negative_v : float
+        Friction (V equivalent) moving in +x and in -x; the test library draws a
+        ratio >= 1.4 between them.
+    """
+
+    name: ClassVar[str] = "asymmetric_friction"
+    needs_substeps: ClassVar[bool] = True
+    positive_v: float = 1.5
+    negative_v: float = 0.5
+
+    def __post_init__(self) -> None:
+        self._check_range("positive_v", 0.0, 13.8)
+        self._check_range("negative_v", 0.0, 13.8)
+
+    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
+        pos = (direction > 0) * 1.0
+        return self.positive_v * pos + self.negative_v * (1.0 - pos) + 0.0 * speed
+
+
+@dataclass(frozen=True)
+class PositionDependentFriction(Effect):
+    """A tight spot: extra friction over a band of the travel.
+
+    Parameters
+    ----------
+    extra_v : float
+        Extra friction inside the band, V equivalent (test library: 1.5-4 V).
+    center_m : float
+        Centre of the band.
+    width_m : float
+        Width of the band (test library: 10-40 mm).
+    """
+
+    name: ClassVar[str] = "position_dependent_friction"
+    needs_substeps: ClassVar[bool] = True
+    extra_v: float = 2.0
+    center_m: float = 0.0
+    width_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        self._check_range("extra_v", 0.0, 13.8)
+        self._check_range("center_m", -1.0, 1.0)
+        self._check_range("width_m", 1e-4, 1.0)
+
+    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
+        inside = (abs(x - self.center_m) <= 0.5 * self.width_m) * 1.0
+        return self.extra_v * inside + 0.0 * speed
+
+
+@dataclass(frozen=True)
+class CurrentLimit(Effect):
+    """The motor driver limits the armature current to ``limit_a``.
+
+    The terminal voltage is clipped so that ``|V_m - (K_b/K) v| <= R_a limit_a``.
+
+    Parameters
+    ----------
+    limit_a : float
+        Current limit (A); the test library draws 4-12 A. (The unlimited motor
+        draws up to 13.8 V / 0.205 ohm = 67 A at stall.)
+    """
+
+    name: ClassVar[str] = "current_limit"
+    needs_substeps: ClassVar[bool] = True
+    limit_a: float = 8.0
+
+    def __post_init__(self) -> None:
+        self._check_range("limit_a", 1e-3, 1e3)
+
+    def limit_voltage(self, ops: Ops, c: PlantConstants, v_m: Any, velocity: Any) -> Any:
+        emf = c.back_emf_v_s_m * velocity
+        span = self.limit_a / c.inv_resistance_s
+        return ops.clip(v_m, emf - span, emf + span)
+
+
+@dataclass(frozen=True)
+class TransportDelay(Effect):
+    """A dead time on the input: the armature sees the command ``delay_s`` late.
+
+    Parameters
+    ----------
+    delay_s : float
+        Dead time (s); the test library draws 10-60 ms.
+    """
+
+    name: ClassVar[str] = "transport_delay"
+    delay_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        self._check_range("delay_s", 0.0, 10.0)
+
+    @property
+    def input_delay_s(self) -> float:
+        return float(self.delay_s)
+
+
+@dataclass(frozen=True)
+class EncoderDirectionError(Effect):
+    """The paper's single-channel encoder: it counts every sector edge in the
+    direction of the commanded voltage, so counts go the wrong way while the carriage
+    coasts against the command ([1]: the cause of the accumulated drift)."""
+
+    name: ClassVar[str] = "encoder_direction_error"
+    single_channel_encoder: ClassVar[bool] = True
+
+
+#: The effect library, by the names tools read.
+EFFECTS: dict[str, type[Effect]] = {
+    cls.name: cls
+    for cls in (
+        CoulombFriction,
+        StribeckFriction,
+        AsymmetricFriction,
+        TransportDelay,
+        PositionDependentFriction,
+        CurrentLimit,
+        EncoderDirectionError,
+    )
+}
+
+
+def make_effect(spec: Effect | str | dict[str, Any]) -> Effect:
+    """An effect from an instance, a name, or ``{"name": ..., **params}``."""
+    if isinstance(spec, Effect):
+        return spec
+    if isinstance(spec, str):
+        spec = {"name": spec}
+    if not isinstance(spec, dict) or "name" not in spec:
+        raise TypeError(
+            f"effects entries must be Effect objects, names or dicts with 'name', got {spec!r}"
+        )
+    params = dict(spec)
+    name = params.pop("name")
+    if name not in EFFECTS:
+        raise ValueError(f"unknown effect {name!r}; known effects: {sorted(EFFECTS)}")
+    try:
+        return EFFECTS[name](**params)
+    except TypeError as err:
+        raise TypeError(f"bad parameters for effect {name!r}: {err}") from None
+
+
+def combined_friction(effects: Sequence[Effect]) -> Any:
+    """One friction function summing the friction of ``effects`` (None if none)."""
+    fr = [e for e in effects if type(e).friction_v is not Effect.friction_v]
+    if not fr:
+        return None
+    if len(fr) == 1:
+        return fr[0].friction_v
+
+    def friction_v(ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
+        total = 0.0
+        for e in fr:
+            total = total + e.friction_v(ops, speed, direction, x)
+        return total
+
+    return friction_v

@@ -1,0 +1,52 @@
+"""Sensors: the carriage's optical encoder and the IR camera that tracks the surgeon.
+
+Encoder ([1], Table 1): 4 opaque sectors per screw revolution, so a count every
+``pitch / 4`` of travel (0.3125 mm on y and z, 0.375 mm on x). A count is registered
+when the carriage crosses a sector edge; edges sit half a count from the grid points
+so that the reading ``count * resolution`` is the position rounded to the nearest
+count. Two modes:
+
+* ``"quadrature"``: two channels in quadrature, the count follows the true motion.
+* ``"single_channel"``: the paper's encoder. One channel cannot tell direction, so
+  every edge is counted in the direction of the commanded voltage; while the carriage
+  coasts against the command, counts go the wrong way ([1]: accumulated drift).
+
+IR camera ([1], Detection System): a Wii-remote camera, 1024 x 768 pixels at
+0.586 mm/pixel (x, z) or 0.576 mm/pixel (y), reporting at 100 Hz; the blob centroid is
+quantised to the pixel, with Gaussian noise, dropouts and optional stray-IR outliers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from telesurg_env.params import IRCameraParams
+
+__all__ = ["ENCODER_MODES", "encoder_count", "ir_frames"]
+
+ENCODER_MODES = ("quadrature", "single_channel")
+
+
+def encoder_count(x_m: np.ndarray | float, resolution_m: np.ndarray | float) -> np.ndarray:
+    """Index of the encoder grid point nearest to ``x_m`` (edges at half counts)."""
+    return np.floor(np.asarray(x_m) / resolution_m + 0.5)
+
+
+def ir_frames(
+    true_m: np.ndarray, cam: IRCameraParams, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera readings of the true positions at the frame times.
+
+    Returns ``(reading_m, detected)``: ``reading_m`` is pixel-quantised and clipped to
+    the field of view (centred on 0); ``detected`` is False for a dropped frame (no
+    blob: nothing is sent and the receiver holds its last value).
+    """
+    res = cam.resolution_m
+    half = 0.5 * cam.field_of_view_m
+    noisy = true_m + rng.normal(0.0, cam.noise_px * res, size=true_m.shape)
+    if cam.outlier_prob > 0:
+        stray = rng.random(size=true_m.shape) < cam.outlier_prob
+        noisy = np.where(stray, rng.uniform(-half, half, size=true_m.shape), noisy)
+    reading = np.clip(np.round(noisy / res) * res, -half, half)
+    detected = rng.random(size=true_m.shape) >= cam.dropout_prob
+    return reading, detected

@@ -1,0 +1,361 @@
+"""Lead-screw axes with their control-loop links and encoder, stepped per control period.
+
+:class:`AxisSimulator` is the one stepping engine behind every env: on the scalar
+back-end it runs one axis on Python floats (the single-axis env), on the array
+back-end it runs N axes at once (the batched env: N copies; the 4-DOF env: x, y, z
+with their own parameters). The physics is :mod:`telesurg_env.plant`; this module adds
+what happens around it in one control period:
+
+1. the command issued at ``t_k`` enters the actuation link (latency, jitter, loss in
+   seconds, plus any :class:`~telesurg_env.effects.TransportDelay`); the armature sees
+   a piecewise-constant voltage over ``[t_k, t_k + dt)``, whose pieces were drawn at
+   reset (:func:`~telesurg_env.channels.piecewise_schedule`);
+2. each piece is integrated exactly (nominal model) or in substeps (state-dependent
+   effects), with end stops at the travel limits;
+3. the encoder counts (quadrature or the paper's single-channel encoder), the home
+   switch re-zeroes it when crossed (if enabled), and the reading enters the sensor
+   link, so the controller sees the newest reading that has arrived.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from telesurg_env.channels import LinkParams, newest_arrived, piecewise_schedule
+from telesurg_env.effects import Effect, combined_friction
+from telesurg_env.ops import ARRAY, SCALAR
+from telesurg_env.params import AxisParams
+from telesurg_env.plant import (
+    PlantConstants,
+    drive,
+    free_segment,
+    friction_substep,
+    segment_energy,
+    turning_position,
+)
+from telesurg_env.sensors import ENCODER_MODES
+
+__all__ = ["AxisSimulator", "StepResult"]
+
+#: Tolerance, as a fraction of a period, when mapping a time to a control step.
+_TIME_TOL = 1e-9
+
+StepResult = tuple[Any, Any, Any, Any, Any, Any, Any, Any]
+"""``(x, v, electrical_j, copper_j, friction_j, peak_power_w, current_a, hit_stop)``."""
+
+
+class AxisSimulator:
+    """One axis (floats) or N axes (arrays) of the lead-screw plant, with links.
+
+    Parameters
+    ----------
+    params : AxisParams or sequence of AxisParams
+        One axis (scalar back-end) or one entry per simulated axis (array back-end).
+    dt : float
+        Control period (s).
+    effects : sequence of Effect
+        Plug-in effects (the same for all axes).
+    encoder : {"quadrature", "single_channel"}
+        Encoder mode; an :class:`~telesurg_env.effects.EncoderDirectionError` effect
+        also selects ``"single_channel"``.
+    actuation, sensor : LinkParams
+        Control-loop links: controller -> armature, encoder -> controller.
+    substep_s : float
+        Largest substep for state-dependent effects (default 0.25 ms, i.e. < tau/10).
+    auto_home : bool
+        Re-zero the encoder whenever the carriage crosses its home switch.
+    """
+
+    def __init__(
+        self,
+        params: AxisParams | Sequence[AxisParams],
+        *,
+        dt: float,
+        effects: Sequence[Effect] = (),
+        encoder: str = "quadrature",
+        actuation: LinkParams = LinkParams(),
+        sensor: LinkParams = LinkParams(),
+        substep_s: float = 2.5e-4,
+        auto_home: bool = False,
+    ) -> None:
+        if encoder not in ENCODER_MODES:
+            raise ValueError(f"encoder must be one of {ENCODER_MODES}, got {encoder!r}")
+        self.batched = not isinstance(params, AxisParams)
+        self.ops = ARRAY if self.batched else SCALAR
+        if self.batched:
+            self.params = tuple(params)  # type: ignore[arg-type]
+            self.c = PlantConstants.stack(self.params)
+            self.n = len(self.params)
+        else:
+            self.params = (params,)  # type: ignore[assignment]
+            self.c = PlantConstants.of(params)  # type: ignore[arg-type]
+            self.n = 1
+        self.dt = float(dt)
+        self.effects = tuple(effects)
+        self.friction = combined_friction(self.effects)
+        self.limiters = tuple(
+            e for e in self.effects if type(e).limit_voltage is not Effect.limit_voltage
+        )
+        self.use_substeps = any(e.needs_substeps for e in self.effects)
+        self.substep_s = float(substep_s)
+        self.single_channel = encoder == "single_channel" or any(
+            e.single_channel_encoder for e in self.effects
+        )
+        delay = sum(e.input_delay_s for e in self.effects)
+        self.actuation = LinkParams(
+            min(actuation.latency_s + delay, 10.0), actuation.jitter_s, actuation.loss_prob
+        )
+        self.sensor = sensor
+        self.auto_home = bool(auto_home)
+        self._bidx = np.arange(self.n)
+        self.horizon = 0
+
+    # ------------------------------------------------------------------ reset
+    def _draw_links(
+        self, n_steps: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        dt = self.dt
+        sends = np.arange(n_steps) * dt
+        act = sends + self.actuation.latency_s
+        sen = np.arange(n_steps + 1) * dt + self.sensor.latency_s
+        if not self.actuation.is_fixed:
+            from telesurg_env.channels import draw_arrivals
+
+            act = draw_arrivals(sends, self.actuation, rng)
+        if not self.sensor.is_fixed:
+            from telesurg_env.channels import draw_arrivals
+
+            sen = draw_arrivals(np.arange(n_steps + 1) * dt, self.sensor, rng)
+        durations, sources = piecewise_schedule(act, dt, n_steps)
+        sens_src = newest_arrived(sen, np.arange(n_steps + 1) * dt, _TIME_TOL * dt)
+        return durations, sources, np.maximum(sens_src, 0)
+
+    def reset(
+        self,
+        n_steps: int,
+        rngs: np.random.Generator | Sequence[np.random.Generator],
+        x0_m: Any = 0.0,
+    ) -> None:
+        """Start an episode of ``n_steps`` periods at rest at ``x0_m``, encoder homed.
+
+        ``rngs``: one generator (scalar back-end) or one per axis (array back-end);
+        only the links' jitter and loss draw from them.
+        """
+        self.horizon = int(n_steps)
+        if not self.batched:
+            dur, src, sens = self._draw_links(n_steps, rngs)  # type: ignore[arg-type]
+            self._dur = dur.tolist()
+            self._src = src.tolist()
+            self._sens = sens.tolist()
+            self._cmd = [0.0] * (n_steps + 1)
+            self._enc_hist = [0.0] * (n_steps + 1)
+            x0 = float(x0_m)
+            self.x, self.v = x0, 0.0
+            self.k = 0
+            self.direction = 1.0
+            self.count = math.floor(x0 / self.c.encoder_resolution_m + 0.5)
+            self._enc_hist[0] = self.count * self.c.encoder_resolution_m
+            return
+        rng_list = list(rngs)  # type: ignore[arg-type]
+        if len(rng_list) != self.n:
+            raise ValueError(f"need {self.n} generators, got {len(rng_list)}")
+        self._dur = np.zeros((self.n, n_steps, 1))
+        self._src = np.full((self.n, n_steps, 1), -1, dtype=np.int64)
+        self._sens = np.zeros((self.n, n_steps + 1), dtype=np.int64)
+        self._cmd = np.zeros((self.n, n_steps + 1))
+        self._enc_hist = np.zeros((self.n, n_steps + 1))
+        self.x = np.zeros(self.n)
+        self.v = np.zeros(self.n)
+        self.k = np.zeros(self.n, dtype=np.int64)
+        self.direction = np.ones(self.n)
+        self.count = np.zeros(self.n)
+        x0 = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (self.n,))
+        for b in range(self.n):
+            self.reset_one(b, rng_list[b], float(x0[b]))
+
+    def reset_one(self, b: int, rng: np.random.Generator, x0_m: float = 0.0) -> None:
+        """Restart axis ``b`` of the array back-end (autoreset of one batched env)."""
+        n_steps = self.horizon
+        dur, src, sens = self._draw_links(n_steps, rng)
+        if dur.shape[1] > self._dur.shape[2]:
+            extra = dur.shape[1] - self._dur.shape[2]
+            self._dur = np.concatenate([self._dur, np.zeros((self.n, n_steps, extra))], axis=2)
+            pad = np.repeat(self._src[:, :, :1], extra, axis=2)
+            self._src = np.concatenate([self._src, pad], axis=2)
+        width = self._dur.shape[2]
+        self._dur[b] = 0.0
+        self._dur[b, :, : dur.shape[1]] = dur
+        self._src[b] = src[:, :1]
+        self._src[b, :, : src.shape[1]] = src
+        self._sens[b] = sens
+        self._cmd[b] = 0.0
+        res = self.c.encoder_resolution_m[b]
+        self.x[b] = x0_m
+        self.v[b] = 0.0
+        self.k[b] = 0
+        self.direction[b] = 1.0
+        self.count[b] = math.floor(x0_m / res + 0.5)
+        self._enc_hist[b] = 0.0
+        self._enc_hist[b, 0] = self.count[b] * res
+        del width
+
+    # ------------------------------------------------------------------- step
+    def advance(self, v_cmd: Any) -> StepResult:
+        """Apply the saturated command voltage(s) issued now; integrate one period.
+
+        Returns :data:`StepResult` at the end of the period. Energies are over the
+        period; ``peak_power_w`` is the largest ``|V_m I|`` inside it (exact: it is
+        monotonic on each constant-voltage piece).
+        """
+        ops, c = self.ops, self.c
+        k = self.k
+        if self.batched:
+            bidx = self._bidx
+            self._cmd[bidx, k] = v_cmd
+            durs = self._dur[bidx, k].T
+            srcs = self._src[bidx, k].T
+            cmd = self._cmd
+        else:
+            self._cmd[k] = v_cmd
+            durs = self._dur[k]
+            srcs = self._src[k]
+            cmd = self._cmd
+        x, v = self.x, self.v
+        x_start = x
+        direction = self.direction
+        ticks = 0.0
+        e_el = e_cu = e_fr = 0.0
+        peak = 0.0
+        v_m = 0.0
+        res = c.encoder_resolution_m
+        single = self.single_channel
+        for p in range(len(durs)):
+            h = durs[p]
+            src = srcs[p]
+            if self.batched:
+                volts = np.where(src >= 0, cmd[bidx, src], 0.0)
+            else:
+                if h <= 0.0:
+                    continue
+                volts = cmd[src] if src >= 0 else 0.0
+            v_m, driven = drive(ops, c, volts)
+            if single:
+                direction = ops.where(volts != 0.0, ops.sign(volts), direction)
+            if self.use_substeps:
+                x, v, seg = self._substeps(x, v, v_m, driven, h, direction if single else None)
+                de_el, de_cu, de_fr, p_peak, v_m_last, dticks = seg
+                v_m = v_m_last
+            else:
+                x0, v0 = x, v
+                u = v_m - c.gravity_v * driven
+                decay = ops.exp(-h / c.tau_s)
+                x, v, v2 = free_segment(c, x0, v0, u, h, decay)
+                de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
+                p_peak = ops.maximum(
+                    abs(v_m * (v_m - c.back_emf_v_s_m * v0)), abs(v_m * (v_m - c.back_emf_v_s_m * v))
+                ) * c.inv_resistance_s
+                if single:
+                    xt = turning_position(ops, c, x0, v0, u, h, x)
+                    n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
+                        ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
+                    )
+                    dticks = direction * n_edges
+                else:
+                    dticks = 0.0
+            e_el = e_el + de_el
+            e_cu = e_cu + de_cu
+            e_fr = e_fr + de_fr
+            peak = ops.maximum(peak, p_peak)
+            ticks = ticks + dticks
+        # End stops: the carriage stops dead at the travel limits.
+        lo, hi = c.travel_min_m, c.travel_max_m
+        hit = (x < lo) | (x > hi)
+        x = ops.clip(x, lo, hi)
+        v = ops.where(hit, 0.0 * v, v)
+        current = (v_m - c.back_emf_v_s_m * v) * c.inv_resistance_s
+        # Encoder.
+        if single:
+            count = self.count + ticks
+        else:
+            count = ops.floor(x / res + 0.5)
+        if self.auto_home:
+            sw = self._home
+            crossed = (x_start - sw) * (x - sw) <= 0.0
+            count = ops.where(crossed, ops.floor(x / res + 0.5), count)
+        self.count = count
+        self.direction = direction
+        self.x, self.v = x, v
+        k1 = k + 1
+        if self.batched:
+            self._enc_hist[bidx, k1] = count * res
+        else:
+            self._enc_hist[k1] = count * res
+        self.k = k1
+        return x, v, e_el, e_cu, e_fr, peak, current, hit
+
+    @property
+    def _home(self) -> Any:
+        if self.batched:
+            return np.array([p.home_switch_m for p in self.params])
+        return self.params[0].home_switch_m
+
+    def _substeps(
+        self, x: Any, v: Any, v_m: Any, driven: Any, h: Any, direction: Any
+    ) -> tuple[Any, Any, tuple[Any, Any, Any, Any, Any, Any]]:
+        ops, c = self.ops, self.c
+        hmax = float(np.max(h)) if self.batched else h
+        n_sub = max(1, math.ceil(hmax / self.substep_s - 1e-9))
+        hs = h / n_sub
+        decay = ops.exp(-hs / c.tau_s)
+        res = c.encoder_resolution_m
+        friction = self.friction
+        e_el = e_cu = e_fr = 0.0
+        peak = 0.0
+        ticks = 0.0
+        vm_i = v_m
+        for _ in range(n_sub):
+            x0, v0 = x, v
+            vm_i = v_m
+            for lim in self.limiters:
+                vm_i = lim.limit_voltage(ops, c, vm_i, v0)
+            drive_v = vm_i - c.gravity_v * driven
+            if friction is None:
+                x, v, v2 = free_segment(c, x0, v0, drive_v, hs, decay)
+                work = 0.0
+                xt = turning_position(ops, c, x0, v0, drive_v, hs, x) if direction is not None else x
+            else:
+                x, v, v2, work = friction_substep(ops, c, x0, v0, drive_v, hs, decay, friction)
+                xt = x
+            de = segment_energy(c, vm_i, driven, x0, x, v0, v, v2, hs, work)
+            e_el, e_cu, e_fr = e_el + de[0], e_cu + de[1], e_fr + de[2]
+            kbk = c.back_emf_v_s_m
+            peak = ops.maximum(
+                peak,
+                ops.maximum(abs(vm_i * (vm_i - kbk * v0)), abs(vm_i * (vm_i - kbk * v)))
+                * c.inv_resistance_s,
+            )
+            if direction is not None:
+                n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
+                    ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
+                )
+                ticks = ticks + direction * n_edges
+        return x, v, (e_el, e_cu, e_fr, peak, vm_i, ticks)
+
+    def encoder_reading(self) -> Any:
+        """The reading the controller sees now (newest arrived through the sensor link)."""
+        if self.batched:
+            return self._enc_hist[self._bidx, self._sens[self._bidx, self.k]]
+        return self._enc_hist[self._sens[self.k]]
+
+    def calibrate(self) -> None:
+        """Re-zero the encoder on the true position (as a homing run does)."""
+        res = self.c.encoder_resolution_m
+        self.count = self.ops.floor(self.x / res + 0.5)
+        if self.batched:
+            self._enc_hist[self._bidx, self.k] = self.count * res
+        else:
+            self._enc_hist[self.k] = self.count * res
