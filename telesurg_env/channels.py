@@ -69,18 +69,25 @@ def check_latency(name: str, value: object) -> float:
 
 
 def draw_arrivals(
-    send_times: np.ndarray, link: LinkParams, rng: np.random.Generator | None
+    send_times: np.ndarray,
+    link: LinkParams,
+    jitter_rng: np.random.Generator | None = None,
+    loss_rng: np.random.Generator | None = None,
 ) -> np.ndarray:
-    """Arrival time of each packet (``inf`` when lost)."""
+    """Arrival time of each packet (``inf`` when lost).
+
+    Jitter and loss draw from separate generators, one draw per packet in send order,
+    so the first ``n`` arrivals do not depend on how many packets follow.
+    """
     arrivals = send_times + link.latency_s
-    if link.is_fixed:
-        return arrivals
-    if rng is None:
-        raise ValueError("a random generator is needed for jitter or packet loss")
     if link.jitter_s > 0:
-        arrivals = arrivals + rng.uniform(0.0, link.jitter_s, size=send_times.shape)
+        if jitter_rng is None:
+            raise ValueError("a random generator is needed for jitter")
+        arrivals = arrivals + jitter_rng.uniform(0.0, link.jitter_s, size=send_times.shape)
     if link.loss_prob > 0:
-        lost = rng.random(size=send_times.shape) < link.loss_prob
+        if loss_rng is None:
+            raise ValueError("a random generator is needed for packet loss")
+        lost = loss_rng.random(size=send_times.shape) < link.loss_prob
         arrivals = np.where(lost, np.inf, arrivals)
     return arrivals
 

@@ -44,16 +44,17 @@ def command_trace(
     dt: float,
     camera: IRCameraParams | None,
     link: LinkParams,
-    rng: np.random.Generator,
+    rngs: dict[str, np.random.Generator],
 ) -> CommandTrace:
     """Draw one episode of the command channel.
 
     With ``camera=None`` the sender samples the true motion at the control instants
     (ideal sensing); otherwise each camera frame (at ``camera.frame_rate_hz``) is one
     packet. Before the first packet arrives the controller holds the surgeon's initial
-    position (the link was up, at rest, before the episode).
+    position (the link was up, at rest, before the episode). ``rngs`` are the
+    episode's :class:`~telesurg_env.streams.Streams`.
     """
-    motion = reference.realize(rng)
+    motion = reference.realize(rngs["reference"])
     t_ctrl = np.arange(n_steps + 1) * dt
     surgeon = np.asarray(motion(t_ctrl), dtype=np.float64)
     if camera is None:
@@ -63,8 +64,8 @@ def command_trace(
     else:
         n_frames = int(np.floor(t_ctrl[-1] * camera.frame_rate_hz + 1e-9)) + 1
         send_t = np.arange(n_frames) / camera.frame_rate_hz
-        values, sent = ir_frames(np.asarray(motion(send_t), dtype=np.float64), camera, rng)
-    arrivals = draw_arrivals(send_t, link, rng)
+        values, sent = ir_frames(np.asarray(motion(send_t), dtype=np.float64), camera, rngs)
+    arrivals = draw_arrivals(send_t, link, rngs["command_jitter"], rngs["command_loss"])
     arrivals = np.where(sent, arrivals, np.inf)
     idx = newest_arrived(arrivals, t_ctrl, _TIME_TOL * dt)
     initial = surgeon[0]

@@ -85,7 +85,6 @@ class HumanWindow:
     def show(self, frame: np.ndarray) -> None:
         pg = self.pygame
         if self.screen is None:
-            pg.init()
             pg.display.init()
             self.screen = pg.display.set_mode((frame.shape[1], frame.shape[0]))
         surf = pg.surfarray.make_surface(np.transpose(frame, (1, 0, 2)))
@@ -97,5 +96,4 @@ class HumanWindow:
     def close(self) -> None:
         if self.screen is not None:
             self.pygame.display.quit()
-            self.pygame.quit()
             self.screen = None

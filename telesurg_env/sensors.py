@@ -33,20 +33,22 @@ def encoder_count(x_m: np.ndarray | float, resolution_m: np.ndarray | float) -> 
 
 
 def ir_frames(
-    true_m: np.ndarray, cam: IRCameraParams, rng: np.random.Generator
+    true_m: np.ndarray, cam: IRCameraParams, rngs: dict[str, np.random.Generator]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Camera readings of the true positions at the frame times.
 
+    ``rngs`` holds the streams ``"ir_noise"``, ``"ir_outlier"`` and ``"ir_dropout"``.
     Returns ``(reading_m, detected)``: ``reading_m`` is pixel-quantised and clipped to
     the field of view (centred on 0); ``detected`` is False for a dropped frame (no
     blob: nothing is sent and the receiver holds its last value).
     """
     res = cam.resolution_m
     half = 0.5 * cam.field_of_view_m
-    noisy = true_m + rng.normal(0.0, cam.noise_px * res, size=true_m.shape)
+    shape = true_m.shape
+    noisy = true_m + cam.noise_px * res * rngs["ir_noise"].standard_normal(size=shape)
     if cam.outlier_prob > 0:
-        stray = rng.random(size=true_m.shape) < cam.outlier_prob
-        noisy = np.where(stray, rng.uniform(-half, half, size=true_m.shape), noisy)
+        u = rngs["ir_outlier"].random(size=(*shape, 2))
+        noisy = np.where(u[..., 0] < cam.outlier_prob, (2 * u[..., 1] - 1) * half, noisy)
     reading = np.clip(np.round(noisy / res) * res, -half, half)
-    detected = rng.random(size=true_m.shape) >= cam.dropout_prob
+    detected = rngs["ir_dropout"].random(size=shape) >= cam.dropout_prob
     return reading, detected

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from telesurg_env.channels import LinkParams, newest_arrived, piecewise_schedule
+from telesurg_env.channels import LinkParams, draw_arrivals, newest_arrived, piecewise_schedule
 from telesurg_env.effects import Effect, combined_friction
 from telesurg_env.ops import ARRAY, SCALAR
 from telesurg_env.params import AxisParams
@@ -116,33 +116,27 @@ class AxisSimulator:
 
     # ------------------------------------------------------------------ reset
     def _draw_links(
-        self, n_steps: int, rng: np.random.Generator
+        self, n_steps: int, rngs: dict[str, np.random.Generator]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         dt = self.dt
         sends = np.arange(n_steps) * dt
-        act = sends + self.actuation.latency_s
-        sen = np.arange(n_steps + 1) * dt + self.sensor.latency_s
-        if not self.actuation.is_fixed:
-            from telesurg_env.channels import draw_arrivals
-
-            act = draw_arrivals(sends, self.actuation, rng)
-        if not self.sensor.is_fixed:
-            from telesurg_env.channels import draw_arrivals
-
-            sen = draw_arrivals(np.arange(n_steps + 1) * dt, self.sensor, rng)
+        samples = np.arange(n_steps + 1) * dt
+        act = draw_arrivals(sends, self.actuation, rngs["actuation_jitter"], rngs["actuation_loss"])
+        sen = draw_arrivals(samples, self.sensor, rngs["sensor_jitter"], rngs["sensor_loss"])
         durations, sources = piecewise_schedule(act, dt, n_steps)
-        sens_src = newest_arrived(sen, np.arange(n_steps + 1) * dt, _TIME_TOL * dt)
+        sens_src = newest_arrived(sen, samples, _TIME_TOL * dt)
         return durations, sources, np.maximum(sens_src, 0)
 
     def reset(
         self,
         n_steps: int,
-        rngs: np.random.Generator | Sequence[np.random.Generator],
+        rngs: dict[str, np.random.Generator] | Sequence[dict[str, np.random.Generator]],
         x0_m: Any = 0.0,
     ) -> None:
         """Start an episode of ``n_steps`` periods at rest at ``x0_m``, encoder homed.
 
-        ``rngs``: one generator (scalar back-end) or one per axis (array back-end);
+        ``rngs``: the episode's random streams (:class:`~telesurg_env.streams.Streams`
+        ``.fresh()``), one dict (scalar back-end) or one per axis (array back-end);
         only the links' jitter and loss draw from them.
         """
         self.horizon = int(n_steps)
@@ -163,6 +157,31 @@ class AxisSimulator:
         rng_list = list(rngs)  # type: ignore[arg-type]
         if len(rng_list) != self.n:
             raise ValueError(f"need {self.n} generators, got {len(rng_list)}")
+        self.allocate(n_steps)
+        x0 = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (self.n,))
+        for b in range(self.n):
+            self.reset_one(b, rng_list[b], float(x0[b]))
+
+    def extend(self, n_steps: int, rngs: dict[str, np.random.Generator]) -> None:
+        """Scalar back-end: lengthen the running episode to ``n_steps`` periods.
+
+        ``rngs`` must be the episode's streams replayed from their start: the schedules
+        are redrawn for the longer horizon and their first part is unchanged.
+        """
+        if self.batched:
+            raise RuntimeError("extend() is for the scalar back-end")
+        old = self.horizon
+        dur, src, sens = self._draw_links(n_steps, rngs)
+        self._dur = dur.tolist()
+        self._src = src.tolist()
+        self._sens = sens.tolist()
+        self._cmd.extend([0.0] * (n_steps - old))
+        self._enc_hist.extend([0.0] * (n_steps - old))
+        self.horizon = int(n_steps)
+
+    def allocate(self, n_steps: int) -> None:
+        """Allocate the array back-end's episode buffers (no random draws)."""
+        self.horizon = int(n_steps)
         self._dur = np.zeros((self.n, n_steps, 1))
         self._src = np.full((self.n, n_steps, 1), -1, dtype=np.int64)
         self._sens = np.zeros((self.n, n_steps + 1), dtype=np.int64)
@@ -173,20 +192,18 @@ class AxisSimulator:
         self.k = np.zeros(self.n, dtype=np.int64)
         self.direction = np.ones(self.n)
         self.count = np.zeros(self.n)
-        x0 = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (self.n,))
-        for b in range(self.n):
-            self.reset_one(b, rng_list[b], float(x0[b]))
 
-    def reset_one(self, b: int, rng: np.random.Generator, x0_m: float = 0.0) -> None:
+    def reset_one(
+        self, b: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0
+    ) -> None:
         """Restart axis ``b`` of the array back-end (autoreset of one batched env)."""
         n_steps = self.horizon
-        dur, src, sens = self._draw_links(n_steps, rng)
+        dur, src, sens = self._draw_links(n_steps, rngs)
         if dur.shape[1] > self._dur.shape[2]:
             extra = dur.shape[1] - self._dur.shape[2]
             self._dur = np.concatenate([self._dur, np.zeros((self.n, n_steps, extra))], axis=2)
             pad = np.repeat(self._src[:, :, :1], extra, axis=2)
             self._src = np.concatenate([self._src, pad], axis=2)
-        width = self._dur.shape[2]
         self._dur[b] = 0.0
         self._dur[b, :, : dur.shape[1]] = dur
         self._src[b] = src[:, :1]
@@ -201,7 +218,6 @@ class AxisSimulator:
         self.count[b] = math.floor(x0_m / res + 0.5)
         self._enc_hist[b] = 0.0
         self._enc_hist[b, 0] = self.count[b] * res
-        del width
 
     # ------------------------------------------------------------------- step
     def advance(self, v_cmd: Any) -> StepResult:

@@ -14,6 +14,7 @@ from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.references import make_reference
 from telesurg_env.rendering import HumanWindow, draw_bands
 from telesurg_env.simulator import AxisSimulator
+from telesurg_env.streams import Streams
 
 __all__ = ["LeadScrewEnv", "observation_bounds"]
 
@@ -93,7 +94,8 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
     * Termination: the carriage hits an end stop (±0.2 m).
     * Truncation: the registered time limit (`max_episode_steps=1000`, i.e. 10 s at the
       default 10 ms period; pass `max_episode_steps` to `gym.make` for other lengths).
-      Used without a time limit, the env truncates itself after `episode_s`.
+      The env itself never truncates: past its planned `episode_s` it extends the
+      episode's random streams, leaving what already happened unchanged.
 
     ## Arguments
 
@@ -163,11 +165,28 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
         self._horizon = 0
 
     # ------------------------------------------------------------------ reset
-    def _episode_steps(self) -> int:
-        spec = self.spec
-        if spec is not None and spec.max_episode_steps:
-            return int(spec.max_episode_steps)
+    def _initial_steps(self) -> int:
         return max(1, int(round(self.config.episode_s / self.dt)))
+
+    def _draw(self, n: int) -> None:
+        """Draw the episode's command channel for ``n`` periods (replaying the streams)."""
+        rngs = self._streams.fresh()
+        trace = command_trace(
+            self._episode_reference,
+            n_steps=n,
+            dt=self.dt,
+            camera=self._camera,
+            link=self.config.command_link,
+            rngs=rngs,
+        )
+        self._surgeon = trace.surgeon_m.tolist()
+        pad = [trace.received_m[0]] * self._hist
+        self._received_mm = [r * 1e3 for r in pad + trace.received_m.tolist()]
+        if self._horizon:
+            self.sim.extend(n, rngs)
+        else:
+            self.sim.reset(n, rngs, 0.0)
+        self._horizon = n
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -182,21 +201,11 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
             if "reference" in options:
                 reference = make_reference(options["reference"])
         super().reset(seed=seed)
-        n = self._episode_steps()
-        trace = command_trace(
-            reference,
-            n_steps=n,
-            dt=self.dt,
-            camera=self._camera,
-            link=self.config.command_link,
-            rng=self.np_random,
-        )
-        self._surgeon = trace.surgeon_m.tolist()
-        pad = [trace.received_m[0]] * self._hist
-        self._received_mm = [r * 1e3 for r in pad + trace.received_m.tolist()]
-        self.sim.reset(n, self.np_random, 0.0)
+        self._episode_reference = reference
+        self._streams = Streams(self.np_random)
+        self._horizon = 0
+        self._draw(self._initial_steps())
         self._k = 0
-        self._horizon = n
         self._last_action = 0.0
         self._last_volts = 0.0
         if self.render_mode == "human":
@@ -239,7 +248,9 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
         if not math.isfinite(a):
             raise ValueError(f"action must be finite (in [-1, 1]), got {action!r}")
         if self._k >= self._horizon:
-            raise RuntimeError("step() called after the episode ended; call reset()")
+            if self._horizon == 0:
+                raise RuntimeError("call reset() before step()")
+            self._draw(2 * self._horizon)  # longer than planned: extend, past unchanged
         a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
         volts = a * self._supply_v
         x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
@@ -271,7 +282,7 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
         }
         if self.render_mode == "human":
             self.render()
-        return self._obs(), reward, bool(hit), k >= self._horizon, info
+        return self._obs(), reward, bool(hit), False, info
 
     # ----------------------------------------------------------------- extras
     def calibrate(self) -> None:

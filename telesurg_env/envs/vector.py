@@ -1,0 +1,219 @@
+"""Batched single-axis env: N copies of ``TeleSurg/LeadScrew-v0`` stepped as arrays."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from telesurg_env.command import command_trace
+from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
+from telesurg_env.envs.lead_screw import POSITION_BOUND_MM, observation_bounds
+from telesurg_env.simulator import AxisSimulator
+from telesurg_env.streams import Streams
+
+__all__ = ["LeadScrewVectorEnv"]
+
+
+class LeadScrewVectorEnv(VectorEnv):
+    """N independent copies of :class:`~telesurg_env.envs.lead_screw.LeadScrewEnv`,
+    integrated together on NumPy arrays (the same physics code, array back-end).
+
+    Same observation, action, reward, termination and ``info`` keys as the single env
+    (``info`` values are arrays of shape ``(num_envs,)``). Seeding follows
+    Gymnasium's ``SyncVectorEnv``: ``reset(seed=s)`` seeds copy ``i`` with ``s + i``,
+    so copy ``i`` reproduces ``gym.make("TeleSurg/LeadScrew-v0", ...)`` reset with
+    seed ``s + i``, step for step. Autoreset is Gymnasium's default "next step" mode.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of copies.
+    max_episode_steps : int
+        Truncation horizon (``gym.make_vec`` passes the registered 1000).
+    **kwargs
+        The single env's keyword arguments (validated the same way).
+
+    Examples
+    --------
+    >>> import gymnasium as gym, telesurg_env
+    >>> envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=4, reference="sine")
+    >>> obs, info = envs.reset(seed=0)
+    >>> obs.shape
+    (4, 8)
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int = 1000, **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be an int >= 1, got {max_episode_steps!r}")
+        kwargs.pop("render_mode", None)
+        check_unknown(kwargs, AXIS_CONFIG_KEYS, "LeadScrewVectorEnv")
+        self.config = cfg = AxisConfig(**kwargs)
+        self.num_envs = num_envs
+        self.params = cfg.axis_params
+        self.dt = cfg.dt
+        self.horizon = int(max_episode_steps)
+        self.sim = AxisSimulator(
+            [self.params] * num_envs,
+            dt=cfg.dt,
+            effects=cfg.effects,
+            encoder=cfg.encoder,
+            actuation=cfg.actuation_link,
+            sensor=cfg.sensor_link,
+            substep_s=cfg.substep_s,
+            auto_home=cfg.auto_home,
+        )
+        self._camera = cfg.camera
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        low, high = observation_bounds(cfg.ref_history)
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._hist = cfg.ref_history
+        self._inv_err2 = 1.0 / cfg.error_scale_m**2
+        self._power_w = cfg.power_penalty / cfg.power_scale_w
+        self._use_surgeon = cfg.reward_target == "surgeon"
+        n, w = self.horizon, self.horizon + 1
+        self._surgeon = np.zeros((num_envs, w))
+        self._received_mm = np.zeros((num_envs, w + self._hist))
+        self._k = np.zeros(num_envs, dtype=np.int64)
+        self._last_action = np.zeros(num_envs)
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._rngs: list[np.random.Generator] = [
+            seeding.np_random(None)[0] for _ in range(num_envs)
+        ]
+        self._idx = np.arange(num_envs)
+        self._hist_offsets = np.arange(1, self._hist + 1)
+        self.sim.horizon = n
+        self._started = False
+
+    def _reset_one(self, b: int) -> None:
+        rngs = Streams(self._rngs[b]).fresh()
+        trace = command_trace(
+            self.config.reference,
+            n_steps=self.horizon,
+            dt=self.dt,
+            camera=self._camera,
+            link=self.config.command_link,
+            rngs=rngs,
+        )
+        self._surgeon[b] = trace.surgeon_m
+        self._received_mm[b, : self._hist] = trace.received_m[0] * 1e3
+        self._received_mm[b, self._hist :] = trace.received_m * 1e3
+        self.sim.reset_one(b, rngs, 0.0)
+        self._k[b] = 0
+        self._last_action[b] = 0.0
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every copy; ``seed`` is an int (copy i gets ``seed + i``) or a list."""
+        if options:
+            raise ValueError(f"LeadScrewVectorEnv.reset takes no options, got {options!r}")
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else seed
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed list must have num_envs={self.num_envs} entries")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        if not self._started:
+            self.sim.allocate(self.horizon)
+            self._started = True
+        for b in range(self.num_envs):
+            self._reset_one(b)
+        self._autoreset[:] = False
+        x = self.sim.x.copy()
+        info = {
+            "true_position_m": x,
+            "true_velocity_m_s": np.zeros(self.num_envs),
+            "true_error_m": self._surgeon[:, 0] - x,
+            "time_s": np.zeros(self.num_envs),
+        }
+        return self._obs(), info
+
+    def _obs(self) -> np.ndarray:
+        enc_mm = np.clip(self.sim.encoder_reading() * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        j = self._k + self._hist
+        ref = self._received_mm[self._idx, j]
+        cols = [enc_mm, ref, ref - enc_mm]
+        if self._hist:
+            past = self._received_mm[self._idx[:, None], j[:, None] - self._hist_offsets]
+            obs = np.column_stack([*cols, past, self._last_action])
+        else:
+            obs = np.column_stack([*cols, self._last_action])
+        return obs.astype(np.float32)
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape not in ((self.num_envs, 1), (self.num_envs,)):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 1) (armature voltages in [-1, 1]), "
+                f"got {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        a = np.clip(a.reshape(self.num_envs), -1.0, 1.0)
+        reset_now = self._autoreset.copy()
+        for b in np.flatnonzero(reset_now):
+            self._reset_one(int(b))
+        a = np.where(reset_now, 0.0, a)
+        volts = a * self.params.supply_v
+        # Copies being reset this step do not move: their command is 0 V and their
+        # state is restored after the shared update.
+        saved = (self.sim.x[reset_now].copy(), self.sim.count[reset_now].copy())
+        x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
+        if reset_now.any():
+            self.sim.x[reset_now], self.sim.count[reset_now] = saved
+            self.sim.v[reset_now] = 0.0
+            self.sim.k[reset_now] = 0
+            self.sim.direction[reset_now] = 1.0
+            x = self.sim.x
+        self._k = np.where(reset_now, 0, self._k + 1)
+        self._last_action = a
+        k = self._k
+        surgeon = self._surgeon[self._idx, k]
+        received = self._received_mm[self._idx, k + self._hist] * 1e-3
+        err = surgeon - x
+        e = err if self._use_surgeon else received - x
+        power = e_el / self.dt
+        rewards = -e * e * self._inv_err2 - self._power_w * np.maximum(power, 0.0)
+        terminated = np.asarray(hit, dtype=bool) & ~reset_now
+        truncated = (k >= self.horizon) & ~reset_now
+        rewards = np.where(reset_now, 0.0, rewards)
+        self._autoreset = terminated | truncated
+        info = {
+            "true_position_m": x.copy(),
+            "true_velocity_m_s": np.asarray(v).copy(),
+            "true_error_m": err,
+            "received_error_m": received - x,
+            "surgeon_position_m": surgeon,
+            "received_reference_m": received,
+            "voltage_v": volts,
+            "current_a": np.asarray(current),
+            "power_w": power,
+            "peak_power_w": np.asarray(peak),
+            "energy_j": np.asarray(e_el),
+            "copper_loss_j": np.asarray(e_cu),
+            "friction_loss_j": np.asarray(e_fr),
+            "time_s": k * self.dt,
+        }
+        return self._obs(), rewards, terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Nothing to release."""
+
