@@ -64,7 +64,11 @@ def command_trace(
     else:
         n_frames = int(np.floor(t_ctrl[-1] * camera.frame_rate_hz + 1e-9)) + 1
         send_t = np.arange(n_frames) / camera.frame_rate_hz
-        values, sent = ir_frames(np.asarray(motion(send_t), dtype=np.float64), camera, rngs)
+        if send_t.shape == t_ctrl.shape and np.allclose(send_t, t_ctrl, rtol=0, atol=1e-12):
+            truth = surgeon  # frames at the control instants: evaluate the motion once
+        else:
+            truth = np.asarray(motion(send_t), dtype=np.float64)
+        values, sent = ir_frames(truth, camera, rngs)
     arrivals = draw_arrivals(send_t, link, rngs["command_jitter"], rngs["command_loss"])
     arrivals = np.where(sent, arrivals, np.inf)
     idx = newest_arrived(arrivals, t_ctrl, _TIME_TOL * dt)

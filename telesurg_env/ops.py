@@ -58,12 +58,17 @@ SCALAR = Ops(
     maximum=max,
 )
 
+def _a_clip(x: Any, lo: Any, hi: Any) -> Any:
+    # Two ufunc calls: much cheaper than np.clip's Python wrapper on small arrays.
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 ARRAY = Ops(
     name="array",
     exp=np.exp,
     log=np.log,
     where=np.where,
-    clip=np.clip,
+    clip=_a_clip,
     floor=np.floor,
     sign=np.sign,
     minimum=np.minimum,

@@ -243,7 +243,7 @@ def friction_substep(
     t_star = -c.tau_s * ops.log(decay_star)
     xs, _, v2s = free_segment(c, x0, v0, u, t_star, decay_star)
     x1 = ops.where(crossed, xs, x1)
-    v1 = ops.where(crossed, 0.0 * v1, v1)
+    v1 = ops.where(crossed, 0.0, v1)
     v2_int = ops.where(crossed, v2s, v2_int)
     work = f_v * c.torque_force_n_v * (x1 - x0)
     return x1, v1, v2_int, work

@@ -139,8 +139,11 @@ class Surgeon(Reference):
     The voluntary part is a sum of ``n_components`` sinusoids with frequencies drawn
     log-uniformly in ``[0.05, bandwidth_hz]``, amplitudes falling as ``1/f`` and
     random phases, scaled to an RMS of ``rms_m``, shifted to start at 0, faded in
-    over the first ``fade_in_s`` (the arm starts at rest), and scaled down if its
-    speed would exceed ``max_speed_m_s`` (the paper assumes <= 0.25 m/s [1]).
+    over the first ``fade_in_s`` (the arm starts at rest), and scaled down where a
+    worst-case (all components in phase) bound says its speed could exceed
+    ``max_speed_m_s`` (the paper assumes <= 0.25 m/s [1]) or its position
+    ``max_abs_m``; the bound holds for any duration, so the realised RMS is often
+    below ``rms_m``.
     Physiological tremor is added: a sinusoid at 8-12 Hz with amplitude
     ``tremor_amplitude_m`` (sub-millimetre) and a slow amplitude modulation.
     """
@@ -182,15 +185,17 @@ class Surgeon(Reference):
             w = w * w * (3 - 2 * w)  # smoothstep fade-in
             return w * (s @ amps)
 
-        # Scale so the speed limit and the travel hold (checked on a fine grid).
-        grid = np.arange(0.0, 60.0, 2e-3)
-        path = voluntary(grid)
-        speed = np.max(np.abs(np.diff(path))) / 2e-3
+        # Scale so the speed limit and the travel hold for any duration, by the
+        # triangle inequality: |x| <= sum 2 a_i, and |(w s)'| <= |w s'| + |w' s| with
+        # |s'| <= S = sum 2 pi f_i a_i and, during the fade-in (tau = t / fade),
+        # |w' s| <= 6 tau (1 - tau) / fade * S t <= 6 max(tau^2 (1 - tau)) S = (8/9) S.
+        peak = 2.0 * float(np.sum(amps))
+        speed = (1.0 + 8.0 / 9.0) * float(np.sum(2 * np.pi * freqs * amps))
         tremor_speed = 2 * np.pi * 12.0 * tremor_a * 1.3
         gain = min(
             1.0,
             (self.max_speed_m_s - tremor_speed) / max(speed, 1e-12),
-            (self.max_abs_m - 1.3 * tremor_a) / max(np.max(np.abs(path)), 1e-12),
+            (self.max_abs_m - 1.3 * tremor_a) / max(peak, 1e-12),
         )
 
         def motion(t: np.ndarray) -> np.ndarray:

@@ -113,6 +113,23 @@ class AxisSimulator:
         self.auto_home = bool(auto_home)
         self._bidx = np.arange(self.n)
         self.horizon = 0
+        # Array back-end with deterministic links: every copy sees the same split of
+        # each period, so commands and readings live in ring buffers indexed by a
+        # global step counter (slices, no per-copy gathers) and no table is drawn.
+        self._ring = self.batched and self.actuation.is_fixed and self.sensor.is_fixed
+        if self._ring:
+            tol = _TIME_TOL
+            lag = math.floor(self.actuation.latency_s / self.dt + tol)
+            frac = self.actuation.latency_s - lag * self.dt
+            if frac <= tol * self.dt:
+                pieces = [(self.dt, lag)]
+            else:
+                pieces = [(frac, lag + 1), (self.dt - frac, lag)]
+            tau = self.c.tau_s
+            self._ring_pieces = [(h, q, np.exp(-h / tau)) for h, q in pieces]
+            self._sensor_lag = max(0, math.ceil(self.sensor.latency_s / self.dt - tol))
+            self._ring_len = lag + self._sensor_lag + 3
+            self._g = 0
 
     # ------------------------------------------------------------------ reset
     def _draw_links(
@@ -182,6 +199,9 @@ class AxisSimulator:
     def allocate(self, n_steps: int) -> None:
         """Allocate the array back-end's episode buffers (no random draws)."""
         self.horizon = int(n_steps)
+        if self._ring:
+            self._cmd_ring = np.zeros((self._ring_len, self.n))
+            self._enc_ring = np.zeros((self._ring_len, self.n))
         self._dur = np.zeros((self.n, n_steps, 1))
         self._src = np.full((self.n, n_steps, 1), -1, dtype=np.int64)
         self._sens = np.zeros((self.n, n_steps + 1), dtype=np.int64)
@@ -198,6 +218,16 @@ class AxisSimulator:
     ) -> None:
         """Restart axis ``b`` of the array back-end (autoreset of one batched env)."""
         n_steps = self.horizon
+        res = self.c.encoder_resolution_m[b]
+        self.x[b] = x0_m
+        self.v[b] = 0.0
+        self.k[b] = 0
+        self.direction[b] = 1.0
+        self.count[b] = math.floor(x0_m / res + 0.5)
+        if self._ring:
+            self._cmd_ring[:, b] = 0.0
+            self._enc_ring[:, b] = self.count[b] * res
+            return
         dur, src, sens = self._draw_links(n_steps, rngs)
         if dur.shape[1] > self._dur.shape[2]:
             extra = dur.shape[1] - self._dur.shape[2]
@@ -210,12 +240,6 @@ class AxisSimulator:
         self._src[b, :, : src.shape[1]] = src
         self._sens[b] = sens
         self._cmd[b] = 0.0
-        res = self.c.encoder_resolution_m[b]
-        self.x[b] = x0_m
-        self.v[b] = 0.0
-        self.k[b] = 0
-        self.direction[b] = 1.0
-        self.count[b] = math.floor(x0_m / res + 0.5)
         self._enc_hist[b] = 0.0
         self._enc_hist[b, 0] = self.count[b] * res
 
@@ -229,17 +253,7 @@ class AxisSimulator:
         """
         ops, c = self.ops, self.c
         k = self.k
-        if self.batched:
-            bidx = self._bidx
-            self._cmd[bidx, k] = v_cmd
-            durs = self._dur[bidx, k].T
-            srcs = self._src[bidx, k].T
-            cmd = self._cmd
-        else:
-            self._cmd[k] = v_cmd
-            durs = self._dur[k]
-            srcs = self._src[k]
-            cmd = self._cmd
+        pieces = self._pieces(v_cmd)
         x, v = self.x, self.v
         x_start = x
         direction = self.direction
@@ -249,15 +263,7 @@ class AxisSimulator:
         v_m = 0.0
         res = c.encoder_resolution_m
         single = self.single_channel
-        for p in range(len(durs)):
-            h = durs[p]
-            src = srcs[p]
-            if self.batched:
-                volts = np.where(src >= 0, cmd[bidx, src], 0.0)
-            else:
-                if h <= 0.0:
-                    continue
-                volts = cmd[src] if src >= 0 else 0.0
+        for h, volts, decay in pieces:
             v_m, driven = drive(ops, c, volts)
             if single:
                 direction = ops.where(volts != 0.0, ops.sign(volts), direction)
@@ -268,7 +274,8 @@ class AxisSimulator:
             else:
                 x0, v0 = x, v
                 u = v_m - c.gravity_v * driven
-                decay = ops.exp(-h / c.tau_s)
+                if decay is None:
+                    decay = ops.exp(-h / c.tau_s)
                 x, v, v2 = free_segment(c, x0, v0, u, h, decay)
                 de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
                 p_peak = ops.maximum(
@@ -291,7 +298,7 @@ class AxisSimulator:
         lo, hi = c.travel_min_m, c.travel_max_m
         hit = (x < lo) | (x > hi)
         x = ops.clip(x, lo, hi)
-        v = ops.where(hit, 0.0 * v, v)
+        v = ops.where(hit, 0.0, v)
         current = (v_m - c.back_emf_v_s_m * v) * c.inv_resistance_s
         # Encoder.
         if single:
@@ -306,12 +313,42 @@ class AxisSimulator:
         self.direction = direction
         self.x, self.v = x, v
         k1 = k + 1
-        if self.batched:
-            self._enc_hist[bidx, k1] = count * res
+        if self._ring:
+            self._g += 1
+            self._enc_ring[self._g % self._ring_len] = count * res
+        elif self.batched:
+            self._enc_hist[self._bidx, k1] = count * res
         else:
             self._enc_hist[k1] = count * res
         self.k = k1
         return x, v, e_el, e_cu, e_fr, peak, current, hit
+
+    def _pieces(self, v_cmd: Any) -> list[tuple[Any, Any, Any]]:
+        """Record the command; the armature's constant-voltage pieces of this period,
+        as ``(duration_s, volts, decay or None)``."""
+        k = self.k
+        if self._ring:
+            g, n = self._g, self._ring_len
+            ring = self._cmd_ring
+            ring[g % n] = v_cmd
+            return [(h, ring[(g - q) % n], decay) for h, q, decay in self._ring_pieces]
+        if self.batched:
+            bidx = self._bidx
+            self._cmd[bidx, k] = v_cmd
+            durs = self._dur[bidx, k].T
+            srcs = self._src[bidx, k].T
+            cmd = self._cmd
+            return [
+                (durs[p], np.where(srcs[p] >= 0, cmd[bidx, srcs[p]], 0.0), None)
+                for p in range(len(durs))
+            ]
+        self._cmd[k] = v_cmd
+        cmd = self._cmd
+        return [
+            (h, cmd[src] if src >= 0 else 0.0, None)
+            for h, src in zip(self._dur[k], self._src[k], strict=True)
+            if h > 0.0
+        ]
 
     @property
     def _home(self) -> Any:
@@ -363,6 +400,8 @@ class AxisSimulator:
 
     def encoder_reading(self) -> Any:
         """The reading the controller sees now (newest arrived through the sensor link)."""
+        if self._ring:
+            return self._enc_ring[(self._g - self._sensor_lag) % self._ring_len]
         if self.batched:
             return self._enc_hist[self._bidx, self._sens[self._bidx, self.k]]
         return self._enc_hist[self._sens[self.k]]
@@ -371,7 +410,9 @@ class AxisSimulator:
         """Re-zero the encoder on the true position (as a homing run does)."""
         res = self.c.encoder_resolution_m
         self.count = self.ops.floor(self.x / res + 0.5)
-        if self.batched:
+        if self._ring:
+            self._enc_ring[:] = self.count * res
+        elif self.batched:
             self._enc_hist[self._bidx, self.k] = self.count * res
         else:
             self._enc_hist[self.k] = self.count * res

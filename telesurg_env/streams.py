@@ -9,8 +9,6 @@ past stays exactly what it was.
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 
 __all__ = ["STREAM_NAMES", "Streams"]
@@ -34,15 +32,33 @@ class Streams:
     """Named child generators of ``parent``; :meth:`fresh` replays them from the start."""
 
     def __init__(self, parent: np.random.Generator) -> None:
-        children = parent.spawn(len(STREAM_NAMES))
-        self._states = {n: copy.deepcopy(g.bit_generator.state) for n, g in zip(STREAM_NAMES, children, strict=True)}
-        self._kind = type(parent.bit_generator)
+        bit_gen = parent.bit_generator
+        self._kind = type(bit_gen)
+        # One child of the env's seed sequence; its own children (one per stream) are
+        # built lazily from its spawn key, as ``child.spawn(n)`` would build them.
+        child = bit_gen.seed_seq.spawn(1)[0]
+        self._recipe = (child.entropy, child.spawn_key, child.pool_size, 0)
 
-    def fresh(self) -> dict[str, np.random.Generator]:
-        """New generators positioned at the start of each stream."""
-        out = {}
-        for name, state in self._states.items():
-            bg = self._kind()
-            bg.state = copy.deepcopy(state)
-            out[name] = np.random.Generator(bg)
-        return out
+    def fresh(self) -> _LazyStreams:
+        """Generators positioned at the start of each stream (made on first use)."""
+        return _LazyStreams(self._kind, self._recipe)
+
+
+class _LazyStreams(dict):  # type: ignore[type-arg]
+    """A ``{name: Generator}`` mapping that builds each generator when first asked."""
+
+    def __init__(self, kind: type, recipe: tuple) -> None:  # type: ignore[type-arg]
+        super().__init__()
+        self._kind = kind
+        self._recipe = recipe
+
+    def __missing__(self, name: str) -> np.random.Generator:
+        if name not in STREAM_NAMES:
+            raise KeyError(f"unknown random stream {name!r}; known: {STREAM_NAMES}")
+        entropy, key, pool, first = self._recipe
+        seq = np.random.SeedSequence(
+            entropy, spawn_key=(*key, first + STREAM_NAMES.index(name)), pool_size=pool
+        )
+        gen = np.random.Generator(self._kind(seq))
+        self[name] = gen
+        return gen

@@ -85,17 +85,22 @@ class LeadScrewVectorEnv(VectorEnv):
         self._inv_err2 = 1.0 / cfg.error_scale_m**2
         self._power_w = cfg.power_penalty / cfg.power_scale_w
         self._use_surgeon = cfg.reward_target == "surgeon"
+        self._supply_v = self.params.supply_v
         n, w = self.horizon, self.horizon + 1
-        self._surgeon = np.zeros((num_envs, w))
-        self._received_mm = np.zeros((num_envs, w + self._hist))
+        # Per-copy traces, flattened row by row so that a copy's value at its own step
+        # is one np.take (copies step in lockstep only until their first autoreset).
+        self._width = w + self._hist
+        self._surgeon = np.zeros(num_envs * self._width)
+        self._received_mm = np.zeros(num_envs * self._width)
+        self._row = np.arange(num_envs) * self._width + self._hist
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._last_action = np.zeros(num_envs)
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._any_autoreset = False
         self._rngs: list[np.random.Generator] = [
             seeding.np_random(None)[0] for _ in range(num_envs)
         ]
-        self._idx = np.arange(num_envs)
-        self._hist_offsets = np.arange(1, self._hist + 1)
+        self._past = -np.arange(1, self._hist + 1)
         self.sim.horizon = n
         self._started = False
 
@@ -109,9 +114,10 @@ class LeadScrewVectorEnv(VectorEnv):
             link=self.config.command_link,
             rngs=rngs,
         )
-        self._surgeon[b] = trace.surgeon_m
-        self._received_mm[b, : self._hist] = trace.received_m[0] * 1e3
-        self._received_mm[b, self._hist :] = trace.received_m * 1e3
+        row = slice(b * self._width, (b + 1) * self._width)
+        h = self._hist
+        self._surgeon[row] = np.r_[np.full(h, trace.surgeon_m[0]), trace.surgeon_m]
+        self._received_mm[row] = np.r_[np.full(h, trace.received_m[0]), trace.received_m] * 1e3
         self.sim.reset_one(b, rngs, 0.0)
         self._k[b] = 0
         self._last_action[b] = 0.0
@@ -133,83 +139,94 @@ class LeadScrewVectorEnv(VectorEnv):
         for b in range(self.num_envs):
             self._reset_one(b)
         self._autoreset[:] = False
+        self._any_autoreset = False
         x = self.sim.x.copy()
         info = {
             "true_position_m": x,
             "true_velocity_m_s": np.zeros(self.num_envs),
-            "true_error_m": self._surgeon[:, 0] - x,
+            "true_error_m": np.take(self._surgeon, self._row) - x,
             "time_s": np.zeros(self.num_envs),
         }
         return self._obs(), info
 
     def _obs(self) -> np.ndarray:
-        enc_mm = np.clip(self.sim.encoder_reading() * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
-        j = self._k + self._hist
-        ref = self._received_mm[self._idx, j]
-        cols = [enc_mm, ref, ref - enc_mm]
-        if self._hist:
-            past = self._received_mm[self._idx[:, None], j[:, None] - self._hist_offsets]
-            obs = np.column_stack([*cols, past, self._last_action])
-        else:
-            obs = np.column_stack([*cols, self._last_action])
-        return obs.astype(np.float32)
+        bound = POSITION_BOUND_MM
+        enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * 1e3, -bound), bound)
+        at = self._row + self._k
+        ref = np.take(self._received_mm, at)
+        h = self._hist
+        obs = np.empty((self.num_envs, 4 + h), dtype=np.float32)
+        obs[:, 0] = enc_mm
+        obs[:, 1] = ref
+        obs[:, 2] = ref - enc_mm
+        if h:
+            obs[:, 3 : 3 + h] = np.take(self._received_mm, at[:, None] + self._past)
+        obs[:, 3 + h] = self._last_action
+        return obs
 
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         a = np.asarray(actions, dtype=np.float64)
-        if a.shape not in ((self.num_envs, 1), (self.num_envs,)):
+        if a.shape != (self.num_envs, 1) and a.shape != (self.num_envs,):
             raise ValueError(
                 f"actions must have shape ({self.num_envs}, 1) (armature voltages in [-1, 1]), "
                 f"got {a.shape}"
             )
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.clip(a.reshape(self.num_envs), -1.0, 1.0)
-        reset_now = self._autoreset.copy()
-        for b in np.flatnonzero(reset_now):
-            self._reset_one(int(b))
-        a = np.where(reset_now, 0.0, a)
-        volts = a * self.params.supply_v
-        # Copies being reset this step do not move: their command is 0 V and their
-        # state is restored after the shared update.
-        saved = (self.sim.x[reset_now].copy(), self.sim.count[reset_now].copy())
+        a = a.reshape(self.num_envs).clip(-1.0, 1.0)
+        reset_now = self._autoreset
+        if self._any_autoreset:
+            # Gymnasium's next-step autoreset: these copies restart and ignore the action.
+            for b in np.flatnonzero(reset_now):
+                self._reset_one(int(b))
+            a = np.where(reset_now, 0.0, a)
+            saved = (self.sim.x[reset_now], self.sim.count[reset_now])
+        volts = a * self._supply_v
         x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
-        if reset_now.any():
-            self.sim.x[reset_now], self.sim.count[reset_now] = saved
-            self.sim.v[reset_now] = 0.0
-            self.sim.k[reset_now] = 0
-            self.sim.direction[reset_now] = 1.0
-            x = self.sim.x
-        self._k = np.where(reset_now, 0, self._k + 1)
+        k = self._k = self._k + 1
+        if self._any_autoreset:
+            # Restarted copies stay where reset put them (at rest, 0 V, step 0).
+            sim = self.sim
+            sim.x[reset_now], sim.count[reset_now] = saved
+            sim.v[reset_now] = 0.0
+            sim.k[reset_now] = 0
+            sim.direction[reset_now] = 1.0
+            x = sim.x.copy()
+            k = self._k = np.where(reset_now, 0, k)
         self._last_action = a
-        k = self._k
-        surgeon = self._surgeon[self._idx, k]
-        received = self._received_mm[self._idx, k + self._hist] * 1e-3
+        at = self._row + k
+        surgeon = np.take(self._surgeon, at)
+        received = np.take(self._received_mm, at) * 1e-3
         err = surgeon - x
         e = err if self._use_surgeon else received - x
-        power = e_el / self.dt
-        rewards = -e * e * self._inv_err2 - self._power_w * np.maximum(power, 0.0)
-        terminated = np.asarray(hit, dtype=bool) & ~reset_now
-        truncated = (k >= self.horizon) & ~reset_now
-        rewards = np.where(reset_now, 0.0, rewards)
+        power = e_el * (1.0 / self.dt)
+        rewards = -(e * e) * self._inv_err2 - self._power_w * np.maximum(power, 0.0)
+        terminated = hit
+        truncated = k >= self.horizon
+        if self._any_autoreset:
+            terminated = terminated & ~reset_now
+            truncated = truncated & ~reset_now
+            rewards = np.where(reset_now, 0.0, rewards)
         self._autoreset = terminated | truncated
+        self._any_autoreset = bool(self._autoreset.any())
         info = {
-            "true_position_m": x.copy(),
-            "true_velocity_m_s": np.asarray(v).copy(),
+            "true_position_m": x,
+            "true_velocity_m_s": v,
             "true_error_m": err,
             "received_error_m": received - x,
             "surgeon_position_m": surgeon,
             "received_reference_m": received,
             "voltage_v": volts,
-            "current_a": np.asarray(current),
+            "current_a": current,
             "power_w": power,
-            "peak_power_w": np.asarray(peak),
-            "energy_j": np.asarray(e_el),
-            "copper_loss_j": np.asarray(e_cu),
-            "friction_loss_j": np.asarray(e_fr),
+            "peak_power_w": peak,
+            "energy_j": e_el,
+            "copper_loss_j": e_cu,
+            "friction_loss_j": e_fr,
             "time_s": k * self.dt,
         }
         return self._obs(), rewards, terminated, truncated, info

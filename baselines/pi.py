@@ -1,0 +1,132 @@
+"""The paper's PI controller ([1], "Controller design"), and its general form.
+
+[1] Dinger, Dickens, Pantanowitz, "Robotic Arm for Remote Surgery", 2012:
+"a proportional gain and integrator, with gain constants of Ki = 150 V/m/s and
+Kp = 55 V/m ... The integrator is limited in order to prevent integrator wind-up ...
+All of the axes are controlled with identical controllers ... The reduction of power
+consumption is achieved by switching the PWM off when the position error is within a
+1 mm error band for a duration of 5 s."
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PIController", "PaperPI"]
+
+#: Index of "received reference - encoder reading" (mm) in an axis's observation block.
+ERROR_INDEX = 2
+
+
+class PIController:
+    """A discrete PI controller on the observed tracking error, with anti-windup and
+    the paper's PWM power-saving rule. Reads only the observation.
+
+    ``u = Kp e + Ki * integral(e)``, the integral advanced by forward Euler each
+    period and clamped so that ``|Ki * integral| <= integrator_limit_v`` (the paper's
+    "limited integrator"); the output is saturated to the supply and returned as the
+    env's normalised action ``u / supply_v``. Power saving: once the error has stayed
+    inside ``±power_save_band_m`` for ``power_save_after_s``, the output is 0 (PWM
+    off) until the error leaves the band; the integrator is then reset.
+
+    Parameters
+    ----------
+    kp_v_m : float
+        Proportional gain (V/m), >= 0.
+    ki_v_m_s : float
+        Integral gain (V/(m.s)), >= 0.
+    dt : float
+        Control period of the env (s), ``env.unwrapped.dt``.
+    supply_v : float
+        Voltage that the action 1.0 stands for (13.8 V).
+    integrator_limit_v : float
+        Largest integral contribution (V); default the supply.
+    power_save_band_m, power_save_after_s : float
+        The paper's 1 mm band and 5 s; ``power_save_after_s=inf`` disables the rule.
+    n_axes : int
+        Axes in the observation (1 single-axis env; 3 for x, y, z of the 4-DOF env,
+        whose theta is driven by :meth:`theta_action`).
+    block_size : int
+        Length of one axis's observation block (4 + ref_history).
+    """
+
+    def __init__(
+        self,
+        kp_v_m: float,
+        ki_v_m_s: float,
+        *,
+        dt: float,
+        supply_v: float = 13.8,
+        integrator_limit_v: float | None = None,
+        power_save_band_m: float = 1e-3,
+        power_save_after_s: float = 5.0,
+        n_axes: int = 1,
+        block_size: int = 8,
+    ) -> None:
+        for name, value in (("kp_v_m", kp_v_m), ("ki_v_m_s", ki_v_m_s)):
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite gain >= 0 (V/m or V/(m.s)), got {value!r}")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.kp_v_m = float(kp_v_m)
+        self.ki_v_m_s = float(ki_v_m_s)
+        self.dt = float(dt)
+        self.supply_v = float(supply_v)
+        self.integrator_limit_v = float(supply_v if integrator_limit_v is None else integrator_limit_v)
+        self.power_save_band_m = float(power_save_band_m)
+        self.power_save_after_s = float(power_save_after_s)
+        self.n_axes = int(n_axes)
+        self.block_size = int(block_size)
+        self._integral: np.ndarray | None = None
+        self._in_band_s: np.ndarray | None = None
+
+    def reset(self, n_envs: int = 1) -> None:
+        """Clear the integrator and the power-saving timer."""
+        self._integral = np.zeros((n_envs, self.n_axes))
+        self._in_band_s = np.zeros((n_envs, self.n_axes))
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """One control period: the action for ``observation`` (single or batched)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        obs2 = obs[None, :] if single else obs
+        n = obs2.shape[0]
+        if self._integral is None or self._integral.shape[0] != n:
+            self.reset(n)
+        assert self._integral is not None and self._in_band_s is not None
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(n)
+            self._integral[starts] = 0.0
+            self._in_band_s[starts] = 0.0
+        idx = ERROR_INDEX + self.block_size * np.arange(self.n_axes)
+        err_m = obs2[:, idx] * 1e-3
+        # Power saving: PWM off after power_save_after_s inside the band.
+        inside = np.abs(err_m) <= self.power_save_band_m
+        self._in_band_s = np.where(inside, self._in_band_s + self.dt, 0.0)
+        sleeping = self._in_band_s >= self.power_save_after_s
+        lim = self.integrator_limit_v / self.ki_v_m_s if self.ki_v_m_s > 0 else 0.0
+        self._integral = np.clip(self._integral + err_m * self.dt, -lim, lim)
+        self._integral = np.where(sleeping, 0.0, self._integral)
+        volts = self.kp_v_m * err_m + self.ki_v_m_s * self._integral
+        volts = np.where(sleeping, 0.0, np.clip(volts, -self.supply_v, self.supply_v))
+        action = (volts / self.supply_v).astype(np.float32)
+        return (action[0] if single else action), state
+
+
+class PaperPI(PIController):
+    """The paper's PI exactly as published: Kp = 55 V/m, Ki = 150 V/(m.s), no
+    derivative term, a limited integrator, PWM off after 5 s inside a 1 mm band [1]."""
+
+    KP_V_M = 55.0
+    KI_V_M_S = 150.0
+
+    def __init__(self, *, dt: float, **kwargs: Any) -> None:
+        super().__init__(self.KP_V_M, self.KI_V_M_S, dt=dt, **kwargs)

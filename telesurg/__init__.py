@@ -1,0 +1,1 @@
+"""The top layer: the ``telesurg`` command line (demo, later leaderboard and reproduction)."""

@@ -1,0 +1,461 @@
+"""Open-loop physics of one lead-screw axis against the paper's state equation.
+
+``K2 xdd + K1 xd + K3 g = V_m`` with a zero-order hold has the closed-form solution
+used in :mod:`helpers`; the library integrates it exactly, so the comparisons are to
+round-off (``EXACT_M`` = 1e-9 m, ~3e-6 of an encoder count).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from helpers import (
+    EXACT_M,
+    RES_YZ_M,
+    energy_residual,
+    fresh_rngs,
+    make_env,
+    steady_speed,
+    step_response,
+)
+from telesurg_env.channels import LinkParams
+from telesurg_env.effects import CoulombFriction, CurrentLimit, StribeckFriction
+from telesurg_env.params import paper_axis
+from telesurg_env.simulator import AxisSimulator
+
+
+def run_constant(env: Any, action: float, n: int) -> list[dict[str, Any]]:
+    infos = []
+    for _ in range(n):
+        _, _, term, _, info = env.step(np.array([action], dtype=np.float64))
+        assert not term
+        infos.append(info)
+    return infos
+
+
+# ------------------------------------------------------------------- steady state
+@pytest.mark.parametrize(
+    ("axis", "action"),
+    [("z", 1.0), ("z", -1.0), ("x", 1.0), ("x", -1.0), ("y", 1.0), ("y", -0.8)],
+)
+def test_steady_speed_is_v_minus_k3g_over_k1(axis: str, action: float) -> None:
+    p = paper_axis(axis)
+    env = make_env(axis=axis)
+    env.reset(seed=0)
+    dt = env.unwrapped.dt
+    n = math.ceil(20 * p.time_constant_s / dt)  # 20 time constants
+    info = run_constant(env, action, n)[-1]
+    volts = action * p.supply_v
+    expected = (volts - p.k3_v_s2_m * p.gravity_m_s2) / p.k1_v_s_m
+    assert info["true_velocity_m_s"] == pytest.approx(expected, abs=1e-6)
+    # z: up is slower than down by 2 K3 g / K1; x, y: symmetric.
+    if axis == "z":
+        assert abs(expected) == pytest.approx(
+            p.supply_v / p.k1_v_s_m - math.copysign(p.gravity_v, action) / p.k1_v_s_m, rel=1e-12
+        )
+
+
+def test_z_top_speed_reached_in_simulation_is_the_papers() -> None:
+    env = make_env(axis="z")
+    env.reset(seed=0)
+    info = run_constant(env, 1.0, 10)[-1]
+    assert info["true_velocity_m_s"] == pytest.approx(0.262, rel=2e-3)
+
+
+# ------------------------------------------------------------------ step response
+@pytest.mark.parametrize(
+    ("axis", "action", "dt"),
+    [("z", 1.0, 0.01), ("z", -0.6, 0.01), ("x", 0.5, 0.01), ("y", -1.0, 0.01), ("z", 1.0, 0.001)],
+)
+def test_step_response_matches_analytic_at_every_instant(axis: str, action: float, dt: float) -> None:
+    p = paper_axis(axis)
+    env = make_env(axis=axis, dt=dt)
+    env.reset(seed=0)
+    assert env.unwrapped.dt == dt
+    volts = action * p.supply_v
+    n = round(0.3 / dt)
+    for k, info in enumerate(run_constant(env, action, n), start=1):
+        x_a, v_a = step_response(p, volts, k * dt)
+        assert info["true_position_m"] == pytest.approx(x_a, abs=EXACT_M)
+        assert info["true_velocity_m_s"] == pytest.approx(v_a, abs=EXACT_M / dt)
+
+
+def test_dt_one_millisecond_is_supported() -> None:
+    env = make_env(dt=0.001)
+    obs, _ = env.reset(seed=0)
+    assert env.unwrapped.dt == 0.001
+    _, _, _, _, info = env.step(np.array([1.0]))
+    assert info["time_s"] == pytest.approx(0.001, rel=1e-12)
+    assert info["true_position_m"] == pytest.approx(
+        step_response(paper_axis("z"), 13.8, 0.001)[0], abs=EXACT_M
+    )
+
+
+def test_piecewise_voltage_sequence_matches_chained_analytic_solution(
+    rng: np.random.Generator,
+) -> None:
+    """Random actions above the deadzone: each period starts from the previous state."""
+    p = paper_axis("x")
+    env = make_env(axis="x")
+    env.reset(seed=0)
+    dt = env.unwrapped.dt
+    x, v = 0.0, 0.0
+    for _ in range(60):
+        a = float(rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 1.0))
+        _, _, _, _, info = env.step(np.array([a]))
+        dx, v = step_response(p, a * p.supply_v, dt, v0=v)
+        x += dx
+        assert info["true_position_m"] == pytest.approx(x, abs=EXACT_M)
+        assert info["true_velocity_m_s"] == pytest.approx(v, abs=EXACT_M / dt)
+
+
+# ------------------------------------------------------------------------ deadzone
+@pytest.mark.parametrize(
+    ("axis", "volts"),
+    [("z", 4.99), ("z", -4.99), ("x", 2.99), ("x", -2.99), ("y", 3.39), ("y", -3.39)],
+)
+def test_voltage_just_inside_deadzone_leaves_carriage_exactly_at_rest(
+    axis: str, volts: float
+) -> None:
+    p = paper_axis(axis)
+    env = make_env(axis=axis)
+    env.reset(seed=0)
+    infos = run_constant(env, volts / p.supply_v, 50)
+    assert all(i["true_position_m"] == 0.0 for i in infos)
+    assert all(i["true_velocity_m_s"] == 0.0 for i in infos)
+
+
+@pytest.mark.parametrize(("axis", "volts"), [("z", 5.01), ("z", -5.01), ("x", 3.01), ("y", -3.41)])
+def test_voltage_just_above_deadzone_moves_like_the_undeadzoned_model(
+    axis: str, volts: float
+) -> None:
+    """Above the deadzone the full voltage acts (not ``V - deadzone``)."""
+    p = paper_axis(axis)
+    env = make_env(axis=axis)
+    env.reset(seed=0)
+    info = run_constant(env, volts / p.supply_v, 10)[-1]
+    x_a, _ = step_response(p, volts, 10 * env.unwrapped.dt)
+    assert math.copysign(1.0, info["true_position_m"]) == math.copysign(1.0, volts)
+    assert abs(info["true_position_m"]) > 10 * RES_YZ_M
+    assert info["true_position_m"] == pytest.approx(x_a, abs=EXACT_M)
+
+
+def test_gravity_cannot_back_drive_z_at_zero_volts() -> None:
+    env = make_env(axis="z")
+    env.reset(seed=0)
+    infos = run_constant(env, 0.0, 200)
+    assert max(abs(i["true_position_m"]) for i in infos) == 0.0
+
+
+def test_zero_volts_brakes_a_moving_carriage_by_back_emf() -> None:
+    """Inside the deadzone the terminals are at 0 V and the lock holds the weight:
+    ``K2 xdd + K1 xd = 0`` so a carriage moving at v0 coasts exactly ``tau v0``."""
+    p = paper_axis("z")
+    env = make_env(axis="z")
+    env.reset(seed=0)
+    last = run_constant(env, 1.0, 10)[-1]
+    x0, v0 = last["true_position_m"], last["true_velocity_m_s"]
+    dt = env.unwrapped.dt
+    for k, info in enumerate(run_constant(env, 0.0, 40), start=1):
+        coast = v0 * p.time_constant_s * (1.0 - math.exp(-k * dt / p.time_constant_s))
+        assert info["true_position_m"] == pytest.approx(x0 + coast, abs=EXACT_M)
+    assert info["true_position_m"] == pytest.approx(x0 + p.time_constant_s * v0, abs=EXACT_M)
+
+
+# ---------------------------------------------------------------------- end stops
+@pytest.mark.parametrize("action", [1.0, -1.0])
+def test_end_stop_terminates_and_clamps(action: float) -> None:
+    p = paper_axis("z")
+    env = make_env(axis="z")
+    env.reset(seed=0)
+    dt = env.unwrapped.dt
+    volts = action * p.supply_v
+    # Analytic hitting time of the stop (x reaches +-0.2 m).
+    target = p.travel_max_m if action > 0 else p.travel_min_m
+    lo, hi = 0.0, 5.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if abs(step_response(p, volts, mid)[0]) < abs(target):
+            lo = mid
+        else:
+            hi = mid
+    k_hit = math.ceil(hi / dt)
+    for k in range(1, k_hit + 1):
+        _, _, term, trunc, info = env.step(np.array([action]))
+        assert not trunc
+        if k < k_hit:
+            assert not term
+            assert p.travel_min_m < info["true_position_m"] < p.travel_max_m
+    assert term
+    assert info["true_position_m"] == target
+    assert info["true_velocity_m_s"] == 0.0
+    # Pushing on keeps it clamped at the stop.
+    _, _, term, _, info = env.step(np.array([action]))
+    assert term and info["true_position_m"] == target
+
+
+# ---------------------------------------------------------------- substep accuracy
+def p_controlled_step(substep_s: float, effects: list[Any], gain_v_per_m: float = 400.0) -> np.ndarray:
+    """True positions of a 2 s, 50 mm step under ``V = gain * (ref - encoder)``."""
+    env = make_env(effects=effects, substep_s=substep_s)
+    obs, _ = env.reset(seed=0)
+    xs = []
+    for _ in range(200):
+        a = gain_v_per_m * float(obs[2]) * 1e-3 / 13.8
+        obs, _, term, _, info = env.step(np.array([a]))
+        assert not term
+        xs.append(info["true_position_m"])
+    return np.array(xs)
+
+
+@pytest.mark.parametrize(
+    "effects",
+    [["coulomb_friction"], ["stribeck_friction"], [{"name": "coulomb_friction", "level_v": 2.5}]],
+)
+def test_halving_the_substep_changes_the_response_far_below_a_count(effects: list[Any]) -> None:
+    a = p_controlled_step(2.5e-4, effects)
+    b = p_controlled_step(1.25e-4, effects)
+    assert np.max(np.abs(a)) > 100 * RES_YZ_M  # the controller really moved it
+    assert np.max(np.abs(a - b)) < 0.05 * RES_YZ_M
+
+
+def test_current_limit_substeps_converge_at_first_order() -> None:
+    """The current limit is integrated with the terminal voltage held per substep,
+    documented as first order in ``substep_s``: the change on halving halves."""
+    eff: list[Any] = ["coulomb_friction", "current_limit"]
+    a = p_controlled_step(2.5e-4, eff)
+    b = p_controlled_step(1.25e-4, eff)
+    c = p_controlled_step(6.25e-5, eff)
+    d1, d2 = np.max(np.abs(a - b)), np.max(np.abs(b - c))
+    assert d1 > 0
+    assert 1.6 < d1 / d2 < 2.5
+
+
+@pytest.mark.xfail(
+    reason="BUG: simulator.py AxisSimulator._substeps (~line 330) holds the current-"
+    "limited terminal voltage at its substep-start value, so the current sags below "
+    "limit_a inside every substep; at the default substep_s (0.25 ms) halving the "
+    "substep moves a 2 s P-controlled step by ~0.66 encoder counts (> 0.05)",
+    strict=True,
+)
+def test_current_limit_halving_the_substep_changes_response_below_a_count() -> None:
+    eff: list[Any] = ["coulomb_friction", "current_limit"]
+    a = p_controlled_step(2.5e-4, eff)
+    b = p_controlled_step(1.25e-4, eff)
+    assert np.max(np.abs(a - b)) < 0.05 * RES_YZ_M
+
+
+def test_current_limit_acceleration_matches_constant_current_solution() -> None:
+    """From rest at full voltage with an 8 A limit, the driver holds I = 8 A:
+    ``K2 xdd + (K1 - K_b/K) xd = R I - K3 g``, a first-order lag of its own. The
+    substep scheme is first order, so the tolerance is a fraction of a count that
+    shrinks with the substep."""
+    p = paper_axis("z")
+    lim = 8.0
+    kbk = p.back_emf_v_s_rad / p.pitch_constant_m_rad
+    k1p = p.k1_v_s_m - kbk
+    tau_p = p.k2_v_s2_m / k1p
+    v_inf = (p.armature_resistance_ohm * lim - p.gravity_v) / k1p
+    errs = []
+    for sub in (2.5e-4, 1.25e-4):
+        sim = AxisSimulator(p, dt=0.001, effects=[CurrentLimit(limit_a=lim)], substep_s=sub)
+        sim.reset(50, fresh_rngs())
+        err = 0.0
+        for k in range(1, 16):  # the limit stays active for > 15 ms
+            x, _, _, _, _, _, current, _ = sim.advance(p.supply_v)
+            t = k * 0.001
+            x_a = v_inf * t - v_inf * tau_p * (1.0 - math.exp(-t / tau_p))
+            err = max(err, abs(x - x_a))
+            # End-of-period current: the held voltage lets it sag by
+            # (K_b/K) a h_s / R_a (~0.5 A at h_s = 0.25 ms), never above the limit.
+            assert lim * 0.9 < current <= lim * (1 + 1e-12)
+        errs.append(err)
+    assert errs[0] < 0.2 * RES_YZ_M
+    assert errs[1] < 0.6 * errs[0]  # converges with the substep
+
+
+# ------------------------------------------------------------------ energy balance
+def random_rollout(
+    env: Any, rng: np.random.Generator, n: int, low: float = -1.0, high: float = 1.0
+) -> list[dict[str, Any]]:
+    infos = []
+    for _ in range(n):
+        _, _, term, _, info = env.step(np.array([rng.uniform(low, high)]))
+        if term:
+            break
+        infos.append(info)
+    return infos
+
+
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_energy_balance_nominal(axis: str, rng: np.random.Generator) -> None:
+    p = paper_axis(axis)
+    env = make_env(axis=axis)
+    env.reset(seed=0)
+    infos = random_rollout(env, rng, 300)
+    assert len(infos) == 300  # no end stop hit
+    resid, scale = energy_residual(p, infos)
+    assert abs(resid) <= 1e-9 * scale
+    # The terms are not trivially zero.
+    assert sum(i["copper_loss_j"] for i in infos) > 1.0
+    assert sum(i["friction_loss_j"] for i in infos) > 0.1
+
+
+EFFECT_SETS: list[list[Any]] = [
+    ["coulomb_friction"],
+    ["stribeck_friction"],
+    [{"name": "current_limit", "limit_a": 12.0}],
+    [
+        {"name": "coulomb_friction", "level_v": 0.5},
+        {"name": "stribeck_friction", "running_v": 0.3, "breakaway_excess_v": 1.0},
+        {"name": "current_limit", "limit_a": 12.0},
+    ],
+    ["asymmetric_friction", "position_dependent_friction", "transport_delay"],
+]
+
+
+@pytest.mark.parametrize("effects", EFFECT_SETS)
+def test_energy_balance_with_effects(effects: list[Any], rng: np.random.Generator) -> None:
+    """Each substep is exact for its held friction and voltage, so the books close to
+    round-off here too; the stated tolerance (1e-8 relative) leaves room for the
+    longer sums of the substeps."""
+    p = paper_axis("z")
+    env = make_env(axis="z", effects=effects)
+    env.reset(seed=0)
+    infos = random_rollout(env, rng, 300)
+    assert len(infos) == 300
+    resid, scale = energy_residual(p, infos)
+    assert abs(resid) <= 1e-8 * scale
+    assert abs(infos[-1]["true_position_m"]) + max(
+        abs(i["true_position_m"]) for i in infos
+    ) > 10 * RES_YZ_M  # it moved
+
+
+def test_energy_balance_with_links_and_jitter(rng: np.random.Generator) -> None:
+    p = paper_axis("z")
+    env = make_env(
+        effects=["coulomb_friction"],
+        actuation_latency_s=0.013,
+        loop_jitter_s=0.01,
+        loop_loss_prob=0.2,
+    )
+    env.reset(seed=3)
+    infos = random_rollout(env, rng, 300)
+    resid, scale = energy_residual(p, infos)
+    assert abs(resid) <= 1e-8 * scale
+
+
+def test_electrical_energy_equals_v_times_current_for_constant_drive() -> None:
+    """At constant speed ``E = V I dt`` and ``copper = R I^2 dt``."""
+    p = paper_axis("x")
+    env = make_env(axis="x")
+    env.reset(seed=0)
+    info = run_constant(env, 1.0, 20)[-1]
+    i_a = info["current_a"]
+    v = info["true_velocity_m_s"]
+    assert i_a == pytest.approx(
+        (p.supply_v - p.back_emf_v_s_rad / p.pitch_constant_m_rad * v) / p.armature_resistance_ohm,
+        rel=1e-12,
+    )
+    dt = env.unwrapped.dt
+    assert info["energy_j"] == pytest.approx(p.supply_v * i_a * dt, rel=1e-8)
+    assert info["copper_loss_j"] == pytest.approx(p.armature_resistance_ohm * i_a**2 * dt, rel=1e-8)
+    assert info["power_w"] == pytest.approx(info["energy_j"] / dt, rel=1e-12)
+
+
+# ---------------------------------------------------------- scalar vs array backend
+def _drive_pair(
+    params_list: list[Any], sim_kwargs: dict[str, Any], n: int, rng: np.random.Generator
+) -> tuple[list[AxisSimulator], AxisSimulator, list[tuple[np.ndarray, np.ndarray]]]:
+    singles = [AxisSimulator(p, **sim_kwargs) for p in params_list]
+    batch = AxisSimulator(list(params_list), **sim_kwargs)
+    for i, s in enumerate(singles):
+        s.reset(n, fresh_rngs(i))
+    batch.reset(n, [fresh_rngs(i) for i in range(len(params_list))])
+    pairs = []
+    for _ in range(n):
+        volts = rng.uniform(-13.8, 13.8, size=len(params_list))
+        out_b = batch.advance(volts)
+        out_s = [s.advance(float(volts[i])) for i, s in enumerate(singles)]
+        pairs.append((np.array([np.asarray(o, dtype=float) for o in out_b]).T, np.array(out_s, float)))
+        enc_b = batch.encoder_reading()
+        enc_s = np.array([s.encoder_reading() for s in singles])
+        np.testing.assert_allclose(enc_b, enc_s, rtol=0, atol=1e-12)
+    return singles, batch, pairs
+
+
+BACKEND_CASES: list[tuple[str, dict[str, Any]]] = [
+    ("nominal", {}),
+    ("single_channel", {"encoder": "single_channel"}),
+    ("fixed_latency", {"actuation": LinkParams(0.015), "sensor": LinkParams(0.02)}),
+    ("effects", {"effects": [CoulombFriction(0.8), StribeckFriction(), CurrentLimit(10.0)]}),
+    (
+        "effects_single_channel_latency",
+        {
+            "effects": [CoulombFriction(0.8), CurrentLimit(10.0)],
+            "encoder": "single_channel",
+            "actuation": LinkParams(0.005),
+        },
+    ),
+]
+
+
+@pytest.mark.parametrize(("label", "extra"), BACKEND_CASES, ids=[c[0] for c in BACKEND_CASES])
+@pytest.mark.parametrize("axes", ["zzz", "xyz"])
+def test_scalar_and_array_backends_agree(
+    label: str, extra: dict[str, Any], axes: str, rng: np.random.Generator
+) -> None:
+    params_list = [paper_axis(a) for a in axes]
+    _, _, pairs = _drive_pair(params_list, {"dt": 0.01, **extra}, 150, rng)
+    for b, s in pairs:
+        # x, v, E_el, E_cu, E_fr, peak power, current, hit
+        np.testing.assert_allclose(b, s, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("axes", ["zzz", "xyz"])
+def test_backends_agree_on_motion_with_jitter(axes: str, rng: np.random.Generator) -> None:
+    """With jitter the pieces per period differ between copies: the motion and the
+    energies still agree (columns x, v, E_el, E_cu, E_fr)."""
+    params_list = [paper_axis(a) for a in axes]
+    kw = {"dt": 0.01, "actuation": LinkParams(0.012, 0.009, 0.1), "sensor": LinkParams(0.0, 0.01)}
+    _, _, pairs = _drive_pair(params_list, kw, 150, rng)
+    for b, s in pairs:
+        np.testing.assert_allclose(b[:, :5], s[:, :5], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.xfail(
+    reason="BUG: simulator.py AxisSimulator.advance (~lines 240-262) on the array "
+    "back-end also 'integrates' the zero-length padding pieces, whose source is the "
+    "period's first command: the returned current (v_m of the last piece) and "
+    "peak_power_w then use the wrong voltage (the scalar back-end skips h <= 0)",
+    strict=True,
+)
+def test_backends_agree_on_current_and_peak_power_with_jitter(rng: np.random.Generator) -> None:
+    params_list = [paper_axis("z")] * 3
+    kw = {"dt": 0.01, "actuation": LinkParams(0.012, 0.009, 0.1)}
+    _, _, pairs = _drive_pair(params_list, kw, 150, rng)
+    for b, s in pairs:
+        np.testing.assert_allclose(b[:, 5:7], s[:, 5:7], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.xfail(
+    reason="BUG: simulator.py AxisSimulator._substeps (~line 319) takes the substep "
+    "count from max(h) over the whole batch, so with jitter each copy's substeps depend "
+    "on the other copies' piece durations and the array back-end diverges from the "
+    "scalar one (0.1 mm in position, 4 mm in the encoder obs of the batched env)",
+    strict=True,
+)
+def test_backends_agree_with_effects_and_jitter(rng: np.random.Generator) -> None:
+    params_list = [paper_axis("z")] * 3
+    kw = {
+        "dt": 0.01,
+        "effects": [CoulombFriction(1.0)],
+        "actuation": LinkParams(0.015, 0.01, 0.1),
+    }
+    _, _, pairs = _drive_pair(params_list, kw, 150, rng)
+    for b, s in pairs:
+        np.testing.assert_allclose(b[:, :2], s[:, :2], rtol=1e-9, atol=1e-9)
