@@ -67,14 +67,18 @@ class PIController:
     ) -> None:
         for name, value in (("kp_v_m", kp_v_m), ("ki_v_m_s", ki_v_m_s)):
             if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite gain >= 0 (V/m or V/(m.s)), got {value!r}")
+                raise ValueError(
+                    f"{name} must be a finite gain >= 0 (V/m or V/(m.s)), got {value!r}"
+                )
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.kp_v_m = float(kp_v_m)
         self.ki_v_m_s = float(ki_v_m_s)
         self.dt = float(dt)
         self.supply_v = float(supply_v)
-        self.integrator_limit_v = float(supply_v if integrator_limit_v is None else integrator_limit_v)
+        self.integrator_limit_v = float(
+            supply_v if integrator_limit_v is None else integrator_limit_v
+        )
         self.power_save_band_m = float(power_save_band_m)
         self.power_save_after_s = float(power_save_after_s)
         self.n_axes = int(n_axes)

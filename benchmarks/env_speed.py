@@ -52,11 +52,19 @@ def _batched(num_envs: int, n_steps: int, repeats: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=20000, help="steps per single-env run (default: 20000)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--steps", type=int, default=20000, help="steps per single-env run (default: 20000)"
+    )
     p.add_argument("--num-envs", type=int, default=1024, help="batched env copies (default: 1024)")
-    p.add_argument("--batched-steps", type=int, default=300, help="steps of the batched run (default: 300)")
-    p.add_argument("--repeats", type=int, default=3, help="runs per figure; the best counts (default: 3)")
+    p.add_argument(
+        "--batched-steps", type=int, default=300, help="steps of the batched run (default: 300)"
+    )
+    p.add_argument(
+        "--repeats", type=int, default=3, help="runs per figure; the best counts (default: 3)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object only")
     args = p.parse_args()
     telesurg = _single("TeleSurg/LeadScrew-v0", args.steps, args.repeats)

@@ -46,13 +46,17 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
     d.add_argument("--axis", choices=("x", "y", "z"), default="z", help="axis (default: z)")
     d.add_argument(
-        "--amplitude-mm", type=float, default=50.0,
+        "--amplitude-mm",
+        type=float,
+        default=50.0,
         help="step amplitude in mm; the paper does not state its own (default: 50)",
     )
     d.add_argument("--duration-s", type=float, default=5.0, help="simulated time (default: 5 s)")
     d.add_argument("--seed", type=int, default=0, help="seed of the IR camera noise (default: 0)")
     d.add_argument(
-        "--encoder", choices=("single_channel", "quadrature"), default="single_channel",
+        "--encoder",
+        choices=("single_channel", "quadrature"),
+        default="single_channel",
         help="the paper's single-channel encoder (default) or a quadrature one",
     )
     d.set_defaults(func=_demo)

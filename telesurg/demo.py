@@ -66,9 +66,19 @@ def run_demo(
         action, _ = pi.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
         peak = max(peak, info["peak_power_w"])
-        rows.append([info["time_s"], info["surgeon_position_m"], info["received_reference_m"],
-                     float(obs[0]) * 1e-3, info["true_position_m"], info["true_velocity_m_s"],
-                     info["voltage_v"], info["current_a"], info["power_w"]])
+        rows.append(
+            [
+                info["time_s"],
+                info["surgeon_position_m"],
+                info["received_reference_m"],
+                float(obs[0]) * 1e-3,
+                info["true_position_m"],
+                info["true_velocity_m_s"],
+                info["voltage_v"],
+                info["current_a"],
+                info["power_w"],
+            ]
+        )
         if terminated or truncated:
             break
     env.close()
@@ -94,7 +104,9 @@ def _plot(data: np.ndarray, path: Path, axis: str, amplitude_m: float) -> None:
     ax1.plot(t, data[:, 4] * 1e3, "b-", label="carriage (true)")
     ax1.plot(t, data[:, 3] * 1e3, color="orange", ls="--", label="encoder reading")
     ax1.set_ylabel("position (mm)")
-    ax1.set_title(f"Paper PI (Kp=55 V/m, Ki=150 V/(m.s)), {amplitude_m * 1e3:.0f} mm step, {axis} axis")
+    ax1.set_title(
+        f"Paper PI (Kp=55 V/m, Ki=150 V/(m.s)), {amplitude_m * 1e3:.0f} mm step, {axis} axis"
+    )
     ax1.legend(loc="lower right", fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.plot(t, data[:, 6], "k-", label="armature command (V)")

@@ -62,7 +62,9 @@ class LinkParams:
 def check_latency(name: str, value: object) -> float:
     """Validate a delay in seconds: a finite number in ``[0, 10]``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a number of seconds in [0, {MAX_LATENCY_S}], got {value!r}")
+        raise TypeError(
+            f"{name} must be a number of seconds in [0, {MAX_LATENCY_S}], got {value!r}"
+        )
     if not np.isfinite(value) or not 0 <= value <= MAX_LATENCY_S:
         raise ValueError(f"{name} must be in [0, {MAX_LATENCY_S}] s, got {value!r}")
     return float(value)

@@ -64,7 +64,7 @@ def command_trace(
     else:
         n_frames = int(np.floor(t_ctrl[-1] * camera.frame_rate_hz + 1e-9)) + 1
         send_t = np.arange(n_frames) / camera.frame_rate_hz
-        if send_t.shape == t_ctrl.shape and np.allclose(send_t, t_ctrl, rtol=0, atol=1e-12):
+        if send_t.shape == t_ctrl.shape and abs(camera.frame_rate_hz * dt - 1.0) < 1e-12:
             truth = surgeon  # frames at the control instants: evaluate the motion once
         else:
             truth = np.asarray(motion(send_t), dtype=np.float64)

@@ -14,7 +14,7 @@ from typing import Any
 from telesurg_env.channels import LinkParams, check_latency
 from telesurg_env.effects import Effect, make_effect
 from telesurg_env.params import AXIS_NAMES, AxisParams, IRCameraParams, paper_axis
-from telesurg_env.references import Reference, make_reference
+from telesurg_env.references import make_reference
 from telesurg_env.sensors import ENCODER_MODES
 
 __all__ = ["AxisConfig", "check_unknown", "make_camera"]
@@ -33,7 +33,9 @@ def check_unknown(kwargs: dict[str, Any], allowed: Sequence[str], owner: str) ->
 
 def _number(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name} must be a number in {'(' if lo_open else '['}{lo}, {hi}], got {value!r}")
+        raise TypeError(
+            f"{name} must be a number in {'(' if lo_open else '['}{lo}, {hi}], got {value!r}"
+        )
     ok = math.isfinite(value) and (lo < value if lo_open else lo <= value) and value <= hi
     if not ok:
         raise ValueError(f"{name} must be in {'(' if lo_open else '['}{lo}, {hi}], got {value!r}")
@@ -119,7 +121,9 @@ class AxisConfig:
         if self.axis not in AXIS_NAMES:
             raise ValueError(f"axis must be one of {AXIS_NAMES}, got {self.axis!r}")
         if self.params is not None and not isinstance(self.params, AxisParams):
-            raise TypeError(f"params must be an AxisParams or None, got {type(self.params).__name__}")
+            raise TypeError(
+                f"params must be an AxisParams or None, got {type(self.params).__name__}"
+            )
         set_(self, "dt", _number("dt", self.dt, 0.0, 1.0, lo_open=True))
         set_(self, "reference", make_reference(self.reference))
         for name in (
@@ -144,9 +148,15 @@ class AxisConfig:
             raise ValueError(
                 f"reward_target must be one of {REWARD_TARGETS}, got {self.reward_target!r}"
             )
-        set_(self, "error_scale_m", _number("error_scale_m", self.error_scale_m, 0, 10, lo_open=True))
+        set_(
+            self, "error_scale_m", _number("error_scale_m", self.error_scale_m, 0, 10, lo_open=True)
+        )
         set_(self, "power_penalty", _number("power_penalty", self.power_penalty, 0, 1e3))
-        set_(self, "power_scale_w", _number("power_scale_w", self.power_scale_w, 0, 1e5, lo_open=True))
+        set_(
+            self,
+            "power_scale_w",
+            _number("power_scale_w", self.power_scale_w, 0, 1e5, lo_open=True),
+        )
         if isinstance(self.ref_history, bool) or not isinstance(self.ref_history, int):
             raise TypeError(f"ref_history must be an int in [0, 100], got {self.ref_history!r}")
         if not 0 <= self.ref_history <= 100:

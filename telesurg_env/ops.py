@@ -58,6 +58,7 @@ SCALAR = Ops(
     maximum=max,
 )
 
+
 def _a_clip(x: Any, lo: Any, hi: Any) -> Any:
     # Two ufunc calls: much cheaper than np.clip's Python wrapper on small arrays.
     return np.minimum(np.maximum(x, lo), hi)

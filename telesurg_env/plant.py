@@ -194,9 +194,7 @@ def segment_energy(
     e_elec = v_m * (v_m * h_s - kbk * dx) * c.inv_resistance_s
     e_cu = (v_m * v_m * h_s - 2.0 * v_m * kbk * dx + kbk * kbk * v2_int) * c.inv_resistance_s
     load_work = (
-        c.damping_n_s_m * v2_int
-        + c.weight_n * dx * driven
-        + 0.5 * c.mass_kg * (v1 * v1 - v0 * v0)
+        c.damping_n_s_m * v2_int + c.weight_n * dx * driven + 0.5 * c.mass_kg * (v1 * v1 - v0 * v0)
     )
     e_fric = (
         c.damping_n_s_m * v2_int

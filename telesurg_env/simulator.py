@@ -62,8 +62,8 @@ class AxisSimulator:
     encoder : {"quadrature", "single_channel"}
         Encoder mode; an :class:`~telesurg_env.effects.EncoderDirectionError` effect
         also selects ``"single_channel"``.
-    actuation, sensor : LinkParams
-        Control-loop links: controller -> armature, encoder -> controller.
+    actuation, sensor : LinkParams, optional
+        Control-loop links: controller -> armature, encoder -> controller (ideal).
     substep_s : float
         Largest substep for state-dependent effects (default 0.25 ms, i.e. < tau/10).
     auto_home : bool
@@ -77,8 +77,8 @@ class AxisSimulator:
         dt: float,
         effects: Sequence[Effect] = (),
         encoder: str = "quadrature",
-        actuation: LinkParams = LinkParams(),
-        sensor: LinkParams = LinkParams(),
+        actuation: LinkParams | None = None,
+        sensor: LinkParams | None = None,
         substep_s: float = 2.5e-4,
         auto_home: bool = False,
     ) -> None:
@@ -106,6 +106,8 @@ class AxisSimulator:
             e.single_channel_encoder for e in self.effects
         )
         delay = sum(e.input_delay_s for e in self.effects)
+        actuation = actuation if actuation is not None else LinkParams()
+        sensor = sensor if sensor is not None else LinkParams()
         self.actuation = LinkParams(
             min(actuation.latency_s + delay, 10.0), actuation.jitter_s, actuation.loss_prob
         )
@@ -213,9 +215,7 @@ class AxisSimulator:
         self.direction = np.ones(self.n)
         self.count = np.zeros(self.n)
 
-    def reset_one(
-        self, b: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0
-    ) -> None:
+    def reset_one(self, b: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0) -> None:
         """Restart axis ``b`` of the array back-end (autoreset of one batched env)."""
         n_steps = self.horizon
         res = self.c.encoder_resolution_m[b]
@@ -278,9 +278,13 @@ class AxisSimulator:
                     decay = ops.exp(-h / c.tau_s)
                 x, v, v2 = free_segment(c, x0, v0, u, h, decay)
                 de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
-                p_peak = ops.maximum(
-                    abs(v_m * (v_m - c.back_emf_v_s_m * v0)), abs(v_m * (v_m - c.back_emf_v_s_m * v))
-                ) * c.inv_resistance_s
+                p_peak = (
+                    ops.maximum(
+                        abs(v_m * (v_m - c.back_emf_v_s_m * v0)),
+                        abs(v_m * (v_m - c.back_emf_v_s_m * v)),
+                    )
+                    * c.inv_resistance_s
+                )
                 if single:
                     xt = turning_position(ops, c, x0, v0, u, h, x)
                     n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
@@ -379,7 +383,9 @@ class AxisSimulator:
             if friction is None:
                 x, v, v2 = free_segment(c, x0, v0, drive_v, hs, decay)
                 work = 0.0
-                xt = turning_position(ops, c, x0, v0, drive_v, hs, x) if direction is not None else x
+                xt = (
+                    turning_position(ops, c, x0, v0, drive_v, hs, x) if direction is not None else x
+                )
             else:
                 x, v, v2, work = friction_substep(ops, c, x0, v0, drive_v, hs, decay, friction)
                 xt = x
@@ -406,13 +412,39 @@ class AxisSimulator:
             return self._enc_hist[self._bidx, self._sens[self._bidx, self.k]]
         return self._enc_hist[self._sens[self.k]]
 
-    def calibrate(self) -> None:
-        """Re-zero the encoder on the true position (as a homing run does)."""
-        res = self.c.encoder_resolution_m
-        self.count = self.ops.floor(self.x / res + 0.5)
-        if self._ring:
-            self._enc_ring[:] = self.count * res
-        elif self.batched:
-            self._enc_hist[self._bidx, self.k] = self.count * res
-        else:
-            self._enc_hist[self.k] = self.count * res
+    def home(self, volts: float, max_time_s: float = 30.0) -> float:
+        """Scalar back-end: the paper's calibration run ([1]: "calibrated to remove any
+        cumulative error").
+
+        Drives the carriage at ``volts`` (negative: towards the home switch at the
+        negative end) with the motor driver's local loop (no links) until it reaches
+        the switch, stops it there, and sets the encoder count to the switch's
+        position. Returns the run's duration (s); the episode's clock does not move.
+        """
+        if self.batched:
+            raise RuntimeError("home() is for the scalar back-end")
+        ops, c, p = self.ops, self.c, self.params[0]
+        sw = p.home_switch_m
+        if abs(volts) < c.deadzone_v:
+            raise ValueError(
+                f"homing voltage must exceed the deadzone ({c.deadzone_v} V), got {volts}"
+            )
+        towards = 1.0 if self.x < sw else -1.0
+        volts = towards * abs(volts)
+        h = min(self.dt, 1e-3)
+        decay = ops.exp(-h / c.tau_s)
+        t = 0.0
+        x, v = self.x, self.v
+        while (x - sw) * towards < 0.0:
+            if t > max_time_s:
+                raise RuntimeError(f"home switch not reached within {max_time_s} s")
+            v_m, driven = drive(ops, c, volts)
+            x, v, _ = free_segment(c, x, v, v_m - c.gravity_v * driven, h, decay)
+            t += h
+        # The switch trips: the driver brakes the motor (the carriage stops within
+        # tau * v, far below one count) and the count is set to the switch position.
+        self.x, self.v = x, 0.0
+        res = c.encoder_resolution_m
+        self.count = math.floor(sw / res + 0.5)
+        self._enc_hist[self.k] = self.count * res
+        return t

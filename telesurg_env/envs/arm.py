@@ -114,7 +114,9 @@ class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
         check_unknown(kwargs, _ARM_KEYS, "TeleSurg/Arm4DOF-v0")
         for bad in ("axis", "params"):
             if bad in kwargs:
-                raise TypeError(f"TeleSurg/Arm4DOF-v0 has no '{bad}' argument; use arm=ArmParams(...)")
+                raise TypeError(
+                    f"TeleSurg/Arm4DOF-v0 has no '{bad}' argument; use arm=ArmParams(...)"
+                )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -162,9 +164,7 @@ class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
         self._hist = cfg.ref_history
         low1, high1 = observation_bounds(self._hist)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = spaces.Box(
-            np.tile(low1, 4), np.tile(high1, 4), dtype=np.float32
-        )
+        self.observation_space = spaces.Box(np.tile(low1, 4), np.tile(high1, 4), dtype=np.float32)
         self._inv_err2 = 1.0 / cfg.error_scale_m**2
         self._power_w = cfg.power_penalty / cfg.power_scale_w
         self._use_surgeon = cfg.reward_target == "surgeon"
@@ -253,7 +253,9 @@ class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (4,):
-            raise ValueError(f"action must have shape (4,) (x, y, z, theta in [-1, 1]), got {a.shape}")
+            raise ValueError(
+                f"action must have shape (4,) (x, y, z, theta in [-1, 1]), got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite (in [-1, 1]), got {action!r}")
         if self._horizon == 0:

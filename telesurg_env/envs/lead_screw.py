@@ -285,13 +285,17 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs(), reward, bool(hit), False, info
 
     # ----------------------------------------------------------------- extras
-    def calibrate(self) -> None:
-        """Home the encoder: its reading becomes the true position, to the count.
+    def home(self, voltage_v: float = 8.0) -> float:
+        """Run the calibration (homing) routine: drive to the home switch, zero the
+        encoder there. Removes the encoder's accumulated error, as [1] requires.
 
-        Stands for the paper's calibration run against the home switch, which
-        "removes any cumulative error" [1]; the run itself is not timed here.
+        The routine runs on the arm (no links) and the episode's clock does not move
+        while it runs; the carriage is left at rest at the switch. Returns the
+        routine's duration in seconds.
         """
-        self.sim.calibrate()
+        if self._horizon == 0:
+            raise RuntimeError("call reset() before home()")
+        return self.sim.home(voltage_v)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

@@ -116,8 +116,11 @@ class LeadScrewVectorEnv(VectorEnv):
         )
         row = slice(b * self._width, (b + 1) * self._width)
         h = self._hist
-        self._surgeon[row] = np.r_[np.full(h, trace.surgeon_m[0]), trace.surgeon_m]
-        self._received_mm[row] = np.r_[np.full(h, trace.received_m[0]), trace.received_m] * 1e3
+        surgeon, received = self._surgeon[row], self._received_mm[row]
+        surgeon[:h] = trace.surgeon_m[0]
+        surgeon[h:] = trace.surgeon_m
+        received[:h] = trace.received_m[0] * 1e3
+        received[h:] = trace.received_m * 1e3
         self.sim.reset_one(b, rngs, 0.0)
         self._k[b] = 0
         self._last_action[b] = 0.0
@@ -233,4 +236,3 @@ class LeadScrewVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
-
