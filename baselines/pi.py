@@ -110,8 +110,7 @@ class PIController:
             starts = np.asarray(episode_start, dtype=bool).reshape(n)
             self._integral[starts] = 0.0
             self._in_band_s[starts] = 0.0
-        idx = ERROR_INDEX + self.block_size * np.arange(self.n_axes)
-        err_m = obs2[:, idx] * 1e-3
+        err_m = self._error_m(obs2)
         # Power saving: PWM off after power_save_after_s inside the band.
         inside = np.abs(err_m) <= self.power_save_band_m
         self._in_band_s = np.where(inside, self._in_band_s + self.dt, 0.0)
@@ -119,10 +118,20 @@ class PIController:
         lim = self.integrator_limit_v / self.ki_v_m_s if self.ki_v_m_s > 0 else 0.0
         self._integral = np.clip(self._integral + err_m * self.dt, -lim, lim)
         self._integral = np.where(sleeping, 0.0, self._integral)
-        volts = self.kp_v_m * err_m + self.ki_v_m_s * self._integral
+        volts = self._volts(err_m, obs2)
         volts = np.where(sleeping, 0.0, np.clip(volts, -self.supply_v, self.supply_v))
         action = (volts / self.supply_v).astype(np.float32)
         return (action[0] if single else action), state
+
+    def _error_m(self, obs: np.ndarray) -> np.ndarray:
+        """The tracking error the controller acts on, per env and axis (m)."""
+        idx = ERROR_INDEX + self.block_size * np.arange(self.n_axes)
+        return obs[:, idx] * 1e-3
+
+    def _volts(self, err_m: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Armature voltage before saturation (the integral is already updated)."""
+        assert self._integral is not None
+        return self.kp_v_m * err_m + self.ki_v_m_s * self._integral
 
 
 class PaperPI(PIController):
