@@ -28,6 +28,15 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from telesurg.reproduce import reproduce
+
+    res = reproduce(Path(args.out), step_m=args.step_mm * 1e-3, seed=args.seed)
+    print(res.markdown_path.read_text())
+    print(f"wrote {res.csv_path}, {res.markdown_path} and {len(res.figures)} figures")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
     p = argparse.ArgumentParser(
@@ -60,6 +69,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="the paper's single-channel encoder (default) or a quadrature one",
     )
     d.set_defaults(func=_demo)
+    r = sub.add_parser(
+        "reproduce",
+        help="reproduce the paper's Tables 1 and 2 with its PI on the simulated arm",
+        description="Run the paper's PI (published gains, and a calibrated variant) through "
+        "the paper's step, sine and drift protocols on each simulated axis; write "
+        "DIR/reproduction.csv and .md (figure, axis, paper, simulation, difference_pct, ...) "
+        "and the z-axis step, ramp and sine figures as PNG.",
+    )
+    r.add_argument(
+        "--out", default="results/reproduce", help="output folder (default: %(default)s)"
+    )
+    r.add_argument(
+        "--step-mm",
+        type=float,
+        default=50.0,
+        help="step amplitude in mm; the paper does not state its own (default: 50)",
+    )
+    r.add_argument("--seed", type=int, default=0, help="env seed (default: 0)")
+    r.set_defaults(func=_reproduce)
     return p
 
 

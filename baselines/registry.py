@@ -1,0 +1,72 @@
+"""Controllers by name, for the command line, the leaderboard and the tests."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from baselines.base import Controller
+from baselines.feedforward import DeadzoneCompensatedPI
+from baselines.pi import PaperPI
+from baselines.predictive import PredictiveController
+from baselines.smith import SmithPredictor
+from baselines.state_space import LQIController
+from baselines.tuned import tuned_pi
+from telesurg_env.params import AxisParams
+
+__all__ = ["CONTROLLERS", "make_controller"]
+
+
+def _paper_pi(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return PaperPI(dt=dt)
+
+
+def _pi_ff(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return DeadzoneCompensatedPI(p, dt=dt)
+
+
+def _tuned(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return tuned_pi(p, dt)
+
+
+def _predictive(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return PredictiveController(LQIController(p, dt=dt), latency_s=cmd, dt=dt)
+
+
+def _smith(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return SmithPredictor(tuned_pi(p, dt), p, loop_latency_s=loop, dt=dt)
+
+
+def _lqi(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return LQIController(p, dt=dt)
+
+
+#: name -> (factory, one-line description)
+CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Controller], str]] = {
+    "paper_pi": (_paper_pi, "the paper's PI as published (Kp=55 V/m, Ki=150 V/(m.s))"),
+    "pi_ff": (_pi_ff, "paper PI + feedforward deadzone (and gravity) compensation"),
+    "tuned_pi": (
+        _tuned,
+        "PI designed on the model (paper's phase margin, Kp at the voltage limit) + FF",
+    ),
+    "lqi": (_lqi, "LQI state feedback + Kalman observer on the linear model + FF"),
+    "predictive": (
+        _predictive,
+        "LQI fed the surgeon's motion predicted across the command latency",
+    ),
+    "smith_pi": (_smith, "tuned PI with a Smith predictor for the control-loop latency"),
+}
+
+
+def make_controller(
+    name: str,
+    params: AxisParams,
+    *,
+    dt: float,
+    command_latency_s: float = 0.0,
+    loop_latency_s: float = 0.0,
+) -> Controller:
+    """Build controller ``name`` for an axis; the latencies are what the arm side has
+    measured (the predictive and Smith designs use them)."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; known: {sorted(CONTROLLERS)}")
+    return CONTROLLERS[name][0](params, dt, command_latency_s, loop_latency_s)
