@@ -179,7 +179,8 @@ def tracking_metrics(reference_m: np.ndarray, position_m: np.ndarray) -> Trackin
     x = _as_1d("position_m", position_m)
     if r.shape != x.shape or r.size == 0:
         raise ValueError(
-            f"reference_m and position_m must have the same non-zero length, got {r.size} and {x.size}"
+            "reference_m and position_m must have the same non-zero length, "
+            f"got {r.size} and {x.size}"
         )
     e = r - x
     return TrackingMetrics(rms_m=float(np.sqrt(np.mean(e * e))), max_m=float(np.max(np.abs(e))))

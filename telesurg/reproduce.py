@@ -186,7 +186,8 @@ def _markdown(rows: list, factor: float, step_m: float) -> str:
         f"{step_m * 1e3:.0f} mm step, single-channel encoder, references generated on "
         "the arm's side. Difference = (simulation - paper) / paper.",
         "",
-        "| figure | axis | paper | simulation | difference % | calibrated | calibrated difference % |",
+        "| figure | axis | paper | simulation | difference % | calibrated "
+        "| calibrated difference % |",
         "|---|---|---|---|---|---|---|",
     ]
     for fig, axis, paper, sim, dp, cal, dc in rows:

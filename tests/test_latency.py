@@ -135,14 +135,16 @@ def test_voltage_step_in_the_middle_of_a_period_with_fractional_latency() -> Non
 
 
 # ------------------------------------------------------------------- sensor link
-@pytest.mark.parametrize(("dt", "latency"), [(0.01, 0.01), (0.01, 0.03), (0.01, 0.05), (0.001, 0.005)])
+@pytest.mark.parametrize(
+    ("dt", "latency"), [(0.01, 0.01), (0.01, 0.03), (0.01, 0.05), (0.001, 0.005)]
+)
 def test_sensor_latency_delays_the_encoder_by_whole_periods(dt: float, latency: float) -> None:
     env = make_env(sensor_latency_s=latency, dt=dt)
     obs, _ = env.reset(seed=0)
     lag = round(latency / dt)
     seen = [float(obs[0])]
     truth = [0.0]
-    for _ in range(round(0.06 / dt)):
+    for _ in range(round((latency + 0.05) / dt)):
         obs, _, _, _, info = env.step(np.array([1.0]))
         seen.append(float(obs[0]))
         truth.append(quantise(info["true_position_m"], RES_YZ_M) * 1e3)
@@ -196,24 +198,24 @@ def test_env_received_reference_with_jitter_and_loss_is_an_earlier_value() -> No
 
 
 def test_sensor_link_with_jitter_and_loss_shows_only_past_readings() -> None:
+    """Loop jitter and loss act on both loop links. Driving one way, the quantised
+    position never decreases, so a reading from further back is smaller: the reading
+    must equal an earlier sample (not the current one: 10 ms latency) and never drop."""
     env = make_env(sensor_latency_s=0.01, loop_jitter_s=0.02, loop_loss_prob=0.3)
     env.reset(seed=5)
-    # At full speed each period moves ~8 counts, so every sample has its own count.
     past = [0.0]
-    last = 0
+    last = 0.0
     held = 0
     for k in range(1, 61):
         _, _, term, _, info = env.step(np.array([1.0]))
         assert not term
         past.append(quantise(info["true_position_m"], RES_YZ_M))
         r = float(env.unwrapped.sim.encoder_reading())
-        matches = [j for j, p in enumerate(past) if abs(p - r) < 1e-12]
-        assert len(matches) == 1, "the reading is not one of the samples"
-        j = matches[0]
-        assert j <= k - 1  # the 10 ms latency: never the newest sample
-        assert j >= last  # never goes back in time
-        held += j == last
-        last = j
+        assert any(abs(p - r) < 1e-12 for p in past[:k]), "not an earlier sample"
+        assert r >= last - 1e-12  # never goes back in time
+        held += r == last
+        last = r
+    assert past[-1] > past[len(past) // 2] > 0  # it moved
     assert held > 5  # loss and jitter made it hold values
 
 

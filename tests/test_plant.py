@@ -71,7 +71,9 @@ def test_z_top_speed_reached_in_simulation_is_the_papers() -> None:
     ("axis", "action", "dt"),
     [("z", 1.0, 0.01), ("z", -0.6, 0.01), ("x", 0.5, 0.01), ("y", -1.0, 0.01), ("z", 1.0, 0.001)],
 )
-def test_step_response_matches_analytic_at_every_instant(axis: str, action: float, dt: float) -> None:
+def test_step_response_matches_analytic_at_every_instant(
+    axis: str, action: float, dt: float
+) -> None:
     p = paper_axis(axis)
     env = make_env(axis=axis, dt=dt)
     env.reset(seed=0)
@@ -199,7 +201,9 @@ def test_end_stop_terminates_and_clamps(action: float) -> None:
 
 
 # ---------------------------------------------------------------- substep accuracy
-def p_controlled_step(substep_s: float, effects: list[Any], gain_v_per_m: float = 400.0) -> np.ndarray:
+def p_controlled_step(
+    substep_s: float, effects: list[Any], gain_v_per_m: float = 400.0
+) -> np.ndarray:
     """True positions of a 2 s, 50 mm step under ``V = gain * (ref - encoder)``."""
     env = make_env(effects=effects, substep_s=substep_s)
     obs, _ = env.reset(seed=0)
@@ -330,9 +334,10 @@ def test_energy_balance_with_effects(effects: list[Any], rng: np.random.Generato
     assert len(infos) == 300
     resid, scale = energy_residual(p, infos)
     assert abs(resid) <= 1e-8 * scale
-    assert abs(infos[-1]["true_position_m"]) + max(
-        abs(i["true_position_m"]) for i in infos
-    ) > 10 * RES_YZ_M  # it moved
+    assert (
+        abs(infos[-1]["true_position_m"]) + max(abs(i["true_position_m"]) for i in infos)
+        > 10 * RES_YZ_M
+    )  # it moved
 
 
 def test_energy_balance_with_links_and_jitter(rng: np.random.Generator) -> None:
@@ -381,7 +386,9 @@ def _drive_pair(
         volts = rng.uniform(-13.8, 13.8, size=len(params_list))
         out_b = batch.advance(volts)
         out_s = [s.advance(float(volts[i])) for i, s in enumerate(singles)]
-        pairs.append((np.array([np.asarray(o, dtype=float) for o in out_b]).T, np.array(out_s, float)))
+        pairs.append(
+            (np.array([np.asarray(o, dtype=float) for o in out_b]).T, np.array(out_s, float))
+        )
         enc_b = batch.encoder_reading()
         enc_s = np.array([s.encoder_reading() for s in singles])
         np.testing.assert_allclose(enc_b, enc_s, rtol=0, atol=1e-12)

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from helpers import RES_X_M, RES_YZ_M, fresh_rngs, make_env, quantise
+from helpers import RES_X_M, RES_YZ_M, fresh_rngs, make_env, quantise, steady_speed
 from telesurg_env.params import IRCameraParams, paper_axis
 from telesurg_env.sensors import encoder_count, ir_frames
 from telesurg_env.simulator import AxisSimulator
@@ -183,13 +183,32 @@ def test_encoder_direction_error_effect_selects_single_channel() -> None:
     assert _drift(a) == pytest.approx(-2.0, abs=COUNT_TOL)  # one edge in the coast
 
 
-def test_calibrate_removes_the_accumulated_error() -> None:
+@pytest.mark.parametrize("volts", [8.0, 13.8, -6.0])
+def test_home_removes_the_accumulated_error(volts: float) -> None:
+    """The calibration run drives to the home switch and zeroes the encoder there."""
+    p = paper_axis("z")
     env = make_env(encoder="single_channel")
     env.reset(seed=0)
     _build_drift(env)
     assert _drift(env) <= -8.0
-    env.unwrapped.calibrate()
-    assert _drift(env) == pytest.approx(0.0, abs=COUNT_TOL)
+    x_before = env.unwrapped.sim.x
+    duration = env.unwrapped.home(volts)
+    sim = env.unwrapped.sim
+    # It drove down to the switch at about the steady speed of that voltage.
+    speed = abs(steady_speed(p, -abs(volts)))
+    assert duration == pytest.approx((x_before - p.home_switch_m) / speed, rel=0.05)
+    assert sim.v == 0.0
+    # Stopped at the switch within one millisecond of travel.
+    assert p.home_switch_m - 1e-3 * speed <= sim.x <= p.home_switch_m
+    assert reading_m(env) == pytest.approx(quantise(p.home_switch_m, RES_YZ_M), abs=1e-12)
+    assert abs(_drift(env)) <= 1.0 + COUNT_TOL
+
+
+def test_home_rejects_a_voltage_inside_the_deadzone() -> None:
+    env = make_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="deadzone"):
+        env.unwrapped.home(4.0)
 
 
 def test_auto_home_rezeroes_when_crossing_the_home_switch() -> None:
