@@ -15,13 +15,14 @@ __all__ = ["DeadzoneCompensatedPI"]
 class DeadzoneCompensatedPI(PIController):
     """The PI plus the inverse of the deadzone (and, on z, the weight).
 
-    ``u = u_PI + sat(e / band) * (V_dz + K3 g)``: the feedforward adds the deadzone
-    threshold (and the voltage that holds the carriage's weight, ``K3 g``, zero on x
-    and y) in the direction of the error, so that any PI output moves the carriage.
-    Near zero error the compensation is smoothed linearly over ``±band_m`` (default
-    one encoder count): a hard sign would jump by 2 V_dz between counts and chatter.
-    Inside the band the output falls below the threshold and the screw's self-locking
-    holds the carriage.
+    ``u = u_PI + sign(u_PI) * min(|e| / band, 1) * (V_dz + K3 g)``: the inverse of the
+    deadzone is added in the direction of the PI's output (so the integral and the
+    compensation never cancel inside the deadzone), plus the voltage that holds the
+    carriage's weight (``K3 g``, zero on x and y), so that any PI output moves the
+    carriage. Near zero error the compensation is smoothed linearly over ``±band_m``
+    (default one encoder count): a full jump of 2 V_dz between neighbouring counts
+    would chatter. Inside the band the output falls below the threshold and the
+    screw's self-locking holds the carriage.
 
     Parameters
     ----------
@@ -53,8 +54,8 @@ class DeadzoneCompensatedPI(PIController):
 
     def _volts(self, err_m: np.ndarray, obs: np.ndarray) -> np.ndarray:
         pi = super()._volts(err_m, obs)
-        ramp = np.clip(err_m / self.band_m, -1.0, 1.0)
-        return pi + self.offset_v * ramp
+        ramp = np.minimum(np.abs(err_m) / self.band_m, 1.0)
+        return pi + self.offset_v * np.sign(pi) * ramp
 
 
 # The index is re-exported for controllers that build on this one.
