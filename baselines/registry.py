@@ -8,6 +8,7 @@ from baselines.base import Controller
 from baselines.feedforward import DeadzoneCompensatedPI
 from baselines.pi import PaperPI
 from baselines.predictive import PredictiveController
+from baselines.reversal import BrakeBeforeReversal
 from baselines.smith import SmithPredictor
 from baselines.state_space import LQIController
 from baselines.tuned import tuned_pi
@@ -40,6 +41,14 @@ def _lqi(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
     return LQIController(p, dt=dt)
 
 
+def _pi_ff_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return BrakeBeforeReversal(_pi_ff(p, dt, cmd, loop))
+
+
+def _predictive_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return BrakeBeforeReversal(_predictive(p, dt, cmd, loop))
+
+
 #: name -> (factory, one-line description)
 CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Controller], str]] = {
     "paper_pi": (_paper_pi, "the paper's PI as published (Kp=55 V/m, Ki=150 V/(m.s))"),
@@ -54,6 +63,8 @@ CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Control
         "LQI fed the surgeon's motion predicted across the command latency",
     ),
     "smith_pi": (_smith, "tuned PI with a Smith predictor for the control-loop latency"),
+    "pi_ff_brake": (_pi_ff_brake, "pi_ff braking one period at 0 V before each reversal"),
+    "predictive_brake": (_predictive_brake, "predictive braking one period at 0 V before each reversal"),
 }
 
 

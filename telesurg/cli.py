@@ -37,6 +37,58 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_env_kwargs(items: list[str]) -> dict:
+    import yaml
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--env-kwarg must be KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _train(args: argparse.Namespace) -> int:
+    import json
+    import shutil
+
+    import yaml
+
+    from agents.config import load_config
+    from agents.train import train
+
+    env_kwargs = _parse_env_kwargs(args.env_kwarg)
+    cfg = load_config(
+        args.algo,
+        args.env,
+        path=Path(args.config) if args.config else None,
+        env_kwargs=env_kwargs,
+        n_timesteps=args.steps,
+    )
+    # Validate the env kwargs before any training output is written.
+    import gymnasium as gym
+
+    gym.make(cfg.env_id, **cfg.env_kwargs).close()
+    model = train(
+        cfg,
+        seed=args.seed,
+        out_dir=Path(args.out),
+        eval_freq=args.eval_freq,
+        checkpoint_freq=args.checkpoint_freq,
+        progress_bar=not args.no_progress,
+    )
+    print(f"trained {cfg.algo} on {cfg.env_id}: {model}")
+    if args.export:
+        dest = Path(args.export)
+        dest.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(model, dest / "model.zip")
+        shutil.copy2(model.parent / "agent.json", dest / "agent.json")
+        (dest / "config.yml").write_text(yaml.safe_dump(json.loads(json.dumps(cfg.as_dict(), default=list)), sort_keys=True))
+        print(f"exported the agent, its config and command to {dest}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
     p = argparse.ArgumentParser(
@@ -88,6 +140,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--seed", type=int, default=0, help="env seed (default: 0)")
     r.set_defaults(func=_reproduce)
+    t = sub.add_parser(
+        "train",
+        help="train a stable-baselines3 agent (PPO, SAC, TD3; residual on a classic controller)",
+        description="Train an agent with the hyperparameters of configs/<algo>.yml (RL Zoo "
+        "layout) on a TeleSurg env. Writes checkpoints, CSV and TensorBoard logs and held-out "
+        "evaluations to --out; started again with the same --out it resumes from the last "
+        "checkpoint. --export copies the final model, its agent.json (with this command) and "
+        "its config to a folder (e.g. agents/trained/NAME) for the leaderboard.",
+    )
+    t.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
+    t.add_argument("--env", default="TeleSurg/LeadScrew-v0", help="env id (default: %(default)s)")
+    t.add_argument(
+        "--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
+        help="env keyword argument, VALUE parsed as YAML (repeatable), e.g. command_latency_s=0.25",
+    )
+    t.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    t.add_argument("--steps", type=int, default=None, help="total env steps (default: the config's n_timesteps)")
+    t.add_argument("--config", default=None, help="YAML file instead of configs/<algo>.yml")
+    t.add_argument("--out", required=True, help="run folder (checkpoints, logs, evaluations)")
+    t.add_argument("--export", default=None, help="folder to copy the trained agent to")
+    t.add_argument("--eval-freq", type=int, default=5000, help="steps between held-out evaluations (default: 5000)")
+    t.add_argument("--checkpoint-freq", type=int, default=10000, help="steps between checkpoints (default: 10000)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(func=_train)
     return p
 
 

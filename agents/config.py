@@ -1,0 +1,225 @@
+"""Hyperparameters from YAML (RL Baselines3 Zoo layout) into typed, validated objects.
+
+A file ``configs/<algo>.yml`` has a ``default:`` block and per-env-id blocks that
+override it (``env_kwargs`` and ``policy_kwargs`` are merged key by key). Every key is
+checked against the algorithm's allowed keys and their types; unknown keys and values of
+the wrong type raise :class:`ConfigError` naming the file, the block and the key. YAML is
+read with ``yaml.safe_load``; nothing is ever ``eval``'ed (activation functions are
+looked up by name in a fixed table).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "ALGOS",
+    "ConfigError",
+    "PolicyKwargs",
+    "TrainConfig",
+    "config_hash",
+    "load_config",
+]
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+ALGOS = ("ppo", "sac", "td3")
+
+_COMMON: dict[str, type | tuple[type, ...]] = {
+    "policy": str,
+    "n_timesteps": (int, float),
+    "n_envs": int,
+    "learning_rate": (int, float),
+    "batch_size": int,
+    "gamma": (int, float),
+    "residual": (str, type(None)),
+    "residual_scale": (int, float),
+    "env_kwargs": dict,
+    "policy_kwargs": dict,
+}
+_ALGO_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
+    "ppo": {
+        "n_steps": int,
+        "n_epochs": int,
+        "gae_lambda": (int, float),
+        "clip_range": (int, float),
+        "ent_coef": (int, float),
+        "vf_coef": (int, float),
+        "max_grad_norm": (int, float),
+    },
+    "sac": {
+        "buffer_size": int,
+        "learning_starts": int,
+        "tau": (int, float),
+        "train_freq": int,
+        "gradient_steps": int,
+        "ent_coef": (str, int, float),
+    },
+    "td3": {
+        "buffer_size": int,
+        "learning_starts": int,
+        "tau": (int, float),
+        "train_freq": int,
+        "gradient_steps": int,
+        "policy_delay": int,
+        "target_policy_noise": (int, float),
+        "target_noise_clip": (int, float),
+        "action_noise_sigma": (int, float),
+    },
+}
+ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
+_NOT_ALGO_KWARGS = ("policy", "n_timesteps", "n_envs", "residual", "residual_scale", "env_kwargs", "policy_kwargs", "action_noise_sigma")
+
+
+class ConfigError(ValueError):
+    """A configuration file or value that cannot be used."""
+
+
+@dataclass(frozen=True)
+class PolicyKwargs:
+    """Network shape: hidden layer sizes and activation (by name)."""
+
+    net_arch: tuple[int, ...] = (64, 64)
+    activation_fn: str = "relu"
+
+    def to_sb3(self) -> dict[str, Any]:
+        """``policy_kwargs`` for stable-baselines3 (activation name -> torch class)."""
+        import torch.nn as nn
+
+        table = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
+        return {"net_arch": list(self.net_arch), "activation_fn": table[self.activation_fn]}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run except the seed."""
+
+    algo: str
+    env_id: str
+    policy: str = "MlpPolicy"
+    n_timesteps: int = 100_000
+    n_envs: int = 1
+    residual: str | None = None
+    residual_scale: float = 0.3
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    policy_kwargs: PolicyKwargs = field(default_factory=PolicyKwargs)
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    action_noise_sigma: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain-data form (for saving beside a trained agent)."""
+        d = asdict(self)
+        d["policy_kwargs"] = {
+            "net_arch": list(self.policy_kwargs.net_arch),
+            "activation_fn": self.policy_kwargs.activation_fn,
+        }
+        return d
+
+
+def config_hash(cfg: TrainConfig) -> str:
+    """A short, stable hash of a configuration (for logs and the leaderboard)."""
+    blob = json.dumps(cfg.as_dict(), sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:12]
+
+
+def _check_block(block: Any, where: str, algo: str) -> dict[str, Any]:
+    if block is None:
+        return {}
+    if not isinstance(block, dict):
+        raise ConfigError(f"{where}: expected a mapping of hyperparameters, got {type(block).__name__}")
+    allowed = {**_COMMON, **_ALGO_KEYS[algo]}
+    for key, value in block.items():
+        if key not in allowed:
+            raise ConfigError(f"{where}: unknown key {key!r} for {algo}; allowed: {sorted(allowed)}")
+        types = allowed[key]
+        if isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
+            raise ConfigError(f"{where}: {key} must be {_names(types)}, got a bool")
+        if not isinstance(value, types):
+            raise ConfigError(f"{where}: {key} must be {_names(types)}, got {type(value).__name__} {value!r}")
+    return dict(block)
+
+
+def _names(types: type | tuple[type, ...]) -> str:
+    ts = types if isinstance(types, tuple) else (types,)
+    return " or ".join("null" if t is type(None) else t.__name__ for t in ts)
+
+
+def _policy_kwargs(raw: dict[str, Any], where: str) -> PolicyKwargs:
+    unknown = set(raw) - {"net_arch", "activation_fn"}
+    if unknown:
+        raise ConfigError(f"{where}: unknown policy_kwargs {sorted(unknown)}; allowed: activation_fn, net_arch")
+    arch = raw.get("net_arch", [64, 64])
+    if not isinstance(arch, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in arch):
+        raise ConfigError(f"{where}: policy_kwargs.net_arch must be a list of positive ints, got {arch!r}")
+    act = raw.get("activation_fn", "relu")
+    if act not in ACTIVATIONS:
+        raise ConfigError(f"{where}: policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {act!r}")
+    return PolicyKwargs(tuple(arch), act)
+
+
+def load_config(
+    algo: str,
+    env_id: str,
+    *,
+    path: Path | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    n_timesteps: int | None = None,
+) -> TrainConfig:
+    """Read ``configs/<algo>.yml`` (or ``path``) for ``env_id`` and validate it.
+
+    ``env_kwargs`` given here override the file's (key by key); ``n_timesteps`` too.
+    """
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algorithm {algo!r}; known: {list(ALGOS)}")
+    path = path if path is not None else CONFIG_DIR / f"{algo}.yml"
+    if not path.is_file():
+        raise ConfigError(f"config file {path} not found")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    if not isinstance(doc, dict) or "default" not in doc:
+        raise ConfigError(f"{path}: needs a top-level 'default:' block")
+    from gymnasium.envs.registration import registry
+
+    import telesurg_env  # noqa: F401
+
+    for key in doc:
+        if key != "default" and key not in registry:
+            raise ConfigError(f"{path}: block {key!r} is not a registered env id")
+    if env_id not in registry:
+        raise ConfigError(f"unknown env id {env_id!r}; registered TeleSurg ids: {sorted(k for k in registry if k.startswith('TeleSurg/'))}")
+    base = _check_block(doc["default"], f"{path.name}:default", algo)
+    over = _check_block(doc.get(env_id), f"{path.name}:{env_id}", algo)
+    merged = {**base, **over}
+    merged["env_kwargs"] = {**base.get("env_kwargs", {}), **over.get("env_kwargs", {}), **(env_kwargs or {})}
+    pk = {**base.get("policy_kwargs", {}), **over.get("policy_kwargs", {})}
+    hyper = {k: v for k, v in merged.items() if k not in _NOT_ALGO_KWARGS and k not in ("policy", "n_timesteps")}
+    steps = int(merged.get("n_timesteps", 100_000)) if n_timesteps is None else int(n_timesteps)
+    if steps <= 0:
+        raise ConfigError(f"n_timesteps must be > 0, got {steps}")
+    residual = merged.get("residual")
+    if residual is not None:
+        from baselines.registry import CONTROLLERS
+
+        if residual not in CONTROLLERS:
+            raise ConfigError(f"residual must be a controller name {sorted(CONTROLLERS)} or null, got {residual!r}")
+    return TrainConfig(
+        algo=algo,
+        env_id=env_id,
+        policy=merged.get("policy", "MlpPolicy"),
+        n_timesteps=steps,
+        n_envs=int(merged.get("n_envs", 1)),
+        residual=residual,
+        residual_scale=float(merged.get("residual_scale", 0.3)),
+        env_kwargs=merged["env_kwargs"],
+        policy_kwargs=_policy_kwargs(pk, f"{path.name}:{env_id}"),
+        hyperparams=hyper,
+        action_noise_sigma=merged.get("action_noise_sigma"),
+    )

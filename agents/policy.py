@@ -1,0 +1,76 @@
+"""A trained agent as a :class:`~baselines.base.Controller` (for the leaderboard)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.residual import ResidualCore, base_for_env
+
+__all__ = ["AgentController", "AgentLoadError", "load_agent"]
+
+
+class AgentLoadError(ValueError):
+    """A trained agent that is missing, incomplete or corrupt."""
+
+
+class AgentController:
+    """An SB3 model (optionally residual on a base controller) behind ``predict``."""
+
+    def __init__(self, model: Any, meta: dict[str, Any], core: ResidualCore | None) -> None:
+        self.model = model
+        self.meta = meta
+        self.core = core
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.core is None:
+            action, _ = self.model.predict(obs, deterministic=deterministic)
+            return np.asarray(action, np.float32), state
+        start = np.array([False]) if episode_start is None else np.asarray(episode_start)
+        aug, a_base = self.core.augment(obs, start)
+        a_agent, _ = self.model.predict(aug, deterministic=deterministic)
+        return self.core.combine(a_base, a_agent), state
+
+
+def load_agent(agent_dir: Path, env: gym.Env) -> AgentController:
+    """Load ``agent_dir/model.zip`` + ``agent.json`` for use on ``env``.
+
+    ``env`` supplies what the residual base controller needs (axis parameters, period,
+    measured latencies). Raises :class:`AgentLoadError` naming the file on any problem.
+    """
+    from stable_baselines3 import PPO, SAC, TD3
+
+    meta_path, model_path = agent_dir / "agent.json", agent_dir / "model.zip"
+    for p in (meta_path, model_path):
+        if not p.is_file():
+            raise AgentLoadError(f"trained agent file missing: {p}")
+    try:
+        meta = json.loads(meta_path.read_text())
+        algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[meta["algo"]]
+    except (ValueError, KeyError) as err:
+        raise AgentLoadError(f"{meta_path}: not a valid agent description ({err})") from None
+    try:
+        model = algo.load(model_path, device="cpu")
+    except Exception as err:  # zip/pickle/torch errors all mean "corrupt"
+        raise AgentLoadError(f"{model_path}: cannot be loaded ({type(err).__name__}: {err})") from None
+    core = None
+    if meta.get("residual"):
+        core = ResidualCore(base_for_env(meta["residual"], env), float(meta["residual_scale"]))
+    expected = env.observation_space.shape[0] + (1 if core else 0)  # type: ignore[index]
+    if model.observation_space.shape[0] != expected:
+        raise AgentLoadError(
+            f"{model_path}: the agent expects {model.observation_space.shape[0]} observation "
+            f"entries, this env gives {expected}; build the env with the agent's env_kwargs"
+        )
+    return AgentController(model, meta, core)

@@ -1,0 +1,29 @@
+# TD3 hyperparameters, RL Baselines3 Zoo layout (see sac.yml).
+default:
+  policy: MlpPolicy
+  n_timesteps: !!float 1e5
+  n_envs: 1
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  learning_starts: 2000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.98
+  train_freq: 1
+  gradient_steps: 1
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  action_noise_sigma: 0.1
+  policy_kwargs:
+    net_arch: [128, 128]
+    activation_fn: relu
+
+TeleSurg/LeadScrew-v0:
+  n_timesteps: !!float 6e4
+  residual: predictive_brake
+  residual_scale: 0.3
+  env_kwargs:
+    axis: z
+    reference: surgeon
+    ref_history: 20
