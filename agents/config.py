@@ -74,7 +74,16 @@ _ALGO_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
 }
 ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
-_NOT_ALGO_KWARGS = ("policy", "n_timesteps", "n_envs", "residual", "residual_scale", "env_kwargs", "policy_kwargs", "action_noise_sigma")
+_NOT_ALGO_KWARGS = (
+    "policy",
+    "n_timesteps",
+    "n_envs",
+    "residual",
+    "residual_scale",
+    "env_kwargs",
+    "policy_kwargs",
+    "action_noise_sigma",
+)
 
 
 class ConfigError(ValueError):
@@ -132,16 +141,24 @@ def _check_block(block: Any, where: str, algo: str) -> dict[str, Any]:
     if block is None:
         return {}
     if not isinstance(block, dict):
-        raise ConfigError(f"{where}: expected a mapping of hyperparameters, got {type(block).__name__}")
+        raise ConfigError(
+            f"{where}: expected a mapping of hyperparameters, got {type(block).__name__}"
+        )
     allowed = {**_COMMON, **_ALGO_KEYS[algo]}
     for key, value in block.items():
         if key not in allowed:
-            raise ConfigError(f"{where}: unknown key {key!r} for {algo}; allowed: {sorted(allowed)}")
+            raise ConfigError(
+                f"{where}: unknown key {key!r} for {algo}; allowed: {sorted(allowed)}"
+            )
         types = allowed[key]
-        if isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
+        if isinstance(value, bool) and bool not in (
+            types if isinstance(types, tuple) else (types,)
+        ):
             raise ConfigError(f"{where}: {key} must be {_names(types)}, got a bool")
         if not isinstance(value, types):
-            raise ConfigError(f"{where}: {key} must be {_names(types)}, got {type(value).__name__} {value!r}")
+            raise ConfigError(
+                f"{where}: {key} must be {_names(types)}, got {type(value).__name__} {value!r}"
+            )
     return dict(block)
 
 
@@ -153,13 +170,21 @@ def _names(types: type | tuple[type, ...]) -> str:
 def _policy_kwargs(raw: dict[str, Any], where: str) -> PolicyKwargs:
     unknown = set(raw) - {"net_arch", "activation_fn"}
     if unknown:
-        raise ConfigError(f"{where}: unknown policy_kwargs {sorted(unknown)}; allowed: activation_fn, net_arch")
+        raise ConfigError(
+            f"{where}: unknown policy_kwargs {sorted(unknown)}; allowed: activation_fn, net_arch"
+        )
     arch = raw.get("net_arch", [64, 64])
-    if not isinstance(arch, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in arch):
-        raise ConfigError(f"{where}: policy_kwargs.net_arch must be a list of positive ints, got {arch!r}")
+    if not isinstance(arch, list) or not all(
+        isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in arch
+    ):
+        raise ConfigError(
+            f"{where}: policy_kwargs.net_arch must be a list of positive ints, got {arch!r}"
+        )
     act = raw.get("activation_fn", "relu")
     if act not in ACTIVATIONS:
-        raise ConfigError(f"{where}: policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {act!r}")
+        raise ConfigError(
+            f"{where}: policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {act!r}"
+        )
     return PolicyKwargs(tuple(arch), act)
 
 
@@ -194,13 +219,23 @@ def load_config(
         if key != "default" and key not in registry:
             raise ConfigError(f"{path}: block {key!r} is not a registered env id")
     if env_id not in registry:
-        raise ConfigError(f"unknown env id {env_id!r}; registered TeleSurg ids: {sorted(k for k in registry if k.startswith('TeleSurg/'))}")
+        raise ConfigError(
+            f"unknown env id {env_id!r}; registered TeleSurg ids: {sorted(k for k in registry if k.startswith('TeleSurg/'))}"
+        )
     base = _check_block(doc["default"], f"{path.name}:default", algo)
     over = _check_block(doc.get(env_id), f"{path.name}:{env_id}", algo)
     merged = {**base, **over}
-    merged["env_kwargs"] = {**base.get("env_kwargs", {}), **over.get("env_kwargs", {}), **(env_kwargs or {})}
+    merged["env_kwargs"] = {
+        **base.get("env_kwargs", {}),
+        **over.get("env_kwargs", {}),
+        **(env_kwargs or {}),
+    }
     pk = {**base.get("policy_kwargs", {}), **over.get("policy_kwargs", {})}
-    hyper = {k: v for k, v in merged.items() if k not in _NOT_ALGO_KWARGS and k not in ("policy", "n_timesteps")}
+    hyper = {
+        k: v
+        for k, v in merged.items()
+        if k not in _NOT_ALGO_KWARGS and k not in ("policy", "n_timesteps")
+    }
     steps = int(merged.get("n_timesteps", 100_000)) if n_timesteps is None else int(n_timesteps)
     if steps <= 0:
         raise ConfigError(f"n_timesteps must be > 0, got {steps}")
@@ -209,7 +244,9 @@ def load_config(
         from baselines.registry import CONTROLLERS
 
         if residual not in CONTROLLERS:
-            raise ConfigError(f"residual must be a controller name {sorted(CONTROLLERS)} or null, got {residual!r}")
+            raise ConfigError(
+                f"residual must be a controller name {sorted(CONTROLLERS)} or null, got {residual!r}"
+            )
     return TrainConfig(
         algo=algo,
         env_id=env_id,

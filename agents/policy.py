@@ -63,7 +63,9 @@ def load_agent(agent_dir: Path, env: gym.Env) -> AgentController:
     try:
         model = algo.load(model_path, device="cpu")
     except Exception as err:  # zip/pickle/torch errors all mean "corrupt"
-        raise AgentLoadError(f"{model_path}: cannot be loaded ({type(err).__name__}: {err})") from None
+        raise AgentLoadError(
+            f"{model_path}: cannot be loaded ({type(err).__name__}: {err})"
+        ) from None
     core = None
     if meta.get("residual"):
         core = ResidualCore(base_for_env(meta["residual"], env), float(meta["residual_scale"]))

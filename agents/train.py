@@ -76,7 +76,9 @@ def _zero_last_layer(model: Any) -> None:
     with torch.no_grad():
         policy = model.policy
         for name in ("action_net", "mu"):
-            layer = getattr(policy, name, None) or getattr(getattr(policy, "actor", None), name, None)
+            layer = getattr(policy, name, None) or getattr(
+                getattr(policy, "actor", None), name, None
+            )
             if isinstance(layer, torch.nn.Linear):
                 layer.weight.zero_()
                 layer.bias.zero_()
@@ -109,7 +111,9 @@ def train(
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be an int >= 0, got {seed!r}")
     if seed + cfg.n_envs > EVAL_SEED_OFFSET:
-        raise ValueError(f"seed must be < {EVAL_SEED_OFFSET - cfg.n_envs} (higher seeds are held out)")
+        raise ValueError(
+            f"seed must be < {EVAL_SEED_OFFSET - cfg.n_envs} (higher seeds are held out)"
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_dir = out_dir / "checkpoints"
     # One seeding block: python, numpy, torch; the envs by their reset seeds.
@@ -131,7 +135,9 @@ def train(
         kwargs = dict(cfg.hyperparams)
         if cfg.algo == "td3" and cfg.action_noise_sigma:
             n_act = int(np.prod(env.action_space.shape))
-            kwargs["action_noise"] = NormalActionNoise(np.zeros(n_act), cfg.action_noise_sigma * np.ones(n_act))
+            kwargs["action_noise"] = NormalActionNoise(
+                np.zeros(n_act), cfg.action_noise_sigma * np.ones(n_act)
+            )
         model = algo(
             cfg.policy,
             env,
@@ -183,7 +189,9 @@ def train(
         "config_hash": config_hash(cfg),
         "seed": seed,
         "n_timesteps": cfg.n_timesteps,
-        "command": " ".join(shlex.quote(a) for a in ["telesurg", *sys.argv[1:]]) if sys.argv else "",
+        "command": " ".join(shlex.quote(a) for a in ["telesurg", *sys.argv[1:]])
+        if sys.argv
+        else "",
     }
     (out_dir / "agent.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
     env.close()

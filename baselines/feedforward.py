@@ -15,14 +15,15 @@ __all__ = ["DeadzoneCompensatedPI"]
 class DeadzoneCompensatedPI(PIController):
     """The PI plus the inverse of the deadzone (and, on z, the weight).
 
-    ``u = u_PI + sign(u_PI) * min(|e| / band, 1) * (V_dz + K3 g)``: the inverse of the
-    deadzone is added in the direction of the PI's output (so the integral and the
-    compensation never cancel inside the deadzone), plus the voltage that holds the
-    carriage's weight (``K3 g``, zero on x and y), so that any PI output moves the
-    carriage. Near zero error the compensation is smoothed linearly over ``±band_m``
+    ``u = u_PI + r V_dz + |r| K3 g`` with ``r = clip(e / band, -1, 1)``: the inverse of
+    the deadzone is added in the direction of the error, so that any error beyond the
+    band moves the carriage, and the voltage that holds the carriage's weight (``K3 g``,
+    zero on x and y; the paper's model has the weight term in both directions). Near zero error the compensation is smoothed linearly over ``±band_m``
     (default one encoder count): a full jump of 2 V_dz between neighbouring counts
-    would chatter. Inside the band the output falls below the threshold and the
-    screw's self-locking holds the carriage.
+    would chatter; inside the band the output falls below the threshold and the screw's
+    self-locking holds the carriage. The integrator restarts whenever the error changes
+    sign: an integral of the old sign would otherwise cancel the compensation and stall
+    the carriage inside the deadzone (the published gains make the integral dominate).
 
     Parameters
     ----------
@@ -50,12 +51,23 @@ class DeadzoneCompensatedPI(PIController):
         self.band_m = float(params.encoder_resolution_m if band_m is None else band_m)
         if not self.band_m > 0:
             raise ValueError(f"band_m must be > 0 m, got {band_m!r}")
-        self.offset_v = params.deadzone_v + params.gravity_v
+        self.deadzone_v = params.deadzone_v
+        self.gravity_v = params.gravity_v
 
     def _volts(self, err_m: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        assert self._integral is not None
+        prev = getattr(self, "_prev_err", None)
+        if prev is not None and prev.shape == err_m.shape:
+            crossed = np.sign(err_m) * np.sign(prev) < 0
+            self._integral = np.where(crossed, err_m * self.dt, self._integral)
+        self._prev_err = err_m.copy()
         pi = super()._volts(err_m, obs)
-        ramp = np.minimum(np.abs(err_m) / self.band_m, 1.0)
-        return pi + self.offset_v * np.sign(pi) * ramp
+        ramp = np.clip(err_m / self.band_m, -1.0, 1.0)
+        return pi + self.deadzone_v * ramp + self.gravity_v * np.abs(ramp)
+
+    def reset(self, n_envs: int = 1) -> None:
+        super().reset(n_envs)
+        self._prev_err = np.zeros((n_envs, self.n_axes))
 
 
 # The index is re-exported for controllers that build on this one.

@@ -28,8 +28,9 @@ class PIController:
     period and clamped so that ``|Ki * integral| <= integrator_limit_v`` (the paper's
     "limited integrator"); the output is saturated to the supply and returned as the
     env's normalised action ``u / supply_v``. Power saving: once the error has stayed
-    inside ``±power_save_band_m`` for ``power_save_after_s``, the output is 0 (PWM
-    off) until the error leaves the band; the integrator is then reset.
+    inside ``±power_save_band_m`` for ``power_save_after_s`` (counted in whole
+    periods: 500 at 10 ms), the output is 0 (PWM off) from the next period until the
+    error leaves the band; the integrator is then reset.
 
     Parameters
     ----------
@@ -83,13 +84,19 @@ class PIController:
         self.power_save_after_s = float(power_save_after_s)
         self.n_axes = int(n_axes)
         self.block_size = int(block_size)
+        # Periods (an integer count: no float round-off) after which the PWM goes off.
+        self._save_after_periods = (
+            np.inf
+            if np.isinf(self.power_save_after_s)
+            else max(1, round(self.power_save_after_s / self.dt))
+        )
         self._integral: np.ndarray | None = None
-        self._in_band_s: np.ndarray | None = None
+        self._in_band_periods: np.ndarray | None = None
 
     def reset(self, n_envs: int = 1) -> None:
         """Clear the integrator and the power-saving timer."""
         self._integral = np.zeros((n_envs, self.n_axes))
-        self._in_band_s = np.zeros((n_envs, self.n_axes))
+        self._in_band_periods = np.zeros((n_envs, self.n_axes), dtype=np.int64)  # periods in band
 
     def predict(
         self,
@@ -105,16 +112,16 @@ class PIController:
         n = obs2.shape[0]
         if self._integral is None or self._integral.shape[0] != n:
             self.reset(n)
-        assert self._integral is not None and self._in_band_s is not None
+        assert self._integral is not None and self._in_band_periods is not None
         if episode_start is not None:
             starts = np.asarray(episode_start, dtype=bool).reshape(n)
             self._integral[starts] = 0.0
-            self._in_band_s[starts] = 0.0
+            self._in_band_periods[starts] = 0.0
         err_m = self._error_m(obs2)
         # Power saving: PWM off after power_save_after_s inside the band.
         inside = np.abs(err_m) <= self.power_save_band_m
-        self._in_band_s = np.where(inside, self._in_band_s + self.dt, 0.0)
-        sleeping = self._in_band_s >= self.power_save_after_s
+        self._in_band_periods = np.where(inside, self._in_band_periods + 1, 0)
+        sleeping = self._in_band_periods > self._save_after_periods
         lim = self.integrator_limit_v / self.ki_v_m_s if self.ki_v_m_s > 0 else 0.0
         self._integral = np.clip(self._integral + err_m * self.dt, -lim, lim)
         self._integral = np.where(sleeping, 0.0, self._integral)

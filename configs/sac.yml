@@ -11,16 +11,16 @@ default:
   batch_size: 256
   tau: 0.005
   gamma: 0.98
-  train_freq: 1
+  train_freq: 2
   gradient_steps: 1
   ent_coef: auto
   policy_kwargs:
-    net_arch: [128, 128]
+    net_arch: [64, 64]
     activation_fn: relu
 
 TeleSurg/LeadScrew-v0:
-  n_timesteps: !!float 6e4
-  residual: predictive_brake
+  n_timesteps: !!float 4e4
+  residual: predictive
   residual_scale: 0.3
   env_kwargs:
     axis: z

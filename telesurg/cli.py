@@ -84,8 +84,31 @@ def _train(args: argparse.Namespace) -> int:
         dest.mkdir(parents=True, exist_ok=True)
         shutil.copy2(model, dest / "model.zip")
         shutil.copy2(model.parent / "agent.json", dest / "agent.json")
-        (dest / "config.yml").write_text(yaml.safe_dump(json.loads(json.dumps(cfg.as_dict(), default=list)), sort_keys=True))
+        (dest / "config.yml").write_text(
+            yaml.safe_dump(json.loads(json.dumps(cfg.as_dict(), default=list)), sort_keys=True)
+        )
         print(f"exported the agent, its config and command to {dest}")
+    return 0
+
+
+def _leaderboard(args: argparse.Namespace) -> int:
+    from telesurg.leaderboard import available_controllers, run_leaderboard
+
+    if args.list:
+        print("\n".join(available_controllers()))
+        return 0
+    path = run_leaderboard(
+        Path(args.out),
+        controllers=args.controller or None,
+        full=args.full,
+        n_seeds=args.seeds,
+        duration_s=args.duration_s,
+        workers=args.workers,
+        ray_address=args.ray_address,
+        progress=not args.no_progress,
+    )
+    print((path.parent / "leaderboard.md").read_text())
+    print(f"wrote {path}, {path.parent / 'leaderboard.md'} and {path.parent / 'leaderboard.png'}")
     return 0
 
 
@@ -152,18 +175,63 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
     t.add_argument("--env", default="TeleSurg/LeadScrew-v0", help="env id (default: %(default)s)")
     t.add_argument(
-        "--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
+        "--env-kwarg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="env keyword argument, VALUE parsed as YAML (repeatable), e.g. command_latency_s=0.25",
     )
     t.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
-    t.add_argument("--steps", type=int, default=None, help="total env steps (default: the config's n_timesteps)")
+    t.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="total env steps (default: the config's n_timesteps)",
+    )
     t.add_argument("--config", default=None, help="YAML file instead of configs/<algo>.yml")
     t.add_argument("--out", required=True, help="run folder (checkpoints, logs, evaluations)")
     t.add_argument("--export", default=None, help="folder to copy the trained agent to")
-    t.add_argument("--eval-freq", type=int, default=5000, help="steps between held-out evaluations (default: 5000)")
-    t.add_argument("--checkpoint-freq", type=int, default=10000, help="steps between checkpoints (default: 10000)")
+    t.add_argument(
+        "--eval-freq",
+        type=int,
+        default=5000,
+        help="steps between held-out evaluations (default: 5000)",
+    )
+    t.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=10000,
+        help="steps between checkpoints (default: 10000)",
+    )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
+    lb = sub.add_parser(
+        "leaderboard",
+        help="score every controller and trained agent over the scenario grid",
+        description="Run every controller (classic and trained agents in agents/trained) over "
+        "command latency 0/100/250/500 ms x IR noise x reference, on held-out evaluation "
+        "seeds, in parallel. Writes DIR/leaderboard.csv atomically after each cell (a rerun "
+        "skips finished cells), DIR/leaderboard.md and DIR/leaderboard.png. The quick default "
+        "grid uses IR noise on and the step and surgeon references; --full adds IR noise off "
+        "and the sine and triangle references.",
+    )
+    lb.add_argument("--out", default="results/leaderboard", help="output folder (default: %(default)s)")
+    lb.add_argument("--full", action="store_true", help="the full grid (4 latencies x 2 noise x 4 references)")
+    lb.add_argument(
+        "--controller", action="append", default=[],
+        help="only these controllers (repeatable; see --list); default: all",
+    )
+    lb.add_argument("--list", action="store_true", help="list the available controllers and exit")
+    lb.add_argument("--seeds", type=int, default=5, help="evaluation seeds per cell (default: 5)")
+    lb.add_argument("--duration-s", type=float, default=10.0, help="episode length (default: 10 s)")
+    lb.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
+    lb.add_argument(
+        "--ray-address", default=None,
+        help="run the cells on a Ray cluster at this address ('local' starts one here); "
+        "needs the 'ray' extra",
+    )
+    lb.add_argument("--no-progress", action="store_true", help="no progress bar")
+    lb.set_defaults(func=_leaderboard)
     return p
 
 

@@ -12,6 +12,13 @@ from typing import Any
 __all__ = ["atomic_write_csv", "atomic_write_text"]
 
 
+def _umask_mode() -> int:
+    # mkstemp creates 0600 files; give the result the mode a plain open() would.
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and an atomic rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -19,6 +26,7 @@ def atomic_write_text(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", newline="") as f:
             f.write(text)
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -34,6 +42,7 @@ def atomic_write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[
             w = csv.writer(f)
             w.writerow(header)
             w.writerows(rows)
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -130,7 +130,8 @@ def deadzone_time(
     non-linear friction, and is most evident in the sinusoidal response." At each
     reversal of the reference (its velocity changes sign), find the run of samples
     around it in which the carriage's speed is below ``still_speed_m_s``; its length
-    is that reversal's deadzone time. Returns the mean over the reversals (the first
+    is that reversal's deadzone time (the run may start before the reversal, for an
+    arm that leads its reference). Returns the mean over the reversals (the first
     ``skip_first`` are skipped: the start-up transient). A reversal where the arm
     never stops counts as 0.
     """
@@ -152,16 +153,22 @@ def deadzone_time(
     speed = np.abs(np.diff(x)) / np.diff(t)
     still = speed < still_speed_m_s
     durations = []
+    # Still runs as [start, end) sample ranges of the speed signal.
+    edges = np.diff(np.r_[0, still.astype(np.int8), 0])
+    run_start, run_end = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     for i in flips[skip_first:]:
-        end = min(still.size, i + max(window, 1))
-        starts = np.flatnonzero(still[i:end])
-        if starts.size == 0:
+        # The run around the reversal: one that contains it, else the nearest one that
+        # starts or ends within the window (an arm that lags stops after the reference
+        # turns, one that leads stops before).
+        near = (run_end > i - window) & (run_start < i + window)
+        if not np.any(near):
             durations.append(0.0)
             continue
-        j = i + int(starts[0])
-        moving = np.flatnonzero(~still[j:])
-        k = j + int(moving[0]) if moving.size else still.size
-        durations.append(float(t[k] - t[j]))
+        cand_s, cand_e = run_start[near], run_end[near]
+        dist = np.where((cand_s <= i) & (i < cand_e), 0, np.minimum(np.abs(cand_s - i), np.abs(cand_e - i)))
+        j = int(np.argmin(dist))
+        k_end = min(int(cand_e[j]), t.size - 1)
+        durations.append(float(t[k_end] - t[int(cand_s[j])]))
     return float(np.mean(durations))
 
 

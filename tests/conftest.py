@@ -7,17 +7,27 @@ imports it lazily), so no test ever opens a window or an audio device.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 os.environ["SDL_VIDEODRIVER"] = "dummy"
 os.environ["SDL_AUDIODRIVER"] = "dummy"
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
+from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
 
-import telesurg_env  # noqa: E402, F401  (registers the environments)
+import telesurg_env  # noqa: F401  (registers the environments)
 
 
 @pytest.fixture
 def rng() -> np.random.Generator:
     """A seeded generator for test-side randomness (action sequences...)."""
     return np.random.default_rng(12345)
+
+
+# Hypothesis: reproducible runs (derandomized), no example database, and its cache
+# under tests/ (it writes its own .gitignore there) instead of the project root.
+set_hypothesis_home_dir(Path(__file__).resolve().parent / ".hypothesis")
+settings.register_profile("telesurg", database=None, derandomize=True, print_blob=True)
+settings.load_profile("telesurg")

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
-
 from helpers import EXACT_M, RES_YZ_M, fresh_rngs, make_env, quantise, step_response
+
 from telesurg_env.channels import LinkParams, draw_arrivals, newest_arrived, piecewise_schedule
 from telesurg_env.command import command_trace
 from telesurg_env.params import paper_axis
@@ -52,6 +52,32 @@ def test_step_reference_arrives_exactly_latency_later(dt: float, latency: float)
     assert all(r == STEP_MM for r in received[k_arrive:])
     # The surgeon's own step is at 0.1 s, regardless of the link.
     assert info["surgeon_position_m"] == pytest.approx(STEP_MM * 1e-3)
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.025, 0.1])
+def test_camera_frames_at_100_hz_with_1_ms_control(latency: float) -> None:
+    """At dt = 1 ms the 100 Hz camera sends one frame every 10 control periods: the
+    received reference is the pixel-rounded position at the newest frame time that is
+    at least ``latency`` old."""
+    env = make_env(
+        dt=0.001, ir_camera="paper", ir_noise=False, reference="sine", command_latency_s=latency
+    )
+    env.reset(seed=0)
+    res = 0.586e-3
+    changes = 0
+    prev = 0.0
+    for k in range(1, 600):
+        _, _, _, _, info = env.step(np.array([0.0]))
+        t = k * 0.001
+        if t < latency - 1e-12:
+            expected = 0.0  # nothing arrived yet: the initial position is held
+        else:
+            frame_t = math.floor((t - latency) * 100.0 + 1e-9) / 100.0
+            expected = quantise(0.1 * math.sin(2 * math.pi * 0.25 * frame_t), res)
+        assert info["received_reference_m"] == pytest.approx(expected, abs=1e-12), k
+        changes += info["received_reference_m"] != prev
+        prev = info["received_reference_m"]
+    assert 30 < changes <= 60  # at most one new value per 10 periods
 
 
 def test_reference_history_is_the_received_reference_delayed() -> None:

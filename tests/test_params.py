@@ -11,8 +11,8 @@ import math
 from typing import Any
 
 import pytest
-
 from helpers import RES_X_M, RES_YZ_M
+
 from telesurg_env.params import (
     PAPER_TOP_SPEED_M_S,
     AxisParams,
@@ -201,7 +201,7 @@ def test_bad_camera_params_name_the_field(changes: dict[str, Any], field_name: s
 
 
 @pytest.mark.xfail(
-    reason="BUG: params.py IRCameraParams.__post_init__ (~line 350) does not validate "
+    reason="BUG: params.py IRCameraParams.__post_init__ (line 356) does not validate "
     "width_px / height_px (0 or negative accepted: the field of view collapses or "
     "inverts) nor a finite resolution (inf gives NaN readings)",
     strict=True,

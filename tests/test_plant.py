@@ -12,16 +12,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from helpers import (
     EXACT_M,
     RES_YZ_M,
     energy_residual,
     fresh_rngs,
     make_env,
-    steady_speed,
     step_response,
 )
+
 from telesurg_env.channels import LinkParams
 from telesurg_env.effects import CoulombFriction, CurrentLimit, StribeckFriction
 from telesurg_env.params import paper_axis
@@ -88,7 +87,7 @@ def test_step_response_matches_analytic_at_every_instant(
 
 def test_dt_one_millisecond_is_supported() -> None:
     env = make_env(dt=0.001)
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     assert env.unwrapped.dt == 0.001
     _, _, _, _, info = env.step(np.array([1.0]))
     assert info["time_s"] == pytest.approx(0.001, rel=1e-12)
@@ -240,7 +239,7 @@ def test_current_limit_substeps_converge_at_first_order() -> None:
 
 
 @pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._substeps (~line 330) holds the current-"
+    reason="BUG: simulator.py AxisSimulator._substeps (line 381) holds the current-"
     "limited terminal voltage at its substep-start value, so the current sags below "
     "limit_a inside every substep; at the default substep_s (0.25 ms) halving the "
     "substep moves a 2 s P-controlled step by ~0.66 encoder counts (> 0.05)",
@@ -435,7 +434,7 @@ def test_backends_agree_on_motion_with_jitter(axes: str, rng: np.random.Generato
 
 
 @pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator.advance (~lines 240-262) on the array "
+    reason="BUG: simulator.py AxisSimulator._pieces (lines 339-348) on the array "
     "back-end also 'integrates' the zero-length padding pieces, whose source is the "
     "period's first command: the returned current (v_m of the last piece) and "
     "peak_power_w then use the wrong voltage (the scalar back-end skips h <= 0)",
@@ -450,7 +449,7 @@ def test_backends_agree_on_current_and_peak_power_with_jitter(rng: np.random.Gen
 
 
 @pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._substeps (~line 319) takes the substep "
+    reason="BUG: simulator.py AxisSimulator._substeps (lines 367-368) takes the substep "
     "count from max(h) over the whole batch, so with jitter each copy's substeps depend "
     "on the other copies' piece durations and the array back-end diverges from the "
     "scalar one (0.1 mm in position, 4 mm in the encoder obs of the batched env)",

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from helpers import RES_X_M, RES_YZ_M, fresh_rngs, make_env, quantise, steady_speed
+
 from telesurg_env.params import IRCameraParams, paper_axis
 from telesurg_env.sensors import encoder_count, ir_frames
 from telesurg_env.simulator import AxisSimulator
@@ -209,6 +209,23 @@ def test_home_rejects_a_voltage_inside_the_deadzone() -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match="deadzone"):
         env.unwrapped.home(4.0)
+
+
+@pytest.mark.xfail(
+    reason="BUG: simulator.py AxisSimulator.home() integrates the nominal plant "
+    "(free_segment) and ignores the env's effects: with a 10 V Coulomb friction the "
+    "env's own plant cannot move at 8 V, yet home(8.0) 'reaches' the switch in 1.2 s "
+    "instead of raising 'home switch not reached'",
+    strict=True,
+)
+def test_home_obeys_the_effects_of_the_plant() -> None:
+    env = make_env(effects=[{"name": "coulomb_friction", "level_v": 10.0}])
+    env.reset(seed=0)
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.array([-8.0 / 13.8]))
+    assert info["true_position_m"] == 0.0  # 8 V cannot overcome 10 V of friction
+    with pytest.raises(RuntimeError, match="home switch not reached"):
+        env.unwrapped.home(8.0)
 
 
 def test_auto_home_rezeroes_when_crossing_the_home_switch() -> None:

@@ -1,0 +1,494 @@
+"""The registered environments: API conformance, seeding, the batched env's equivalence
+with N single envs, info contents, rendering."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from helpers import ARM_ID, ENV_ID, EXACT_M, make_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from telesurg_env.params import paper_axis
+
+ENV_IDS = [ENV_ID, ARM_ID]
+INFO_KEYS = ("true_position_m", "true_velocity_m_s", "true_error_m", "power_w", "current_a")
+
+
+# ---------------------------------------------------------------- conformance
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_env_checker(env_id: str, render_mode: str | None) -> None:
+    env = gym.make(env_id, render_mode=render_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped)
+    env.close()
+
+
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_env_checker(env_id: str, render_mode: str | None) -> None:
+    env = gym.make(env_id, render_mode=render_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_check_env(env.unwrapped)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_checkers_with_every_nuisance_switched_on(env_id: str) -> None:
+    kw = {
+        "command_latency_s": 0.1,
+        "command_jitter_s": 0.02,
+        "command_loss_prob": 0.1,
+        "actuation_latency_s": 0.015,
+        "sensor_latency_s": 0.01,
+        "loop_jitter_s": 0.005,
+        "loop_loss_prob": 0.05,
+        "effects": ["coulomb_friction", "current_limit"],
+        "ir_camera": {"outlier_prob": 0.02},
+    }
+    env = gym.make(env_id, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped)
+        sb3_check_env(gym.make(env_id, **kw).unwrapped)
+
+
+# ------------------------------------------------------------------- seeding
+NOISY: dict[str, Any] = {
+    "command_latency_s": 0.05,
+    "command_jitter_s": 0.02,
+    "command_loss_prob": 0.1,
+    "loop_jitter_s": 0.004,
+    "loop_loss_prob": 0.05,
+    "ir_camera": {"outlier_prob": 0.02},
+}
+
+
+def rollout(env: gym.Env, seed: int, n: int, action_seed: int = 0) -> list[np.ndarray]:
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rng = np.random.default_rng(action_seed)
+    for _ in range(n):
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        flat = [obs.ravel(), [r, term, trunc]]
+        flat += [np.ravel(info[k]) for k in INFO_KEYS]
+        out.append(np.concatenate([np.asarray(f, dtype=np.float64) for f in flat]))
+        if term or trunc:
+            break
+    return out
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_same_seed_same_rollout(env_id: str) -> None:
+    a = rollout(gym.make(env_id, **NOISY), seed=7, n=150)
+    b = rollout(gym.make(env_id, **NOISY), seed=7, n=150)
+    c = rollout(gym.make(env_id, **NOISY), seed=8, n=150)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert any(not np.array_equal(x, y) for x, y in zip(a, c, strict=False))
+
+
+def test_reseeding_the_same_env_replays_the_episode() -> None:
+    env = gym.make(ENV_ID, **NOISY)
+    a = rollout(env, seed=3, n=80)
+    b = rollout(env, seed=3, n=80)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_extending_past_the_planned_episode_changes_nothing(env_id: str) -> None:
+    """``episode_s`` only sizes the pre-drawn schedules: a run longer than it extends
+    the random streams without touching the past. (Up to round-off: the surgeon
+    model's matrix product over a longer time grid may differ in the last bit.)"""
+    kw = {**NOISY, "reference": "surgeon", "effects": ["coulomb_friction"]}
+    short = rollout(gym.make(env_id, episode_s=0.37, max_episode_steps=400, **kw), 5, 300)
+    long = rollout(gym.make(env_id, episode_s=10.0, max_episode_steps=400, **kw), 5, 300)
+    assert len(short) == len(long) > 100
+    for x, y in zip(short, long, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+def test_reset_option_reference_applies_to_one_episode() -> None:
+    env = make_env(reference="step")
+    env.reset(seed=0, options={"reference": {"kind": "sine", "amplitude_m": 0.1}})
+    infos = [env.step(np.array([0.0]))[4] for _ in range(100)]
+    assert infos[-1]["surgeon_position_m"] == pytest.approx(0.1 * math.sin(2 * math.pi * 0.25))
+    env.reset(seed=0)
+    infos = [env.step(np.array([0.0]))[4] for _ in range(100)]
+    assert infos[-1]["surgeon_position_m"] == pytest.approx(0.05)  # back to the step
+
+
+# --------------------------------------------------------- batched vs single
+def compare_vector_with_singles(
+    kwargs: dict[str, Any],
+    n_envs: int = 3,
+    n_steps: int = 200,
+    seed: int = 3,
+    info_keys: tuple[str, ...] = (
+        "true_position_m",
+        "true_velocity_m_s",
+        "true_error_m",
+        "received_error_m",
+        "surgeon_position_m",
+        "received_reference_m",
+        "voltage_v",
+        "current_a",
+        "power_w",
+        "peak_power_w",
+        "energy_j",
+        "copper_loss_j",
+        "friction_loss_j",
+        "time_s",
+    ),
+    action_fn: Any = None,
+) -> dict[str, int]:
+    """Step ``gym.make_vec`` and N ``gym.make`` envs (seeds ``seed + i``) with the same
+    actions, through Gymnasium's next-step autoreset; everything must agree to
+    round-off (1e-9 in SI units; observations are float32 mm, compared exactly up to
+    one float32 ulp of 1e3 mm). Returns counts of autoresets seen."""
+    venv = gym.make_vec(ENV_ID, num_envs=n_envs, max_episode_steps=60, **kwargs)
+    envs = [gym.make(ENV_ID, max_episode_steps=60, **kwargs) for _ in range(n_envs)]
+    obs_v, _ = venv.reset(seed=seed)
+    for i, e in enumerate(envs):
+        o, _ = e.reset(seed=seed + i)
+        np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4)
+    rng = np.random.default_rng(1)
+    done = np.zeros(n_envs, dtype=bool)
+    stats = {"terminated": 0, "truncated": 0}
+    for t in range(n_steps):
+        a = (
+            rng.uniform(-1, 1, (n_envs, 1)).astype(np.float32)
+            if action_fn is None
+            else action_fn(t, rng, n_envs)
+        )
+        obs_v, r_v, te_v, tr_v, info_v = venv.step(a)
+        for i, e in enumerate(envs):
+            if done[i]:
+                o, _ = e.reset()  # next-step autoreset: the vector env returns reset obs
+                np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4, err_msg=f"t={t} i={i}")
+                assert r_v[i] == 0.0 and not te_v[i] and not tr_v[i]
+                continue
+            o, r, te, tr, info = e.step(a[i])
+            assert (bool(te_v[i]), bool(tr_v[i])) == (te, tr), f"t={t} i={i}"
+            np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4, err_msg=f"t={t} i={i}")
+            assert r_v[i] == pytest.approx(r, rel=1e-9, abs=1e-9), f"t={t} i={i}"
+            for k in info_keys:
+                assert info_v[k][i] == pytest.approx(info[k], rel=1e-9, abs=1e-9), (k, t, i)
+            stats["terminated"] += te
+            stats["truncated"] += tr
+        done = te_v | tr_v
+    venv.close()
+    return stats
+
+
+SHORT_TRAVEL = paper_axis("z").with_(travel_min_m=-0.03, travel_max_m=0.03, home_switch_m=-0.025)
+
+
+def biased_actions(t: int, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Mostly full voltage one way per copy, so copies hit end stops at different times."""
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    return (
+        (sign * rng.uniform(0.4, 1.0, n) * (rng.random(n) < 0.9)).reshape(n, 1).astype(np.float32)
+    )
+
+
+VECTOR_CASES: list[tuple[str, dict[str, Any], Any]] = [
+    (
+        "command_link_and_camera",
+        {
+            "reference": "sine",
+            "command_latency_s": 0.25,
+            "command_jitter_s": 0.02,
+            "command_loss_prob": 0.1,
+            "ir_camera": {"outlier_prob": 0.01},
+        },
+        None,
+    ),
+    (
+        "effects_quadrature",
+        {
+            "effects": ["coulomb_friction", {"name": "current_limit", "limit_a": 6}],
+            "encoder": "quadrature",
+        },
+        None,
+    ),
+    (
+        "fixed_loop_latency_single_channel",
+        {"actuation_latency_s": 0.015, "sensor_latency_s": 0.02, "encoder": "single_channel"},
+        None,
+    ),
+    (
+        "effects_fixed_latency_terminations",
+        {
+            "params": SHORT_TRAVEL,
+            "effects": ["stribeck_friction", "transport_delay"],
+            "actuation_latency_s": 0.005,
+            "ir_camera": "ideal",
+        },
+        biased_actions,
+    ),
+    (
+        "terminations_auto_home_surgeon",
+        {"params": SHORT_TRAVEL, "auto_home": True, "reference": "surgeon"},
+        biased_actions,
+    ),
+    ("dt_1ms", {"dt": 0.001, "command_latency_s": 0.025, "actuation_latency_s": 0.0025}, None),
+    ("no_reference_history", {"ref_history": 0, "command_latency_s": 0.05}, None),
+    ("long_reference_history", {"ref_history": 12, "reference": "triangle"}, None),
+]
+
+
+@pytest.mark.parametrize(
+    ("label", "kwargs", "action_fn"), VECTOR_CASES, ids=[c[0] for c in VECTOR_CASES]
+)
+def test_vector_env_equals_single_envs(label: str, kwargs: dict[str, Any], action_fn: Any) -> None:
+    stats = compare_vector_with_singles(kwargs, action_fn=action_fn)
+    # The comparison went through autoresets (time limit, or end stops when biased).
+    assert stats["terminated" if action_fn is biased_actions else "truncated"] >= 3
+
+
+def test_vector_env_equals_single_envs_with_loop_jitter_and_loss() -> None:
+    """Jittery, lossy loop links (the cmp.py case) on the quantities that do not
+    depend on the batch's padding (see the xfail below for current and peak power)."""
+    kwargs = {
+        "reference": "sine",
+        "command_latency_s": 0.25,
+        "actuation_latency_s": 0.015,
+        "loop_jitter_s": 0.01,
+        "loop_loss_prob": 0.1,
+        "command_jitter_s": 0.02,
+        "ir_camera": {"outlier_prob": 0.01},
+    }
+    keys = ("true_position_m", "true_velocity_m_s", "power_w", "energy_j", "copper_loss_j")
+    stats = compare_vector_with_singles(kwargs, info_keys=keys)
+    assert stats["truncated"] > 0
+
+
+@pytest.mark.xfail(
+    reason="BUG: simulator.py AxisSimulator._pieces (lines 339-348): with loop jitter the array "
+    "back-end runs the zero-length padding pieces (source = the period's first "
+    "command), so the batched env's info current_a and peak_power_w differ from the "
+    "single env's (by up to ~130 A / ~740 W)",
+    strict=True,
+)
+def test_vector_env_current_and_peak_power_with_loop_jitter() -> None:
+    kwargs = {"actuation_latency_s": 0.015, "loop_jitter_s": 0.01, "loop_loss_prob": 0.1}
+    compare_vector_with_singles(kwargs, info_keys=("current_a", "peak_power_w"))
+
+
+@pytest.mark.xfail(
+    reason="BUG: simulator.py AxisSimulator._substeps (lines 367-368): the substep count "
+    "comes from max(h) over all copies, so with effects and loop jitter a batched copy integrates "
+    "differently from its single env (0.1 mm in position, 4 mm in the observation)",
+    strict=True,
+)
+def test_vector_env_with_effects_and_loop_jitter() -> None:
+    kwargs = {
+        "effects": ["coulomb_friction"],
+        "actuation_latency_s": 0.015,
+        "loop_jitter_s": 0.01,
+        "loop_loss_prob": 0.1,
+    }
+    compare_vector_with_singles(kwargs, info_keys=("true_position_m", "true_velocity_m_s"))
+
+
+@pytest.mark.xfail(
+    reason="BUG: envs/vector.py step() (lines 220-221): info['true_position_m'] and "
+    "['true_velocity_m_s'] are the simulator's own state arrays (no copy unless an "
+    "autoreset is pending); the next step's autoreset writes x=0, v=0 into them, so "
+    "the terminating step's stored info is overwritten",
+    strict=True,
+)
+def test_vector_env_info_of_a_terminal_step_is_not_mutated_later() -> None:
+    venv = gym.make_vec(ENV_ID, num_envs=2, max_episode_steps=60, params=SHORT_TRAVEL)
+    venv.reset(seed=0)
+    stored = []
+    for _ in range(40):
+        _, _, term, _, info = venv.step(np.array([[1.0], [0.0]], dtype=np.float32))
+        stored.append((bool(term[0]), info["true_position_m"], info["true_position_m"].copy()))
+    assert any(t for t, _, _ in stored)
+    for _, live, snapshot in stored:
+        np.testing.assert_array_equal(live, snapshot)
+
+
+def test_vector_env_seed_list_and_shapes() -> None:
+    venv = gym.make_vec(ENV_ID, num_envs=4, max_episode_steps=60)
+    obs, info = venv.reset(seed=[10, 11, 12, 13])
+    assert obs.shape == (4, 8) and obs.dtype == np.float32
+    obs2, _ = venv.reset(seed=10)
+    np.testing.assert_array_equal(obs, obs2)
+    obs, r, te, tr, info = venv.step(np.zeros((4, 1), dtype=np.float32))
+    assert r.shape == te.shape == tr.shape == (4,)
+    for k in INFO_KEYS:
+        assert np.shape(info[k]) == (4,)
+
+
+# --------------------------------------------------------------------- info
+def test_single_env_info_keys_and_reward() -> None:
+    env = gym.make(ENV_ID)
+    _, info0 = env.reset(seed=0)
+    assert info0["true_position_m"] == 0.0
+    _, r, _, _, info = env.step(np.array([0.8], dtype=np.float32))
+    for k in INFO_KEYS:
+        assert k in info
+        assert isinstance(info[k], float)
+        assert math.isfinite(info[k])
+    assert info["true_error_m"] == pytest.approx(
+        info["surgeon_position_m"] - info["true_position_m"], abs=1e-15
+    )
+    # r = -(e / 10 mm)^2 - 0.01 max(P, 0) / 100 W
+    expected = -((info["true_error_m"] / 0.01) ** 2) - 0.01 * max(info["power_w"], 0.0) / 100.0
+    assert r == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kw", "err_key", "scale", "penalty", "p_scale"),
+    [
+        (
+            {"reward_target": "received", "command_latency_s": 0.1},
+            "received_error_m",
+            0.01,
+            0.01,
+            100,
+        ),
+        (
+            {"error_scale_m": 0.002, "power_penalty": 0.5, "power_scale_w": 10.0},
+            "true_error_m",
+            0.002,
+            0.5,
+            10.0,
+        ),
+    ],
+)
+def test_reward_formula_options(
+    kw: dict[str, Any], err_key: str, scale: float, penalty: float, p_scale: float
+) -> None:
+    env = gym.make(ENV_ID, reference="sine", **kw)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        _, r, _, _, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        expected = -((info[err_key] / scale) ** 2) - penalty * max(info["power_w"], 0.0) / p_scale
+        assert r == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+def test_arm_info_keys_are_arrays_of_three() -> None:
+    env = gym.make(ARM_ID)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.5, -0.5, 0.7, 0.2], dtype=np.float32))
+    for k in INFO_KEYS:
+        assert np.shape(info[k]) == (3,), k
+        assert np.all(np.isfinite(info[k]))
+    assert info["arm_power_w"] == pytest.approx(float(np.sum(info["power_w"])), rel=1e-12)
+
+
+def test_arm_axes_are_the_single_axis_plants() -> None:
+    """With deterministic sensing, axis i of the arm is ``LeadScrew-v0(axis=i)``."""
+    kw = {"reference": "step", "ir_camera": "ideal", "encoder": "quadrature"}
+    arm = gym.make(ARM_ID, **kw)
+    arm.reset(seed=0)
+    singles = [gym.make(ENV_ID, axis=ax, **kw) for ax in "xyz"]
+    for s in singles:
+        s.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        a = rng.uniform(-1, 1, 4)
+        obs, _, _, _, info = arm.step(a)
+        for i, s in enumerate(singles):
+            o1, _, _, _, i1 = s.step(a[i : i + 1])
+            assert info["true_position_m"][i] == pytest.approx(i1["true_position_m"], abs=EXACT_M)
+            np.testing.assert_array_equal(obs[8 * i : 8 * i + 3], o1[:3])
+
+
+def test_arm_theta_stepper_counts_whole_steps() -> None:
+    """125 steps/s at dt = 10 ms is 1.25 steps per period: 40 periods give 50 steps
+    of 1.5 deg = 75 deg; then -0.3 for 40 periods gives -15 steps."""
+    env = gym.make(ARM_ID, reference="step", ir_camera="ideal")
+    env.reset(seed=0)
+    for _ in range(40):
+        obs, _, _, _, info = env.step(np.array([0, 0, 0, 1.0]))
+    assert math.degrees(info["theta_rad"]) == pytest.approx(75.0, abs=1e-9)
+    assert obs[24] == pytest.approx(75.0, abs=1e-4)  # theta "encoder": commanded steps
+    for _ in range(40):
+        _, _, _, _, info = env.step(np.array([0, 0, 0, -0.3]))
+    assert math.degrees(info["theta_rad"]) == pytest.approx(52.5, abs=1e-9)
+    for _ in range(100):  # clipped at the +90 deg travel
+        _, _, _, _, info = env.step(np.array([0, 0, 0, 1.0]))
+    assert math.degrees(info["theta_rad"]) == pytest.approx(90.0, abs=1e-9)
+
+
+def test_arm_missed_steps_are_not_seen_by_the_open_loop_count() -> None:
+    env = gym.make(ARM_ID, reference="step", ir_camera="ideal", missed_step_prob=0.2)
+    env.reset(seed=1)
+    for _ in range(40):  # 50 commanded steps
+        _, _, _, _, info = env.step(np.array([0, 0, 0, 1.0]))
+    commanded = info["theta_commanded_rad"]
+    assert math.degrees(commanded) == pytest.approx(75.0, abs=1e-9)
+    missed = round(math.degrees(commanded - info["theta_rad"]) / 1.5)
+    assert math.degrees(commanded - info["theta_rad"]) == pytest.approx(1.5 * missed, abs=1e-9)
+    assert 1 <= missed <= 25  # Binomial(50, 0.2): mean 10, sd 2.8
+
+
+# ----------------------------------------------------------------- rendering
+@pytest.mark.parametrize(
+    ("env_id", "n_bands", "act"), [(ENV_ID, 1, [1.0]), (ARM_ID, 4, [1, 1, 1, 1])]
+)
+def test_rgb_array_frames(env_id: str, n_bands: int, act: list[float]) -> None:
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=0)
+    f0 = env.render()
+    assert isinstance(f0, np.ndarray)
+    assert f0.dtype == np.uint8
+    assert f0.ndim == 3 and f0.shape[2] == 3
+    assert f0.shape[0] == 72 * n_bands and f0.shape[1] == 480
+    for _ in range(30):
+        env.step(np.array(act, dtype=np.float32))
+    f1 = env.render()
+    assert f1.shape == f0.shape
+    assert np.count_nonzero(np.any(f1 != f0, axis=2)) > 50  # the carriage moved
+    env.close()
+
+
+def test_rgb_array_frame_is_static_when_nothing_moves() -> None:
+    env = gym.make(ENV_ID, render_mode="rgb_array", reference="step", ir_camera="ideal")
+    env.reset(seed=0)
+    f0 = env.render()
+    env.step(np.array([0.0], dtype=np.float32))  # 0 V, step at 0.1 s: nothing changes
+    np.testing.assert_array_equal(env.render(), f0)
+
+
+def test_human_render_mode_with_dummy_video_driver() -> None:
+    pytest.importorskip("pygame")
+    env = gym.make(ENV_ID, render_mode="human")
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.array([0.5], dtype=np.float32))
+    assert env.unwrapped._window is not None
+    env.close()
+    assert env.unwrapped._window is None
+
+
+@pytest.mark.skipif(importlib.util.find_spec("moviepy") is None, reason="moviepy not installed")
+def test_record_video(tmp_path: Path) -> None:
+    env = gym.make(ENV_ID, render_mode="rgb_array", max_episode_steps=30)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, te, tr, _ = env.step(np.array([1.0], dtype=np.float32))
+        done = te or tr
+    env.close()
+    assert list(tmp_path.glob("*.mp4"))
