@@ -2,7 +2,8 @@
 
 ``train(cfg, seed=..., out_dir=...)`` writes into ``out_dir``:
 
-* ``model.zip`` (the final agent) and ``agent.json`` (how to rebuild and run it: algo,
+* ``model.zip`` (the agent with the best held-out evaluation; ``last_model.zip`` is the
+  final one) and ``agent.json`` (how to rebuild and run it: algo,
   env id and kwargs, residual base and scale, config hash, seed, steps, command);
 * ``checkpoints/`` (``rl_model_<steps>_steps.zip`` and, off-policy, the replay buffer):
   a stopped run resumes from the last one when started again;
@@ -163,7 +164,7 @@ def train(
                 n_eval_episodes=n_eval_episodes,
                 eval_freq=max(1, eval_freq // cfg.n_envs),
                 log_path=str(out_dir / "eval"),
-                best_model_save_path=None,
+                best_model_save_path=str(out_dir / "best"),
                 deterministic=True,
                 verbose=0,
             ),
@@ -177,8 +178,14 @@ def train(
             progress_bar=progress_bar,
             reset_num_timesteps=found is None,
         )
+    model.save(out_dir / "last_model.zip")
+    # The agent kept is the best one on the held-out evaluation seeds (EvalCallback),
+    # or the last one if no evaluation ran.
+    best = out_dir / "best" / "best_model.zip"
     model_path = out_dir / "model.zip"
-    model.save(model_path)
+    import shutil
+
+    shutil.copy2(best if best.is_file() else out_dir / "last_model.zip", model_path)
     meta = {
         "algo": cfg.algo,
         "env_id": cfg.env_id,

@@ -64,7 +64,10 @@ CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Control
     ),
     "smith_pi": (_smith, "tuned PI with a Smith predictor for the control-loop latency"),
     "pi_ff_brake": (_pi_ff_brake, "pi_ff braking one period at 0 V before each reversal"),
-    "predictive_brake": (_predictive_brake, "predictive braking one period at 0 V before each reversal"),
+    "predictive_brake": (
+        _predictive_brake,
+        "predictive braking one period at 0 V before each reversal",
+    ),
 }
 
 

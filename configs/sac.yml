@@ -21,7 +21,7 @@ default:
 TeleSurg/LeadScrew-v0:
   n_timesteps: !!float 4e4
   residual: predictive
-  residual_scale: 0.3
+  residual_scale: 0.15
   env_kwargs:
     axis: z
     reference: surgeon

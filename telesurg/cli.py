@@ -215,18 +215,27 @@ def build_parser() -> argparse.ArgumentParser:
         "grid uses IR noise on and the step and surgeon references; --full adds IR noise off "
         "and the sine and triangle references.",
     )
-    lb.add_argument("--out", default="results/leaderboard", help="output folder (default: %(default)s)")
-    lb.add_argument("--full", action="store_true", help="the full grid (4 latencies x 2 noise x 4 references)")
     lb.add_argument(
-        "--controller", action="append", default=[],
+        "--out", default="results/leaderboard", help="output folder (default: %(default)s)"
+    )
+    lb.add_argument(
+        "--full", action="store_true", help="the full grid (4 latencies x 2 noise x 4 references)"
+    )
+    lb.add_argument(
+        "--controller",
+        action="append",
+        default=[],
         help="only these controllers (repeatable; see --list); default: all",
     )
     lb.add_argument("--list", action="store_true", help="list the available controllers and exit")
     lb.add_argument("--seeds", type=int, default=5, help="evaluation seeds per cell (default: 5)")
     lb.add_argument("--duration-s", type=float, default=10.0, help="episode length (default: 10 s)")
-    lb.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
     lb.add_argument(
-        "--ray-address", default=None,
+        "--workers", type=int, default=None, help="parallel processes (default: all cores)"
+    )
+    lb.add_argument(
+        "--ray-address",
+        default=None,
         help="run the cells on a Ray cluster at this address ('local' starts one here); "
         "needs the 'ray' extra",
     )

@@ -308,7 +308,9 @@ def _write(path: Path, rows: Iterable[dict[str, Any]]) -> None:
     def order(r: dict[str, Any]) -> tuple[str, str, int, str]:
         return (str(r["reference"]), str(r["ir_noise"]), int(r["latency_ms"]), str(r["controller"]))
 
-    atomic_write_csv(path, COLUMNS, [[_fmt(r[c]) for c in COLUMNS] for r in sorted(rows, key=order)])
+    atomic_write_csv(
+        path, COLUMNS, [[_fmt(r[c]) for c in COLUMNS] for r in sorted(rows, key=order)]
+    )
 
 
 def run_leaderboard(

@@ -165,7 +165,9 @@ def deadzone_time(
             durations.append(0.0)
             continue
         cand_s, cand_e = run_start[near], run_end[near]
-        dist = np.where((cand_s <= i) & (i < cand_e), 0, np.minimum(np.abs(cand_s - i), np.abs(cand_e - i)))
+        dist = np.where(
+            (cand_s <= i) & (i < cand_e), 0, np.minimum(np.abs(cand_s - i), np.abs(cand_e - i))
+        )
         j = int(np.argmin(dist))
         k_end = min(int(cand_e[j]), t.size - 1)
         durations.append(float(t[k_end] - t[int(cand_s[j])]))

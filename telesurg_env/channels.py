@@ -149,6 +149,9 @@ def piecewise_schedule(
     # Padding pieces start at dt, so their duration is 0; a real piece ends where
     # the next one starts (or at dt).
     durations = np.maximum(ends - offsets, 0.0)
+    # Padding pieces hold the interval's last real packet (so a zero-length piece
+    # never changes what the armature sees at the end of the interval).
     padding = offsets >= dt
-    sources = np.where(padding, sources[:, :1], sources)
+    last_real = np.maximum.accumulate(np.where(padding, 0, np.arange(n_pieces)), axis=1)
+    sources = np.take_along_axis(sources, last_real, axis=1)
     return durations, sources

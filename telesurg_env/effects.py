@@ -6,7 +6,7 @@ names). The simulator asks each effect for one of four things:
 
 * ``friction_v(ops, speed, direction, x)``: a friction magnitude, in volts of
   armature-voltage equivalent (V = R_a/K_a x torque), opposing the motion;
-* ``limit_voltage(ops, c, v_m, velocity)``: a limit on the terminal voltage;
+* ``current_limit_a``: a limit on the armature current (the driver's);
 * ``input_delay_s``: a dead time on the input (added to the actuation latency);
 * ``single_channel_encoder``: the paper's encoder that counts in the direction of
   the command.
@@ -24,7 +24,6 @@ from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 from telesurg_env.ops import Ops
-from telesurg_env.plant import PlantConstants
 
 __all__ = [
     "EFFECTS",
@@ -60,9 +59,10 @@ class Effect:
         ``direction`` (+1 / -1) at position ``x``."""
         return 0.0 * speed
 
-    def limit_voltage(self, ops: Ops, c: PlantConstants, v_m: Any, velocity: Any) -> Any:
-        """Terminal voltage after this effect's limit (default: unchanged)."""
-        return v_m
+    @property
+    def current_limit_a(self) -> float | None:
+        """Armature current limit this effect imposes (A), or None."""
+        return None
 
     @property
     def params(self) -> dict[str, float]:
@@ -190,7 +190,10 @@ class PositionDependentFriction(Effect):
 class CurrentLimit(Effect):
     """The motor driver limits the armature current to ``limit_a``.
 
-    The terminal voltage is clipped so that ``|V_m - (K_b/K) v| <= R_a limit_a``.
+    While ``|V_m - (K_b/K) v| > R_a limit_a`` the driver holds the current at
+    ``±limit_a``: the terminal voltage follows the back-EMF, ``V = (K_b/K) v ± R_a
+    limit_a``, and the state equation becomes ``K2 xdd + (K1 - K_b/K) xd = ±R_a limit_a
+    - K3 g`` (integrated exactly over each substep in which the limit holds).
 
     Parameters
     ----------
@@ -206,10 +209,9 @@ class CurrentLimit(Effect):
     def __post_init__(self) -> None:
         self._check_range("limit_a", 1e-3, 1e3)
 
-    def limit_voltage(self, ops: Ops, c: PlantConstants, v_m: Any, velocity: Any) -> Any:
-        emf = c.back_emf_v_s_m * velocity
-        span = self.limit_a / c.inv_resistance_s
-        return ops.clip(v_m, emf - span, emf + span)
+    @property
+    def current_limit_a(self) -> float | None:
+        return float(self.limit_a)
 
 
 @dataclass(frozen=True)

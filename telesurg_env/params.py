@@ -355,8 +355,13 @@ class IRCameraParams:
 
     def __post_init__(self) -> None:
         for name in ("resolution_mm_per_px", "frame_rate_hz"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"IRCameraParams.{name} must be > 0, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not (0 < value < math.inf):
+                raise ValueError(f"IRCameraParams.{name} must be finite and > 0, got {value!r}")
+        for name in ("width_px", "height_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"IRCameraParams.{name} must be an int >= 1, got {value!r}")
         if not self.noise_px >= 0:
             raise ValueError(f"IRCameraParams.noise_px must be >= 0, got {self.noise_px!r}")
         for name in ("dropout_prob", "outlier_prob"):

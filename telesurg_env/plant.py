@@ -125,15 +125,24 @@ def drive(ops: Ops, c: PlantConstants, v_cmd: Any) -> tuple[Any, Any]:
 
 
 def free_segment(
-    c: PlantConstants, x0: Any, v0: Any, u_v: Any, h_s: Any, decay: Any
+    c: PlantConstants,
+    x0: Any,
+    v0: Any,
+    u_v: Any,
+    h_s: Any,
+    decay: Any,
+    k1: Any = None,
+    tau: Any = None,
 ) -> tuple[Any, Any, Any]:
     """Exact solution over ``h_s`` for a constant net voltage ``u_v``.
 
     ``u_v`` is the voltage left after gravity and friction (``K2 xdd + K1 xd = u``);
-    ``decay = exp(-h_s / tau)``. Returns ``(x1, v1, integral of v^2 dt)``.
+    ``decay = exp(-h_s / tau)``. ``k1`` and ``tau`` default to the plant's ``K1`` and
+    ``K2 / K1`` (a current-limited motor has another velocity coefficient).
+    Returns ``(x1, v1, integral of v^2 dt)``.
     """
-    tau = c.tau_s
-    v_inf = u_v / c.k1_v_s_m
+    tau = c.tau_s if tau is None else tau
+    v_inf = u_v / (c.k1_v_s_m if k1 is None else k1)
     dv = v0 - v_inf
     one_minus = 1.0 - decay
     x1 = x0 + v_inf * h_s + dv * tau * one_minus
@@ -214,6 +223,8 @@ def friction_substep(
     h_s: Any,
     decay: Any,
     friction_v: Any,
+    k1: Any = None,
+    tau: Any = None,
 ) -> tuple[Any, Any, Any, Any]:
     """One substep with a state-dependent friction voltage held at its start value.
 
@@ -224,22 +235,25 @@ def friction_substep(
     leaves the carriage at rest). If the velocity reaches zero inside the substep the
     carriage sticks there (exact stop point; the next substep decides breakaway).
     The error is first order in ``h_s``; the convergence test halves ``h_s``.
+    ``k1``, ``tau``: as in :func:`free_segment`.
 
     Returns ``(x1, v1, integral v^2 dt, friction work in J)``.
     """
+    k1 = c.k1_v_s_m if k1 is None else k1
+    tau = c.tau_s if tau is None else tau
     moving = v0 != 0.0
     direction = ops.where(moving, ops.sign(v0), ops.sign(drive_v))
     f_mag = friction_v(ops, abs(v0), direction, x0)
     f_v = ops.where(moving, direction * f_mag, ops.clip(drive_v, -f_mag, f_mag))
     u = drive_v - f_v
-    x1, v1, v2_int = free_segment(c, x0, v0, u, h_s, decay)
+    x1, v1, v2_int = free_segment(c, x0, v0, u, h_s, decay, k1, tau)
     crossed = moving & (v1 * v0 <= 0.0)
     # Stop point: v(t*) = 0 with exp(-t*/tau) = v_inf / (v_inf - v0).
-    v_inf = u / c.k1_v_s_m
+    v_inf = u / k1
     safe = ops.where(crossed, v_inf - v0, 1.0)
     decay_star = ops.where(crossed, v_inf / safe, 0.5)
-    t_star = -c.tau_s * ops.log(decay_star)
-    xs, _, v2s = free_segment(c, x0, v0, u, t_star, decay_star)
+    t_star = -tau * ops.log(decay_star)
+    xs, _, v2s = free_segment(c, x0, v0, u, t_star, decay_star, k1, tau)
     x1 = ops.where(crossed, xs, x1)
     v1 = ops.where(crossed, 0.0, v1)
     v2_int = ops.where(crossed, v2s, v2_int)

@@ -33,6 +33,10 @@ __all__ = [
 
 TimeFunction = Callable[[np.ndarray], np.ndarray]
 
+#: Largest reference excursion accepted (m): beyond the travel, well inside the
+#: observation bounds (1000 mm).
+MAX_REFERENCE_M = 1.0
+
 
 @dataclass(frozen=True)
 class Reference:
@@ -56,6 +60,14 @@ class Reference:
             if not isinstance(value, (int, float)) or not np.isfinite(value):
                 raise ValueError(f"{type(self).__name__}.{name} must be finite, got {value!r}")
 
+    def _within(self, name: str, bound: float) -> None:
+        value = getattr(self, name)
+        if abs(value) > bound:
+            raise ValueError(
+                f"{type(self).__name__}.{name} must be in [-{bound}, {bound}] m "
+                f"(the arm's travel is ±0.2 m), got {value!r}"
+            )
+
 
 @dataclass(frozen=True)
 class Step(Reference):
@@ -68,6 +80,7 @@ class Step(Reference):
 
     def __post_init__(self) -> None:
         self._finite("amplitude_m", "start_s")
+        self._within("amplitude_m", MAX_REFERENCE_M)
 
     def realize(self, rng: np.random.Generator) -> TimeFunction:
         a, t0 = self.amplitude_m, self.start_s
@@ -86,6 +99,7 @@ class Ramp(Reference):
     def __post_init__(self) -> None:
         self._finite("slope_m_s", "start_s")
         self._positive("max_m")
+        self._within("max_m", MAX_REFERENCE_M)
 
     def realize(self, rng: np.random.Generator) -> TimeFunction:
         s, t0, m = self.slope_m_s, self.start_s, self.max_m
@@ -102,6 +116,7 @@ class Sine(Reference):
 
     def __post_init__(self) -> None:
         self._finite("amplitude_m")
+        self._within("amplitude_m", MAX_REFERENCE_M)
         self._positive("frequency_hz")
 
     def realize(self, rng: np.random.Generator) -> TimeFunction:
@@ -119,6 +134,7 @@ class Triangle(Reference):
 
     def __post_init__(self) -> None:
         self._finite("amplitude_m")
+        self._within("amplitude_m", MAX_REFERENCE_M)
         self._positive("frequency_hz")
 
     def realize(self, rng: np.random.Generator) -> TimeFunction:
@@ -159,6 +175,7 @@ class Surgeon(Reference):
 
     def __post_init__(self) -> None:
         self._positive("rms_m", "bandwidth_hz", "max_speed_m_s", "max_abs_m", "fade_in_s")
+        self._within("max_abs_m", MAX_REFERENCE_M)
         if not 0 <= self.tremor_amplitude_m < 1e-3:
             raise ValueError("Surgeon.tremor_amplitude_m must be in [0, 1e-3) m (sub-millimetre)")
         if int(self.n_components) != self.n_components or self.n_components < 1:
@@ -183,7 +200,9 @@ class Surgeon(Reference):
             s = np.sin(2 * np.pi * freqs * t[..., None] + phases) - np.sin(phases)
             w = np.clip(t / fade, 0.0, 1.0)
             w = w * w * (3 - 2 * w)  # smoothstep fade-in
-            return w * (s @ amps)
+            # An explicit sum over the components (not a matrix product): the result at
+            # each instant does not depend on how many instants are evaluated together.
+            return w * np.sum(s * amps, axis=-1)
 
         # Scale so the speed limit and the travel hold for any duration, by the
         # triangle inequality: |x| <= sum 2 a_i, and |(w s)'| <= |w s'| + |w' s| with

@@ -97,9 +97,8 @@ class AxisSimulator:
         self.dt = float(dt)
         self.effects = tuple(effects)
         self.friction = combined_friction(self.effects)
-        self.limiters = tuple(
-            e for e in self.effects if type(e).limit_voltage is not Effect.limit_voltage
-        )
+        limits = [e.current_limit_a for e in self.effects if e.current_limit_a is not None]
+        self.current_limit_a = min(limits) if limits else None
         self.use_substeps = any(e.needs_substeps for e in self.effects)
         self.substep_s = float(substep_s)
         self.single_channel = encoder == "single_channel" or any(
@@ -108,8 +107,13 @@ class AxisSimulator:
         delay = sum(e.input_delay_s for e in self.effects)
         actuation = actuation if actuation is not None else LinkParams()
         sensor = sensor if sensor is not None else LinkParams()
+        if actuation.latency_s + delay > 10.0:
+            raise ValueError(
+                "actuation latency + transport_delay must be <= 10 s, got "
+                f"{actuation.latency_s} + {delay} s"
+            )
         self.actuation = LinkParams(
-            min(actuation.latency_s + delay, 10.0), actuation.jitter_s, actuation.loss_prob
+            actuation.latency_s + delay, actuation.jitter_s, actuation.loss_prob
         )
         self.sensor = sensor
         self.auto_home = bool(auto_home)
@@ -264,45 +268,19 @@ class AxisSimulator:
         res = c.encoder_resolution_m
         single = self.single_channel
         for h, volts, decay in pieces:
-            v_m, driven = drive(ops, c, volts)
-            if single:
-                direction = ops.where(volts != 0.0, ops.sign(volts), direction)
-            if self.use_substeps:
-                x, v, seg = self._substeps(x, v, v_m, driven, h, direction if single else None)
-                de_el, de_cu, de_fr, p_peak, v_m_last, dticks = seg
-                v_m = v_m_last
-            else:
-                x0, v0 = x, v
-                u = v_m - c.gravity_v * driven
-                if decay is None:
-                    decay = ops.exp(-h / c.tau_s)
-                x, v, v2 = free_segment(c, x0, v0, u, h, decay)
-                de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
-                p_peak = (
-                    ops.maximum(
-                        abs(v_m * (v_m - c.back_emf_v_s_m * v0)),
-                        abs(v_m * (v_m - c.back_emf_v_s_m * v)),
-                    )
-                    * c.inv_resistance_s
-                )
-                if single:
-                    xt = turning_position(ops, c, x0, v0, u, h, x)
-                    n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
-                        ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
-                    )
-                    dticks = direction * n_edges
-                else:
-                    dticks = 0.0
-            e_el = e_el + de_el
-            e_cu = e_cu + de_cu
-            e_fr = e_fr + de_fr
-            peak = ops.maximum(peak, p_peak)
-            ticks = ticks + dticks
+            x, v, seg, direction = self._integrate(x, v, volts, h, decay, direction)
+            e_el = e_el + seg[0]
+            e_cu = e_cu + seg[1]
+            e_fr = e_fr + seg[2]
+            peak = ops.maximum(peak, seg[3])
+            v_m = seg[4]
+            ticks = ticks + seg[5]
         # End stops: the carriage stops dead at the travel limits.
         lo, hi = c.travel_min_m, c.travel_max_m
         hit = (x < lo) | (x > hi)
         x = ops.clip(x, lo, hi)
         v = ops.where(hit, 0.0, v)
+        # v_m is the terminal voltage at the end of the period (after any current limit).
         current = (v_m - c.back_emf_v_s_m * v) * c.inv_resistance_s
         # Encoder.
         if single:
@@ -360,49 +338,127 @@ class AxisSimulator:
             return np.array([p.home_switch_m for p in self.params])
         return self.params[0].home_switch_m
 
+    def _integrate(
+        self, x: Any, v: Any, volts: Any, h: Any, decay: Any, direction: Any
+    ) -> tuple[Any, Any, tuple[Any, Any, Any, Any, Any, Any], Any]:
+        """Integrate one constant-command piece of length ``h``.
+
+        Returns ``(x, v, (electrical_j, copper_j, friction_j, peak_w, terminal_v_end,
+        encoder_ticks), direction)``; ``ticks`` are the single-channel encoder's counts.
+        """
+        ops, c = self.ops, self.c
+        v_m, driven = drive(ops, c, volts)
+        single = self.single_channel
+        if single:
+            direction = ops.where(volts != 0.0, ops.sign(volts), direction)
+        if self.use_substeps:
+            x, v, seg = self._substeps(x, v, v_m, driven, h, direction if single else None)
+            return x, v, seg, direction
+        x0, v0 = x, v
+        u = v_m - c.gravity_v * driven
+        if decay is None:
+            decay = ops.exp(-h / c.tau_s)
+        x, v, v2 = free_segment(c, x0, v0, u, h, decay)
+        de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
+        kbk = c.back_emf_v_s_m
+        p_peak = (
+            ops.maximum(abs(v_m * (v_m - kbk * v0)), abs(v_m * (v_m - kbk * v)))
+            * c.inv_resistance_s
+        )
+        dticks = 0.0
+        if single:
+            res = c.encoder_resolution_m
+            xt = turning_position(ops, c, x0, v0, u, h, x)
+            n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
+                ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
+            )
+            dticks = direction * n_edges
+        return x, v, (de_el, de_cu, de_fr, p_peak, v_m, dticks), direction
+
     def _substeps(
         self, x: Any, v: Any, v_m: Any, driven: Any, h: Any, direction: Any
     ) -> tuple[Any, Any, tuple[Any, Any, Any, Any, Any, Any]]:
+        """State-dependent effects: substeps of at most ``substep_s``, each exact for
+        the friction (and the current-limit mode) held at its start."""
         ops, c = self.ops, self.c
-        hmax = float(np.max(h)) if self.batched else h
-        n_sub = max(1, math.ceil(hmax / self.substep_s - 1e-9))
-        hs = h / n_sub
-        decay = ops.exp(-hs / c.tau_s)
+        if self.batched:
+            # Each copy takes the substeps its own single env would take.
+            n_sub = np.maximum(1, np.ceil(h / self.substep_s - 1e-9))
+            n_max = int(np.max(n_sub))
+        else:
+            n_sub = max(1, math.ceil(h / self.substep_s - 1e-9))
+            n_max = n_sub
+        hs_full = h / n_sub
+        tau, k1 = c.tau_s, c.k1_v_s_m
+        decay_free = ops.exp(-hs_full / tau)
         res = c.encoder_resolution_m
+        kbk = c.back_emf_v_s_m
         friction = self.friction
+        i_lim = self.current_limit_a
+        if i_lim is not None:
+            span = i_lim / c.inv_resistance_s  # R_a * I_max
+            k1_lim = k1 - kbk  # velocity coefficient at constant current
+            tau_lim = c.tau_s * k1 / k1_lim
         e_el = e_cu = e_fr = 0.0
         peak = 0.0
         ticks = 0.0
-        vm_i = v_m
-        for _ in range(n_sub):
-            x0, v0 = x, v
-            vm_i = v_m
-            for lim in self.limiters:
-                vm_i = lim.limit_voltage(ops, c, vm_i, v0)
-            drive_v = vm_i - c.gravity_v * driven
-            if friction is None:
-                x, v, v2 = free_segment(c, x0, v0, drive_v, hs, decay)
-                work = 0.0
-                xt = (
-                    turning_position(ops, c, x0, v0, drive_v, hs, x) if direction is not None else x
-                )
+        v_term = v_m
+        for i in range(n_max):
+            if self.batched and n_max > 1:
+                hs = np.where(i < n_sub, hs_full, 0.0)
+                decay = np.where(i < n_sub, decay_free, 1.0)
             else:
-                x, v, v2, work = friction_substep(ops, c, x0, v0, drive_v, hs, decay, friction)
+                hs, decay = hs_full, decay_free
+            x0, v0 = x, v
+            if i_lim is None:
+                drive_v, k1_i, tau_i, active = v_m - c.gravity_v * driven, k1, tau, False
+            else:
+                over = v_m - kbk * v0
+                active = abs(over) > span
+                sgn = ops.sign(over)
+                drive_v = ops.where(active, sgn * span, v_m) - c.gravity_v * driven
+                k1_i = ops.where(active, k1_lim, k1)
+                tau_i = ops.where(active, tau_lim, tau)
+                decay = ops.where(active, ops.exp(-hs / tau_lim), decay)
+            if friction is None:
+                x, v, v2 = free_segment(c, x0, v0, drive_v, hs, decay, k1_i, tau_i)
+                work = 0.0
                 xt = x
-            de = segment_energy(c, vm_i, driven, x0, x, v0, v, v2, hs, work)
-            e_el, e_cu, e_fr = e_el + de[0], e_cu + de[1], e_fr + de[2]
-            kbk = c.back_emf_v_s_m
-            peak = ops.maximum(
-                peak,
-                ops.maximum(abs(vm_i * (vm_i - kbk * v0)), abs(vm_i * (vm_i - kbk * v)))
-                * c.inv_resistance_s,
+                if direction is not None and i_lim is None:
+                    # (With a current limit the substeps are short enough that a turn
+                    # inside one, at near-zero speed, moves the carriage far below a count.)
+                    xt = turning_position(ops, c, x0, v0, drive_v, hs, x)
+            else:
+                x, v, v2, work = friction_substep(
+                    ops, c, x0, v0, drive_v, hs, decay, friction, k1_i, tau_i
+                )
+                xt = x
+            de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, hs, work)
+            p_peak = (
+                ops.maximum(abs(v_m * (v_m - kbk * v0)), abs(v_m * (v_m - kbk * v)))
+                * c.inv_resistance_s
             )
+            v_term = v_m
+            if i_lim is not None:
+                # Constant current sgn * I_max: V = (K_b/K) v + sgn R_a I_max.
+                dx = x - x0
+                lim_el = sgn * i_lim * kbk * dx + i_lim * span * hs
+                lim_cu = i_lim * span * hs
+                de_el = ops.where(active, lim_el, de_el)
+                de_cu = ops.where(active, lim_cu, de_cu)
+                lim_peak = i_lim * ops.maximum(
+                    abs(kbk * v0 + sgn * span), abs(kbk * v + sgn * span)
+                )
+                p_peak = ops.where(active, lim_peak, p_peak)
+                v_term = ops.where(active, kbk * v + sgn * span, v_m)
+            e_el, e_cu, e_fr = e_el + de_el, e_cu + de_cu, e_fr + de_fr
+            peak = ops.maximum(peak, p_peak)
             if direction is not None:
                 n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
                     ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
                 )
                 ticks = ticks + direction * n_edges
-        return x, v, (e_el, e_cu, e_fr, peak, vm_i, ticks)
+        return x, v, (e_el, e_cu, e_fr, peak, v_term, ticks)
 
     def encoder_reading(self) -> Any:
         """The reading the controller sees now (newest arrived through the sensor link)."""
@@ -416,35 +472,44 @@ class AxisSimulator:
         """Scalar back-end: the paper's calibration run ([1]: "calibrated to remove any
         cumulative error").
 
-        Drives the carriage at ``volts`` (negative: towards the home switch at the
-        negative end) with the motor driver's local loop (no links) until it reaches
-        the switch, stops it there, and sets the encoder count to the switch's
-        position. Returns the run's duration (s); the episode's clock does not move.
+        Drives the carriage at ``volts`` towards the home switch with the motor
+        driver's local loop (no links; the same plant and effects as every step), in
+        1 ms pieces, until the switch trips. There the count is set to the switch's
+        position and the motor is braked at 0 V; the encoder counts the braking travel
+        (about tau * v, a few counts) as usual. Returns the run's duration (s); the
+        episode's clock does not move.
         """
         if self.batched:
             raise RuntimeError("home() is for the scalar back-end")
-        ops, c, p = self.ops, self.c, self.params[0]
+        c, p = self.c, self.params[0]
         sw = p.home_switch_m
-        if abs(volts) < c.deadzone_v:
+        if not c.deadzone_v <= abs(volts) <= c.supply_v:
             raise ValueError(
-                f"homing voltage must exceed the deadzone ({c.deadzone_v} V), got {volts}"
+                f"homing voltage must be in [{c.deadzone_v}, {c.supply_v}] V (beyond the "
+                f"deadzone, within the supply), got {volts}"
             )
         towards = 1.0 if self.x < sw else -1.0
         volts = towards * abs(volts)
-        h = min(self.dt, 1e-3)
-        decay = ops.exp(-h / c.tau_s)
+        h = 1e-3
+        res = c.encoder_resolution_m
         t = 0.0
-        x, v = self.x, self.v
+        x, v, direction = self.x, self.v, self.direction
         while (x - sw) * towards < 0.0:
             if t > max_time_s:
                 raise RuntimeError(f"home switch not reached within {max_time_s} s")
-            v_m, driven = drive(ops, c, volts)
-            x, v, _ = free_segment(c, x, v, v_m - c.gravity_v * driven, h, decay)
+            x, v, _, direction = self._integrate(x, v, volts, h, None, direction)
             t += h
-        # The switch trips: the driver brakes the motor (the carriage stops within
-        # tau * v, far below one count) and the count is set to the switch position.
-        self.x, self.v = x, 0.0
-        res = c.encoder_resolution_m
-        self.count = math.floor(sw / res + 0.5)
+        count = math.floor(sw / res + 0.5)
+        x_trip = x
+        for _ in range(100):  # brake for 0.1 s (> 20 tau): at rest, self-locked
+            x, v, seg, direction = self._integrate(x, v, 0.0, h, None, direction)
+            count += seg[5]
+            t += h
+        if not self.single_channel:
+            count += math.floor(x / res + 0.5) - math.floor(x_trip / res + 0.5)
+        # After 0.1 s of braking the speed is below exp(-20) of its start: at rest, and
+        # the self-locking screw holds it there.
+        self.x, self.v, self.direction = x, 0.0, direction
+        self.count = count
         self._enc_hist[self.k] = self.count * res
         return t

@@ -277,24 +277,11 @@ def test_vector_env_equals_single_envs_with_loop_jitter_and_loss() -> None:
     assert stats["truncated"] > 0
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._pieces (lines 339-348): with loop jitter the array "
-    "back-end runs the zero-length padding pieces (source = the period's first "
-    "command), so the batched env's info current_a and peak_power_w differ from the "
-    "single env's (by up to ~130 A / ~740 W)",
-    strict=True,
-)
 def test_vector_env_current_and_peak_power_with_loop_jitter() -> None:
     kwargs = {"actuation_latency_s": 0.015, "loop_jitter_s": 0.01, "loop_loss_prob": 0.1}
     compare_vector_with_singles(kwargs, info_keys=("current_a", "peak_power_w"))
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._substeps (lines 367-368): the substep count "
-    "comes from max(h) over all copies, so with effects and loop jitter a batched copy integrates "
-    "differently from its single env (0.1 mm in position, 4 mm in the observation)",
-    strict=True,
-)
 def test_vector_env_with_effects_and_loop_jitter() -> None:
     kwargs = {
         "effects": ["coulomb_friction"],
@@ -305,13 +292,6 @@ def test_vector_env_with_effects_and_loop_jitter() -> None:
     compare_vector_with_singles(kwargs, info_keys=("true_position_m", "true_velocity_m_s"))
 
 
-@pytest.mark.xfail(
-    reason="BUG: envs/vector.py step() (lines 220-221): info['true_position_m'] and "
-    "['true_velocity_m_s'] are the simulator's own state arrays (no copy unless an "
-    "autoreset is pending); the next step's autoreset writes x=0, v=0 into them, so "
-    "the terminating step's stored info is overwritten",
-    strict=True,
-)
 def test_vector_env_info_of_a_terminal_step_is_not_mutated_later() -> None:
     venv = gym.make_vec(ENV_ID, num_envs=2, max_episode_steps=60, params=SHORT_TRAVEL)
     venv.reset(seed=0)

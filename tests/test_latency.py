@@ -185,7 +185,7 @@ def test_command_link_with_jitter_and_loss_holds_earlier_values() -> None:
     """A ramp makes every sent value unique, so the received value names its send
     time: it is never from the future (sent <= t - latency) and never goes back."""
     dt, lat = 0.01, 0.05
-    ref = Ramp(slope_m_s=0.05, start_s=0.0, max_m=10.0)
+    ref = Ramp(slope_m_s=0.05, start_s=0.0, max_m=1.0)
     link = LinkParams(lat, 0.04, 0.3)
     trace = command_trace(ref, n_steps=500, dt=dt, camera=None, link=link, rngs=fresh_rngs(4))
     t = np.arange(501) * dt
@@ -204,7 +204,7 @@ def test_command_link_with_jitter_and_loss_holds_earlier_values() -> None:
 
 def test_env_received_reference_with_jitter_and_loss_is_an_earlier_value() -> None:
     env = make_env(
-        reference={"kind": "ramp", "slope_m_s": 0.05, "start_s": 0.0, "max_m": 10.0},
+        reference={"kind": "ramp", "slope_m_s": 0.05, "start_s": 0.0, "max_m": 1.0},
         command_latency_s=0.03,
         command_jitter_s=0.03,
         command_loss_prob=0.25,

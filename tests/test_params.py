@@ -200,12 +200,6 @@ def test_bad_camera_params_name_the_field(changes: dict[str, Any], field_name: s
         IRCameraParams(**changes)
 
 
-@pytest.mark.xfail(
-    reason="BUG: params.py IRCameraParams.__post_init__ (line 356) does not validate "
-    "width_px / height_px (0 or negative accepted: the field of view collapses or "
-    "inverts) nor a finite resolution (inf gives NaN readings)",
-    strict=True,
-)
 @pytest.mark.parametrize(
     "changes",
     [{"width_px": 0}, {"width_px": -1024}, {"resolution_mm_per_px": float("inf")}],

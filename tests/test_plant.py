@@ -226,25 +226,19 @@ def test_halving_the_substep_changes_the_response_far_below_a_count(effects: lis
     assert np.max(np.abs(a - b)) < 0.05 * RES_YZ_M
 
 
-def test_current_limit_substeps_converge_at_first_order() -> None:
-    """The current limit is integrated with the terminal voltage held per substep,
-    documented as first order in ``substep_s``: the change on halving halves."""
+def test_current_limit_substeps_converge_far_below_a_count() -> None:
+    """The current limit is integrated exactly in its constant-current mode within each
+    substep (the mode is decided at the substep's start): halving the substep moves the
+    response far below a count, and the change shrinks at least at first order."""
     eff: list[Any] = ["coulomb_friction", "current_limit"]
     a = p_controlled_step(2.5e-4, eff)
     b = p_controlled_step(1.25e-4, eff)
     c = p_controlled_step(6.25e-5, eff)
     d1, d2 = np.max(np.abs(a - b)), np.max(np.abs(b - c))
-    assert d1 > 0
-    assert 1.6 < d1 / d2 < 2.5
+    assert d1 < 0.05 * RES_YZ_M
+    assert d1 / d2 > 1.6
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._substeps (line 381) holds the current-"
-    "limited terminal voltage at its substep-start value, so the current sags below "
-    "limit_a inside every substep; at the default substep_s (0.25 ms) halving the "
-    "substep moves a 2 s P-controlled step by ~0.66 encoder counts (> 0.05)",
-    strict=True,
-)
 def test_current_limit_halving_the_substep_changes_response_below_a_count() -> None:
     eff: list[Any] = ["coulomb_friction", "current_limit"]
     a = p_controlled_step(2.5e-4, eff)
@@ -433,13 +427,6 @@ def test_backends_agree_on_motion_with_jitter(axes: str, rng: np.random.Generato
         np.testing.assert_allclose(b[:, :5], s[:, :5], rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._pieces (lines 339-348) on the array "
-    "back-end also 'integrates' the zero-length padding pieces, whose source is the "
-    "period's first command: the returned current (v_m of the last piece) and "
-    "peak_power_w then use the wrong voltage (the scalar back-end skips h <= 0)",
-    strict=True,
-)
 def test_backends_agree_on_current_and_peak_power_with_jitter(rng: np.random.Generator) -> None:
     params_list = [paper_axis("z")] * 3
     kw = {"dt": 0.01, "actuation": LinkParams(0.012, 0.009, 0.1)}
@@ -448,13 +435,6 @@ def test_backends_agree_on_current_and_peak_power_with_jitter(rng: np.random.Gen
         np.testing.assert_allclose(b[:, 5:7], s[:, 5:7], rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator._substeps (lines 367-368) takes the substep "
-    "count from max(h) over the whole batch, so with jitter each copy's substeps depend "
-    "on the other copies' piece durations and the array back-end diverges from the "
-    "scalar one (0.1 mm in position, 4 mm in the encoder obs of the batched env)",
-    strict=True,
-)
 def test_backends_agree_with_effects_and_jitter(rng: np.random.Generator) -> None:
     params_list = [paper_axis("z")] * 3
     kw = {

@@ -196,11 +196,14 @@ def test_home_removes_the_accumulated_error(volts: float) -> None:
     sim = env.unwrapped.sim
     # It drove down to the switch at about the steady speed of that voltage.
     speed = abs(steady_speed(p, -abs(volts)))
-    assert duration == pytest.approx((x_before - p.home_switch_m) / speed, rel=0.05)
+    # ... plus the documented 0.1 s of braking at the switch.
+    assert duration == pytest.approx((x_before - p.home_switch_m) / speed + 0.1, rel=0.05)
     assert sim.v == 0.0
     # Stopped at the switch within one millisecond of travel.
-    assert p.home_switch_m - 1e-3 * speed <= sim.x <= p.home_switch_m
-    assert reading_m(env) == pytest.approx(quantise(p.home_switch_m, RES_YZ_M), abs=1e-12)
+    # It stops past the switch by one 1 ms piece plus the braking travel (~tau * v).
+    assert p.home_switch_m - (1e-3 + 3 * p.time_constant_s) * speed <= sim.x <= p.home_switch_m
+    # The count was set at the switch, then followed the braking travel.
+    assert abs(reading_m(env) - sim.x) <= RES_YZ_M + 1e-12
     assert abs(_drift(env)) <= 1.0 + COUNT_TOL
 
 
@@ -211,13 +214,6 @@ def test_home_rejects_a_voltage_inside_the_deadzone() -> None:
         env.unwrapped.home(4.0)
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator.home() integrates the nominal plant "
-    "(free_segment) and ignores the env's effects: with a 10 V Coulomb friction the "
-    "env's own plant cannot move at 8 V, yet home(8.0) 'reaches' the switch in 1.2 s "
-    "instead of raising 'home switch not reached'",
-    strict=True,
-)
 def test_home_obeys_the_effects_of_the_plant() -> None:
     env = make_env(effects=[{"name": "coulomb_friction", "level_v": 10.0}])
     env.reset(seed=0)

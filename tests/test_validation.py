@@ -54,11 +54,6 @@ def test_wrong_shape_action_single(bad: Any) -> None:
         env.step(bad)
 
 
-@pytest.mark.xfail(
-    reason="BUG: envs/lead_screw.py step() (lines 241-243) accepts any length-1 sequence "
-    "float() can convert: the string '5' is taken as a full-voltage action",
-    strict=True,
-)
 def test_string_action_is_rejected() -> None:
     env = make_env()
     env.reset(seed=0)
@@ -228,12 +223,6 @@ def test_latency_of_exactly_ten_seconds_is_accepted() -> None:
     env.reset(seed=0)
 
 
-@pytest.mark.xfail(
-    reason="BUG: simulator.py AxisSimulator.__init__ (line 112) silently caps "
-    "actuation latency + transport_delay at 10 s (min(..., 10.0)): 6 s + 6 s runs as "
-    "10 s with no error",
-    strict=True,
-)
 def test_combined_actuation_delay_above_ten_seconds_is_not_silently_capped() -> None:
     kw = {"actuation_latency_s": 6.0, "effects": [{"name": "transport_delay", "delay_s": 6.0}]}
     try:
@@ -353,13 +342,6 @@ def test_bad_reset_options_arm_and_vector() -> None:
 
 
 # --------------------------------------------------------- observation bounds
-@pytest.mark.xfail(
-    reason="BUG: config.py/references.py accept any finite reference amplitude and "
-    "envs/lead_screw.py _obs() (lines 218-221) clips only the encoder entry: with "
-    "ir_camera='ideal' a 2 m step gives observations (2000 mm) outside "
-    "observation_space (+-1000 mm)",
-    strict=True,
-)
 def test_observation_stays_in_the_observation_space_for_large_references() -> None:
     spec = {"kind": "step", "amplitude_m": 2.0, "start_s": 0.0}
     try:

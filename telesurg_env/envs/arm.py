@@ -30,7 +30,12 @@ LED_SPACING_M = 0.06
 #: Scale of the theta tracking error in the reward (deg).
 THETA_ERROR_SCALE_DEG = 10.0
 
-_ARM_KEYS = (*AXIS_CONFIG_KEYS, "arm", "theta_reference", "missed_step_prob")
+_ARM_KEYS = (
+    *(k for k in AXIS_CONFIG_KEYS if k not in ("axis", "params")),
+    "arm",
+    "theta_reference",
+    "missed_step_prob",
+)
 
 
 def theta_camera(camera: IRCameraParams | None) -> IRCameraParams | None:
@@ -111,12 +116,12 @@ class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
         missed_step_prob: float | None = None,
         **kwargs: Any,
     ) -> None:
-        check_unknown(kwargs, _ARM_KEYS, "TeleSurg/Arm4DOF-v0")
         for bad in ("axis", "params"):
             if bad in kwargs:
                 raise TypeError(
                     f"TeleSurg/Arm4DOF-v0 has no '{bad}' argument; use arm=ArmParams(...)"
                 )
+        check_unknown(kwargs, _ARM_KEYS, "TeleSurg/Arm4DOF-v0")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -206,6 +211,9 @@ class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
             traces.append(tr)
         self._surgeon = np.stack([t.surgeon_m for t in traces])
         rec = np.stack([t.received_m for t in traces])
+        # Bounded like the observation space (x, y, z in mm; theta in degrees).
+        rec[:3] = np.clip(rec[:3], -POSITION_BOUND_MM * 1e-3, POSITION_BOUND_MM * 1e-3)
+        rec[3] = np.clip(rec[3], -np.radians(POSITION_BOUND_MM), np.radians(POSITION_BOUND_MM))
         self._received = np.concatenate([np.repeat(rec[:, :1], self._hist, axis=1), rec], axis=1)
         self._horizon = n
 

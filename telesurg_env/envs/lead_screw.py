@@ -180,8 +180,8 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
             rngs=rngs,
         )
         self._surgeon = trace.surgeon_m.tolist()
-        pad = [trace.received_m[0]] * self._hist
-        self._received_mm = [r * 1e3 for r in pad + trace.received_m.tolist()]
+        received = np.clip(trace.received_m * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        self._received_mm = [float(received[0])] * self._hist + received.tolist()
         if self._horizon:
             self.sim.extend(n, rngs)
         else:
@@ -238,7 +238,12 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
         self, action: np.ndarray
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         try:
-            if len(action) != 1:
+            kind = (
+                action.dtype.kind
+                if isinstance(action, np.ndarray)
+                else np.asarray(action).dtype.kind
+            )
+            if kind not in "fiub" or len(action) != 1:
                 raise ValueError
             a = float(action[0])
         except (TypeError, ValueError, IndexError):

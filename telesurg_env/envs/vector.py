@@ -119,8 +119,9 @@ class LeadScrewVectorEnv(VectorEnv):
         surgeon, received = self._surgeon[row], self._received_mm[row]
         surgeon[:h] = trace.surgeon_m[0]
         surgeon[h:] = trace.surgeon_m
-        received[:h] = trace.received_m[0] * 1e3
-        received[h:] = trace.received_m * 1e3
+        rec_mm = np.clip(trace.received_m * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        received[:h] = rec_mm[0]
+        received[h:] = rec_mm
         self.sim.reset_one(b, rngs, 0.0)
         self._k[b] = 0
         self._last_action[b] = 0.0
@@ -217,8 +218,8 @@ class LeadScrewVectorEnv(VectorEnv):
         self._autoreset = terminated | truncated
         self._any_autoreset = bool(self._autoreset.any())
         info = {
-            "true_position_m": x,
-            "true_velocity_m_s": v,
+            "true_position_m": np.array(x),  # copies: the simulator's state moves on
+            "true_velocity_m_s": np.array(v),
             "true_error_m": err,
             "received_error_m": received - x,
             "surgeon_position_m": surgeon,

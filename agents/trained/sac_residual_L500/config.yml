@@ -25,4 +25,4 @@ policy_kwargs:
   - 64
   - 64
 residual: predictive
-residual_scale: 0.3
+residual_scale: 0.15
