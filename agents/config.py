@@ -220,7 +220,8 @@ def load_config(
             raise ConfigError(f"{path}: block {key!r} is not a registered env id")
     if env_id not in registry:
         raise ConfigError(
-            f"unknown env id {env_id!r}; registered TeleSurg ids: {sorted(k for k in registry if k.startswith('TeleSurg/'))}"
+            f"unknown env id {env_id!r}; registered TeleSurg ids: "
+            f"{sorted(k for k in registry if k.startswith('TeleSurg/'))}"
         )
     base = _check_block(doc["default"], f"{path.name}:default", algo)
     over = _check_block(doc.get(env_id), f"{path.name}:{env_id}", algo)
@@ -245,7 +246,8 @@ def load_config(
 
         if residual not in CONTROLLERS:
             raise ConfigError(
-                f"residual must be a controller name {sorted(CONTROLLERS)} or null, got {residual!r}"
+                f"residual must be a controller name {sorted(CONTROLLERS)} or null, "
+                f"got {residual!r}"
             )
     return TrainConfig(
         algo=algo,

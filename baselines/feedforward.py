@@ -18,7 +18,8 @@ class DeadzoneCompensatedPI(PIController):
     ``u = u_PI + r V_dz + |r| K3 g`` with ``r = clip(e / band, -1, 1)``: the inverse of
     the deadzone is added in the direction of the error, so that any error beyond the
     band moves the carriage, and the voltage that holds the carriage's weight (``K3 g``,
-    zero on x and y; the paper's model has the weight term in both directions). Near zero error the compensation is smoothed linearly over ``±band_m``
+    zero on x and y; the paper's model has the weight term in both directions). Near
+    zero error the compensation is smoothed linearly over ``±band_m``
     (default one encoder count): a full jump of 2 V_dz between neighbouring counts
     would chatter; inside the band the output falls below the threshold and the screw's
     self-locking holds the carriage. The integrator restarts whenever the error changes

@@ -441,7 +441,8 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
                 for lat in lats:
                     hit = [r for r in sub if r["controller"] == c and int(r["latency_ms"]) == lat]
                     cells.append(
-                        f"{float(hit[0]['tracking_rms_mm_mean']):.2f} ± {float(hit[0]['tracking_rms_mm_ci95']):.2f}"
+                        f"{float(hit[0]['tracking_rms_mm_mean']):.2f} "
+                        f"± {float(hit[0]['tracking_rms_mm_ci95']):.2f}"
                         if hit
                         else "-"
                     )
