@@ -1,0 +1,272 @@
+"""Training: typed YAML configs, smoke training, resume, seeding, the residual policy."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import telesurg_env  # noqa: F401
+from agents.config import ALGOS, ConfigError, load_config
+from agents.policy import AgentLoadError, load_agent
+from agents.residual import ResidualCore, ResidualWrapper, base_for_env
+from agents.train import latest_checkpoint, train
+from telesurg.cli import main
+
+ENV_ID = "TeleSurg/LeadScrew-v0"
+FAST_ENV = {"reference": "surgeon", "ref_history": 4, "episode_s": 1.0}
+
+
+def write_yaml(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def tiny_sac(tmp_path: Path, residual: str | None = "pi_ff") -> Path:
+    res = f"  residual: {residual}\n  residual_scale: 0.2\n" if residual else ""
+    return write_yaml(
+        tmp_path / "sac.yml",
+        "default:\n  policy: MlpPolicy\n  n_timesteps: 300\n  learning_starts: 100\n"
+        "  batch_size: 32\n  buffer_size: 1000\n  policy_kwargs:\n    net_arch: [16, 16]\n"
+        f"{ENV_ID}:\n{res}  env_kwargs:\n    reference: surgeon\n    ref_history: 4\n",
+    )
+
+
+# ------------------------------------------------------------------ configs
+@pytest.mark.parametrize("algo", ALGOS)
+def test_the_committed_configs_load_and_validate(algo: str) -> None:
+    cfg = load_config(algo, ENV_ID)
+    assert cfg.algo == algo and cfg.env_id == ENV_ID
+    assert cfg.n_timesteps > 0
+    gym.make(ENV_ID, **cfg.env_kwargs).close()  # the env kwargs are valid
+
+
+def test_env_block_overrides_default_and_cli_overrides_env_block(tmp_path: Path) -> None:
+    cfg = load_config("sac", ENV_ID, path=tiny_sac(tmp_path), env_kwargs={"ref_history": 7})
+    assert cfg.env_kwargs == {"reference": "surgeon", "ref_history": 7}
+    assert cfg.hyperparams["batch_size"] == 32
+    assert cfg.policy_kwargs.net_arch == (16, 16)
+    assert cfg.residual == "pi_ff"
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("default:\n  learning_rat: 0.1\n", "unknown key 'learning_rat'"),
+        ("default:\n  batch_size: '256'\n", "batch_size must be int"),
+        ("default:\n  batch_size: true\n", "batch_size must be int"),
+        ("default:\n  learning_rate: \"__import__('os').getcwd()\"\n", "learning_rate must be"),
+        ("default:\n  policy_kwargs:\n    activation_fn: sigmoid\n", "activation_fn"),
+        ("default:\n  policy_kwargs:\n    net_arch: [64, -1]\n", "net_arch"),
+        ("default:\n  residual: best_pi\n", "residual"),
+        ("TeleSurg/Nope-v0:\n  n_envs: 1\ndefault: {}\n", "not a registered env id"),
+        ("nodefault:\n  n_envs: 1\n", "default"),
+        ("default: [1, 2\n", "not valid YAML"),
+    ],
+)
+def test_bad_configs_are_rejected_naming_the_key(tmp_path: Path, text: str, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        load_config("sac", ENV_ID, path=write_yaml(tmp_path / "c.yml", text))
+
+
+def test_unknown_algorithm_and_env_id() -> None:
+    with pytest.raises(ConfigError, match="unknown algorithm 'a2c'"):
+        load_config("a2c", ENV_ID)
+    with pytest.raises(ConfigError, match="unknown env id"):
+        load_config("sac", "TeleSurg/Nope-v0")
+
+
+def test_ppo_keys_are_not_accepted_for_sac(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="unknown key 'n_epochs' for sac"):
+        load_config("sac", ENV_ID, path=write_yaml(tmp_path / "c.yml", "default:\n  n_epochs: 3\n"))
+
+
+# --------------------------------------------------------- residual policy
+def test_residual_with_zero_correction_is_the_base_controller() -> None:
+    """The residual policy starts at the base controller's performance: with a zero
+    correction, the wrapped env sees exactly the base controller's actions (through the
+    residual's brake-before-reversal safety layer)."""
+    from baselines.reversal import BrakeBeforeReversal
+
+    env_a = gym.make(ENV_ID, **FAST_ENV)
+    env_b = ResidualWrapper(gym.make(ENV_ID, **FAST_ENV), "pi_ff", scale=0.2)
+    raw = base_for_env("pi_ff", env_a)
+    base = BrakeBeforeReversal(base_for_env("pi_ff", env_a))
+    obs_a, _ = env_a.reset(seed=3)
+    obs_b, _ = env_b.reset(seed=3)
+    assert obs_b.shape == (obs_a.shape[0] + 1,)
+    start = np.array([True])
+    for _ in range(100):
+        a_raw, _ = raw.predict(obs_a, episode_start=start)
+        a, _ = base.predict(obs_a, episode_start=start)
+        start = np.array([False])
+        np.testing.assert_allclose(obs_b[-1], a_raw[0], rtol=0, atol=1e-7)  # the base action
+        obs_a, r_a, *_ = env_a.step(a)
+        obs_b, r_b, *_ = env_b.step(np.zeros(1, np.float32))
+        np.testing.assert_allclose(obs_b[:-1], obs_a, atol=1e-5)
+        assert r_b == pytest.approx(r_a, rel=1e-9, abs=1e-12)
+
+
+def test_residual_core_brakes_before_a_reversal() -> None:
+    class Constant:
+        def __init__(self) -> None:
+            self.value = 0.5
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):  # type: ignore[no-untyped-def]
+            return np.array([self.value], np.float32), state
+
+    base = Constant()
+    core = ResidualCore(base, 1.0)
+    obs = np.zeros(8, np.float32)
+    _, a_base = core.augment(obs, np.array([True]))
+    assert core.combine(a_base, np.array([0.0]))[0] == pytest.approx(0.5)
+    base.value = -0.5
+    _, a_base = core.augment(obs, np.array([False]))
+    assert core.combine(a_base, np.array([0.0]))[0] == 0.0  # one braking period at 0 V
+    _, a_base = core.augment(obs, np.array([False]))
+    assert core.combine(a_base, np.array([0.0]))[0] == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match="residual_scale"):
+        ResidualCore(base, 0.0)
+
+
+# ------------------------------------------------------------------ training
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("train")
+    cfg = load_config("sac", ENV_ID, path=tiny_sac(tmp), env_kwargs={"episode_s": 1.0})
+    out = tmp / "run"
+    model = train(
+        cfg,
+        seed=0,
+        out_dir=out,
+        eval_freq=150,
+        checkpoint_freq=100,
+        progress_bar=False,
+        n_eval_episodes=1,
+    )
+    return out, model
+
+
+def test_smoke_training_writes_the_agent_logs_checkpoints_and_evaluations(
+    trained: tuple[Path, Path],
+) -> None:
+    out, model = trained
+    assert model == out / "model.zip" and model.is_file()
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["algo"] == "sac" and meta["residual"] == "pi_ff" and meta["seed"] == 0
+    assert len(meta["config_hash"]) == 12
+    assert latest_checkpoint(out / "checkpoints") == (
+        out / "checkpoints" / "rl_model_300_steps.zip",
+        300,
+    )
+    assert (out / "checkpoints" / "rl_model_replay_buffer_300_steps.pkl").is_file()
+    progress = list((out / "logs").glob("*/progress.csv"))
+    assert progress and progress[0].stat().st_size > 0
+    assert list((out / "logs").glob("*/events.out.tfevents.*"))
+    ev = np.load(out / "eval" / "evaluations.npz")
+    assert list(ev["timesteps"]) == [150, 300]
+
+
+def test_a_trained_agent_loads_and_acts_in_the_action_space(trained: tuple[Path, Path]) -> None:
+    out, _ = trained
+    env = gym.make(ENV_ID, **FAST_ENV)
+    agent = load_agent(out, env)
+    obs, _ = env.reset(seed=1)
+    for k in range(20):
+        a, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+        assert env.action_space.contains(a)
+        obs, *_ = env.step(a)
+
+
+def test_training_resumes_from_the_last_checkpoint(
+    trained: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """A run stopped at 300 steps, started again with a 500-step budget, continues from
+    its last checkpoint (300) instead of starting over."""
+    import shutil
+
+    from stable_baselines3 import SAC
+
+    out, _ = trained
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    cfg = load_config(
+        "sac", ENV_ID, path=tiny_sac(tmp_path), env_kwargs={"episode_s": 1.0}, n_timesteps=500
+    )
+    train(cfg, seed=0, out_dir=run, eval_freq=10_000, checkpoint_freq=100, progress_bar=False)
+    assert latest_checkpoint(run / "checkpoints") == (
+        run / "checkpoints" / "rl_model_500_steps.zip",
+        500,
+    )
+    assert SAC.load(run / "last_model.zip").num_timesteps == 500
+
+
+def test_same_seed_same_agent(tmp_path: Path) -> None:
+    text = (
+        "default:\n  n_timesteps: 128\n  n_envs: 2\n  n_steps: 32\n  batch_size: 32\n  n_epochs: 1\n"
+        f"  policy_kwargs:\n    net_arch: [8]\n{ENV_ID}:\n  env_kwargs:\n    episode_s: 1.0\n    ref_history: 2\n"
+    )
+    cfg = load_config("ppo", ENV_ID, path=write_yaml(tmp_path / "ppo.yml", text))
+    params = []
+    for name in ("a", "b"):
+        model = train(cfg, seed=5, out_dir=tmp_path / name, eval_freq=10_000, progress_bar=False)
+        from stable_baselines3 import PPO
+
+        params.append(PPO.load(model).policy.parameters_to_vector())
+    np.testing.assert_array_equal(params[0], params[1])
+
+
+def test_bad_seed_is_rejected_before_anything_is_written(tmp_path: Path) -> None:
+    cfg = load_config("sac", ENV_ID, path=tiny_sac(tmp_path))
+    with pytest.raises(ValueError, match="seed"):
+        train(cfg, seed=-1, out_dir=tmp_path / "x")
+    with pytest.raises(ValueError, match="held out"):
+        train(cfg, seed=10_000, out_dir=tmp_path / "y")
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+# ---------------------------------------------------------------- bad agents
+def test_missing_or_corrupt_agent_files_are_named(
+    trained: tuple[Path, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    out, _ = trained
+    env = gym.make(ENV_ID, **FAST_ENV)
+    with pytest.raises(AgentLoadError, match="trained agent file missing"):
+        load_agent(tmp_path, env)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    shutil.copy2(out / "agent.json", bad / "agent.json")
+    (bad / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(AgentLoadError, match="cannot be loaded"):
+        load_agent(bad, env)
+    (bad / "agent.json").write_text("{not json")
+    with pytest.raises(AgentLoadError, match="agent.json"):
+        load_agent(bad, env)
+    other = gym.make(ENV_ID, reference="surgeon", ref_history=9)
+    with pytest.raises(AgentLoadError, match="observation"):
+        load_agent(out, other)
+
+
+def test_cli_train_rejects_bad_env_kwargs_and_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    rc = main(
+        [
+            "train",
+            "--algo",
+            "sac",
+            "--env-kwarg",
+            "command_latency_s=11",
+            "--out",
+            str(out),
+            "--steps",
+            "10",
+        ]
+    )
+    assert rc == 2
+    assert not out.exists()
+    assert main(["train", "--algo", "sac", "--env-kwarg", "novalue", "--out", str(out)]) == 2
