@@ -206,8 +206,9 @@ def test_training_resumes_from_the_last_checkpoint(
 
 def test_same_seed_same_agent(tmp_path: Path) -> None:
     text = (
-        "default:\n  n_timesteps: 128\n  n_envs: 2\n  n_steps: 32\n  batch_size: 32\n  n_epochs: 1\n"
-        f"  policy_kwargs:\n    net_arch: [8]\n{ENV_ID}:\n  env_kwargs:\n    episode_s: 1.0\n    ref_history: 2\n"
+        "default:\n  n_timesteps: 128\n  n_envs: 2\n  n_steps: 32\n  batch_size: 32\n"
+        "  n_epochs: 1\n  policy_kwargs:\n    net_arch: [8]\n"
+        f"{ENV_ID}:\n  env_kwargs:\n    episode_s: 1.0\n    ref_history: 2\n"
     )
     cfg = load_config("ppo", ENV_ID, path=write_yaml(tmp_path / "ppo.yml", text))
     params = []
@@ -245,7 +246,7 @@ def test_missing_or_corrupt_agent_files_are_named(
     with pytest.raises(AgentLoadError, match="cannot be loaded"):
         load_agent(bad, env)
     (bad / "agent.json").write_text("{not json")
-    with pytest.raises(AgentLoadError, match="agent.json"):
+    with pytest.raises(AgentLoadError, match=r"agent\.json"):
         load_agent(bad, env)
     other = gym.make(ENV_ID, reference="surgeon", ref_history=9)
     with pytest.raises(AgentLoadError, match="observation"):
