@@ -464,11 +464,11 @@ def test_human_render_mode_with_dummy_video_driver() -> None:
 @pytest.mark.skipif(importlib.util.find_spec("moviepy") is None, reason="moviepy not installed")
 def test_record_video(tmp_path: Path) -> None:
     env = gym.make(ENV_ID, render_mode="rgb_array", max_episode_steps=30)
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True)
     env.reset(seed=0)
     done = False
     while not done:
         _, _, te, tr, _ = env.step(np.array([1.0], dtype=np.float32))
         done = te or tr
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))
