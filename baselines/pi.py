@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from baselines.base import as_batch, episode_starts
+
 __all__ = ["PIController", "PaperPI"]
 
 #: Index of "received reference - encoder reading" (mm) in an axis's observation block.
@@ -106,17 +108,14 @@ class PIController:
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
         """One control period: the action for ``observation`` (single or batched)."""
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        obs2 = obs[None, :] if single else obs
+        obs2, single = as_batch(observation)
         n = obs2.shape[0]
         if self._integral is None or self._integral.shape[0] != n:
             self.reset(n)
         assert self._integral is not None and self._in_band_periods is not None
-        if episode_start is not None:
-            starts = np.asarray(episode_start, dtype=bool).reshape(n)
-            self._integral[starts] = 0.0
-            self._in_band_periods[starts] = 0.0
+        starts = episode_starts(episode_start, n)
+        self._integral[starts] = 0.0
+        self._in_band_periods[starts] = 0
         err_m = self._error_m(obs2)
         # Power saving: PWM off after power_save_after_s inside the band.
         inside = np.abs(err_m) <= self.power_save_band_m

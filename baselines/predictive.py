@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.base import Controller
+from baselines.base import Controller, as_batch, episode_starts
 
 __all__ = ["PredictiveController"]
 
@@ -69,17 +69,11 @@ class PredictiveController:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        obs = np.array(observation, dtype=np.float32, copy=True)
-        single = obs.ndim == 1
-        obs2 = obs[None, :] if single else obs
+        obs2, single = as_batch(observation, copy=True)
         n_envs = obs2.shape[0]
         if len(self._hist) != n_envs:
             self._hist = [deque(maxlen=self.n) for _ in range(n_envs)]
-        starts = (
-            np.zeros(n_envs, bool)
-            if episode_start is None
-            else np.asarray(episode_start, bool).reshape(n_envs)
-        )
+        starts = episode_starts(episode_start, n_envs)
         for i in range(n_envs):
             h = self._hist[i]
             if starts[i]:

@@ -39,8 +39,7 @@ class BrakeBeforeReversal:
             self._last = np.zeros_like(a)
         if episode_start is not None:
             starts = np.asarray(episode_start, bool).reshape(-1)
-            last = self._last.reshape(starts.size, -1)
-            last[starts] = 0.0
+            self._last.reshape(starts.size, -1)[starts] = 0.0
         reverse = np.sign(a) * np.sign(self._last) < 0
         out = np.where(reverse, np.float32(0.0), a)
         self._last = out.copy()

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.base import Controller
+from baselines.base import Controller, as_batch, episode_starts
 from baselines.models import discrete_axis
 from telesurg_env.params import AxisParams
 
@@ -61,17 +61,14 @@ class SmithPredictor:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        obs = np.array(observation, dtype=np.float32, copy=True)
-        single = obs.ndim == 1
-        obs2 = obs[None, :] if single else obs
+        obs2, single = as_batch(observation, copy=True)
         n = obs2.shape[0]
         if self._state is None or self._state.shape[0] != n:
             self._reset(n)
         assert self._state is not None and self._y_hist is not None
-        if episode_start is not None:
-            starts = np.asarray(episode_start, bool).reshape(n)
-            self._state[starts] = 0.0
-            self._y_hist[starts] = 0.0
+        starts = episode_starts(episode_start, n)
+        self._state[starts] = 0.0
+        self._y_hist[starts] = 0.0
         # Model outputs now: undelayed and delayed by `delay` periods.
         y_hat = self._state[:, 0]
         y_hat_d = self._y_hist[:, 0]

@@ -7,6 +7,7 @@ from typing import Any
 import control
 import numpy as np
 
+from baselines.base import as_batch, episode_starts
 from baselines.models import discrete_axis
 from telesurg_env.params import AxisParams
 
@@ -76,17 +77,14 @@ class LQIController:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        obs2 = obs[None, :] if single else obs
+        obs2, single = as_batch(observation)
         n = obs2.shape[0]
         if self._xhat is None or self._xhat.shape[0] != n:
             self._reset(n)
         assert self._xhat is not None and self._z is not None
-        if episode_start is not None:
-            starts = np.asarray(episode_start, bool).reshape(n)
-            self._xhat[starts] = 0.0
-            self._z[starts] = 0.0
+        starts = episode_starts(episode_start, n)
+        self._xhat[starts] = 0.0
+        self._z[starts] = 0.0
         y = obs2[:, 0] * 1e-3
         r = obs2[:, 1] * 1e-3
         # The observer's estimate (predictor form of control.dlqe:
