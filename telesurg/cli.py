@@ -112,6 +112,27 @@ def _leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _diagnose(args: argparse.Namespace) -> int:
+    from telesurg.ident.data import load_recording
+    from telesurg.ident.diagnose import Diagnoser
+    from telesurg.ident.report import summary, write_json, write_report
+    from telesurg_env.params import paper_axis
+
+    rec = load_recording(args.data)
+    val = load_recording(args.validate) if args.validate else None
+    nominal = args.nominal or ("linear" if rec.meta.get("emps") else "paper")
+    d = Diagnoser(nominal, base_params=paper_axis(args.axis)).fit(rec, validation=val)
+    report = d.report()
+    print(summary(d, report))
+    if args.json:
+        write_json(Path(args.json), report)
+        print(f"wrote {args.json}")
+    if args.report:
+        paths = write_report(d, report, Path(args.report))
+        print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
     p = argparse.ArgumentParser(
@@ -241,6 +262,39 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lb.add_argument("--no-progress", action="store_true", help="no progress bar")
     lb.set_defaults(func=_leaderboard)
+    dg = sub.add_parser(
+        "diagnose",
+        help="what the simulation gets wrong about a recording, why, and the gain of fixing it",
+        description="Fit the nominal model to a recording of one axis (CSV with t, u, x and "
+        "optional ref; or an EMPS .mat file), rank the candidate physical effects by held-out "
+        "error with a penalty for extra parameters, test the best for significance, and report "
+        "the held-out gain of the extended model. The input u[k] is taken as held over "
+        "[t_k, t_k+1).",
+    )
+    dg.add_argument("data", help="the recording (.csv or EMPS .mat)")
+    dg.add_argument(
+        "--axis",
+        choices=("x", "y", "z"),
+        default="z",
+        help="axis whose motor constants to assume (default: z)",
+    )
+    dg.add_argument(
+        "--validate",
+        default=None,
+        help="a second recording held out for judging (default: the last 30 %%)",
+    )
+    dg.add_argument(
+        "--nominal",
+        choices=("paper", "linear"),
+        default=None,
+        help="nominal structure: the paper's model (default) or linear inertia + viscous + offset "
+        "(default for EMPS files)",
+    )
+    dg.add_argument("--json", default=None, help="write the result as JSON here")
+    dg.add_argument(
+        "--report", default=None, help="write diagnosis.md and PNG plots to this folder"
+    )
+    dg.set_defaults(func=_diagnose)
     return p
 
 

@@ -251,7 +251,8 @@ def friction_substep(
     # Stop point: v(t*) = 0 with exp(-t*/tau) = v_inf / (v_inf - v0).
     v_inf = u / k1
     safe = ops.where(crossed, v_inf - v0, 1.0)
-    decay_star = ops.where(crossed, v_inf / safe, 0.5)
+    # (Clipped: if v1 only underflowed to 0 with v_inf = 0 the stop is at the end.)
+    decay_star = ops.where(crossed, ops.clip(v_inf / safe, 1e-300, 1.0), 0.5)
     t_star = -tau * ops.log(decay_star)
     xs, _, v2s = free_segment(c, x0, v0, u, t_star, decay_star, k1, tau)
     x1 = ops.where(crossed, xs, x1)

@@ -1,0 +1,183 @@
+"""Recordings of one axis: loading, validation and derivative estimation.
+
+A recording is a CSV with a header and the columns ``t`` (s, strictly increasing, regular),
+``u`` (the actuator input: armature voltage, V), ``x`` (measured position, m) and
+optionally ``ref`` (m, the reference the controller tracked); or an EMPS benchmark
+``.mat`` file (``t``, ``qm``, ``vir``, ``qg``, ``gtau``, ``kp``, ``kv``; force =
+``gtau * vir``). Every check runs before any fitting and fails with a
+:class:`DataError` that names the column and the row.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["DataError", "Recording", "load_recording"]
+
+MIN_SAMPLES = 200
+SAMPLING_TOLERANCE = 0.05  # max |dt - median dt| / median dt
+
+
+class DataError(ValueError):
+    """A recording that cannot be used, or cannot decide a question."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One axis's recording.
+
+    Attributes
+    ----------
+    t, u, x : ndarray
+        Time (s), input (V) and measured position (m).
+    ref : ndarray or None
+        Reference tracked by the controller (m).
+    force_gain : float
+        Input-to-force-channel gain: 1 for a voltage-driven axis (the channel is the
+        armature voltage), ``gtau`` (N/V) for EMPS (the channel is the force).
+    controller : dict or None
+        The loop that produced it, for closed-loop re-simulation:
+        ``{"kind": "pi", "kp_v_m": .., "ki_v_m_s": .., ...}`` or
+        ``{"kind": "emps", "kp": .., "kv": .., "saturation_v": 10}``.
+    name : str
+        Where it came from.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    x: np.ndarray
+    ref: np.ndarray | None = None
+    force_gain: float = 1.0
+    controller: dict[str, Any] | None = None
+    name: str = "recording"
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dt(self) -> float:
+        """Sampling period (s), the median step."""
+        return float(np.median(np.diff(self.t)))
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.t.size)
+
+    @property
+    def channel(self) -> np.ndarray:
+        """The force/voltage channel: ``force_gain * u``."""
+        return self.force_gain * self.u
+
+    def segment(self, start: int, stop: int) -> Recording:
+        """Samples ``start:stop`` (time kept as recorded)."""
+        ref = None if self.ref is None else self.ref[start:stop]
+        return replace(
+            self, t=self.t[start:stop], u=self.u[start:stop], x=self.x[start:stop], ref=ref
+        )
+
+    def split(self, fit_fraction: float = 0.7) -> tuple[Recording, Recording]:
+        """The first ``fit_fraction`` for fitting, the rest held out."""
+        k = int(round(self.n * fit_fraction))
+        return self.segment(0, k), self.segment(k, self.n)
+
+
+def _validate(
+    t: np.ndarray, u: np.ndarray, x: np.ndarray, ref: np.ndarray | None, name: str
+) -> None:
+    cols = {"t": t, "u": u, "x": x}
+    if ref is not None:
+        cols["ref"] = ref
+    for col, v in cols.items():
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            raise DataError(
+                f"{name}: column '{col}' has a NaN or infinite value at row {int(bad[0]) + 1}"
+            )
+    if t.size < MIN_SAMPLES:
+        raise DataError(f"{name}: too few samples ({t.size}); need at least {MIN_SAMPLES}")
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        raise DataError(
+            f"{name}: column 't' is not strictly increasing at row {int(bad[0]) + 2} "
+            f"({t[bad[0]]:g} then {t[bad[0] + 1]:g})"
+        )
+    med = float(np.median(dt))
+    dev = np.abs(dt - med) / med
+    bad = np.flatnonzero(dev > SAMPLING_TOLERANCE)
+    if bad.size:
+        raise DataError(
+            f"{name}: column 't' is irregularly sampled at row {int(bad[0]) + 2}: step "
+            f"{dt[bad[0]]:g} s against a median of {med:g} s (tolerance {SAMPLING_TOLERANCE:.0%})"
+        )
+    if float(np.ptp(x)) <= 0:
+        raise DataError(f"{name}: column 'x' never moves: the data cannot identify a plant")
+
+
+def load_csv(path: Path) -> Recording:
+    """Read and validate a CSV recording (``t``, ``u``, ``x``, optional ``ref``)."""
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DataError(f"{path}: empty file") from None
+        missing = [c for c in ("t", "u", "x") if c not in header]
+        if missing:
+            raise DataError(f"{path}: missing column(s) {missing}; the header is {header}")
+        idx = {c: header.index(c) for c in ("t", "u", "x", "ref") if c in header}
+        data: dict[str, list[float]] = {c: [] for c in idx}
+        for row_no, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            for col, i in idx.items():
+                try:
+                    data[col].append(float(row[i]))
+                except (ValueError, IndexError):
+                    cell = row[i] if i < len(row) else ""
+                    raise DataError(
+                        f"{path}: row {row_no}, column '{col}': {cell!r} is not a number"
+                    ) from None
+    arr = {c: np.asarray(v, dtype=np.float64) for c, v in data.items()}
+    ref = arr.get("ref")
+    _validate(arr["t"], arr["u"], arr["x"], ref, str(path))
+    return Recording(arr["t"], arr["u"], arr["x"], ref, name=path.name)
+
+
+def load_emps(path: Path) -> Recording:
+    """Read an EMPS benchmark ``.mat`` file (Janot, Gautier, Brunot, 2019)."""
+    from scipy.io import loadmat
+
+    try:
+        d = loadmat(path)
+    except Exception as err:  # scipy raises several types for a bad file
+        raise DataError(f"{path}: not a readable MATLAB file ({err})") from None
+    for key in ("t", "qm", "vir", "qg", "gtau", "kp", "kv"):
+        if key not in d:
+            raise DataError(f"{path}: not an EMPS file (variable '{key}' missing)")
+    t, x, u, ref = (np.asarray(d[k], dtype=np.float64).ravel() for k in ("t", "qm", "vir", "qg"))
+    _validate(t, u, x, ref, str(path))
+    gtau = float(np.asarray(d["gtau"]).ravel()[0])
+    ctrl = {
+        "kind": "emps",
+        "kp": float(np.asarray(d["kp"]).ravel()[0]),
+        "kv": float(np.asarray(d["kv"]).ravel()[0]),
+        "saturation_v": 10.0,
+    }
+    return Recording(
+        t, u, x, ref, force_gain=gtau, controller=ctrl, name=path.name, meta={"emps": True}
+    )
+
+
+def load_recording(path: str | Path) -> Recording:
+    """A recording from a CSV or an EMPS ``.mat`` file (recognised by its suffix)."""
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: no such file")
+    if p.suffix.lower() == ".mat":
+        return load_emps(p)
+    return load_csv(p)

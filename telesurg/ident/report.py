@@ -1,0 +1,153 @@
+"""The human report of a diagnosis: terminal summary, Markdown and the plots a control
+engineer looks at first (residual against velocity, position, time since the last
+reversal, lagged input; nominal vs. extended on held-out data)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from telesurg.ident.diagnose import Diagnoser
+from telesurg.ident.models import channel_residual
+from telesurg.io import atomic_write_text
+
+__all__ = ["summary", "write_json", "write_report"]
+
+
+def summary(d: Diagnoser, report: dict[str, Any]) -> str:
+    """A few lines for the terminal."""
+    unit = "N" if d.nominal == "linear" else "V"
+    lines = [
+        f"nominal ({d.nominal}) held-out channel error: "
+        f"{report['gain']['heldout_pct_nominal']:.2f} %",
+    ]
+    if report["effects"]:
+        for e in report["effects"]:
+            params = ", ".join(f"{k}={v:.4g}" for k, v in e["params"].items())
+            lines.append(
+                f"effect found: {e['name']} ({params}; channel unit {unit}), p = {e['p_value']:.2g}"
+            )
+        lines.append(
+            f"extended model held-out error: {report['gain']['heldout_pct_extended']:.2f} % "
+            f"({report['gain']['ratio']:.2f} x the nominal's)"
+        )
+    else:
+        lines.append("no effect: the nominal structure fits once its parameters are re-fitted")
+    enc = report.get("encoder_test")
+    if enc is not None and not enc.get("decided"):
+        lines.append(f"encoder direction error: {enc['reason']}")
+    return "\n".join(lines)
+
+
+def write_json(path: Path, report: dict[str, Any]) -> None:
+    """The machine-readable result (atomic write)."""
+    atomic_write_text(path, json.dumps(report, indent=2, default=float) + "\n")
+
+
+def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Path]:
+    """``out_dir/diagnosis.md`` and its PNGs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = d._base()
+    sig = d.signals_["fit"]
+    r, _ = channel_residual(sig, d.nominal_["fit"], base)
+    v = sig.v
+    # Time since the last reversal of the velocity.
+    moving = np.abs(v) > 2e-3
+    sgn = np.sign(v) * moving
+    since = np.zeros_like(v)
+    last_sign, last_t = 0.0, sig.t[0]
+    for k in range(v.size):
+        if sgn[k] != 0 and sgn[k] != last_sign:
+            last_sign, last_t = sgn[k], sig.t[k]
+        since[k] = sig.t[k] - last_t
+    unit = "N" if d.nominal == "linear" else "V"
+    paths = []
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    pick = slice(None, None, max(1, v.size // 20000))
+    axes[0, 0].plot(v[pick] * 1e3, r[pick], ".", ms=1, alpha=0.4)
+    axes[0, 0].set_xlabel("velocity (mm/s)")
+    axes[0, 0].set_title("nominal residual vs. velocity")
+    axes[0, 1].plot(sig.x[pick] * 1e3, r[pick] * np.sign(v[pick]), ".", ms=1, alpha=0.4)
+    axes[0, 1].set_xlabel("position (mm)")
+    axes[0, 1].set_title("residual x sign(velocity) vs. position")
+    axes[1, 0].plot(since[pick], r[pick] * np.sign(v[pick]), ".", ms=1, alpha=0.4)
+    axes[1, 0].set_xlabel("time since the last reversal (s)")
+    axes[1, 0].set_xlim(0, min(2.0, float(np.max(since)) + 1e-3))
+    axes[1, 0].set_title("residual x sign(velocity) vs. time since reversal")
+    lags = np.arange(0, int(0.08 / sig.dt) + 1)
+    u = sig.u - np.mean(sig.u)
+    corr = [
+        np.corrcoef(r[lag:], u[: u.size - lag])[0, 1] if lag else np.corrcoef(r, u)[0, 1]
+        for lag in lags
+    ]
+    axes[1, 1].plot(lags * sig.dt * 1e3, corr, "k-")
+    axes[1, 1].set_xlabel("input lag (ms)")
+    axes[1, 1].set_title("correlation of residual with lagged input")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    for ax in (axes[0, 0], axes[0, 1], axes[1, 0]):
+        ax.set_ylabel(f"residual ({unit})")
+    fig.suptitle("What the nominal model gets wrong (fit data)")
+    fig.tight_layout()
+    paths.append(out_dir / "residuals.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    # Held-out: measured channel vs. nominal and extended predictions.
+    ho = d.recordings_["heldout"]
+    y_nom = d.predict(ho, model="nominal")
+    y_ext = d.predict(ho)
+    sig_h = d._signals(ho)
+    _, y = channel_residual(sig_h, d.nominal_["fit"], base)
+    n = min(y.size, int(5.0 / sig_h.dt))
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(sig_h.t[:n], y[:n], "k-", lw=1, label="measured (filtered)")
+    ax.plot(
+        sig_h.t[:n],
+        y_nom[:n],
+        "b--",
+        lw=1,
+        label=f"nominal ({report['gain']['heldout_pct_nominal']:.1f} %)",
+    )
+    ax.plot(
+        sig_h.t[:n],
+        y_ext[:n],
+        "r-",
+        lw=1,
+        alpha=0.8,
+        label=f"extended ({report['gain']['heldout_pct_extended']:.1f} %)",
+    )
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(f"channel ({unit})")
+    ax.set_title("Held-out data: nominal vs. extended model (first 5 s)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    paths.append(out_dir / "heldout.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    md = [
+        "# Diagnosis",
+        "",
+        "```",
+        summary(d, report),
+        "```",
+        "",
+        "| structure | held-out gain | p-value | significant |",
+        "|---|---|---|---|",
+    ]
+    for row in report["ranking"]:
+        md.append(
+            f"| {row['structure']} | {row['heldout_gain']:+.3f} | {row['p_value']:.2g} | {row['significant']} |"
+        )
+    md += ["", "![residuals](residuals.png)", "", "![held-out](heldout.png)", ""]
+    atomic_write_text(out_dir / "diagnosis.md", "\n".join(md))
+    paths.append(out_dir / "diagnosis.md")
+    return paths
