@@ -144,9 +144,13 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
         "|---|---|---|---|",
     ]
     for row in report["ranking"]:
-        md.append(
-            f"| {row['structure']} | {row['heldout_gain']:+.3f} | {row['p_value']:.2g} | {row['significant']} |"
+        cells = (
+            row["structure"],
+            f"{row['heldout_gain']:+.3f}",
+            f"{row['p_value']:.2g}",
+            row["significant"],
         )
+        md.append("| " + " | ".join(map(str, cells)) + " |")
     md += ["", "![residuals](residuals.png)", "", "![held-out](heldout.png)", ""]
     atomic_write_text(out_dir / "diagnosis.md", "\n".join(md))
     paths.append(out_dir / "diagnosis.md")
