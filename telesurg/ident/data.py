@@ -5,7 +5,8 @@ A recording is a CSV with a header and the columns ``t`` (s, strictly increasing
 optionally ``ref`` (m, the reference the controller tracked); or an EMPS benchmark
 ``.mat`` file (``t``, ``qm``, ``vir``, ``qg``, ``gtau``, ``kp``, ``kv``; force =
 ``gtau * vir``). Every check runs before any fitting and fails with a
-:class:`DataError` that names the column and the row.
+:class:`DataError` that names the column and the data row (1 = the first row after
+the header).
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ def _validate(
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
             raise DataError(
-                f"{name}: column '{col}' has a NaN or infinite value at row {int(bad[0]) + 1}"
+                f"{name}: column '{col}' has a NaN or infinite value at data row {int(bad[0]) + 1}"
             )
     if t.size < MIN_SAMPLES:
         raise DataError(f"{name}: too few samples ({t.size}); need at least {MIN_SAMPLES}")
@@ -103,7 +104,7 @@ def _validate(
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         raise DataError(
-            f"{name}: column 't' is not strictly increasing at row {int(bad[0]) + 2} "
+            f"{name}: column 't' is not strictly increasing at data row {int(bad[0]) + 2} "
             f"({t[bad[0]]:g} then {t[bad[0] + 1]:g})"
         )
     med = float(np.median(dt))
@@ -111,7 +112,7 @@ def _validate(
     bad = np.flatnonzero(dev > SAMPLING_TOLERANCE)
     if bad.size:
         raise DataError(
-            f"{name}: column 't' is irregularly sampled at row {int(bad[0]) + 2}: step "
+            f"{name}: column 't' is irregularly sampled at data row {int(bad[0]) + 2}: step "
             f"{dt[bad[0]]:g} s against a median of {med:g} s (tolerance {SAMPLING_TOLERANCE:.0%})"
         )
     if float(np.ptp(x)) <= 0:
@@ -131,7 +132,7 @@ def load_csv(path: Path) -> Recording:
             raise DataError(f"{path}: missing column(s) {missing}; the header is {header}")
         idx = {c: header.index(c) for c in ("t", "u", "x", "ref") if c in header}
         data: dict[str, list[float]] = {c: [] for c in idx}
-        for row_no, row in enumerate(reader, start=2):
+        for row_no, row in enumerate(reader, start=1):  # data rows, after the header
             if not row:
                 continue
             for col, i in idx.items():
@@ -140,7 +141,7 @@ def load_csv(path: Path) -> Recording:
                 except (ValueError, IndexError):
                     cell = row[i] if i < len(row) else ""
                     raise DataError(
-                        f"{path}: row {row_no}, column '{col}': {cell!r} is not a number"
+                        f"{path}: data row {row_no}, column '{col}': {cell!r} is not a number"
                     ) from None
     arr = {c: np.asarray(v, dtype=np.float64) for c, v in data.items()}
     ref = arr.get("ref")

@@ -1,0 +1,200 @@
+"""The identification workflow: validation, the API, EMPS, the CLI, and effects hidden in
+generated recordings (a seeded subset; the full 40-case run is
+``benchmarks/hidden_effects.py``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telesurg.cli import main
+from telesurg.ident.data import DataError, Recording, load_recording
+from telesurg.ident.diagnose import Diagnoser, NotFittedError
+from telesurg.ident.generator import make_case
+
+EMPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
+needs_emps = pytest.mark.skipif(
+    not (EMPS / "DATA_EMPS.mat").is_file(), reason="EMPS data not found at ../shared/data/emps"
+)
+
+
+def write_csv(path: Path, header: str, rows: list[str]) -> Path:
+    path.write_text(header + "\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def good_rows(n: int = 300) -> list[str]:
+    t = np.arange(n) * 1e-3
+    x = 0.01 * np.sin(2 * np.pi * 2 * t)
+    u = 6.0 * np.sign(np.cos(2 * np.pi * 2 * t))
+    return [f"{a},{b},{c}" for a, b, c in zip(t, u, x, strict=True)]
+
+
+# ---------------------------------------------------------------- validation
+def test_a_valid_csv_loads(tmp_path: Path) -> None:
+    rec = load_recording(write_csv(tmp_path / "r.csv", "t,u,x", good_rows()))
+    assert rec.n == 300 and rec.dt == pytest.approx(1e-3) and rec.ref is None
+
+
+@pytest.mark.parametrize(
+    ("header", "edit", "match"),
+    [
+        ("t,u", None, r"missing column\(s\) \['x'\]"),
+        ("t,u,x", (5, "0.005,abc,0.0"), r"data row 6, column 'u': 'abc' is not a number"),
+        ("t,u,x", (9, "0.009,nan,0.0"), r"column 'u' has a NaN or infinite value at data row 10"),
+        ("t,u,x", (9, "0.009,1.0,inf"), r"column 'x' has a NaN or infinite value at data row 10"),
+        ("t,u,x", (10, "0.009,1.0,0.0"), r"column 't' is not strictly increasing at data row 11"),
+        ("t,u,x", (10, "0.0105,1.0,0.0"), r"irregularly sampled at data row 11"),
+    ],
+)
+def test_bad_csvs_name_the_column_and_row(
+    tmp_path: Path, header: str, edit: tuple[int, str] | None, match: str
+) -> None:
+    rows = good_rows()
+    if header == "t,u":
+        rows = [",".join(r.split(",")[:2]) for r in rows]
+    if edit is not None:
+        rows[edit[0]] = edit[1]
+    with pytest.raises(DataError, match=match):
+        load_recording(write_csv(tmp_path / "r.csv", header, rows))
+
+
+def test_too_few_samples_no_motion_and_no_reversal(tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="too few samples"):
+        load_recording(write_csv(tmp_path / "a.csv", "t,u,x", good_rows(50)))
+    still = [f"{k * 1e-3},1.0,0.0" for k in range(300)]
+    with pytest.raises(DataError, match="never moves"):
+        load_recording(write_csv(tmp_path / "b.csv", "t,u,x", still))
+    ramp = [f"{k * 1e-3},6.0,{k * 1e-5}" for k in range(300)]
+    rec = load_recording(write_csv(tmp_path / "c.csv", "t,u,x", ramp))
+    with pytest.raises(DataError, match=r"never reverses.*cannot be decided"):
+        Diagnoser().fit(rec)
+
+
+def test_missing_file_and_not_fitted(tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="no such file"):
+        load_recording(tmp_path / "nope.csv")
+    with pytest.raises(NotFittedError, match="not fitted"):
+        Diagnoser().report()
+    with pytest.raises(ValueError, match="nominal"):
+        Diagnoser("quadratic")
+    with pytest.raises(ValueError, match="unknown candidate"):
+        Diagnoser(candidates=("magic",))
+
+
+# --------------------------------------------------------- hidden effects
+@pytest.fixture(scope="module")
+def no_effect() -> tuple[Diagnoser, Recording]:
+    case = make_case(7, effect=None, encoder="fine", mismatch=0.3, reference="point_to_point")
+    return Diagnoser().fit(case.recording), case.recording
+
+
+def test_nominal_recovers_the_paper_constants_despite_a_parameter_mismatch(
+    no_effect: tuple[Diagnoser, Recording],
+) -> None:
+    """+30 % on D and the mass: a parameter mismatch, not an effect. The re-fitted
+    nominal finds the deadzone and K1 (dominated by the back-EMF) and reports no effect."""
+    from telesurg_env.params import paper_axis
+
+    d, _ = no_effect
+    rep = d.report()
+    assert rep["effects"] == []
+    p = paper_axis("z").with_(viscous_friction_n_s_m=81 * 1.3, carriage_mass_kg=1.3 * 1.3)
+    params = rep["nominal"]["params"]
+    assert params["deadzone_v"] == pytest.approx(5.0, abs=0.1)
+    assert params["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=0.03)
+    assert rep["gain"]["ratio"] == 1.0
+
+
+def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Recording]) -> None:
+    d, rec = no_effect
+    rep = d.report()
+    assert set(rep) >= {"effects", "nominal", "extended", "gain"}
+    assert set(rep["nominal"]) >= {"params", "error", "std"}
+    json.dumps(rep, default=float)  # serialisable
+    assert d.predict(rec).shape == (rec.n - 1,)
+    assert 0.5 < d.score(rec) <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("effect", "seed", "encoder", "check"),
+    [
+        ("transport_delay", 3, "paper", ("delay_s", 0.006)),
+        ("transport_delay", 3, "fine", ("delay_s", 0.006)),
+        ("position_dependent_friction", 4, "fine", ("center_m", 0.006)),
+        ("current_limit", 5, "fine", ("limit_a", 2.5)),
+        ("coulomb_friction", 8, "fine", ("level_v", 0.5)),
+    ],
+)
+def test_the_hidden_effect_is_named_and_its_parameter_recovered(
+    effect: str, seed: int, encoder: str, check: tuple[str, float]
+) -> None:
+    case = make_case(
+        seed,
+        effect=effect,
+        encoder=encoder,
+        reference="multisine" if "position" in effect else None,
+    )
+    rep = Diagnoser().fit(case.recording).report()
+    assert rep["effects"], "no effect found"
+    top = rep["effects"][0]
+    assert top["name"] == effect
+    key, tol = check
+    assert top["params"][key] == pytest.approx(case.effect.params[key], abs=tol)
+    assert rep["gain"]["ratio"] <= 0.5 or effect == "coulomb_friction"
+
+
+# ------------------------------------------------------------------- EMPS
+@needs_emps
+def test_emps_linear_model_fails_and_coulomb_with_offset_is_named(tmp_path: Path) -> None:
+    """EMPS (Janot et al. 2019): fitted on DATA_EMPS, judged on DATA_EMPS_PULSES. The
+    linear model's cross-test force error is far above the published reference model's
+    5.98 %; the workflow names Coulomb friction, the parameters come out near the
+    published M = 95.11 kg, Fv = 203.50 N.s/m, Fc = 20.39 N, offset = -3.16 N, and the
+    extended model beats 5.98 %."""
+    fit = load_recording(EMPS / "DATA_EMPS.mat")
+    val = load_recording(EMPS / "DATA_EMPS_PULSES.mat")
+    assert fit.force_gain == pytest.approx(35.15, abs=0.01)
+    d = Diagnoser("linear").fit(fit, validation=val)
+    rep = d.report()
+    assert rep["gain"]["heldout_pct_nominal"] > 12.0
+    assert [e["name"] for e in rep["effects"]] == ["coulomb_friction"]
+    p = rep["extended"]["params"]
+    assert p["M_kg"] == pytest.approx(95.11, rel=0.02)
+    assert p["Fv_n_s_m"] == pytest.approx(203.50, rel=0.03)
+    assert p["level"] == pytest.approx(20.39, rel=0.05)
+    assert p["offset_n"] == pytest.approx(-3.16, abs=0.5)
+    assert rep["gain"]["heldout_pct_extended"] < 5.98
+
+
+@needs_emps
+def test_cli_diagnose_on_emps_writes_json_and_report(tmp_path: Path) -> None:
+    out = tmp_path / "emps.json"
+    rc = main(
+        [
+            "diagnose",
+            str(EMPS / "DATA_EMPS.mat"),
+            "--nominal",
+            "linear",
+            "--validate",
+            str(EMPS / "DATA_EMPS_PULSES.mat"),
+            "--json",
+            str(out),
+            "--report",
+            str(tmp_path / "rep"),
+        ]
+    )
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert rep["effects"][0]["name"] == "coulomb_friction"
+    assert (tmp_path / "rep" / "residuals.png").stat().st_size > 1000
+    assert "coulomb_friction" in (tmp_path / "rep" / "diagnosis.md").read_text()
+
+
+def test_cli_diagnose_bad_file_is_a_clear_error(tmp_path: Path) -> None:
+    bad = write_csv(tmp_path / "bad.csv", "t,u", ["0,1", "1,2"])
+    assert main(["diagnose", str(bad), "--json", str(tmp_path / "o.json")]) == 2
+    assert not (tmp_path / "o.json").exists()
