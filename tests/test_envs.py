@@ -419,7 +419,7 @@ def test_arm_missed_steps_are_not_seen_by_the_open_loop_count() -> None:
     assert math.degrees(commanded) == pytest.approx(75.0, abs=1e-9)
     missed = round(math.degrees(commanded - info["theta_rad"]) / 1.5)
     assert math.degrees(commanded - info["theta_rad"]) == pytest.approx(1.5 * missed, abs=1e-9)
-    assert 1 <= missed <= 25  # Binomial(50, 0.2): mean 10, sd 2.8
+    assert missed in range(1, 26)  # Binomial(50, 0.2): mean 10, sd 2.8
 
 
 # ----------------------------------------------------------------- rendering
