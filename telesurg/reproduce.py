@@ -26,6 +26,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import brentq
@@ -64,7 +65,13 @@ COLUMNS = (
     "difference_pct",
     "calibrated",
     "calibrated_difference_pct",
+    "extended",
+    "extended_difference_pct",
 )
+#: The model extension of the "extended" column (published gains): the driver leaves
+#: the motor open while the PWM is off, so the carriage coasts instead of braking
+#: (see :class:`telesurg_env.effects.CoastingDriver`).
+EXTENSION = ("coasting_driver",)
 _BASE = {"ir_camera": "ideal", "encoder": "single_channel"}
 
 
@@ -72,7 +79,7 @@ _BASE = {"ir_camera": "ideal", "encoder": "single_channel"}
 class ReproductionResult:
     """Rows of the reproduction table and where they were written."""
 
-    rows: list[tuple[str, str, float, float, float, float, float]]
+    rows: list[tuple[Any, ...]]
     gain_factor: float
     csv_path: Path
     markdown_path: Path
@@ -83,8 +90,23 @@ def _pct(sim: float, paper: float) -> float:
     return 100.0 * (sim - paper) / paper if paper else math.nan
 
 
-def _run(axis: str, ctrl: Controller, reference: dict, duration_s: float, seed: int) -> Trajectory:
-    return rollout(ctrl, seed=seed, duration_s=duration_s, axis=axis, reference=reference, **_BASE)
+def _run(
+    axis: str,
+    ctrl: Controller,
+    reference: dict,
+    duration_s: float,
+    seed: int,
+    effects: tuple[str, ...] = (),
+) -> Trajectory:
+    return rollout(
+        ctrl,
+        seed=seed,
+        duration_s=duration_s,
+        axis=axis,
+        reference=reference,
+        effects=list(effects),
+        **_BASE,
+    )
 
 
 def _scaled(factor: float) -> Callable[[], Controller]:
@@ -111,17 +133,23 @@ def calibrate_gain_factor(step_m: float, seed: int, target_rise_s: float = 0.41)
     return float(brentq(rise, lo, hi, xtol=1e-3))
 
 
-def _axis_figures(axis: str, make: Callable[[], Controller], step_m: float, seed: int) -> dict:
+def _axis_figures(
+    axis: str,
+    make: Callable[[], Controller],
+    step_m: float,
+    seed: int,
+    effects: tuple[str, ...] = (),
+) -> dict:
     i = AXIS_NAMES.index(axis)
     out: dict[str, float] = {}
     runs: dict[str, Trajectory] = {}
-    tr = runs["step"] = _run(axis, make(), _step_ref(step_m), 5.0, seed)
+    tr = runs["step"] = _run(axis, make(), _step_ref(step_m), 5.0, seed, effects)
     m = step_metrics(tr.t_s, tr["true_position_m"], target_m=step_m, step_time_s=0.1)
     out["steady_state_error_mm"] = abs(m.steady_state_error_m) * 1e3
     out["rise_time_s"] = m.rise_time_s
     out["overshoot_pct"] = m.overshoot_pct
     out["settling_time_2pct_s"] = m.settling_time_s
-    tr = runs["sine"] = _run(axis, make(), {"kind": "sine"}, 20.0, seed)
+    tr = runs["sine"] = _run(axis, make(), {"kind": "sine"}, 20.0, seed, effects)
     out["deadzone_time_s"] = deadzone_time(tr.t_s, tr["surgeon_position_m"], tr["true_position_m"])
     out["encoder_resolution_mm"] = paper_axis(axis).encoder_resolution_m * 1e3
     out["camera_resolution_mm_per_px"] = IRCameraParams.for_axis(axis).resolution_mm_per_px
@@ -129,7 +157,7 @@ def _axis_figures(axis: str, make: Callable[[], Controller], step_m: float, seed
         ("sine", {"kind": "sine"}, 68.0),
         ("triangle", {"kind": "triangle"}, 41.0),
     ):
-        tr = runs[f"drift_{name}"] = _run(axis, make(), ref, dur, seed)
+        tr = runs[f"drift_{name}"] = _run(axis, make(), ref, dur, seed, effects)
         d = drift_metrics(tr["true_position_m"], tr.encoder_m)
         out[f"drift_{name}_offset_mm"] = abs(d.offset_m) * 1e3
         out[f"drift_{name}_displacement_m"] = d.distance_m
@@ -146,24 +174,45 @@ def reproduce(out_dir: Path, *, step_m: float = 0.05, seed: int = 0) -> Reproduc
     factor = calibrate_gain_factor(step_m, seed)
     published = {a: _axis_figures(a, lambda: PaperPI(dt=0.01), step_m, seed) for a in AXIS_NAMES}
     calibrated = {a: _axis_figures(a, _scaled(factor), step_m, seed) for a in AXIS_NAMES}
+    extended = {
+        a: _axis_figures(a, lambda: PaperPI(dt=0.01), step_m, seed, EXTENSION) for a in AXIS_NAMES
+    }
     rows = []
     for fig, values in PAPER.items():
         for i, axis in enumerate(AXIS_NAMES):
             paper = values[i]
             sim = published[axis]["figures"][fig]
             cal = calibrated[axis]["figures"][fig]
-            rows.append((fig, axis, paper, sim, _pct(sim, paper), cal, _pct(cal, paper)))
-    arm_pub = sum(published[a]["figures"]["peak_power_w"] for a in AXIS_NAMES)
-    arm_cal = sum(calibrated[a]["figures"]["peak_power_w"] for a in AXIS_NAMES)
+            ext = extended[axis]["figures"][fig]
+            rows.append(
+                (
+                    fig,
+                    axis,
+                    paper,
+                    sim,
+                    _pct(sim, paper),
+                    cal,
+                    _pct(cal, paper),
+                    ext,
+                    _pct(ext, paper),
+                )
+            )
+    arm = {
+        k: sum(v[a]["figures"]["peak_power_w"] for a in AXIS_NAMES)
+        for k, v in (("pub", published), ("cal", calibrated), ("ext", extended))
+    }
+    p0 = PAPER_PEAK_POWER_W
     rows.append(
         (
             "peak_power_w",
             "arm",
-            PAPER_PEAK_POWER_W,
-            arm_pub,
-            _pct(arm_pub, PAPER_PEAK_POWER_W),
-            arm_cal,
-            _pct(arm_cal, PAPER_PEAK_POWER_W),
+            p0,
+            arm["pub"],
+            _pct(arm["pub"], p0),
+            arm["cal"],
+            _pct(arm["cal"], p0),
+            arm["ext"],
+            _pct(arm["ext"], p0),
         )
     )
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -182,17 +231,20 @@ def _markdown(rows: list, factor: float, step_m: float) -> str:
         "# The paper's Tables 1 and 2 on the simulated arm",
         "",
         f"Paper PI as published (Kp = 55 V/m, Ki = 150 V/(m.s)) and calibrated (both gains "
-        f"x {factor:.2f}, so that the simulated z rise time is the paper's 0.41 s); "
+        f"x {factor:.2f}, so that the simulated z rise time is the paper's 0.41 s), and "
+        "extended (published gains, the driver leaving the motor open while the PWM is off: "
+        "coasting instead of back-EMF braking); "
         f"{step_m * 1e3:.0f} mm step, single-channel encoder, references generated on "
         "the arm's side. Difference = (simulation - paper) / paper.",
         "",
         "| figure | axis | paper | simulation | difference % | calibrated "
-        "| calibrated difference % |",
-        "|---|---|---|---|---|---|---|",
+        "| calibrated difference % | extended | extended difference % |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for fig, axis, paper, sim, dp, cal, dc in rows:
+    for fig, axis, paper, sim, dp, cal, dc, ext, de in rows:
         lines.append(
-            f"| {fig} | {axis} | {paper:.4g} | {sim:.4g} | {dp:+.0f} | {cal:.4g} | {dc:+.0f} |"
+            f"| {fig} | {axis} | {paper:.4g} | {sim:.4g} | {dp:+.0f} | {cal:.4g} | {dc:+.0f} "
+            f"| {ext:.4g} | {de:+.0f} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -27,7 +27,9 @@ from telesurg_env.ops import Ops
 
 __all__ = [
     "EFFECTS",
+    "EXTRA_EFFECTS",
     "AsymmetricFriction",
+    "CoastingDriver",
     "CoulombFriction",
     "CurrentLimit",
     "Effect",
@@ -48,6 +50,8 @@ class Effect:
     needs_substeps: ClassVar[bool] = False
     #: Whether the effect replaces the encoder by the paper's single-channel one.
     single_channel_encoder: ClassVar[bool] = False
+    #: Whether the driver leaves the motor open (not shorted) while the PWM is off.
+    open_circuit_when_off: ClassVar[bool] = False
 
     @property
     def input_delay_s(self) -> float:
@@ -245,6 +249,21 @@ class EncoderDirectionError(Effect):
     single_channel_encoder: ClassVar[bool] = True
 
 
+@dataclass(frozen=True)
+class CoastingDriver(Effect):
+    """The driver leaves the motor open-circuited while the command is inside the
+    deadzone (PWM off), instead of driving it at 0 V.
+
+    No current flows, so there is no back-EMF braking: the carriage coasts on its
+    mechanical damping alone, ``K2 xdd + (K1 - K_b/K) xd = 0`` (time constant about
+    0.26 s on z instead of 3.5 ms). A candidate cause of the paper's accumulated drift:
+    the single-channel encoder counts a long coast the wrong way.
+    """
+
+    name: ClassVar[str] = "coasting_driver"
+    open_circuit_when_off: ClassVar[bool] = True
+
+
 #: The effect library, by the names tools read.
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls
@@ -260,6 +279,10 @@ EFFECTS: dict[str, type[Effect]] = {
 }
 
 
+#: Further effects, outside the identification library (extensions of the model).
+EXTRA_EFFECTS: dict[str, type[Effect]] = {CoastingDriver.name: CoastingDriver}
+
+
 def make_effect(spec: Effect | str | dict[str, Any]) -> Effect:
     """An effect from an instance, a name, or ``{"name": ..., **params}``."""
     if isinstance(spec, Effect):
@@ -272,10 +295,11 @@ def make_effect(spec: Effect | str | dict[str, Any]) -> Effect:
         )
     params = dict(spec)
     name = params.pop("name")
-    if name not in EFFECTS:
-        raise ValueError(f"unknown effect {name!r}; known effects: {sorted(EFFECTS)}")
+    known = {**EFFECTS, **EXTRA_EFFECTS}
+    if name not in known:
+        raise ValueError(f"unknown effect {name!r}; known effects: {sorted(known)}")
     try:
-        return EFFECTS[name](**params)
+        return known[name](**params)
     except TypeError as err:
         raise TypeError(f"bad parameters for effect {name!r}: {err}") from None
 

@@ -104,6 +104,7 @@ class AxisSimulator:
         self.single_channel = encoder == "single_channel" or any(
             e.single_channel_encoder for e in self.effects
         )
+        self.coast_when_off = any(e.open_circuit_when_off for e in self.effects)
         delay = sum(e.input_delay_s for e in self.effects)
         actuation = actuation if actuation is not None else LinkParams()
         sensor = sensor if sensor is not None else LinkParams()
@@ -356,11 +357,21 @@ class AxisSimulator:
             return x, v, seg, direction
         x0, v0 = x, v
         u = v_m - c.gravity_v * driven
-        if decay is None:
-            decay = ops.exp(-h / c.tau_s)
-        x, v, v2 = free_segment(c, x0, v0, u, h, decay)
-        de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
         kbk = c.back_emf_v_s_m
+        v_term = v_m
+        if self.coast_when_off:
+            # Open circuit inside the deadzone: no current, no back-EMF braking.
+            k1 = ops.where(driven > 0.0, c.k1_v_s_m, c.k1_v_s_m - kbk)
+            tau = c.tau_s * c.k1_v_s_m / k1
+            x, v, v2 = free_segment(c, x0, v0, u, h, ops.exp(-h / tau), k1, tau)
+            de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
+            de_cu = de_cu * driven
+            v_term = ops.where(driven > 0.0, v_m, kbk * v)
+        else:
+            if decay is None:
+                decay = ops.exp(-h / c.tau_s)
+            x, v, v2 = free_segment(c, x0, v0, u, h, decay)
+            de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h)
         p_peak = (
             ops.maximum(abs(v_m * (v_m - kbk * v0)), abs(v_m * (v_m - kbk * v)))
             * c.inv_resistance_s
@@ -373,7 +384,7 @@ class AxisSimulator:
                 ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
             )
             dticks = direction * n_edges
-        return x, v, (de_el, de_cu, de_fr, p_peak, v_m, dticks), direction
+        return x, v, (de_el, de_cu, de_fr, p_peak, v_term, dticks), direction
 
     def _substeps(
         self, x: Any, v: Any, v_m: Any, driven: Any, h: Any, direction: Any
@@ -410,15 +421,23 @@ class AxisSimulator:
             else:
                 hs, decay = hs_full, decay_free
             x0, v0 = x, v
+            if self.coast_when_off:
+                k1_off = ops.where(driven > 0.0, k1, k1 - kbk)
+                tau_off = tau * k1 / k1_off
+                decay = ops.where(driven > 0.0, decay, ops.exp(-hs / tau_off))
+            else:
+                k1_off, tau_off = k1, tau
             if i_lim is None:
-                drive_v, k1_i, tau_i, active = v_m - c.gravity_v * driven, k1, tau, False
+                drive_v, k1_i, tau_i, active = v_m - c.gravity_v * driven, k1_off, tau_off, False
             else:
                 over = v_m - kbk * v0
                 active = abs(over) > span
+                if self.coast_when_off:
+                    active = active & (driven > 0.0)  # an open motor draws no current
                 sgn = ops.sign(over)
                 drive_v = ops.where(active, sgn * span, v_m) - c.gravity_v * driven
-                k1_i = ops.where(active, k1_lim, k1)
-                tau_i = ops.where(active, tau_lim, tau)
+                k1_i = ops.where(active, k1_lim, k1_off)
+                tau_i = ops.where(active, tau_lim, tau_off)
                 decay = ops.where(active, ops.exp(-hs / tau_lim), decay)
             if friction is None:
                 x, v, v2 = free_segment(c, x0, v0, drive_v, hs, decay, k1_i, tau_i)
@@ -451,6 +470,9 @@ class AxisSimulator:
                 )
                 p_peak = ops.where(active, lim_peak, p_peak)
                 v_term = ops.where(active, kbk * v + sgn * span, v_m)
+            if self.coast_when_off:
+                de_cu = ops.where(driven > 0.0, de_cu, 0.0)
+                v_term = ops.where(driven > 0.0, v_term, kbk * v)
             e_el, e_cu, e_fr = e_el + de_el, e_cu + de_cu, e_fr + de_fr
             peak = ops.maximum(peak, p_peak)
             if direction is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from helpers import (
@@ -445,3 +446,39 @@ def test_backends_agree_with_effects_and_jitter(rng: np.random.Generator) -> Non
     _, _, pairs = _drive_pair(params_list, kw, 150, rng)
     for b, s in pairs:
         np.testing.assert_allclose(b[:, :2], s[:, :2], rtol=1e-9, atol=1e-9)
+
+
+def test_coasting_driver_coasts_on_mechanical_damping_alone() -> None:
+    """With the motor left open inside the deadzone there is no back-EMF braking: from
+    speed v0 the carriage coasts ``v0 tau_open`` with ``tau_open = K2 / (K1 - K_b/K)``
+    (0.26 s on z) instead of ``v0 tau`` (3.5 ms), draws no current and the energy
+    balance still closes."""
+    p = paper_axis("z")
+    kbk = p.back_emf_v_s_rad / p.pitch_constant_m_rad
+    tau_open = p.k2_v_s2_m / (p.k1_v_s_m - kbk)
+    assert tau_open == pytest.approx(0.256, abs=0.002)
+    env = gym.make(
+        "TeleSurg/LeadScrew-v0",
+        effects=["coasting_driver"],
+        encoder="quadrature",
+        ir_camera="ideal",
+        max_episode_steps=400,
+    ).unwrapped
+    env.reset(seed=0)
+    for _ in range(20):  # 0.2 s at full voltage: at top speed
+        env.step(np.array([1.0], dtype=np.float32))
+    x0, v0 = env.sim.x, env.sim.v
+    assert v0 == pytest.approx(p.top_speed_m_s, rel=1e-6)
+    e_in = cu = fr = 0.0
+    for _ in range(300):  # 3 s off: > 10 tau_open
+        _, _, _, _, info = env.step(np.array([0.0], dtype=np.float32))
+        e_in += info["energy_j"]
+        cu += info["copper_loss_j"]
+        fr += info["friction_loss_j"]
+        assert info["current_a"] == 0.0
+    coast = env.sim.x - x0
+    assert coast == pytest.approx(v0 * tau_open * (1 - np.exp(-3.0 / tau_open)), rel=1e-9)
+    ke = 0.5 * p.equivalent_mass_kg * (env.sim.v**2 - v0**2)
+    pe = p.carriage_mass_kg * p.gravity_m_s2 * coast
+    assert e_in == 0.0 and cu == 0.0
+    assert fr + ke + pe == pytest.approx(0.0, abs=1e-9)

@@ -16,6 +16,7 @@ from telesurg_env.params import paper_axis
 
 EFFECT_CHOICES: list[Any] = [
     "coulomb_friction",
+    "coasting_driver",
     "stribeck_friction",
     "asymmetric_friction",
     "position_dependent_friction",

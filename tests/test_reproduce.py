@@ -104,10 +104,26 @@ def test_difference_pct_is_relative_to_the_paper(
         assert cdiff == pytest.approx(
             100.0 * (cal - paper) / paper, rel=1e-5, abs=1e-3 * max(1.0, abs(cal / paper))
         )
-    for fig, axis, paper, sim, diff, cal, cdiff in repro.rows:
+    for fig, axis, paper, sim, diff, cal, cdiff, ext, ediff in repro.rows:
         assert diff == pytest.approx(100.0 * (sim - paper) / paper, rel=1e-12, abs=1e-12)
         assert cdiff == pytest.approx(100.0 * (cal - paper) / paper, rel=1e-12, abs=1e-12)
+        if not math.isnan(ext):
+            assert ediff == pytest.approx(100.0 * (ext - paper) / paper, rel=1e-12, abs=1e-12)
         assert float(row(table, fig, axis)["simulation"]) == pytest.approx(sim, rel=1e-5)
+
+
+def test_the_coasting_extension_moves_the_z_drift_towards_the_paper(
+    repro: ReproductionResult,
+) -> None:
+    """The paper's model brakes the motor by back-EMF inside the deadzone (tau 3.5 ms)
+    and drifts about 100x less than the paper's Table 2; with the driver leaving the
+    motor open (coasting, tau about 0.26 s) the single-channel encoder miscounts the
+    long coasts and the z drift comes within an order of magnitude of the paper's."""
+    rows = {(r[0], r[1]): r for r in repro.rows}
+    for fig in ("drift_sine_offset_mm", "drift_triangle_offset_mm"):
+        _, _, paper, sim, _, _, _, ext, _ = rows[(fig, "z")]
+        assert sim < paper / 20  # the published model's gap
+        assert paper / 10 < ext < paper * 10  # the extension's order of magnitude
 
 
 def test_encoder_resolution_rows_match_the_paper(table: list[dict[str, str]]) -> None:

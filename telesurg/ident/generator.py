@@ -28,6 +28,7 @@ from telesurg_env.streams import Streams
 
 __all__ = ["HIDDEN_EFFECTS", "HiddenCase", "draw_effect", "make_case"]
 
+#: The identification library's effects (issue's fixed names) and "no effect".
 HIDDEN_EFFECTS = (*EFFECTS, None)
 
 
