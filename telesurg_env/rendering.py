@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BAND_HEIGHT_PX", "WIDTH_PX", "HumanWindow", "draw_bands"]
+__all__ = ["BAND_HEIGHT_PX", "WIDTH_PX", "FramePresenter", "HumanWindow", "draw_bands"]
 
 WIDTH_PX = 480
 BAND_HEIGHT_PX = 72
@@ -97,3 +97,25 @@ class HumanWindow:
         if self.screen is not None:
             self.pygame.display.quit()
             self.screen = None
+
+
+class FramePresenter:
+    """Mixin for the envs: return an ``rgb_array`` frame, or show it in a window."""
+
+    render_mode: str | None
+    metadata: dict[str, Any]
+    _window: HumanWindow | None = None
+
+    def _present(self, frame: np.ndarray) -> np.ndarray | None:
+        if self.render_mode == "human":
+            if self._window is None:
+                self._window = HumanWindow(self.metadata["render_fps"])
+            self._window.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        """Close the ``human`` window, if any."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None

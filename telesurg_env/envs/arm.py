@@ -14,7 +14,7 @@ from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.envs.lead_screw import POSITION_BOUND_MM, observation_bounds
 from telesurg_env.params import AXIS_NAMES, ArmParams, IRCameraParams, StepperParams
 from telesurg_env.references import Reference, make_reference
-from telesurg_env.rendering import HumanWindow, draw_bands
+from telesurg_env.rendering import FramePresenter, HumanWindow, draw_bands
 from telesurg_env.simulator import AxisSimulator
 from telesurg_env.streams import Streams
 
@@ -52,7 +52,7 @@ def theta_camera(camera: IRCameraParams | None) -> IRCameraParams | None:
     )
 
 
-class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
+class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
@@ -356,18 +356,7 @@ class Arm4DOFEnv(gym.Env[np.ndarray, np.ndarray]):
                 "encoder": self._theta_cmd if self._horizon else 0.0,
             }
         )
-        frame = draw_bands(bands)
-        if self.render_mode == "human":
-            if self._window is None:
-                self._window = HumanWindow(self.metadata["render_fps"])
-            self._window.show(frame)
-            return None
-        return frame
-
-    def close(self) -> None:
-        if self._window is not None:
-            self._window.close()
-            self._window = None
+        return self._present(draw_bands(bands))
 
 
 class _Scaled(Reference):

@@ -12,7 +12,7 @@ from gymnasium import spaces
 from telesurg_env.command import command_trace
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.references import make_reference
-from telesurg_env.rendering import HumanWindow, draw_bands
+from telesurg_env.rendering import FramePresenter, HumanWindow, draw_bands
 from telesurg_env.simulator import AxisSimulator
 from telesurg_env.streams import Streams
 
@@ -34,7 +34,7 @@ def observation_bounds(ref_history: int) -> tuple[np.ndarray, np.ndarray]:
     return -high, high
 
 
-class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
+class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
@@ -318,15 +318,4 @@ class LeadScrewEnv(gym.Env[np.ndarray, np.ndarray]):
             "encoder": self.sim.encoder_reading() if self._horizon else 0.0,
             "label_level": self._last_volts / p.supply_v if self._horizon else 0.0,
         }
-        frame = draw_bands([band])
-        if self.render_mode == "human":
-            if self._window is None:
-                self._window = HumanWindow(self.metadata["render_fps"])
-            self._window.show(frame)
-            return None
-        return frame
-
-    def close(self) -> None:
-        if self._window is not None:
-            self._window.close()
-            self._window = None
+        return self._present(draw_bands([band]))
