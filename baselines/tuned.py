@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import control
-import numpy as np
 from scipy.optimize import brentq
 
 from baselines.feedforward import DeadzoneCompensatedPI
@@ -78,4 +77,3 @@ def tuned_pi(
 
 
 __all__ += ["tuned_pi"]
-_ = np  # numpy is used by callers through this module's types

@@ -140,7 +140,6 @@ def _axis_figures(
     seed: int,
     effects: tuple[str, ...] = (),
 ) -> dict:
-    i = AXIS_NAMES.index(axis)
     out: dict[str, float] = {}
     runs: dict[str, Trajectory] = {}
     tr = runs["step"] = _run(axis, make(), _step_ref(step_m), 5.0, seed, effects)
@@ -163,7 +162,6 @@ def _axis_figures(
         out[f"drift_{name}_displacement_m"] = d.distance_m
         out[f"drift_{name}_offset_pct"] = d.offset_pct
     out["peak_power_w"] = max(float(np.max(r["peak_power_w"])) for r in runs.values())
-    del i
     return {"figures": out, "runs": runs}
 
 

@@ -118,6 +118,8 @@ class AxisSimulator:
         )
         self.sensor = sensor
         self.auto_home = bool(auto_home)
+        homes = [p.home_switch_m for p in self.params]
+        self._home_m: Any = np.array(homes) if self.batched else homes[0]
         self._bidx = np.arange(self.n)
         self.horizon = 0
         # Array back-end with deterministic links: every copy sees the same split of
@@ -289,7 +291,7 @@ class AxisSimulator:
         else:
             count = ops.floor(x / res + 0.5)
         if self.auto_home:
-            sw = self._home
+            sw = self._home_m
             crossed = (x_start - sw) * (x - sw) <= 0.0
             count = ops.where(crossed, ops.floor(x / res + 0.5), count)
         self.count = count
@@ -332,12 +334,6 @@ class AxisSimulator:
             for h, src in zip(self._dur[k], self._src[k], strict=True)
             if h > 0.0
         ]
-
-    @property
-    def _home(self) -> Any:
-        if self.batched:
-            return np.array([p.home_switch_m for p in self.params])
-        return self.params[0].home_switch_m
 
     def _integrate(
         self, x: Any, v: Any, volts: Any, h: Any, decay: Any, direction: Any

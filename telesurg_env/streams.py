@@ -37,7 +37,7 @@ class Streams:
         # One child of the env's seed sequence; its own children (one per stream) are
         # built lazily from its spawn key, as ``child.spawn(n)`` would build them.
         child = bit_gen.seed_seq.spawn(1)[0]
-        self._recipe = (child.entropy, child.spawn_key, child.pool_size, 0)
+        self._recipe = (child.entropy, child.spawn_key, child.pool_size)
 
     def fresh(self) -> _LazyStreams:
         """Generators positioned at the start of each stream (made on first use)."""
@@ -55,9 +55,9 @@ class _LazyStreams(dict):  # type: ignore[type-arg]
     def __missing__(self, name: str) -> np.random.Generator:
         if name not in STREAM_NAMES:
             raise KeyError(f"unknown random stream {name!r}; known: {STREAM_NAMES}")
-        entropy, key, pool, first = self._recipe
+        entropy, key, pool = self._recipe
         seq = np.random.SeedSequence(
-            entropy, spawn_key=(*key, first + STREAM_NAMES.index(name)), pool_size=pool
+            entropy, spawn_key=(*key, STREAM_NAMES.index(name)), pool_size=pool
         )
         gen = np.random.Generator(self._kind(seq))
         self[name] = gen

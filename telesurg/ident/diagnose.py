@@ -280,7 +280,8 @@ class Diagnoser:
         measured position go on the old way for the coasting the model predicts?"""
         p = self.base_params
         res = p.encoder_resolution_m
-        sig = self.signals_fit_for_encoder(rec)
+        # Velocity before each reversal: the encoder counted the right way up to then.
+        sig = signals(rec, self.cutoff_hz).v
         tau = p.time_constant_s
         u, x = rec.u, rec.x
         flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
@@ -319,10 +320,6 @@ class Diagnoser:
             "observed_counts": observed,
             "p_value": p_value,
         }
-
-    def signals_fit_for_encoder(self, rec: Recording) -> np.ndarray:
-        # Velocity before each reversal: the encoder counted the right way up to then.
-        return signals(rec, self.cutoff_hz).v
 
     def _effects_list(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []

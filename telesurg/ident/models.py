@@ -255,18 +255,6 @@ def fit_model(
     fixed: dict[str, float] | None = None,
     n_eff_factor: float = 1.0,
 ) -> Fit:
-    """(See below.)"""
-    return _fit_model(sig, spec, base, fixed=fixed, n_eff_factor=n_eff_factor)
-
-
-def _fit_model(
-    sig: Signals,
-    spec: ModelSpec,
-    base: dict[str, float],
-    *,
-    fixed: dict[str, float] | None = None,
-    n_eff_factor: float = 1.0,
-) -> Fit:
     """Fit ``spec`` to ``sig``: grid over ``theta`` (two-stage for 2-D grids), least
     squares for ``beta``; standard errors from ``sigma^2 (X'X)^-1`` with the number of
     independent samples reduced by ``n_eff_factor`` (the filter's correlation)."""
