@@ -178,6 +178,7 @@ def train(
             progress_bar=progress_bar,
             reset_num_timesteps=found is None,
         )
+    model.logger.close()  # flush and close progress.csv and the TensorBoard writer
     model.save(out_dir / "last_model.zip")
     # The agent kept is the best one on the held-out evaluation seeds (EvalCallback),
     # or the last one if no evaluation ran.
