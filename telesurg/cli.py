@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 __all__ = ["main"]
@@ -120,6 +121,15 @@ def _diagnose(args: argparse.Namespace) -> int:
 
     rec = load_recording(args.data)
     val = load_recording(args.validate) if args.validate else None
+    if (args.kp is None) != (args.ki is None):
+        raise ValueError("--kp and --ki go together (the recorded loop's PI gains)")
+    if args.kp is not None:
+        for name, gain in (("--kp", args.kp), ("--ki", args.ki)):
+            if not gain >= 0:
+                raise ValueError(f"{name} must be a gain >= 0, got {gain!r}")
+        ctrl = {"kind": "pi", "kp_v_m": args.kp, "ki_v_m_s": args.ki}
+        rec = replace(rec, controller=ctrl)
+        val = None if val is None else replace(val, controller=ctrl)
     nominal = args.nominal or ("linear" if rec.meta.get("emps") else "paper")
     d = Diagnoser(nominal, base_params=paper_axis(args.axis)).fit(rec, validation=val)
     report = d.report()
@@ -289,6 +299,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="nominal structure: the paper's model (default) or linear inertia + viscous + offset "
         "(default for EMPS files)",
+    )
+    dg.add_argument(
+        "--kp",
+        type=float,
+        default=None,
+        help="proportional gain (V/m) of the PI that recorded the data; with --ki and a 'ref' "
+        "column, the held-out data are also re-simulated in closed loop",
+    )
+    dg.add_argument(
+        "--ki", type=float, default=None, help="integral gain (V/(m.s)) of that PI (with --kp)"
     )
     dg.add_argument("--json", default=None, help="write the result as JSON here")
     dg.add_argument(

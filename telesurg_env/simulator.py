@@ -99,6 +99,14 @@ class AxisSimulator:
         self.friction = combined_friction(self.effects)
         limits = [e.current_limit_a for e in self.effects if e.current_limit_a is not None]
         self.current_limit_a = min(limits) if limits else None
+        if self.current_limit_a is not None and not np.all(
+            np.asarray(self.c.k1_v_s_m) > np.asarray(self.c.back_emf_v_s_m)
+        ):
+            # At constant current the speed is damped by D alone: K1 - K_b/K.
+            raise ValueError(
+                "a current limit needs viscous_friction_n_s_m > 0 (at constant current "
+                "only the viscous friction damps the speed)"
+            )
         self.use_substeps = any(e.needs_substeps for e in self.effects)
         self.substep_s = float(substep_s)
         self.single_channel = encoder == "single_channel" or any(

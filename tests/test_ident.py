@@ -115,8 +115,11 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
     assert set(rep) >= {"effects", "nominal", "extended", "gain"}
     assert set(rep["nominal"]) >= {"params", "error", "std"}
     json.dumps(rep, default=float)  # serialisable
-    assert d.predict(rec).shape == (rec.n - 1,)
+    # One value per 50 ms window (the first, where the lags settle, left out).
+    assert d.predict(rec).shape == ((rec.n - 1) // 50 - 1,)
     assert 0.5 < d.score(rec) <= 1.0
+    cl = rep["gain"]["closed_loop"]
+    assert cl is not None and cl["ratio"] == 1.0 and cl["rms_mm_nominal"] < 1.0
 
 
 @pytest.mark.parametrize(
@@ -125,12 +128,19 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
         ("transport_delay", 3, "paper", ("delay_s", 0.006)),
         ("transport_delay", 3, "fine", ("delay_s", 0.006)),
         ("position_dependent_friction", 4, "fine", ("center_m", 0.006)),
+        ("position_dependent_friction", 4, "paper", ("center_m", 0.006)),
         ("current_limit", 5, "fine", ("limit_a", 2.5)),
-        ("coulomb_friction", 8, "fine", ("level_v", 0.5)),
+        ("current_limit", 5, "paper", ("limit_a", 2.5)),
+        ("coulomb_friction", 8, "fine", ("level_v", 0.3)),
+        ("coulomb_friction", 8, "paper", ("level_v", 0.3)),
+        ("stribeck_friction", 1000, "fine", ("breakaway_excess_v", 0.8)),
+        ("asymmetric_friction", 1010, "paper", ("positive_v", 0.4)),
+        ("encoder_direction_error", 6, "paper", None),
+        ("encoder_direction_error", 6, "fine", None),
     ],
 )
 def test_the_hidden_effect_is_named_and_its_parameter_recovered(
-    effect: str, seed: int, encoder: str, check: tuple[str, float]
+    effect: str, seed: int, encoder: str, check: tuple[str, float] | None
 ) -> None:
     case = make_case(
         seed,
@@ -142,9 +152,66 @@ def test_the_hidden_effect_is_named_and_its_parameter_recovered(
     assert rep["effects"], "no effect found"
     top = rep["effects"][0]
     assert top["name"] == effect
+    if check is None:  # the encoder error: decided on counts, not fitted
+        assert rep["encoder_test"]["decided"] and rep["encoder_test"]["observed_counts"] < 1.5
+        return
     key, tol = check
     assert top["params"][key] == pytest.approx(case.effect.params[key], abs=tol)
-    assert rep["gain"]["ratio"] <= 0.5 or effect == "coulomb_friction"
+    assert rep["gain"]["ratio"] <= 0.5
+    cl = rep["gain"]["closed_loop"]
+    assert cl["rms_mm_extended"] < cl["rms_mm_nominal"]
+
+
+@pytest.mark.parametrize("seed", [1040, 1041])
+def test_a_parameter_mismatch_on_the_paper_encoder_is_not_an_effect(seed: int) -> None:
+    case = make_case(seed, effect=None, encoder="paper")
+    assert abs(case.mismatch["D_and_mass"]) > 0.05
+    rep = Diagnoser(resimulate_closed_loop=False).fit(case.recording).report()
+    assert rep["effects"] == []
+
+
+def test_the_encoder_error_leaves_a_smooth_tracking_record_unchanged() -> None:
+    """Under the paper's PI the command passes through the deadzone (where the motor
+    brakes to rest in ms) before it reverses, so on a smooth reference the
+    single-channel encoder never sees motion against the command: the record is
+    bit-identical to one without the error. Hence the generator's point-to-point
+    reference for this effect, whose aborted moves reverse the command mid-motion."""
+    a = make_case(6, effect="encoder_direction_error", encoder="fine", reference="surgeon")
+    b = make_case(6, effect=None, encoder="fine", reference="surgeon", mismatch=0.0)
+    assert np.array_equal(a.recording.x, b.recording.x)
+    c = make_case(6, effect="encoder_direction_error", encoder="fine")
+    d = make_case(6, effect=None, encoder="fine", reference="point_to_point", mismatch=0.0)
+    assert c.reference == "point_to_point" and not np.array_equal(c.recording.x, d.recording.x)
+
+
+def test_fitted_constants_go_back_into_the_simulator_exactly() -> None:
+    """``axis_params`` inverts the paper's K1, K2, K3g formulas: the constants of a
+    mismatched axis come back out of its own K1, K2, K3g."""
+    from telesurg.ident.resim import axis_params
+    from telesurg_env.params import paper_axis
+
+    base = paper_axis("z")
+    true = base.with_(viscous_friction_n_s_m=61.0, carriage_mass_kg=1.7, deadzone_v=4.2)
+    phys = {"K1_v_s_m": true.k1_v_s_m, "K2_v_s2_m": true.k2_v_s2_m, "K3g_v": true.gravity_v}
+    got = axis_params(base, phys, 4.2)
+    assert got.viscous_friction_n_s_m == pytest.approx(61.0, rel=1e-9)
+    assert got.carriage_mass_kg == pytest.approx(1.7, rel=1e-9)
+    assert got.gravity_v == pytest.approx(true.gravity_v, rel=1e-9)
+    assert got.deadzone_v == 4.2
+
+
+def test_closed_loop_resimulation_with_the_true_model_reproduces_the_record() -> None:
+    """The re-simulation is the generator's own loop: with the true plant it gives the
+    recorded encoder reading back, count for count."""
+    from telesurg.ident.resim import resimulate
+    from telesurg_env.params import paper_axis
+
+    case = make_case(11, effect="coulomb_friction", encoder="paper", duration_s=10.0)
+    base = paper_axis("z")
+    x = resimulate(case.recording, base, [case.effect])
+    assert np.array_equal(x, case.recording.x)
+    x_nominal = resimulate(case.recording, base, [])
+    assert np.sqrt(np.mean((x_nominal - case.recording.x) ** 2)) > 5e-4
 
 
 # ------------------------------------------------------------------- EMPS

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from telesurg.io import atomic_write_csv
+
 __all__ = ["DataError", "Recording", "load_recording"]
 
 MIN_SAMPLES = 200
@@ -79,6 +81,15 @@ class Recording:
         return replace(
             self, t=self.t[start:stop], u=self.u[start:stop], x=self.x[start:stop], ref=ref
         )
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the recording as the CSV that :func:`load_recording` reads (columns
+        ``t, u, x`` and ``ref`` when present; full precision; atomic)."""
+        cols = [self.t, self.u, self.x] + ([] if self.ref is None else [self.ref])
+        header = ["t", "u", "x"] + ([] if self.ref is None else ["ref"])
+        rows = ([repr(float(v)) for v in row] for row in zip(*cols, strict=True))
+        atomic_write_csv(Path(path), header, rows)
+        return Path(path)
 
     def split(self, fit_fraction: float = 0.7) -> tuple[Recording, Recording]:
         """The first ``fit_fraction`` for fitting, the rest held out."""

@@ -30,21 +30,29 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
+from scipy.optimize import least_squares
 
 from telesurg.ident.data import DataError, Recording
 from telesurg.ident.models import (
     CANDIDATES,
+    FRICTION_KEYS,
     Fit,
     ModelSpec,
     Signals,
     channel_residual,
+    design,
+    effect_params,
+    effects_of,
     evaluate,
     fit_model,
     physical,
     physically_valid,
+    pins_gravity,
     signals,
     simulate_velocity,
 )
+from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
+from telesurg_env.effects import Effect
 from telesurg_env.params import AxisParams, paper_axis
 
 __all__ = ["Diagnoser", "NotFittedError"]
@@ -52,31 +60,6 @@ __all__ = ["Diagnoser", "NotFittedError"]
 
 class NotFittedError(RuntimeError):
     """``predict``/``score`` called before ``fit``."""
-
-
-def _effect_params(name: str, f: Fit) -> dict[str, float]:
-    phys = physical(f.beta, f.spec.nominal)
-    if name == "coulomb_friction":
-        return {"level_v": phys["level"]}
-    if name == "stribeck_friction":
-        return {
-            "running_v": phys["running"],
-            "breakaway_excess_v": phys["breakaway_excess"],
-            "stribeck_velocity_m_s": f.theta["stribeck_velocity_m_s"],
-        }
-    if name == "asymmetric_friction":
-        return {"positive_v": phys["positive"], "negative_v": phys["negative"]}
-    if name == "transport_delay":
-        return {"delay_s": f.theta["delay_s"]}
-    if name == "position_dependent_friction":
-        return {
-            "extra_v": phys["extra"],
-            "center_m": f.theta["center_m"],
-            "width_m": f.theta["width_m"],
-        }
-    if name == "current_limit":
-        return {"limit_a": f.theta["limit_a"]}
-    raise ValueError(name)
 
 
 def _bic(sse: float, n: int, k: int, n_eff_factor: float) -> float:
@@ -102,7 +85,17 @@ class Diagnoser:
     min_gain : float
         Smallest relative drop of the held-out error that counts (default 0.05).
     cutoff_hz : float, optional
-        Low-pass cutoff of the derivative filter.
+        Low-pass cutoff of the derivative filter (``"linear"``).
+    window_s : float
+        Window of the position-increment form of the paper's model (default 0.05 s):
+        long enough that an encoder count's rounding is small beside the travel, short
+        enough that the input's detail is not averaged away.
+    refine : int
+        Refinement passes of a state-dependent candidate (default 1): refit with
+        the friction columns evaluated on the candidate's own predicted velocity.
+    resimulate_closed_loop : bool
+        Also judge nominal and extended models by re-simulating the held-out data in
+        closed loop (paper nominal, when the recording has ``ref`` and its PI gains).
     """
 
     def __init__(
@@ -114,6 +107,9 @@ class Diagnoser:
         alpha: float = 1e-3,
         min_gain: float = 0.05,
         cutoff_hz: float | None = None,
+        window_s: float = 0.05,
+        refine: int = 1,
+        resimulate_closed_loop: bool = True,
     ) -> None:
         if nominal not in ("paper", "linear"):
             raise ValueError(f"nominal must be 'paper' or 'linear', got {nominal!r}")
@@ -128,6 +124,11 @@ class Diagnoser:
         self.alpha = float(alpha)
         self.min_gain = float(min_gain)
         self.cutoff_hz = cutoff_hz
+        if not window_s > 0:
+            raise ValueError(f"window_s must be > 0 s, got {window_s!r}")
+        self.window_s = float(window_s)
+        self.refine = int(refine)
+        self.resimulate_closed_loop = bool(resimulate_closed_loop)
 
     # ---------------------------------------------------------------- fitting
     def _base(self) -> dict[str, float]:
@@ -145,18 +146,27 @@ class Diagnoser:
         else:
             fit_rec, ho_rec = recording, validation
         self._check(fit_rec)
-        sig_f = signals(fit_rec, self.cutoff_hz)
-        sig_h = signals(ho_rec, self.cutoff_hz)
-        fs = 1.0 / fit_rec.dt
-        fc = min(50.0, 0.2 * fs / 2) if self.cutoff_hz is None else self.cutoff_hz
-        f_eff = min(1.0, 2 * fc / fs)
+        sig_f = self._raw_signals(fit_rec)
+        sig_h = self._raw_signals(ho_rec)
+        if self.nominal == "paper":
+            f_eff = 1.0  # one sample per window
+        else:
+            fs = 1.0 / fit_rec.dt
+            fc = min(50.0, 0.2 * fs / 2) if self.cutoff_hz is None else self.cutoff_hz
+            f_eff = min(1.0, 2 * fc / fs)
         base = self._base()
         nominal_spec = ModelSpec(self.nominal)
         nominal = fit_model(sig_f, nominal_spec, base, n_eff_factor=f_eff)
-        fixed = {"deadzone_v": nominal.theta["deadzone_v"]} if self.nominal == "paper" else {}
+        fixed = (
+            {k: nominal.theta[k] for k in ("deadzone_v", "tau_s")}
+            if self.nominal == "paper"
+            else {}
+        )
         self._nominal_fit = nominal
-        sig_f, sig_h = self._with_model(sig_f), self._with_model(sig_h)
-        results: list[dict[str, Any]] = []
+        raw_f, raw_h = sig_f, sig_h
+        # The first pass of a candidate switches its friction on the measured velocity;
+        # the refinements on its own predicted one.
+        sig_f, sig_h = raw_f, raw_h
 
         single_theta: dict[str, dict[str, float]] = {}
 
@@ -166,21 +176,51 @@ class Diagnoser:
             if len(spec.effects) > 1:
                 for e in spec.effects:
                     extra.update(single_theta.get(e, {}))
-            fit = (
-                nominal
-                if spec == nominal_spec
-                else fit_model(sig_f, spec, base, fixed={**fixed, **extra}, n_eff_factor=f_eff)
-            )
+            fixed_here = {**fixed, **extra}
+            if pins_gravity(spec):
+                fixed_here["gravity_v"] = self.base_params.gravity_v
+            if spec == nominal_spec:
+                fit, sf, sh = nominal, sig_f, sig_h
+            else:
+                if spec.effects == ("current_limit",) and self.nominal == "paper":
+                    fit = self._fit_current_limit(raw_f, spec, fixed_here, f_eff)
+                else:
+                    fit = fit_model(
+                        sig_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
+                    )
+                sf, sh = sig_f, sig_h
+                if self.nominal == "paper" and self._state_dependent(spec):
+                    # Output-error refinement: the friction columns' state (velocity)
+                    # from the candidate's own prediction, not the nominal's.
+                    for _ in range(self.refine):
+                        if not physically_valid(fit):
+                            break  # not what it claims to be: nothing to simulate
+                        sf = self._with_model(raw_f, fit)
+                        fixed_here = {**fixed_here, "tau_s": fit.theta["tau_s"]}
+                        fit = fit_model(
+                            sf,
+                            spec,
+                            base,
+                            fixed=fixed_here,
+                            n_eff_factor=f_eff,
+                            free_tau=True,
+                            around=fit.theta,
+                        )
+                    fit = self._output_error(raw_f, fit, f_eff)
+                    if physically_valid(fit):
+                        sh = self._with_model(raw_h, fit)
             if len(spec.effects) == 1:
                 single_theta[spec.effects[0]] = {
-                    k: v for k, v in fit.theta.items() if k != "deadzone_v"
+                    k: v for k, v in fit.theta.items() if k not in fixed and k != "gravity_v"
                 }
-            sse_h, _, _ = evaluate(sig_h, fit, base)
+            sse_h, y_h, _ = evaluate(sh, fit, base)
             return {
                 "spec": spec,
                 "fit": fit,
                 "sse_heldout": sse_h,
-                "bic": _bic(sse_h, sig_h.v.size, fit.n_params, f_eff),
+                "n_heldout": y_h.size,
+                "signals": {"fit": sf, "heldout": sh},
+                "bic": _bic(sse_h, y_h.size, fit.n_params, f_eff),
             }
 
         nominal_row = judge(nominal_spec)
@@ -211,16 +251,27 @@ class Diagnoser:
                 and r["bic"] < nominal_row["bic"]
             )
         chosen = next((r for r in results if r["significant"]), None)
-        # A pair is kept only if it beats its best single member significantly.
+        # A bigger model is kept over a smaller one only if it is significantly better
+        # and, held out, either explains min_gain more of the nominal's error, or removes
+        # a quarter of what the smaller one leaves above the measurement's noise floor
+        # (a fine encoder's floor is far below 5 % of the nominal's error; the floor
+        # estimate runs high, so half of it is taken).
+        floor = 0.5 * self._noise_floor(ho_rec, nominal_row["n_heldout"])
+        sse_nominal = nominal_row["sse_heldout"]
+
+        def explains_more(small: dict[str, Any], big: dict[str, Any]) -> bool:
+            gained = small["sse_heldout"] - big["sse_heldout"]
+            left = small["sse_heldout"] - floor
+            enough = gained >= self.min_gain * sse_nominal or (left > 0 and gained >= 0.25 * left)
+            return bool(enough and self._f_test(small["fit"], big["fit"], f_eff) < self.alpha)
+
+        # A pair is kept only if it beats its best single member so.
         if chosen is not None and len(chosen["spec"].effects) == 2:
             single = min(
                 (r for r in singles if r["spec"].effects[0] in chosen["spec"].effects),
                 key=lambda r: r["bic"],
             )
-            if single["significant"] and (
-                self._f_test(single["fit"], chosen["fit"], f_eff) >= self.alpha
-                or 1.0 - chosen["sse_heldout"] / single["sse_heldout"] < self.min_gain
-            ):
+            if single["significant"] and not explains_more(single, chosen):
                 chosen = single
         # Nested frictions: Coulomb is Stribeck without the bump and asymmetric friction
         # with equal sides; keep the bigger model only if it beats Coulomb clearly.
@@ -231,33 +282,227 @@ class Diagnoser:
             and coulomb["significant"]
             and chosen["spec"].effects in (("stribeck_friction",), ("asymmetric_friction",))
         ):
-            over = 1.0 - chosen["sse_heldout"] / coulomb["sse_heldout"]
-            if (
-                over < self.min_gain
-                or self._f_test(coulomb["fit"], chosen["fit"], f_eff) >= self.alpha
-            ):
+            if not explains_more(coulomb, chosen):
                 chosen = coulomb
+        chosen = self._weight_check(chosen, singles)
         self.nominal_ = nominal_row
         self.ranking_ = results
         self.chosen_ = chosen
         self.extended_ = chosen if chosen is not None else nominal_row
-        self.encoder_ = self._encoder_test(fit_rec) if self.nominal == "paper" else None
+        # The encoder test fits nothing, so it reads all the data.
+        self.encoder_ = self._encoder_test([fit_rec, ho_rec]) if self.nominal == "paper" else None
         self.signals_ = {"fit": sig_f, "heldout": sig_h}
         self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
         self.effects_ = self._effects_list()
+        self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
         return self
 
-    def _with_model(self, sig: Signals) -> Signals:
-        """Add the fitted nominal's open-loop velocity prediction (paper model)."""
+    def model_params(self, model: str = "extended") -> tuple[AxisParams, list[Effect]]:
+        """The fitted model as the simulator takes it: axis parameters (``base_params``
+        with the fitted K1, K2, K3g and deadzone) and the found effects' plug-ins, ready
+        for ``gym.make("TeleSurg/LeadScrew-v0", params=..., effects=...)``."""
+        self._require()
+        if self.nominal != "paper":
+            raise ValueError("model_params needs the paper's nominal structure")
+        fit = (self.extended_ if model == "extended" else self.nominal_)["fit"]
+        phys = physical(fit.beta, "paper", fit.theta)
+        return axis_params(self.base_params, phys, fit.theta["deadzone_v"]), effects_of(fit)
+
+    def resimulate(self, recording: Recording, *, model: str = "extended") -> np.ndarray:
+        """The encoder reading the fitted model predicts for ``recording`` in closed loop
+        under the recording's own PI (``recording.ref`` and ``.controller`` needed)."""
+        params, effects = self.model_params(model)
+        return resimulate(recording, params, effects)
+
+    def _closed_loop(self, rec: Recording) -> dict[str, Any] | None:
+        """Held-out position error in closed-loop re-simulation, nominal vs. extended
+        (None when the recording does not say what tracked what)."""
+        if self.nominal != "paper" or rec.ref is None or not rec.controller:
+            return None
+        out: dict[str, Any] = {}
+        for model in ("nominal", "extended"):
+            x_sim = self.resimulate(rec, model=model)
+            out[f"rms_mm_{model}"] = float(1e3 * np.sqrt(np.mean((x_sim - rec.x) ** 2)))
+            out[f"x_{model}"] = x_sim
+        out["ratio"] = out["rms_mm_extended"] / max(out["rms_mm_nominal"], 1e-12)
+        return out
+
+    def _output_error(self, raw: Signals, fit: Fit, f_eff: float) -> Fit:
+        """Least squares on the model's own travel: the amplitudes, ``tau`` and the
+        effect's continuous parameters (current limit, Stribeck velocity), with the
+        friction's switch (when and for how long the carriage moves) simulated by the
+        same parameters, not held from an earlier pass. Friction amplitudes are bounded
+        to >= 0. Two starts: the fit so far, and the base axis's own K1, tau and weight
+        (the paper's constants, with the fit's friction); the better one is kept.
+
+        (The refinement passes before it only move the switch to the last fit's; their
+        fixed points need not minimise the error, and with a large friction they do
+        not: friction, K1 and tau trade off at every stop.)
+        """
+        base = self._base()
+        names = list(fit.columns)
+        n_amp = len(names)
+        extra = [k for k in ("limit_a", "stribeck_velocity_m_s") if k in fit.theta]
+        ranges = {"limit_a": (2.0, 16.0), "stribeck_velocity_m_s": (2e-3, 0.05)}
+
+        def model(p: np.ndarray) -> Fit:
+            theta = {**fit.theta, "tau_s": float(p[n_amp])}
+            theta.update({k: float(v) for k, v in zip(extra, p[n_amp + 1 :], strict=True)})
+            beta = dict(zip(names, map(float, p[:n_amp]), strict=True))
+            return replace(fit, theta=theta, beta=beta)
+
+        def resid(p: np.ndarray) -> np.ndarray:
+            f = model(p)
+            with np.errstate(all="ignore"):
+                y, x, _ = design(self._with_model(raw, f), f.spec, f.theta, base)
+                r = y - x @ p[:n_amp]
+            return np.where(np.isfinite(r), r, 1.0)  # 1 m: far off, still finite
+
+        p_fit = np.array(
+            [*(fit.beta[n] for n in names), fit.theta["tau_s"], *(fit.theta[k] for k in extra)]
+        )
+        lo = np.full(p_fit.size, -np.inf)
+        hi = np.full(p_fit.size, np.inf)
+        # 1/K1 within a factor of 3 of the linear fit's; friction >= 0; tau 1-10 ms.
+        inv_k1 = max(p_fit[0], 1e-6)
+        lo[0], hi[0] = inv_k1 / 3, 3 * inv_k1
+        for i, n in enumerate(names):
+            if n in FRICTION_KEYS:
+                hi[i] = 0.0  # columns oppose the motion: amplitude = -friction / K1
+        lo[n_amp], hi[n_amp] = 1e-3, 1e-2
+        for i, k in enumerate(extra):
+            lo[n_amp + 1 + i], hi[n_amp + 1 + i] = ranges[k]
+        # The prior start: the base axis's K1, tau and weight, the fit's friction (V).
+        p_base = self.base_params
+        k1_fit = 1.0 / inv_k1
+        p_prior = p_fit.copy()
+        p_prior[0] = 1.0 / p_base.k1_v_s_m
+        p_prior[n_amp] = p_base.time_constant_s
+        for i, n in enumerate(names):
+            if n == "gravity_over_k1":
+                p_prior[i] = -p_base.gravity_v / p_base.k1_v_s_m
+            elif n in FRICTION_KEYS:
+                p_prior[i] = p_fit[i] * k1_fit / p_base.k1_v_s_m
+        best = None
+        for start in (p_fit, p_prior):
+            x0 = np.clip(start, lo, hi)
+            try:
+                sol = least_squares(resid, x0, bounds=(lo, hi), x_scale="jac", max_nfev=60)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            if best is None or sol.cost < best.cost:
+                best = sol
+        if best is None:
+            return fit
+        out = model(best.x)
+        sse = float(best.fun @ best.fun)
+        if not (sse < fit.sse or not physically_valid(fit)):
+            return fit
+        sigma2 = sse / max(fit.n - best.x.size, 1)
+        try:
+            cov = np.linalg.inv(best.jac.T @ best.jac) * sigma2 / max(f_eff, 1e-9)
+            std = np.sqrt(np.clip(np.diag(cov)[:n_amp], 0, None))
+        except np.linalg.LinAlgError:
+            std = np.full(n_amp, np.nan)
+        return replace(out, sse=sse, beta_std=dict(zip(names, map(float, std), strict=True)))
+
+    def _fit_current_limit(
+        self, raw: Signals, spec: ModelSpec, fixed: dict[str, float], f_eff: float
+    ) -> Fit:
+        """The current limit changes the speed it is judged at (the back-EMF), so each
+        limit on the grid is fitted with the speed the nominal predicts under that
+        limit: a self-consistent grid (one open-loop simulation per limit)."""
+        base = self._base()
+        best: Fit | None = None
+        for limit in np.arange(2.0, 16.01, 0.5):
+            trial = replace(self._nominal_fit, spec=spec, theta={**self._nominal_fit.theta})
+            trial.theta["limit_a"] = float(limit)
+            sig = self._with_model(raw, trial)
+            f = fit_model(
+                sig, spec, base, fixed={**fixed, "limit_a": float(limit)}, n_eff_factor=f_eff
+            )
+            if best is None or f.sse < best.sse:
+                best = f
+        assert best is not None
+        return best
+
+    def _weight_check(
+        self, chosen: dict[str, Any] | None, singles: list[dict[str, Any]]
+    ) -> dict[str, Any] | None:
+        """A direction-independent friction that needs an implausible weight is an
+        asymmetric friction (see :func:`~telesurg.ident.models.pins_gravity`): the
+        weight term ``K3 g`` may be off the carriage's by half (at least 0.05 V) before
+        the difference counts as friction that depends on direction."""
+        if chosen is None or self.nominal != "paper":
+            return chosen
+        if chosen["spec"].effects not in (("coulomb_friction",), ("stribeck_friction",)):
+            return chosen
+        f = chosen["fit"]
+        g_fit = physical(f.beta, "paper", f.theta)["K3g_v"]
+        g0 = self.base_params.gravity_v
+        asym = next((r for r in singles if r["spec"].effects == ("asymmetric_friction",)), None)
+        if asym is not None and asym["significant"] and abs(g_fit - g0) > max(0.5 * g0, 0.05):
+            return asym
+        return chosen
+
+    def _noise_floor(self, rec: Recording, n_windows: int) -> float:
+        """Squared travel error over ``n_windows`` that the measurement alone makes
+        (paper nominal): two roundings per window, ``q^2 / 6``, for each window in which
+        a quantised reading moves; else twice the reading noise's variance, from the
+        second differences' median absolute deviation (``Var(d2 x) = 6 sigma^2`` for
+        white noise). 0 for "linear".
+        """
+        if self.nominal != "paper":
+            return 0.0
+        q = encoder_resolution(rec.x)
+        if q is not None:
+            # Only where the reading moves: a carriage at rest has no rounding error.
+            sig = self._raw_signals(rec)
+            b = sig.bounds
+            moved = np.abs(rec.x[b[1:]] - rec.x[b[:-1]]) > 0.5 * q
+            if sig.keep is not None:
+                moved = moved[sig.keep]
+            return float(np.sum(moved)) * q * q / 6.0
+        d2 = np.diff(rec.x, 2)
+        sigma = float(np.median(np.abs(d2 - np.median(d2)))) / 0.6745 / math.sqrt(6.0)
+        return n_windows * 2.0 * sigma * sigma
+
+    @staticmethod
+    def _state_dependent(spec: ModelSpec) -> bool:
+        return any(e != "transport_delay" for e in spec.effects)
+
+    def _with_model(self, sig: Signals, fit: Fit | None = None) -> Signals:
+        """Add a fitted model's open-loop velocity prediction (paper model; default the
+        nominal's)."""
         if self.nominal != "paper":
             return sig
-        nominal = self._nominal_fit
-        phys = physical(nominal.beta, "paper")
-        v = simulate_velocity(sig.u, sig.dt, phys, nominal.theta["deadzone_v"])
-        return replace(sig, v_model=sig.filt(v))
+        fit = fit or self._nominal_fit
+        phys = physical(fit.beta, "paper", fit.theta)
+        motion = simulate_velocity(
+            sig.u,
+            sig.dt,
+            phys,
+            fit.theta["deadzone_v"],
+            effects=effects_of(fit),
+            x=sig.x,
+            base=self._base(),
+        )
+        return replace(
+            sig,
+            v_model=motion.v,
+            m_model=motion.moving,
+            v_sub=motion.v_sub,
+            m_sub=motion.m_sub,
+        )
 
-    def _signals(self, recording: Recording) -> Signals:
-        return self._with_model(signals(recording, self.cutoff_hz))
+    def _raw_signals(self, recording: Recording) -> Signals:
+        if self.nominal != "paper":
+            return signals(recording, self.cutoff_hz)
+        p = self.base_params
+        return signals(recording, self.cutoff_hz, self.window_s, (p.travel_min_m, p.travel_max_m))
+
+    def _signals(self, recording: Recording, fit: Fit | None = None) -> Signals:
+        return self._with_model(self._raw_signals(recording), fit)
 
     def _check(self, rec: Recording) -> None:
         v = np.diff(rec.x)
@@ -275,24 +520,22 @@ class Diagnoser:
         f = ((small.sse - big.sse) / k) / (big.sse / max(n - big.n_params, 1.0))
         return float(stats.f.sf(f, k, max(n - big.n_params, 1.0)))
 
-    def _encoder_test(self, rec: Recording) -> dict[str, Any]:
-        """After each reversal of the command while the carriage moves, does the
-        measured position go on the old way for the coasting the model predicts?"""
+    def _coasting_travel(self, rec: Recording) -> tuple[float, float]:
+        """Travel (m) the model expects the carriage to coast on after each reversal of
+        the command while it moves, and the travel the record shows going on the old
+        way (a single-channel encoder counts it backwards instead)."""
         p = self.base_params
-        res = p.encoder_resolution_m
-        # Velocity before each reversal: the encoder counted the right way up to then.
-        sig = signals(rec, self.cutoff_hz).v
         tau = p.time_constant_s
         u, x = rec.u, rec.x
         flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
-        expected = 0.0
-        observed = 0.0
+        back = max(2, int(round(0.02 / rec.dt)))  # speed before: over the last 20 ms
         window = max(3, int(round(6 * tau / rec.dt)))
+        expected = observed = 0.0
         for k in flips:
-            if k < 2 or k + window >= u.size:
+            if k <= back or k + window >= u.size:
                 continue
-            v0 = sig[k - 1]
-            if v0 * u[k - 1] <= 0 or abs(v0) < 1e-3:
+            v0 = (x[k] - x[k - back]) / (back * rec.dt)  # causal: not smeared by the flip
+            if v0 * u[k - 1] <= 0 or abs(v0) < 1e-2:
                 continue
             v_inf = (u[k] if abs(u[k]) >= p.deadzone_v else 0.0) / p.k1_v_s_m
             if v_inf == 0.0:
@@ -300,10 +543,23 @@ class Diagnoser:
             else:
                 t_star = tau * math.log(1 - v0 / v_inf) if v0 / v_inf < 0 else 0.0
                 coast = abs(tau * v0 + v_inf * t_star)
-            expected += coast / res
-            seg = x[k - 1 : k + window] - x[k - 1]
-            observed += max(0.0, float(np.max(seg * np.sign(v0)))) / res
-        if expected < 5:
+            expected += coast
+            seg = x[k : k + window] - x[k]
+            observed += max(0.0, float(np.max(seg * np.sign(v0))))
+        return expected, observed
+
+    def _encoder_test(self, recs: list[Recording]) -> dict[str, Any]:
+        """After each reversal of the command while the carriage moves, does the
+        measured position go on the old way for the coasting the model predicts?
+        Counted in the record's own encoder counts (its smallest step; 5 um when the
+        readings are not quantised)."""
+        res = min(encoder_resolution(r.x) or 5e-6 for r in recs)
+        expected = observed = 0.0
+        for rec in recs:
+            e, o = self._coasting_travel(rec)
+            expected += e / res
+            observed += o / res
+        if expected < 4:
             return {
                 "decided": False,
                 "present": None,
@@ -311,7 +567,10 @@ class Diagnoser:
                 "observed_counts": observed,
                 "reason": "too few reversals of the command while moving: the data cannot decide",
             }
-        present = observed < 0.2 * expected
+        # A quadrature encoder shows most of the expected coasting (0.7-1.1 of it in
+        # the generated cases), the single-channel one next to none (under 0.2): the
+        # threshold sits between.
+        present = observed < 0.4 * expected
         p_value = float(stats.poisson.cdf(observed, 0.5 * expected)) if present else 1.0
         return {
             "decided": True,
@@ -338,7 +597,7 @@ class Diagnoser:
                 out.append(
                     {
                         "name": name,
-                        "params": {k: float(v) for k, v in _effect_params(name, f).items()},
+                        "params": {k: float(v) for k, v in effect_params(name, f).items()},
                         "p_value": self.chosen_["p_value"],
                         "heldout_gain": self.chosen_["heldout_gain"],
                     }
@@ -354,20 +613,21 @@ class Diagnoser:
         """The channel (V or N) the fitted model predicts for ``recording``'s motion."""
         self._require()
         row = self.extended_ if model == "extended" else self.nominal_
-        r, y = channel_residual(self._signals(recording), row["fit"], self._base())
+        r, y = channel_residual(self._signals(recording, row["fit"]), row["fit"], self._base())
         return y - r
 
     def error_pct(self, recording: Recording, *, model: str = "extended") -> float:
         """Relative channel error ``100 ||y - y_hat|| / ||y||`` (the EMPS measure)."""
         self._require()
         row = self.extended_ if model == "extended" else self.nominal_
-        r, y = channel_residual(self._signals(recording), row["fit"], self._base())
+        r, y = channel_residual(self._signals(recording, row["fit"]), row["fit"], self._base())
         return float(100 * np.linalg.norm(r) / np.linalg.norm(y))
 
     def score(self, recording: Recording) -> float:
         """Coefficient of determination R^2 of the extended model on the channel."""
         self._require()
-        r, y = channel_residual(self._signals(recording), self.extended_["fit"], self._base())
+        fit = self.extended_["fit"]
+        r, y = channel_residual(self._signals(recording, fit), fit, self._base())
         return float(1 - np.sum(r**2) / np.sum((y - np.mean(y)) ** 2))
 
     def report(self) -> dict[str, Any]:
@@ -379,10 +639,10 @@ class Diagnoser:
             f: Fit = row["fit"]
             return {
                 "structure": f.spec.name,
-                "params": {**physical(f.beta, f.spec.nominal), **f.theta},
+                "params": {**physical(f.beta, f.spec.nominal, f.theta), **f.theta},
                 "std": f.beta_std,
                 "error": {
-                    "heldout_rms": math.sqrt(row["sse_heldout"] / self.signals_["heldout"].v.size),
+                    "heldout_rms": math.sqrt(row["sse_heldout"] / row["n_heldout"]),
                     "heldout_pct": self.error_pct(ho, model=name),
                 },
             }
@@ -397,6 +657,9 @@ class Diagnoser:
                 "heldout_pct_nominal": nom["error"]["heldout_pct"],
                 "heldout_pct_extended": ext["error"]["heldout_pct"],
                 "ratio": ext["error"]["heldout_pct"] / nom["error"]["heldout_pct"],
+                "closed_loop": None
+                if self.closed_loop_ is None
+                else {k: v for k, v in self.closed_loop_.items() if not k.startswith("x_")},
             },
             "ranking": [
                 {

@@ -20,11 +20,10 @@ import numpy as np
 
 from baselines.pi import PaperPI
 from telesurg.ident.data import Recording
+from telesurg.ident.resim import closed_loop
 from telesurg_env.effects import EFFECTS, Effect
 from telesurg_env.params import paper_axis
 from telesurg_env.references import Surgeon
-from telesurg_env.simulator import AxisSimulator
-from telesurg_env.streams import Streams
 
 __all__ = ["HIDDEN_EFFECTS", "HiddenCase", "draw_effect", "make_case"]
 
@@ -79,9 +78,18 @@ def _reference(kind: str, rng: np.random.Generator, t: np.ndarray) -> np.ndarray
     if kind == "surgeon":
         return Surgeon(rms_m=0.05, max_speed_m_s=0.2).realize(rng)(t)
     if kind == "point_to_point":
+        # Moves between targets; about one in two is aborted mid-way for a target on
+        # the far side (the surgeon changes their mind): the reference jumps against
+        # the motion, so the command reverses while the carriage moves.
         hold = rng.uniform(1.0, 2.5, size=64)
-        edges = np.cumsum(hold)
         targets = rng.uniform(-0.08, 0.08, size=64)
+        abort = rng.random(64) < 0.5
+        for i in range(1, 64):
+            if abort[i - 1]:
+                hold[i - 1] = rng.uniform(0.15, 0.4)
+                far = -np.sign(targets[i - 1] - (targets[i - 2] if i > 1 else 0.0))
+                targets[i] = far * rng.uniform(0.08, 0.12)
+        edges = np.cumsum(hold)
         idx = np.searchsorted(edges, t)
         return np.where(t < 0.5, 0.0, targets[np.minimum(idx, 63)])
     freqs = rng.uniform(0.05, 0.6, size=3)
@@ -108,6 +116,11 @@ def make_case(
     if effect == "random":
         effect = HIDDEN_EFFECTS[int(rng.integers(len(HIDDEN_EFFECTS)))]
     ref_kind = reference or ("surgeon", "point_to_point", "multisine")[int(rng.integers(3))]
+    if effect == "encoder_direction_error" and reference is None:
+        # The error shows only while the carriage moves against the command; under the
+        # paper's PI that needs the aborted moves of the point-to-point reference (on
+        # the others the recording is bit-identical to a no-effect one: tested).
+        ref_kind = "point_to_point"
     t = np.arange(int(round(duration_s / dt)) + 1) * dt
     ref = np.clip(_reference(ref_kind, rng, t), -0.15, 0.15)
     eff = (
@@ -127,25 +140,9 @@ def make_case(
         encoder_sectors_per_rev=sectors,
     )
     effects = [] if eff is None else [eff]
-    sim = AxisSimulator(params, dt=dt, effects=effects, encoder="quadrature")
-    n = t.size - 1
-    sim.reset(n, Streams(np.random.default_rng(seed)).fresh(), 0.0)
-    pi = PaperPI(dt=dt)
-    obs = np.zeros(8)
-    u_rec = np.zeros(n + 1)
-    x_rec = np.zeros(n + 1)
-    start = np.array([True])
-    for k in range(n):
-        enc = float(sim.encoder_reading())
-        x_rec[k] = enc
-        obs[0], obs[1], obs[2] = enc * 1e3, ref[k] * 1e3, (ref[k] - enc) * 1e3
-        a, _ = pi.predict(obs, episode_start=start)
-        start = np.array([False])
-        volts = float(a[0]) * params.supply_v
-        u_rec[k] = volts
-        sim.advance(volts)
-    x_rec[n] = float(sim.encoder_reading())
-    u_rec[n] = u_rec[n - 1]
+    u_rec, x_rec = closed_loop(
+        params, effects, ref, dt, kp_v_m=PaperPI.KP_V_M, ki_v_m_s=PaperPI.KI_V_M_S, seed=seed
+    )
     noise = np.random.default_rng(seed + 1_000_003)
     u_meas = u_rec  # the controller's own output: known exactly (not a measurement)
     x_meas = x_rec + (noise.normal(0.0, 2e-6, size=x_rec.shape) if encoder != "paper" else 0.0)

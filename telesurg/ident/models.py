@@ -1,20 +1,24 @@
-"""Inverse-dynamics regressions: the nominal structures and the candidate effects.
+"""The nominal structures and the candidate effects, as regressions.
 
 Every model is linear in its amplitudes ``beta`` once its nonlinear parameters
-``theta`` (deadzone threshold, Stribeck velocity, band position, dead time, current
-limit) are fixed: ``y(theta) = X(theta) beta + e`` on the force/voltage channel, with
-``y`` and the columns of ``X`` filtered by the same zero-phase low-pass. ``theta`` is
-found by a grid search, ``beta`` by least squares (with its covariance).
+``theta`` (deadzone threshold, time constant, Stribeck velocity, band position, dead
+time, current limit) are fixed: ``y(theta) = X(theta) beta + e``. ``theta`` is found by
+a grid search (the time constant by a bounded scalar search), ``beta`` by least squares
+(with its covariance).
 
 Nominal structures:
 
-* ``"paper"``: the simulator's own model, ``V_m = K2 a + K1 v + K3g * driven`` with the
-  un-shifted deadzone ``V_m = u [|u| >= dz]`` ([1]); ``theta = dz``.
-* ``"linear"``: ``F = M a + Fv v + offset`` (EMPS's plain linear model).
+* ``"paper"``: the simulator's own model, ``K2 xdd + K1 xd = V_m - K3g * driven`` with
+  the un-shifted deadzone ``V_m = u [|u| >= dz]`` ([1]); ``theta = (dz, tau = K2/K1)``.
+  Fitted in position-increment form, an output error over short windows
+  (:func:`_design_increments`): a coarse encoder's counts are used as they are.
+* ``"linear"``: ``F = M a + Fv v + offset`` (EMPS's plain linear model), an inverse
+  dynamic model on the force channel with filtered derivatives.
 
 Candidate effects (names as in :data:`telesurg_env.effects.EFFECTS`), each adding
-columns (or changing ``y``) on top of the nominal; the friction columns oppose the
-motion (``sign(v)``, smoothed over ``v_eps``).
+columns (or changing the input) on top of the nominal; the friction columns oppose the
+motion (``sign(v)``, smoothed over ``V_EPS``), with ``v`` the model's own predicted
+velocity for ``"paper"`` (:func:`simulate_velocity`).
 """
 
 from __future__ import annotations
@@ -22,17 +26,24 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
+from scipy.optimize import minimize_scalar
+from scipy.signal import butter, lfilter, sosfiltfilt
 
-from telesurg.ident.data import Recording
+from telesurg.ident.data import DataError, Recording
+from telesurg_env.effects import Effect, combined_friction, make_effect
+from telesurg_env.ops import SCALAR
 
-__all__ = ["CANDIDATES", "Fit", "ModelSpec", "Signals", "fit_model", "signals"]
+__all__ = ["CANDIDATES", "Fit", "ModelSpec", "Signals", "fit_model", "pins_gravity", "signals"]
 
 #: Speed below which the carriage counts as still (m/s), for the sign columns.
 V_EPS = 2e-3
+#: Start of the record left out of the windowed fit (s): the longest dead time
+#: searched (80 ms) plus the lags' settling (~5 tau).
+SETTLE_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -48,32 +59,189 @@ class Signals:
     sos: np.ndarray
     dt: float
     #: Velocity predicted by the fitted nominal model from the input alone (open-loop
-    #: simulation, filtered), where a candidate needs to know when a state-dependent
-    #: condition holds without using the measured velocity it tries to explain.
+    #: simulation, at the sample times), where a candidate needs to know when a
+    #: state-dependent condition holds without using the measured velocity it tries to
+    #: explain (a coarse encoder's velocity is worst exactly where friction matters).
     v_model: np.ndarray | None = None
+    #: Direction times the fraction of each sample the model's carriage moves (the
+    #: friction columns' switch), from the same simulation.
+    m_model: np.ndarray | None = None
+    #: The same per substep (speed and switch), when the model has friction.
+    v_sub: np.ndarray | None = None
+    m_sub: np.ndarray | None = None
+    #: The recorded positions, unfiltered (``x_raw[k]`` at ``t_k``; one more than ``u``).
+    x_raw: np.ndarray | None = None
+    #: Window length (samples) of the position-increment form, 0 for per-sample.
+    window: int = 0
+    #: Windows used (position-increment form): not those in which the carriage
+    #: touches an end stop, which the model does not know.
+    keep: np.ndarray | None = None
 
     def filt(self, s: np.ndarray) -> np.ndarray:
         return sosfiltfilt(self.sos, s)
 
+    @property
+    def bounds(self) -> np.ndarray:
+        """Sample indices of the window boundaries (position-increment form). The
+        windows in the first :data:`SETTLE_S` are left out, for every model alike: the
+        lags start from rest where the carriage may not (a held-out segment starts
+        mid-motion), and a dead time needs input from before the record's start."""
+        first = self.window * max(1, math.ceil(SETTLE_S / (self.window * self.dt) - 1e-9))
+        return np.arange(first, self.u.size + 1, self.window)
+
+    def per_window(self, s: np.ndarray) -> np.ndarray:
+        """Window means of a per-interval signal (itself when not windowed)."""
+        if not self.window:
+            return s
+        b = self.bounds
+        c = np.r_[0.0, np.cumsum(s)]
+        out = (c[b[1:]] - c[b[:-1]]) / self.window
+        return out if self.keep is None else out[self.keep]
+
+
+#: Substeps per sample of :func:`simulate_velocity` (the simulator's 0.25 ms at 1 kHz).
+SUBSTEPS = 4
+
+
+class Motion(NamedTuple):
+    """A model's predicted motion (see :func:`simulate_velocity`)."""
+
+    v: np.ndarray
+    moving: np.ndarray
+    v_sub: np.ndarray | None = None
+    m_sub: np.ndarray | None = None
+
+
+def delayed(s: np.ndarray, delay_samples: float) -> np.ndarray:
+    """``s`` delayed by a fractional number of samples (zero before the start): a dead
+    time that ends inside a sample gives that sample the time-weighted mix of the old
+    and the new input, as the simulator's split periods do."""
+    if delay_samples <= 0:
+        return s
+    n = int(math.floor(delay_samples))
+    phi = delay_samples - n
+
+    def shift(m: int) -> np.ndarray:
+        return np.r_[np.zeros(min(m, s.size)), s[: max(s.size - m, 0)]]
+
+    return shift(n) if phi < 1e-9 else (1.0 - phi) * shift(n) + phi * shift(n + 1)
+
 
 def simulate_velocity(
-    u: np.ndarray, dt: float, phys: dict[str, float], deadzone_v: float
-) -> np.ndarray:
-    """Open-loop velocity of the paper's model driven by ``u`` (zero-order hold, exact):
-    stable (first order), so it needs no measured state."""
-    k1, k2, g = phys["K1_v_s_m"], max(phys["K2_v_s2_m"], 1e-6), phys["K3g_v"]
+    u: np.ndarray,
+    dt: float,
+    phys: dict[str, float],
+    deadzone_v: float,
+    *,
+    effects: Sequence[Effect] = (),
+    x: np.ndarray | None = None,
+    base: dict[str, float] | None = None,
+) -> Motion:
+    """Open-loop velocity of the paper's model driven by ``u`` (zero-order hold):
+    stable (first order, ``tau = K2 / K1`` of a few ms), so it needs no measured state.
+
+    ``effects`` (the simulator's own plug-ins) add friction (evaluated at the measured
+    positions ``x``; the carriage sticks when the drive cannot overcome the friction at
+    rest and stops rather than reverse under friction alone), a dead time on the input,
+    and a current limit (``base`` gives R_a and the back-EMF constant).
+
+    Returns a :class:`Motion`: ``v[k]`` is the velocity at ``t_k``, before ``u[k]``
+    acts; ``moving[k]`` the direction of motion times the fraction of sample ``k``
+    spent moving (a stop inside a substep is found exactly, as in
+    :func:`telesurg_env.plant.friction_substep`): the friction the sample really saw;
+    and both per substep. Without friction or a current limit, ``moving`` is
+    ``sign(v)`` smoothed over ``V_EPS`` (the carriage never quite stops in the model's
+    exponential decay) and there are no substeps.
+    """
+    k1, k2, g = phys["K1_v_s_m"], phys["K2_v_s2_m"], phys["K3g_v"]
+    if not (k1 > 0 and k2 > 0):
+        raise ValueError(f"K1 and K2 must be > 0 to simulate, got K1={k1!r}, K2={k2!r}")
     decay = math.exp(-dt * k1 / k2)
-    driven = np.abs(u) >= deadzone_v
-    v_inf = np.where(driven, (u - g) / k1, 0.0)
+    d = sum(e.input_delay_s for e in effects) / dt
+    drv = delayed((np.abs(u) >= deadzone_v) * 1.0, d)
+    vm_in = delayed(u * (np.abs(u) >= deadzone_v), d)
     out = np.empty_like(u)
+    friction = combined_friction(effects)
+    limits = [e.current_limit_a for e in effects if e.current_limit_a is not None]
+    if friction is None and not limits:
+        v_inf = (vm_in - g * drv) / k1
+        v = 0.0
+        for k, vi in enumerate(v_inf.tolist()):
+            out[k] = v
+            v = vi + (v - vi) * decay
+        return Motion(out, _sgn(out))
+    if limits and base is None:
+        raise ValueError("a current limit needs base (R_a and the back-EMF constant)")
+    span = min(limits) * base["armature_resistance_ohm"] if limits and base else math.inf
+    kb = base["back_emf_v_s_m"] if base else 0.0
+    xs = np.zeros_like(u) if x is None else x
+    fr = friction or (lambda ops, speed, direction, x: 0.0)
+    # Substeps as the simulator's (friction and the current-limit mode held over each,
+    # the stop point inside one exact): plant.friction_substep's equations.
+    h = dt / SUBSTEPS
+    k1_lim = k1 - kb
+    free = (k1, k2 / k1, math.exp(-h * k1 / k2))
+    lim = (k1_lim, k2 / k1_lim, math.exp(-h * k1_lim / k2)) if k1_lim > 0 else free
+    free_dt = (k1, k2 / k1, math.exp(-dt * k1 / k2))
+    lim_dt = (k1_lim, k2 / k1_lim, math.exp(-dt * k1_lim / k2)) if k1_lim > 0 else free_dt
+    # Substeps only where the friction or the mode can change within a sample: below
+    # a few Stribeck velocities, or near the current limit. Elsewhere one step is exact
+    # (constant friction, the stop point found exactly).
+    slow = max(
+        (3.0 * e.stribeck_velocity_m_s for e in effects if hasattr(e, "stribeck_velocity_m_s")),
+        default=0.0,
+    )
+    v_sub = np.zeros((u.size, SUBSTEPS))
+    m_sub = np.zeros((u.size, SUBSTEPS))
     v = 0.0
-    for k, vi in enumerate(v_inf.tolist()):
+    for k, (vm, dk, xk) in enumerate(zip(vm_in.tolist(), drv.tolist(), xs.tolist(), strict=True)):
         out[k] = v
-        v = vi + (v - vi) * decay
-    return out
+        if v == 0.0 and vm == 0.0 and dk == 0.0:
+            continue  # at rest, not driven: stays so
+        fine = abs(v) < slow or abs(vm - kb * v) > 0.5 * span
+        n_sub = SUBSTEPS if fine else 1
+        hh, free_h, lim_h = (h, free, lim) if fine else (dt, free_dt, lim_dt)
+        for j in range(n_sub):
+            v_sub[k, j] = v
+            over = vm - kb * v
+            if abs(over) > span:
+                drive = math.copysign(span, over) - g * dk
+                k1_i, tau_i, dec = lim_h
+            else:
+                drive = vm - g * dk
+                k1_i, tau_i, dec = free_h
+            if v == 0.0:
+                direction = 1.0 if drive > 0 else -1.0
+                f0 = fr(SCALAR, 0.0, direction, xk)
+                if abs(drive) <= f0:
+                    continue  # stays at rest
+                vi = (drive - direction * f0) / k1_i
+                v = vi * (1.0 - dec)
+                m_sub[k, j] = direction
+                continue
+            direction = 1.0 if v > 0 else -1.0
+            vi = (drive - direction * fr(SCALAR, abs(v), direction, xk)) / k1_i
+            v_new = vi + (v - vi) * dec
+            if v_new * v > 0:
+                m_sub[k, j] = direction
+                v = v_new
+            else:
+                # Stops at t*: v(t*) = 0, exp(-t*/tau) = vi / (vi - v).
+                t_star = -tau_i * math.log(min(max(vi / (vi - v), 1e-300), 1.0))
+                m_sub[k, j] = direction * min(t_star / hh, 1.0)
+                v = 0.0
+        if n_sub == 1:
+            v_sub[k, 1:] = v_sub[k, 0]
+            m_sub[k, 1:] = m_sub[k, 0]
+    return Motion(out, m_sub.mean(axis=1), v_sub, m_sub)
 
 
-def signals(rec: Recording, cutoff_hz: float | None = None) -> Signals:
+def signals(
+    rec: Recording,
+    cutoff_hz: float | None = None,
+    window_s: float | None = None,
+    travel_m: tuple[float, float] | None = None,
+) -> Signals:
     """Filter a recording (4th-order zero-phase Butterworth) and differentiate.
 
     The input ``u[k]`` is the command held over ``[t_k, t_k+1)`` (zero-order hold), so
@@ -81,7 +249,9 @@ def signals(rec: Recording, cutoff_hz: float | None = None) -> Signals:
     x[k]) / dt`` (exact for the interval), position and acceleration there; the last
     sample is dropped. Aligning at ``t_k`` instead would put every input half a sample
     late, which at the deadzone's 5 V jumps is a systematic error comparable to the
-    effects looked for.
+    effects looked for. ``window_s`` selects the position-increment form (see
+    :func:`design`) with windows of that length; ``travel_m`` gives the end stops
+    (windows within 0.5 mm of one are left out).
     """
     fs = 1.0 / rec.dt
     fc = min(50.0, 0.2 * fs / 2) if cutoff_hz is None else float(cutoff_hz)
@@ -92,7 +262,46 @@ def signals(rec: Recording, cutoff_hz: float | None = None) -> Signals:
     x_mid = 0.5 * (xf[1:] + xf[:-1])
     t_mid = 0.5 * (rec.t[1:] + rec.t[:-1])
     a = np.gradient(v, t_mid)
-    return Signals(t_mid, rec.u[:-1], x_mid, v, a, rec.force_gain, sos, rec.dt)
+    window = 0 if window_s is None else max(1, int(round(window_s / rec.dt)))
+    if window and rec.n - 1 < 4 * window:
+        raise DataError(
+            f"{rec.name}: {rec.n} samples make fewer than 4 windows of {window_s} s: too "
+            "short to fit"
+        )
+    sig = Signals(
+        t_mid,
+        rec.u[:-1],
+        x_mid,
+        v,
+        a,
+        rec.force_gain,
+        sos,
+        rec.dt,
+        x_raw=rec.x.copy(),
+        window=window,
+    )
+    if window and travel_m is not None:
+        b = sig.bounds
+        lo = np.array([rec.x[i : j + 1].min() for i, j in itertools.pairwise(b)])
+        hi = np.array([rec.x[i : j + 1].max() for i, j in itertools.pairwise(b)])
+        sig = replace(sig, keep=(lo > travel_m[0] + 5e-4) & (hi < travel_m[1] - 5e-4))
+    return sig
+
+
+def lag_increments(sig: Signals, tau_s: float, cols: np.ndarray) -> np.ndarray:
+    """Window position increments of ``v`` where ``tau v' + v = c`` (per column of
+    ``cols``, held over each sample: zero-order hold, integrated exactly).
+
+    Per sample ``k``: ``v[k+1] = a v[k] + (1 - a) c[k]`` with ``a = exp(-dt / tau)``,
+    and the travel over the sample is ``c[k] dt + (v[k] - c[k]) tau (1 - a)``.
+    """
+    dt = sig.dt
+    a = math.exp(-dt / max(tau_s, 1e-9))
+    v = lfilter([0.0, 1.0 - a], [1.0, -a], cols, axis=0)
+    dx = cols * dt + (v - cols) * (tau_s * (1.0 - a))
+    c = np.concatenate([np.zeros((1, cols.shape[1])), np.cumsum(dx, axis=0)])
+    b = sig.bounds
+    return c[b[1:]] - c[b[:-1]]
 
 
 def _sgn(v: np.ndarray) -> np.ndarray:
@@ -129,99 +338,185 @@ class Fit:
 
 
 # ----------------------------------------------------------------- building
-def _design(
+def design(
     sig: Signals, spec: ModelSpec, theta: dict[str, float], base: dict[str, float]
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """``(y, X, column names)`` for a structure at ``theta``.
 
-    ``"paper"`` is regressed in velocity form, ``v = (V_m - K3g driven - friction -
-    K2 a) / K1``: the target (the measured velocity) is the same whatever the deadzone
-    threshold, dead time or current limit, so every candidate is compared on one
-    target (regressing ``V_m`` itself would reward a threshold above every input), and
-    velocity is far less noisy than acceleration from an encoder. ``"linear"`` is
+    ``"paper"`` is fitted in position-increment form (:func:`_design_increments`): the
+    target, the measured travel, is the same whatever the deadzone threshold, dead time
+    or current limit, so every candidate is compared on one target. ``"linear"`` is
     regressed on the force channel, ``F = M a + Fv v + offset + friction`` (EMPS's
-    inverse dynamic model).
+    inverse dynamic model), with the filtered derivatives of a fine encoder.
     """
-    u = sig.u
-    delay = int(round(theta.get("delay_s", 0.0) / sig.dt))
-    if delay > 0:
-        u = np.r_[np.zeros(delay), u[:-delay]]
-    s = _sgn(sig.v)
+    d = theta.get("delay_s", 0.0) / sig.dt
     if spec.nominal == "paper":
-        dz = theta["deadzone_v"]
-        driven = (np.abs(u) >= dz) * 1.0
-        v_m = u * driven
-        if "current_limit" in spec.effects:
-            # Constant-current mode: the voltage beyond R_a I_max + back-EMF does not
-            # drive the carriage. When the limit binds is judged on the nominal model's
-            # predicted velocity (the measured one would explain itself: K_b/K is 99 %
-            # of K1).
-            if sig.v_model is None:
-                raise ValueError("current_limit needs Signals.v_model (the nominal prediction)")
-            span = theta["limit_a"] * base["armature_resistance_ohm"]
-            over = v_m - base["back_emf_v_s_m"] * sig.v_model
-            lost = np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
-            drive_col = sig.filt(v_m - lost)
-        else:
-            drive_col = sig.filt(v_m)
-        y = sig.v
-        cols: list[np.ndarray] = [drive_col, sig.filt(driven), sig.a]
-        names = ["inv_k1", "gravity_over_k1", "k2_over_k1"]
-    else:
-        y = sig.filt(sig.gain * u)
-        cols = [sig.a, sig.v, np.ones_like(sig.v)]
-        names = ["inertia", "damping", "offset"]
+        if not sig.window:
+            raise ValueError("the paper's model needs windowed signals: signals(..., window_s=)")
+        return _design_increments(sig, spec, theta, base, d)
+    u = delayed(sig.u, d)
+    y = sig.filt(sig.gain * u)
+    cols = [sig.a, sig.v, np.ones_like(sig.v)]
+    names = ["inertia", "damping", "offset"]
+    fcols, fnames = _friction_columns(spec, theta, sig.v, sig.x)
+    return y, np.column_stack([*cols, *fcols]), names + fnames
+
+
+def _friction_columns(
+    spec: ModelSpec,
+    theta: dict[str, float],
+    v: np.ndarray,
+    x: np.ndarray,
+    s: np.ndarray | None = None,
+    sub: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[list[np.ndarray], list[str]]:
+    """The candidates' friction columns (the switch ``s``, default ``sign(v)``
+    smoothed, times a shape), opposing ``v``; ``sub`` the speed and switch per
+    substep, for a shape that changes within a sample."""
+    s = _sgn(v) if s is None else s
+    cols: list[np.ndarray] = []
+    names: list[str] = []
     for eff in spec.effects:
         if eff == "coulomb_friction":
             cols.append(s)
             names.append("level")
         elif eff == "stribeck_friction":
-            r = sig.v / theta["stribeck_velocity_m_s"]
-            cols += [s, s * np.exp(-r * r)]
+            if sub is not None:  # the bump lasts ~1 ms: averaged over the substeps
+                r = sub[0] / theta["stribeck_velocity_m_s"]
+                bump = np.mean(sub[1] * np.exp(-r * r), axis=1)
+            else:
+                r = v / theta["stribeck_velocity_m_s"]
+                bump = s * np.exp(-r * r)
+            cols += [s, bump]
             names += ["running", "breakaway_excess"]
         elif eff == "asymmetric_friction":
             cols += [np.maximum(s, 0.0), np.minimum(s, 0.0)]
             names += ["positive", "negative"]
         elif eff == "position_dependent_friction":
-            inside = np.abs(sig.x - theta["center_m"]) <= 0.5 * theta["width_m"]
+            inside = np.abs(x - theta["center_m"]) <= 0.5 * theta["width_m"]
             cols.append(s * inside)
             names.append("extra")
         elif eff in ("transport_delay", "current_limit"):
-            pass  # these act through the input above
+            pass  # these act through the input
         else:
             raise ValueError(f"unknown effect {eff!r}")
-    return y, np.column_stack(cols), names
+    return cols, names
 
 
-def physical(fit_beta: dict[str, float], nominal: str) -> dict[str, float]:
-    """Regression amplitudes -> physical parameters (volts / N, positive friction)."""
+def _design_increments(
+    sig: Signals, spec: ModelSpec, theta: dict[str, float], base: dict[str, float], d: float
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The paper's model in position-increment form (output error over short windows).
+
+    ``tau v' + v = (V_m - K3g driven - friction) / K1`` with ``tau = K2 / K1`` is linear
+    in its amplitudes once ``tau`` and the friction's state dependence are fixed, so the
+    travel over each window is ``sum_j beta_j I_j`` where ``I_j`` is the window integral
+    of column ``j`` passed through the lag (:func:`lag_increments`). The target is the
+    measured travel over the window, ``x[end] - x[start]``: the encoder reading itself,
+    neither filtered nor differentiated, so a coarse encoder's counts only add their
+    rounding (``res / sqrt(6)`` per window) instead of the stair-step velocity that a
+    derivative makes of them, which friction terms would fit. The friction columns are
+    evaluated on the velocity the fitted nominal predicts from the input
+    (``Signals.v_model``), for the same reason.
+    """
+    dz = theta["deadzone_v"]
+    on = (np.abs(sig.u) >= dz) * 1.0
+    driven, v_m = delayed(on, d), delayed(sig.u * on, d)  # d: the dead time in samples
+    v_state = sig.v_model if sig.v_model is not None else sig.v
+    if "current_limit" in spec.effects:
+        # Constant-current mode: the voltage beyond R_a I_max + the back-EMF does not
+        # drive the carriage; the back-EMF at the model's own speed per substep (or at
+        # the sample's mean speed): the limited mode changes the speed fast, ~80 m/s^2
+        # at 10 A.
+        span = theta["limit_a"] * base["armature_resistance_ohm"]
+        kb = base["back_emf_v_s_m"]
+        if sig.v_sub is not None:
+            over = v_m[:, None] - kb * sig.v_sub
+            lost = np.mean(np.sign(over) * np.maximum(np.abs(over) - span, 0.0), axis=1)
+        else:
+            v_mid = 0.5 * (v_state + np.r_[v_state[1:], v_state[-1]])
+            over = v_m - kb * v_mid
+            lost = np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
+        v_m = v_m - lost
+    sub = None if sig.v_sub is None or sig.m_sub is None else (np.abs(sig.v_sub), sig.m_sub)
+    fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, sig.m_model, sub)
+    if "gravity_v" in theta:
+        # The weight pinned at its known value (see :func:`pins_gravity`).
+        drive = [v_m - theta["gravity_v"] * driven]
+        dnames = ["inv_k1"]
+    else:
+        drive = [v_m, driven]
+        dnames = ["inv_k1", "gravity_over_k1"]
+    cols = np.column_stack([*drive, *fcols])
+    x_raw = sig.x_raw
+    assert x_raw is not None
+    b = sig.bounds
+    y = x_raw[b[1:]] - x_raw[b[:-1]]
+    x = lag_increments(sig, theta["tau_s"], cols)
+    if sig.keep is not None:
+        y, x = y[sig.keep], x[sig.keep]
+    return y, x, [*dnames, *fnames]
+
+
+def pins_gravity(spec: ModelSpec) -> bool:
+    """Whether ``spec`` needs the weight term pinned at its known value.
+
+    Friction that differs by direction, ``f+`` up and ``f-`` down, is exactly Coulomb
+    friction ``(f+ + f-) / 2`` plus a constant ``(f+ - f-) / 2`` while moving, and on
+    the paper's self-locking screw the weight ``K3 g`` also acts only while driven, that
+    is while moving: with the weight free the two are one model. So the asymmetric
+    candidate takes the weight from the carriage's mass (``K3 g`` of ``base_params``:
+    the mass is a number one weighs; zero on a horizontal axis).
+    """
+    return spec.nominal == "paper" and "asymmetric_friction" in spec.effects
+
+
+#: Regression amplitudes that are friction levels (must come out >= 0 as volts).
+FRICTION_KEYS = ("level", "running", "breakaway_excess", "positive", "negative", "extra")
+
+
+def physical(
+    fit_beta: dict[str, float], nominal: str, theta: dict[str, float] | None = None
+) -> dict[str, float]:
+    """Regression amplitudes (and ``theta``'s time constant) -> physical parameters
+    (volts / N, positive friction)."""
     b = dict(fit_beta)
     if nominal == "paper":
         k1 = 1.0 / b["inv_k1"]
-        out = {
-            "K1_v_s_m": k1,
-            "K2_v_s2_m": -b["k2_over_k1"] * k1,
-            "K3g_v": -b["gravity_over_k1"] * k1,
-        }
-        for key in ("level", "running", "breakaway_excess", "positive", "negative", "extra"):
+        k2 = theta["tau_s"] * k1 if theta is not None and "tau_s" in theta else math.nan
+        g = (
+            theta["gravity_v"]
+            if theta is not None and "gravity_v" in theta
+            else -b["gravity_over_k1"] * k1
+        )
+        out = {"K1_v_s_m": k1, "K2_v_s2_m": k2, "K3g_v": g}
+        for key in FRICTION_KEYS:
             if key in b:
                 out[key] = -b[key] * k1
         return out
     out = {"M_kg": b["inertia"], "Fv_n_s_m": b["damping"], "offset_n": b["offset"]}
-    for key in ("level", "running", "breakaway_excess", "positive", "negative", "extra"):
+    for key in FRICTION_KEYS:
         if key in b:
             out[key] = b[key]
     return out
 
 
 def _grids(
-    spec: ModelSpec, sig: Signals, base: dict[str, float], fixed: dict[str, float]
+    spec: ModelSpec,
+    sig: Signals,
+    base: dict[str, float],
+    fixed: dict[str, float],
+    around: dict[str, float] | None = None,
 ) -> list[dict[str, float]]:
     axes: dict[str, Sequence[float]] = {}
     if spec.nominal == "paper":
         axes["deadzone_v"] = (
             [fixed["deadzone_v"]] if "deadzone_v" in fixed else list(np.arange(0.0, 8.01, 0.1))
         )
+        if sig.window:
+            axes["tau_s"] = (
+                [fixed["tau_s"]] if "tau_s" in fixed else list(np.arange(1.5e-3, 8.01e-3, 5e-4))
+            )
     if "stribeck_friction" in spec.effects:
         axes["stribeck_velocity_m_s"] = list(np.geomspace(2e-3, 0.05, 12))
     if "position_dependent_friction" in spec.effects:
@@ -231,9 +526,14 @@ def _grids(
     if "transport_delay" in spec.effects:
         # From 5 ms: shorter dead times are indistinguishable from the lag of a coarse
         # encoder's counts (0.3125 mm at 0.1 m/s is one count per 3 ms).
-        axes["delay_s"] = list(np.arange(0.005, 0.0801, max(sig.dt, 0.002)))
+        axes["delay_s"] = list(np.arange(0.005, 0.0801, max(sig.dt, 0.001)))
     if "current_limit" in spec.effects:
         axes["limit_a"] = list(np.arange(2.0, 16.01, 0.5))
+    for k, vals in axes.items():
+        if around and k in around and len(vals) > 5:
+            # A local search: the five grid values nearest the previous estimate.
+            arr = np.asarray(vals, dtype=float)
+            axes[k] = sorted(arr[np.argsort(np.abs(arr - around[k]))[:5]].tolist())
     keys = list(axes)
     return [
         dict(zip(keys, vals, strict=True)) for vals in itertools.product(*(axes[k] for k in keys))
@@ -247,6 +547,30 @@ def _lstsq(y: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]
     return beta, sse, r
 
 
+def _grid_search(
+    sig: Signals,
+    spec: ModelSpec,
+    base: dict[str, float],
+    fixed: dict[str, float],
+    around: dict[str, float] | None = None,
+) -> dict[str, float]:
+    """The ``theta`` on the grid (``fixed`` held; only near ``around`` if given) with
+    the least squared error."""
+    grid = [
+        {k: v for k, v in g.items() if k not in fixed}
+        for g in _grids(spec, sig, base, fixed, around)
+    ]
+    grid = [dict(t) for t in {tuple(sorted(g.items())) for g in grid}] or [{}]
+    best: tuple[float, dict[str, float]] | None = None
+    for theta in grid:
+        y, x, _ = design(sig, spec, {**fixed, **theta}, base)
+        _, sse, _ = _lstsq(y, x)
+        if best is None or sse < best[0]:
+            best = (sse, theta)
+    assert best is not None
+    return {**fixed, **best[1]}
+
+
 def fit_model(
     sig: Signals,
     spec: ModelSpec,
@@ -254,22 +578,59 @@ def fit_model(
     *,
     fixed: dict[str, float] | None = None,
     n_eff_factor: float = 1.0,
+    free_tau: bool = False,
+    around: dict[str, float] | None = None,
 ) -> Fit:
-    """Fit ``spec`` to ``sig``: grid over ``theta`` (two-stage for 2-D grids), least
-    squares for ``beta``; standard errors from ``sigma^2 (X'X)^-1`` with the number of
-    independent samples reduced by ``n_eff_factor`` (the filter's correlation)."""
+    """Fit ``spec`` to ``sig``: grid over ``theta``, least squares for ``beta``;
+    standard errors from ``sigma^2 (X'X)^-1`` with the number of independent samples
+    reduced by ``n_eff_factor`` (the filter's correlation).
+
+    In the position-increment form the time constant ``tau_s`` (bounded scalar search,
+    1-10 ms), the deadzone threshold (the grid's nearest values) and a dead time (between
+    its grid neighbours) are then refined by coordinate descent, with the grid searched
+    again around the result; ``free_tau`` frees the ``tau_s`` and ``deadzone_v`` given
+    in ``fixed`` as the starting point (an effect the nominal lacks distorts both).
+    ``around`` restricts the grid to the values nearest a previous estimate.
+    """
     fixed = dict(fixed or {})
-    grid = [{k: v for k, v in g.items() if k not in fixed} for g in _grids(spec, sig, base, fixed)]
-    grid = [dict(t) for t in {tuple(sorted(g.items())) for g in grid}] or [{}]
-    best: tuple[float, dict[str, float]] | None = None
-    for theta in grid:
-        y, x, _ = _design(sig, spec, {**fixed, **theta}, base)
-        _, sse, _ = _lstsq(y, x)
-        if best is None or sse < best[0]:
-            best = (sse, theta)
-    assert best is not None
-    theta = {**fixed, **best[1]}
-    y, x, names = _design(sig, spec, theta, base)
+    theta = _grid_search(sig, spec, base, fixed, around)
+    paper = bool(sig.window) and spec.nominal == "paper"
+    free = {k for k in ("tau_s", "deadzone_v") if paper and (free_tau or k not in fixed)}
+    if "delay_s" in theta and "delay_s" not in fixed:
+        free.add("delay_s")
+    pinned = {k: v for k, v in fixed.items() if k not in free}
+
+    def sse_with(key: str, value: float) -> float:
+        y, x, _ = design(sig, spec, {**theta, key: value}, base)
+        return _lstsq(y, x)[1]
+
+    # Coordinate descent on the continuous parameters (the nominal's and the dead
+    # time), each with the rest held, then the grid again around the result: the
+    # nominal's threshold and time constant come out distorted by an effect it lacks.
+    for _ in range(2 if free else 0):
+        if "deadzone_v" in free:
+            theta = _grid_search(
+                sig, spec, base, {k: v for k, v in theta.items() if k != "deadzone_v"}, theta
+            )
+        if "tau_s" in free:
+            res = minimize_scalar(
+                lambda tau: sse_with("tau_s", tau), bounds=(1e-3, 1e-2), method="bounded"
+            )
+            theta = {**theta, "tau_s": float(res.x)}
+        if "delay_s" in free:
+            # Continuous: a sample is split where the dead time ends.
+            step = max(sig.dt, 1e-3)
+            d0 = theta["delay_s"]
+            res = minimize_scalar(
+                lambda dl: sse_with("delay_s", dl),
+                bounds=(max(d0 - step, 0.0), d0 + step),
+                method="bounded",
+            )
+            if res.fun < sse_with("delay_s", d0):
+                theta = {**theta, "delay_s": float(res.x)}
+        keep = {k: theta[k] for k in ("tau_s", "delay_s", "deadzone_v") if k in theta}
+        theta = _grid_search(sig, spec, base, {**pinned, **keep}, theta)
+    y, x, names = design(sig, spec, theta, base)
     beta, sse, _ = _lstsq(y, x)
     n = y.size
     # Standard errors: sigma^2 (X'X)^-1, inflated by 1 / n_eff_factor because the
@@ -280,7 +641,8 @@ def fit_model(
         std = np.sqrt(np.clip(np.diag(cov), 0, None))
     except np.linalg.LinAlgError:
         std = np.full(x.shape[1], np.nan)
-    k = x.shape[1] + len(theta)  # amplitudes + every nonlinear parameter (fixed or not)
+    # Amplitudes + every nonlinear parameter (fixed or not; a pinned weight is known).
+    k = x.shape[1] + len([k_ for k_ in theta if k_ != "gravity_v"])
     return Fit(
         spec,
         {k_: float(v) for k_, v in theta.items()},
@@ -297,7 +659,7 @@ def evaluate(
     sig: Signals, fit: Fit, base: dict[str, float]
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """Held-out SSE of a fitted model on other signals; also ``(y, y_hat)``."""
-    y, x, names = _design(sig, fit.spec, fit.theta, base)
+    y, x, names = design(sig, fit.spec, fit.theta, base)
     beta = np.array([fit.beta[n] for n in names])
     y_hat = x @ beta
     r = y - y_hat
@@ -314,24 +676,61 @@ def channel_residual(
         return y - y_hat, y
     k1 = 1.0 / fit.beta["inv_k1"]
     u = sig.u
-    delay = int(round(fit.theta.get("delay_s", 0.0) / sig.dt))
-    if delay > 0:
-        u = np.r_[np.zeros(delay), u[:-delay]]
-    v_m = sig.filt(u * (np.abs(u) >= fit.theta["deadzone_v"]))
-    return k1 * (y - y_hat), v_m
+    v_m = delayed(
+        u * (np.abs(u) >= fit.theta["deadzone_v"]), fit.theta.get("delay_s", 0.0) / sig.dt
+    )
+    # Window travel error -> mean voltage error over the window.
+    return k1 * (y - y_hat) / (sig.window * sig.dt), sig.per_window(v_m)
+
+
+def effect_params(name: str, f: Fit) -> dict[str, float]:
+    """The parameters of effect ``name`` in a fitted model, as the plug-in takes them."""
+    phys = physical(f.beta, f.spec.nominal, f.theta)
+    if name == "coulomb_friction":
+        return {"level_v": phys["level"]}
+    if name == "stribeck_friction":
+        return {
+            "running_v": phys["running"],
+            "breakaway_excess_v": phys["breakaway_excess"],
+            "stribeck_velocity_m_s": f.theta["stribeck_velocity_m_s"],
+        }
+    if name == "asymmetric_friction":
+        return {"positive_v": phys["positive"], "negative_v": phys["negative"]}
+    if name == "transport_delay":
+        return {"delay_s": f.theta["delay_s"]}
+    if name == "position_dependent_friction":
+        return {
+            "extra_v": phys["extra"],
+            "center_m": f.theta["center_m"],
+            "width_m": f.theta["width_m"],
+        }
+    if name == "current_limit":
+        return {"limit_a": f.theta["limit_a"]}
+    raise ValueError(f"unknown effect {name!r}")
+
+
+def effects_of(f: Fit) -> list[Effect]:
+    """A fitted model's effects as the simulator's plug-ins (friction amplitudes
+    clipped to the plug-ins' range, 0 to the 13.8 V supply: a candidate that does not
+    fit may come out outside it)."""
+    out = []
+    for name in f.spec.effects:
+        params = effect_params(name, f)
+        if name.endswith("friction"):
+            params = {
+                k: (min(max(v, 0.0), 13.8) if k.endswith("_v") else v) for k, v in params.items()
+            }
+        out.append(make_effect({"name": name, **params}))
+    return out
 
 
 def physically_valid(fit: Fit) -> bool:
     """Friction amplitudes must come out >= 0 (else the structure is not what it
     claims to be), inertia and K2 > 0."""
-    phys = physical(fit.beta, fit.spec.nominal)
+    phys = physical(fit.beta, fit.spec.nominal, fit.theta)
     if fit.spec.nominal == "paper" and not phys["K1_v_s_m"] > 0:
         return False
-    return all(
-        phys[k] >= 0
-        for k in ("level", "running", "breakaway_excess", "positive", "negative", "extra")
-        if k in phys
-    )
+    return all(phys[k] >= 0 for k in FRICTION_KEYS if k in phys)
 
 
 #: The candidate effects the workflow tries, by the names tools read.

@@ -36,6 +36,12 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
         )
     else:
         lines.append("no effect: the nominal structure fits once its parameters are re-fitted")
+    cl = report["gain"].get("closed_loop")
+    if cl is not None:
+        lines.append(
+            f"closed-loop re-simulation of the held-out data: {cl['rms_mm_nominal']:.2f} mm "
+            f"RMS (nominal), {cl['rms_mm_extended']:.2f} mm (extended)"
+        )
     enc = report.get("encoder_test")
     if enc is not None and not enc.get("decided"):
         lines.append(f"encoder direction error: {enc['reason']}")
@@ -58,34 +64,35 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
     base = d._base()
     sig = d.signals_["fit"]
     r, _ = channel_residual(sig, d.nominal_["fit"], base)
-    v = sig.v
+    # Covariates at the residual's resolution (window means for the paper's model).
+    v, x_w, t_w = sig.per_window(sig.v), sig.per_window(sig.x), sig.per_window(sig.t)
     # Time since the last reversal of the velocity.
     moving = np.abs(v) > 2e-3
     sgn = np.sign(v) * moving
     since = np.zeros_like(v)
-    last_sign, last_t = 0.0, sig.t[0]
+    last_sign, last_t = 0.0, t_w[0]
     for k in range(v.size):
         if sgn[k] != 0 and sgn[k] != last_sign:
-            last_sign, last_t = sgn[k], sig.t[k]
-        since[k] = sig.t[k] - last_t
+            last_sign, last_t = sgn[k], t_w[k]
+        since[k] = t_w[k] - last_t
     unit = "N" if d.nominal == "linear" else "V"
     paths = []
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     pick = slice(None, None, max(1, v.size // 20000))
-    axes[0, 0].plot(v[pick] * 1e3, r[pick], ".", ms=1, alpha=0.4)
+    axes[0, 0].plot(v[pick] * 1e3, r[pick], ".", ms=2, alpha=0.4)
     axes[0, 0].set_xlabel("velocity (mm/s)")
     axes[0, 0].set_title("nominal residual vs. velocity")
-    axes[0, 1].plot(sig.x[pick] * 1e3, r[pick] * np.sign(v[pick]), ".", ms=1, alpha=0.4)
+    axes[0, 1].plot(x_w[pick] * 1e3, r[pick] * np.sign(v[pick]), ".", ms=2, alpha=0.4)
     axes[0, 1].set_xlabel("position (mm)")
     axes[0, 1].set_title("residual x sign(velocity) vs. position")
-    axes[1, 0].plot(since[pick], r[pick] * np.sign(v[pick]), ".", ms=1, alpha=0.4)
+    axes[1, 0].plot(since[pick], r[pick] * np.sign(v[pick]), ".", ms=2, alpha=0.4)
     axes[1, 0].set_xlabel("time since the last reversal (s)")
     axes[1, 0].set_xlim(0, min(2.0, float(np.max(since)) + 1e-3))
     axes[1, 0].set_title("residual x sign(velocity) vs. time since reversal")
     lags = np.arange(0, int(0.08 / sig.dt) + 1)
     u = sig.u - np.mean(sig.u)
     corr = [
-        np.corrcoef(r[lag:], u[: u.size - lag])[0, 1] if lag else np.corrcoef(r, u)[0, 1]
+        np.corrcoef(r, sig.per_window(np.r_[np.zeros(lag), u[: u.size - lag]]))[0, 1]
         for lag in lags
     ]
     axes[1, 1].plot(lags * sig.dt * 1e3, corr, "k-")
@@ -106,18 +113,19 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
     y_ext = d.predict(ho)
     sig_h = d._signals(ho)
     _, y = channel_residual(sig_h, d.nominal_["fit"], base)
-    n = min(y.size, int(5.0 / sig_h.dt))
+    t_h = sig_h.per_window(sig_h.t)
+    n = int(np.searchsorted(t_h, t_h[0] + 5.0))
     fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(sig_h.t[:n], y[:n], "k-", lw=1, label="measured (filtered)")
+    ax.plot(t_h[:n], y[:n], "k-", lw=1, label="measured")
     ax.plot(
-        sig_h.t[:n],
+        t_h[:n],
         y_nom[:n],
         "b--",
         lw=1,
         label=f"nominal ({report['gain']['heldout_pct_nominal']:.1f} %)",
     )
     ax.plot(
-        sig_h.t[:n],
+        t_h[:n],
         y_ext[:n],
         "r-",
         lw=1,
@@ -133,6 +141,35 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
     paths.append(out_dir / "heldout.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
+    cl = d.closed_loop_
+    if cl is not None:
+        fig, ax = plt.subplots(figsize=(10, 4))
+        t_rec = ho.t - ho.t[0]
+        ax.plot(t_rec, ho.x * 1e3, "k-", lw=1, label="measured")
+        ax.plot(
+            t_rec,
+            cl["x_nominal"] * 1e3,
+            "b--",
+            lw=1,
+            label=f"nominal ({cl['rms_mm_nominal']:.2f} mm RMS)",
+        )
+        ax.plot(
+            t_rec,
+            cl["x_extended"] * 1e3,
+            "r-",
+            lw=1,
+            alpha=0.8,
+            label=f"extended ({cl['rms_mm_extended']:.2f} mm RMS)",
+        )
+        ax.set_xlabel("time into the held-out data (s)")
+        ax.set_ylabel("position (mm)")
+        ax.set_title("Held-out data re-simulated in closed loop under the recording's PI")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(out_dir / "closed_loop.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
     md = [
         "# Diagnosis",
         "",
@@ -152,6 +189,8 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
         )
         md.append("| " + " | ".join(map(str, cells)) + " |")
     md += ["", "![residuals](residuals.png)", "", "![held-out](heldout.png)", ""]
+    if cl is not None:
+        md += ["![closed loop](closed_loop.png)", ""]
     atomic_write_text(out_dir / "diagnosis.md", "\n".join(md))
     paths.append(out_dir / "diagnosis.md")
     return paths

@@ -1,0 +1,129 @@
+"""Closed-loop re-simulation: a fitted model put back into the simulator and run under
+the recording's own controller.
+
+The fitted amplitudes of the paper's model (K1, K2, K3g, the deadzone) are turned back
+into an :class:`~telesurg_env.params.AxisParams` by inverting the paper's formulas
+([1], System Modeling) for the quantities the fit sees: ``K1 = D R_a gamma / K_a +
+K_b / K`` gives the viscous friction ``D``, ``K2 = R_a J_l / (K_a K) + R_a m gamma /
+K_a`` the carriage mass ``m``, and ``K3 g`` the gravity that the mass then implies; the
+found effects are the simulator's own plug-ins. The same closed loop makes the
+generator's "measured" recordings (:mod:`telesurg.ident.generator`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from baselines.pi import PIController
+from telesurg.ident.data import Recording
+from telesurg_env.effects import Effect
+from telesurg_env.params import AxisParams
+from telesurg_env.simulator import AxisSimulator
+from telesurg_env.streams import Streams
+
+__all__ = ["axis_params", "closed_loop", "encoder_resolution"]
+
+
+def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> AxisParams:
+    """``base`` with ``D``, the mass, gravity and the deadzone set so that its K1, K2,
+    K3g and threshold are the fitted ones (each clipped to its physical range)."""
+    ra, ka = base.armature_resistance_ohm, base.torque_constant_n_m_a
+    gamma, k = base.gamma_m, base.pitch_constant_m_rad
+    d = (phys["K1_v_s_m"] - base.back_emf_v_s_rad / k) * ka / (ra * gamma)
+    m = (phys["K2_v_s2_m"] - ra * base.screw_inertia_kg_m2 / (ka * k)) * ka / (ra * gamma)
+    m = max(m, 1e-3)
+    k3 = ra * gamma * m / ka
+    return base.with_(
+        # D >= 1 % of the base's: at D = 0 a current-limited motor would not be damped.
+        viscous_friction_n_s_m=max(d, 0.01 * base.viscous_friction_n_s_m),
+        carriage_mass_kg=m,
+        gravity_m_s2=max(phys["K3g_v"], 0.0) / k3,
+        deadzone_v=float(np.clip(deadzone_v, 0.0, 0.99 * base.supply_v)),
+    )
+
+
+def encoder_resolution(x: np.ndarray) -> float | None:
+    """The count size of a quantised position record (every reading a whole number of
+    the smallest step), or None when the readings are not quantised."""
+    steps = np.abs(np.diff(x))
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        return None
+    q = float(np.min(steps))
+    counts = x / q
+    return q if np.max(np.abs(counts - np.round(counts))) < 1e-6 else None
+
+
+def closed_loop(
+    params: AxisParams,
+    effects: Sequence[Effect],
+    ref: np.ndarray,
+    dt: float,
+    *,
+    kp_v_m: float,
+    ki_v_m_s: float,
+    x0_m: float = 0.0,
+    u0_v: float | None = None,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the axis under a PI on its quadrature encoder, tracking ``ref`` (one sample
+    per period). Returns ``(u, x)``: the controller's output (V) and the encoder
+    reading (m) at each sample time.
+
+    ``u0_v`` starts the integrator where a recording's controller stood (its first
+    output is ``u0``); the carriage starts at rest at ``x0_m``.
+    """
+    sim = AxisSimulator(params, dt=dt, effects=list(effects), encoder="quadrature")
+    n = ref.size - 1
+    sim.reset(n, Streams(np.random.default_rng(seed)).fresh(), x0_m)
+    pi = PIController(kp_v_m, ki_v_m_s, dt=dt, supply_v=params.supply_v)
+    pi.reset(1)
+    if u0_v is not None and ki_v_m_s > 0:
+        # The integral before the first period, so that the first output is u0.
+        assert pi._integral is not None
+        e0 = ref[0] - x0_m
+        lim = pi.integrator_limit_v / ki_v_m_s
+        pi._integral[:] = np.clip((u0_v - kp_v_m * e0) / ki_v_m_s - e0 * dt, -lim, lim)
+    obs = np.zeros(8)
+    u = np.zeros(n + 1)
+    x = np.zeros(n + 1)
+    no_start = np.array([False])
+    for k in range(n):
+        enc = float(sim.encoder_reading())
+        x[k] = enc
+        obs[0], obs[1], obs[2] = enc * 1e3, ref[k] * 1e3, (ref[k] - enc) * 1e3
+        a, _ = pi.predict(obs, episode_start=no_start)
+        u[k] = float(a[0]) * params.supply_v
+        sim.advance(u[k])
+    x[n] = float(sim.encoder_reading())
+    u[n] = u[n - 1]
+    return u, x
+
+
+def resimulate(rec: Recording, params: AxisParams, effects: Sequence[Effect]) -> np.ndarray:
+    """The encoder reading a model predicts for ``rec`` in closed loop under the
+    recording's PI (``rec.controller``), from the recorded start; needs ``rec.ref``."""
+    ctrl = rec.controller or {}
+    if rec.ref is None or ctrl.get("kind") != "pi":
+        raise ValueError(
+            f"{rec.name}: closed-loop re-simulation needs the column 'ref' and a PI "
+            "controller description (kind 'pi', kp_v_m, ki_v_m_s)"
+        )
+    res = encoder_resolution(rec.x)
+    if res is not None:
+        params = params.with_(encoder_sectors_per_rev=max(1, round(params.pitch_m / res)))
+    else:
+        params = params.with_(encoder_sectors_per_rev=max(1, round(params.pitch_m / 1e-6)))
+    _, x = closed_loop(
+        params,
+        effects,
+        rec.ref,
+        rec.dt,
+        kp_v_m=float(ctrl["kp_v_m"]),
+        ki_v_m_s=float(ctrl["ki_v_m_s"]),
+        x0_m=float(rec.x[0]),
+        u0_v=float(rec.u[0]),
+    )
+    return x
