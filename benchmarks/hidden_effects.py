@@ -5,7 +5,8 @@ Runs ``--cases`` seeded cases (the effects in turn, including "no effect") plus
 the paper's 0.3125 mm encoder and with a fine 1 um one, and
 prints, as one JSON object per encoder: the hit rate (the right effect named first),
 the no-effect false-positive rate, the held-out error ratio extended / nominal where an
-effect is present (on the voltage channel and in closed-loop re-simulation), the
+effect is present (on the voltage channel, and in closed-loop re-simulation; for the
+encoder direction error, which is not on the voltage channel, the closed-loop one), the
 parameter error when the effect is named, and the per-effect hits.
 
     python benchmarks/hidden_effects.py --cases 40 --json
@@ -43,11 +44,15 @@ def one_case(seed: int, effect: str | None, encoder: str) -> dict:
     truth = None if case.effect is None else case.effect.name
     key = MAIN_PARAM.get(str(truth))
     cl = rep["gain"]["closed_loop"]
+    # The encoder error is not on the voltage channel: its gain is in closed loop.
+    ratio = rep["gain"]["ratio"]
+    if truth == "encoder_direction_error" and cl is not None:
+        ratio = cl["ratio"]
     return {
         "seed": seed,
         "truth": truth,
         "found": found,
-        "ratio": rep["gain"]["ratio"],
+        "ratio": ratio,
         "closed_loop_ratio": None if cl is None else cl["ratio"],
         "param_error": abs(rep["effects"][0]["params"][key] - case.effect.params[key])
         if found == truth and key is not None and case.effect is not None

@@ -52,7 +52,7 @@ from telesurg.ident.models import (
     simulate_velocity,
 )
 from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
-from telesurg_env.effects import Effect
+from telesurg_env.effects import Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
 
 __all__ = ["Diagnoser", "NotFittedError"]
@@ -146,8 +146,10 @@ class Diagnoser:
         else:
             fit_rec, ho_rec = recording, validation
         self._check(fit_rec)
-        sig_f = self._raw_signals(fit_rec)
-        sig_h = self._raw_signals(ho_rec)
+        # A candidate's first pass switches its friction on the measured velocity; the
+        # refinements on the candidate's own predicted one (Signals.v_model).
+        raw_f = self._raw_signals(fit_rec)
+        raw_h = self._raw_signals(ho_rec)
         if self.nominal == "paper":
             f_eff = 1.0  # one sample per window
         else:
@@ -156,17 +158,13 @@ class Diagnoser:
             f_eff = min(1.0, 2 * fc / fs)
         base = self._base()
         nominal_spec = ModelSpec(self.nominal)
-        nominal = fit_model(sig_f, nominal_spec, base, n_eff_factor=f_eff)
+        nominal = fit_model(raw_f, nominal_spec, base, n_eff_factor=f_eff)
         fixed = (
             {k: nominal.theta[k] for k in ("deadzone_v", "tau_s")}
             if self.nominal == "paper"
             else {}
         )
         self._nominal_fit = nominal
-        raw_f, raw_h = sig_f, sig_h
-        # The first pass of a candidate switches its friction on the measured velocity;
-        # the refinements on its own predicted one.
-        sig_f, sig_h = raw_f, raw_h
 
         single_theta: dict[str, dict[str, float]] = {}
 
@@ -180,15 +178,15 @@ class Diagnoser:
             if pins_gravity(spec):
                 fixed_here["gravity_v"] = self.base_params.gravity_v
             if spec == nominal_spec:
-                fit, sf, sh = nominal, sig_f, sig_h
+                fit, sh = nominal, raw_h
             else:
                 if spec.effects == ("current_limit",) and self.nominal == "paper":
                     fit = self._fit_current_limit(raw_f, spec, fixed_here, f_eff)
                 else:
                     fit = fit_model(
-                        sig_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
+                        raw_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
                     )
-                sf, sh = sig_f, sig_h
+                sh = raw_h
                 if self.nominal == "paper" and self._state_dependent(spec):
                     # Output-error refinement: the friction columns' state (velocity)
                     # from the candidate's own prediction, not the nominal's.
@@ -219,7 +217,6 @@ class Diagnoser:
                 "fit": fit,
                 "sse_heldout": sse_h,
                 "n_heldout": y_h.size,
-                "signals": {"fit": sf, "heldout": sh},
                 "bic": _bic(sse_h, y_h.size, fit.n_params, f_eff),
             }
 
@@ -252,17 +249,14 @@ class Diagnoser:
             )
         chosen = next((r for r in results if r["significant"]), None)
         # A bigger model is kept over a smaller one only if it is significantly better
-        # and, held out, either explains min_gain more of the nominal's error, or removes
-        # a quarter of what the smaller one leaves above the measurement's noise floor
-        # (a fine encoder's floor is far below 5 % of the nominal's error; the floor
-        # estimate runs high, so half of it is taken).
-        floor = 0.5 * self._noise_floor(ho_rec, nominal_row["n_heldout"])
+        # and, held out, either explains min_gain more of the nominal's error or halves
+        # the smaller one's (a fine encoder leaves Coulomb friction's residual of a
+        # Stribeck curve far under 5 % of the nominal's error, but far above its noise).
         sse_nominal = nominal_row["sse_heldout"]
 
         def explains_more(small: dict[str, Any], big: dict[str, Any]) -> bool:
             gained = small["sse_heldout"] - big["sse_heldout"]
-            left = small["sse_heldout"] - floor
-            enough = gained >= self.min_gain * sse_nominal or (left > 0 and gained >= 0.25 * left)
+            enough = gained >= self.min_gain * sse_nominal or gained >= 0.5 * small["sse_heldout"]
             return bool(enough and self._f_test(small["fit"], big["fit"], f_eff) < self.alpha)
 
         # A pair is kept only if it beats its best single member so.
@@ -291,7 +285,7 @@ class Diagnoser:
         self.extended_ = chosen if chosen is not None else nominal_row
         # The encoder test fits nothing, so it reads all the data.
         self.encoder_ = self._encoder_test([fit_rec, ho_rec]) if self.nominal == "paper" else None
-        self.signals_ = {"fit": sig_f, "heldout": sig_h}
+        self.signals_ = {"fit": raw_f, "heldout": raw_h}
         self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
         self.effects_ = self._effects_list()
         self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
@@ -306,7 +300,10 @@ class Diagnoser:
             raise ValueError("model_params needs the paper's nominal structure")
         fit = (self.extended_ if model == "extended" else self.nominal_)["fit"]
         phys = physical(fit.beta, "paper", fit.theta)
-        return axis_params(self.base_params, phys, fit.theta["deadzone_v"]), effects_of(fit)
+        effects = effects_of(fit)
+        if model == "extended" and self.encoder_ is not None and self.encoder_.get("present"):
+            effects.append(EncoderDirectionError())
+        return axis_params(self.base_params, phys, fit.theta["deadzone_v"]), effects
 
     def resimulate(self, recording: Recording, *, model: str = "extended") -> np.ndarray:
         """The encoder reading the fitted model predicts for ``recording`` in closed loop
@@ -444,28 +441,6 @@ class Diagnoser:
         if asym is not None and asym["significant"] and abs(g_fit - g0) > max(0.5 * g0, 0.05):
             return asym
         return chosen
-
-    def _noise_floor(self, rec: Recording, n_windows: int) -> float:
-        """Squared travel error over ``n_windows`` that the measurement alone makes
-        (paper nominal): two roundings per window, ``q^2 / 6``, for each window in which
-        a quantised reading moves; else twice the reading noise's variance, from the
-        second differences' median absolute deviation (``Var(d2 x) = 6 sigma^2`` for
-        white noise). 0 for "linear".
-        """
-        if self.nominal != "paper":
-            return 0.0
-        q = encoder_resolution(rec.x)
-        if q is not None:
-            # Only where the reading moves: a carriage at rest has no rounding error.
-            sig = self._raw_signals(rec)
-            b = sig.bounds
-            moved = np.abs(rec.x[b[1:]] - rec.x[b[:-1]]) > 0.5 * q
-            if sig.keep is not None:
-                moved = moved[sig.keep]
-            return float(np.sum(moved)) * q * q / 6.0
-        d2 = np.diff(rec.x, 2)
-        sigma = float(np.median(np.abs(d2 - np.median(d2)))) / 0.6745 / math.sqrt(6.0)
-        return n_windows * 2.0 * sigma * sigma
 
     @staticmethod
     def _state_dependent(spec: ModelSpec) -> bool:
