@@ -125,41 +125,34 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
 @pytest.mark.parametrize(
     ("effect", "seed", "encoder", "check"),
     [
-        ("transport_delay", 3, "paper", ("delay_s", 0.006)),
-        ("transport_delay", 3, "fine", ("delay_s", 0.006)),
-        ("position_dependent_friction", 4, "fine", ("center_m", 0.006)),
-        ("position_dependent_friction", 4, "paper", ("center_m", 0.006)),
-        ("current_limit", 5, "fine", ("limit_a", 2.5)),
-        ("current_limit", 5, "paper", ("limit_a", 2.5)),
-        ("coulomb_friction", 8, "fine", ("level_v", 0.3)),
-        ("coulomb_friction", 8, "paper", ("level_v", 0.3)),
-        ("stribeck_friction", 1000, "fine", ("breakaway_excess_v", 0.8)),
-        ("asymmetric_friction", 1010, "paper", ("positive_v", 0.4)),
-        ("encoder_direction_error", 6, "paper", None),
-        ("encoder_direction_error", 6, "fine", None),
+        # Cases of benchmarks/hidden_effects.py (seed 1000 + i, the effects in turn).
+        ("coulomb_friction", 1000, "paper", ("level_v", 0.3)),
+        ("stribeck_friction", 1001, "fine", ("breakaway_excess_v", 0.5)),
+        ("asymmetric_friction", 1002, "paper", ("negative_v", 0.3)),
+        ("transport_delay", 1003, "paper", ("delay_s", 0.003)),
+        ("position_dependent_friction", 1004, "fine", ("center_m", 0.006)),
+        ("current_limit", 1005, "fine", ("limit_a", 1.0)),
+        ("encoder_direction_error", 1006, "paper", None),
+        ("encoder_direction_error", 1006, "fine", None),
     ],
 )
 def test_the_hidden_effect_is_named_and_its_parameter_recovered(
     effect: str, seed: int, encoder: str, check: tuple[str, float] | None
 ) -> None:
-    case = make_case(
-        seed,
-        effect=effect,
-        encoder=encoder,
-        reference="multisine" if "position" in effect else None,
-    )
+    case = make_case(seed, effect=effect, encoder=encoder)
     rep = Diagnoser().fit(case.recording).report()
     assert rep["effects"], "no effect found"
     top = rep["effects"][0]
     assert top["name"] == effect
+    cl = rep["gain"]["closed_loop"]
+    assert cl["rms_mm_extended"] < cl["rms_mm_nominal"]
     if check is None:  # the encoder error: decided on counts, not fitted
-        assert rep["encoder_test"]["decided"] and rep["encoder_test"]["observed_counts"] < 1.5
+        enc = rep["encoder_test"]
+        assert enc["decided"] and enc["observed_counts"] < 0.4 * enc["expected_counts"]
         return
     key, tol = check
     assert top["params"][key] == pytest.approx(case.effect.params[key], abs=tol)
     assert rep["gain"]["ratio"] <= 0.5
-    cl = rep["gain"]["closed_loop"]
-    assert cl["rms_mm_extended"] < cl["rms_mm_nominal"]
 
 
 @pytest.mark.parametrize("seed", [1040, 1041])

@@ -52,7 +52,8 @@ from telesurg.ident.models import (
     simulate_velocity,
 )
 from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
-from telesurg_env.effects import Effect, EncoderDirectionError
+from telesurg_env.effects import Effect, EncoderDirectionError, combined_friction
+from telesurg_env.ops import SCALAR
 from telesurg_env.params import AxisParams, paper_axis
 
 __all__ = ["Diagnoser", "NotFittedError"]
@@ -280,6 +281,7 @@ class Diagnoser:
                 chosen = coulomb
         chosen = self._weight_check(chosen, singles)
         self.nominal_ = nominal_row
+        self._singles = singles
         self.ranking_ = results
         self.chosen_ = chosen
         self.extended_ = chosen if chosen is not None else nominal_row
@@ -499,8 +501,12 @@ class Diagnoser:
         """Travel (m) the model expects the carriage to coast on after each reversal of
         the command while it moves, and the travel the record shows going on the old
         way (a single-channel encoder counts it backwards instead)."""
-        p = self.base_params
-        tau = p.time_constant_s
+        fit = self.extended_["fit"]
+        phys = physical(fit.beta, "paper", fit.theta)
+        k1, tau, g = phys["K1_v_s_m"], fit.theta["tau_s"], phys["K3g_v"]
+        dz, delay = fit.theta["deadzone_v"], fit.theta.get("delay_s", 0.0)
+        effects = effects_of(fit)
+        friction = combined_friction(effects) or (lambda ops, speed, direction, x: 0.0)
         u, x = rec.u, rec.x
         flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
         back = max(2, int(round(0.02 / rec.dt)))  # speed before: over the last 20 ms
@@ -512,20 +518,27 @@ class Diagnoser:
             v0 = (x[k] - x[k - back]) / (back * rec.dt)  # causal: not smeared by the flip
             if v0 * u[k - 1] <= 0 or abs(v0) < 1e-2:
                 continue
-            v_inf = (u[k] if abs(u[k]) >= p.deadzone_v else 0.0) / p.k1_v_s_m
+            # The fitted model's stop: the new drive, the weight while driven, and the
+            # friction (at half the speed: it is passed through on the way down).
+            d = math.copysign(1.0, v0)
+            f = friction(SCALAR, 0.5 * abs(v0), d, float(x[k]))
+            c = (u[k] - g if abs(u[k]) >= dz else 0.0) - d * f
+            v_inf = c / k1
+            if v_inf * v0 > 0:
+                continue  # the model does not stop it: no prediction
             if v_inf == 0.0:
                 coast = tau * abs(v0)
             else:
-                t_star = tau * math.log(1 - v0 / v_inf) if v0 / v_inf < 0 else 0.0
-                coast = abs(tau * v0 + v_inf * t_star)
-            expected += coast
+                coast = abs(tau * v0 + v_inf * tau * math.log(1 - v0 / v_inf))
+            expected += coast + abs(v0) * delay  # the dead time: on the old way meanwhile
             seg = x[k : k + window] - x[k]
             observed += max(0.0, float(np.max(seg * np.sign(v0))))
         return expected, observed
 
     def _encoder_test(self, recs: list[Recording]) -> dict[str, Any]:
         """After each reversal of the command while the carriage moves, does the
-        measured position go on the old way for the coasting the model predicts?
+        measured position go on the old way for the coasting the model predicts (the
+        extended model: its friction stops the carriage sooner, its dead time later)?
         Counted in the record's own encoder counts (its smallest step; 5 um when the
         readings are not quantised)."""
         res = min(encoder_resolution(r.x) or 5e-6 for r in recs)
@@ -556,7 +569,21 @@ class Diagnoser:
         }
 
     def _effects_list(self) -> list[dict[str, Any]]:
+        """Best first: the fitted effects (a pair's members by their own held-out gain),
+        validated on held-out data, then the encoder error, decided on counts."""
         out: list[dict[str, Any]] = []
+        if self.chosen_ is not None:
+            f = self.chosen_["fit"]
+            gain = {r["spec"].effects[0]: r["heldout_gain"] for r in self._singles}
+            for name in sorted(f.spec.effects, key=lambda e: -gain.get(e, 0.0)):
+                out.append(
+                    {
+                        "name": name,
+                        "params": {k: float(v) for k, v in effect_params(name, f).items()},
+                        "p_value": self.chosen_["p_value"],
+                        "heldout_gain": self.chosen_["heldout_gain"],
+                    }
+                )
         if self.encoder_ is not None and self.encoder_.get("present"):
             out.append(
                 {
@@ -566,17 +593,6 @@ class Diagnoser:
                     "evidence": {k: v for k, v in self.encoder_.items() if k != "present"},
                 }
             )
-        if self.chosen_ is not None:
-            f = self.chosen_["fit"]
-            for name in f.spec.effects:
-                out.append(
-                    {
-                        "name": name,
-                        "params": {k: float(v) for k, v in effect_params(name, f).items()},
-                        "p_value": self.chosen_["p_value"],
-                        "heldout_gain": self.chosen_["heldout_gain"],
-                    }
-                )
         return out
 
     # --------------------------------------------------------------- results

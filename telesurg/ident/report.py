@@ -53,6 +53,32 @@ def write_json(path: Path, report: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(report, indent=2, default=float) + "\n")
 
 
+def _comparison(
+    t: np.ndarray,
+    curves: tuple[np.ndarray, np.ndarray, np.ndarray],
+    errors: tuple[str, str],
+    labels: tuple[str, str],
+    title: str,
+    path: Path,
+) -> Path:
+    """A PNG of measured vs. nominal vs. extended (their errors in the legend)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(t, curves[0], "k-", lw=1, label="measured")
+    ax.plot(t, curves[1], "b--", lw=1, label=f"nominal ({errors[0]})")
+    ax.plot(t, curves[2], "r-", lw=1, alpha=0.8, label=f"extended ({errors[1]})")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Path]:
     """``out_dir/diagnosis.md`` and its PNGs."""
     import matplotlib
@@ -115,61 +141,29 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
     _, y = channel_residual(sig_h, d.nominal_["fit"], base)
     t_h = sig_h.per_window(sig_h.t)
     n = int(np.searchsorted(t_h, t_h[0] + 5.0))
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(t_h[:n], y[:n], "k-", lw=1, label="measured")
-    ax.plot(
-        t_h[:n],
-        y_nom[:n],
-        "b--",
-        lw=1,
-        label=f"nominal ({report['gain']['heldout_pct_nominal']:.1f} %)",
+    g = report["gain"]
+    paths.append(
+        _comparison(
+            t_h[:n],
+            (y[:n], y_nom[:n], y_ext[:n]),
+            (f"{g['heldout_pct_nominal']:.1f} %", f"{g['heldout_pct_extended']:.1f} %"),
+            ("time (s)", f"channel ({unit})"),
+            "Held-out data: nominal vs. extended model (first 5 s)",
+            out_dir / "heldout.png",
+        )
     )
-    ax.plot(
-        t_h[:n],
-        y_ext[:n],
-        "r-",
-        lw=1,
-        alpha=0.8,
-        label=f"extended ({report['gain']['heldout_pct_extended']:.1f} %)",
-    )
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(f"channel ({unit})")
-    ax.set_title("Held-out data: nominal vs. extended model (first 5 s)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    paths.append(out_dir / "heldout.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
     cl = d.closed_loop_
     if cl is not None:
-        fig, ax = plt.subplots(figsize=(10, 4))
-        t_rec = ho.t - ho.t[0]
-        ax.plot(t_rec, ho.x * 1e3, "k-", lw=1, label="measured")
-        ax.plot(
-            t_rec,
-            cl["x_nominal"] * 1e3,
-            "b--",
-            lw=1,
-            label=f"nominal ({cl['rms_mm_nominal']:.2f} mm RMS)",
+        paths.append(
+            _comparison(
+                ho.t - ho.t[0],
+                (ho.x * 1e3, cl["x_nominal"] * 1e3, cl["x_extended"] * 1e3),
+                (f"{cl['rms_mm_nominal']:.2f} mm RMS", f"{cl['rms_mm_extended']:.2f} mm RMS"),
+                ("time into the held-out data (s)", "position (mm)"),
+                "Held-out data re-simulated in closed loop under the recording's PI",
+                out_dir / "closed_loop.png",
+            )
         )
-        ax.plot(
-            t_rec,
-            cl["x_extended"] * 1e3,
-            "r-",
-            lw=1,
-            alpha=0.8,
-            label=f"extended ({cl['rms_mm_extended']:.2f} mm RMS)",
-        )
-        ax.set_xlabel("time into the held-out data (s)")
-        ax.set_ylabel("position (mm)")
-        ax.set_title("Held-out data re-simulated in closed loop under the recording's PI")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        paths.append(out_dir / "closed_loop.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
     md = [
         "# Diagnosis",
         "",
