@@ -176,6 +176,10 @@ class Diagnoser:
                 for e in spec.effects:
                     extra.update(single_theta.get(e, {}))
             fixed_here = {**fixed, **extra}
+            if self.nominal == "paper":
+                # tau is re-fitted for every candidate; it starts from the axis's own
+                # (an effect the nominal lacks distorts the nominal's, up to the bound).
+                fixed_here["tau_s"] = self.base_params.time_constant_s
             if pins_gravity(spec):
                 fixed_here["gravity_v"] = self.base_params.gravity_v
             if spec == nominal_spec:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import butter, lfilter, sosfiltfilt
 
 from telesurg.ident.data import DataError, Recording
@@ -618,7 +618,11 @@ def fit_model(
             )
             theta = {**theta, "tau_s": float(res.x)}
         if "delay_s" in free:
-            # Continuous: a sample is split where the dead time ends.
+            # The whole dead-time grid again at the new threshold and time constant (it
+            # trades off with both), then continuous: a sample is split where it ends.
+            theta = _grid_search(
+                sig, spec, base, {k: v for k, v in theta.items() if k != "delay_s"}
+            )
             step = max(sig.dt, 1e-3)
             d0 = theta["delay_s"]
             res = minimize_scalar(
@@ -628,6 +632,21 @@ def fit_model(
             )
             if res.fun < sse_with("delay_s", d0):
                 theta = {**theta, "delay_s": float(res.x)}
+        if {"tau_s", "delay_s"} <= free:
+            # A lag and a dead time trade off along a valley (tau + delay nearly fixed):
+            # both at once.
+            def sse_pair(p: np.ndarray, at: dict[str, float] = theta) -> float:
+                y, x, _ = design(sig, spec, {**at, "tau_s": p[0], "delay_s": p[1]}, base)
+                return _lstsq(y, x)[1]
+
+            res = minimize(
+                sse_pair,
+                np.array([theta["tau_s"], theta["delay_s"]]),
+                method="Powell",
+                bounds=[(1e-3, 1e-2), (0.0, 0.09)],
+            )
+            if res.fun < sse_pair(np.array([theta["tau_s"], theta["delay_s"]])):
+                theta = {**theta, "tau_s": float(res.x[0]), "delay_s": float(res.x[1])}
         keep = {k: theta[k] for k in ("tau_s", "delay_s", "deadzone_v") if k in theta}
         theta = _grid_search(sig, spec, base, {**pinned, **keep}, theta)
     y, x, names = design(sig, spec, theta, base)
