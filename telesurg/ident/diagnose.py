@@ -3,18 +3,21 @@
 :class:`Diagnoser` (scikit-learn style: ``fit`` / ``predict`` / ``score``; fitted
 attributes end in ``_``):
 
-1. fits the nominal structure (the paper's model, or a linear inertia + viscous +
-   offset model) by least squares on the force/voltage channel, with standard errors;
+1. fits the nominal structure by least squares with standard errors: the paper's model
+   as an output error on the travel over short windows of the encoder's own counts
+   (:mod:`telesurg.ident.models`), or a linear inertia + viscous + offset model on the
+   force channel;
 2. keeps its residuals for the analysis (against velocity, its sign, position, time
    since the last reversal, lagged input) and the plots;
 3. fits every candidate effect on top of the re-fitted nominal, one by one and in
    pairs of the best three, and ranks them by their error on held-out data (the last
    30 %, or a second recording) with a BIC penalty for their extra parameters; the best
-   is reported only if it is significant (an F-test on the fit data, with the number
-   of independent samples reduced for the filter's correlation, p < ``alpha``) and
-   lowers the held-out error by at least ``min_gain``;
-4. reports the held-out gain on the force channel (and, when the recording says which
-   controller produced it, in closed-loop re-simulation).
+   is reported only if it is significant (an F-test on the fit data, p < ``alpha``),
+   physical, and lowers the held-out error by at least ``min_gain``; a friction
+   candidate of the paper's model is refined on its own simulated motion
+   (:meth:`Diagnoser._output_error`);
+4. reports the held-out gain on the force channel and, when the recording says which
+   PI produced it, in closed-loop re-simulation (:mod:`telesurg.ident.resim`).
 
 The paper's encoder direction error is not a force-channel effect: it is decided by
 whether the measured position keeps moving the old way after the command reverses
@@ -35,7 +38,9 @@ from scipy.optimize import least_squares
 from telesurg.ident.data import DataError, Recording
 from telesurg.ident.models import (
     CANDIDATES,
+    CURRENT_LIMIT_GRID_A,
     FRICTION_KEYS,
+    STRIBECK_VELOCITY_RANGE_M_S,
     Fit,
     ModelSpec,
     Signals,
@@ -346,7 +351,10 @@ class Diagnoser:
         names = list(fit.columns)
         n_amp = len(names)
         extra = [k for k in ("limit_a", "stribeck_velocity_m_s") if k in fit.theta]
-        ranges = {"limit_a": (2.0, 16.0), "stribeck_velocity_m_s": (2e-3, 0.05)}
+        ranges = {
+            "limit_a": (CURRENT_LIMIT_GRID_A[0], CURRENT_LIMIT_GRID_A[-1]),
+            "stribeck_velocity_m_s": STRIBECK_VELOCITY_RANGE_M_S,
+        }
 
         def model(p: np.ndarray) -> Fit:
             theta = {**fit.theta, "tau_s": float(p[n_amp])}
@@ -417,7 +425,7 @@ class Diagnoser:
         limit: a self-consistent grid (one open-loop simulation per limit)."""
         base = self._base()
         best: Fit | None = None
-        for limit in np.arange(2.0, 16.01, 0.5):
+        for limit in CURRENT_LIMIT_GRID_A:
             trial = replace(self._nominal_fit, spec=spec, theta={**self._nominal_fit.theta})
             trial.theta["limit_a"] = float(limit)
             sig = self._with_model(raw, trial)
@@ -559,9 +567,8 @@ class Diagnoser:
                 "observed_counts": observed,
                 "reason": "too few reversals of the command while moving: the data cannot decide",
             }
-        # A quadrature encoder shows most of the expected coasting (0.7-1.1 of it in
-        # the generated cases), the single-channel one next to none (under 0.2): the
-        # threshold sits between.
+        # A quadrature encoder shows most of the expected coasting, the single-channel
+        # one next to none: the threshold sits between.
         present = observed < 0.4 * expected
         p_value = float(stats.poisson.cdf(observed, 0.5 * expected)) if present else 1.0
         return {

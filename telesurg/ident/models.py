@@ -41,6 +41,9 @@ __all__ = ["CANDIDATES", "Fit", "ModelSpec", "Signals", "fit_model", "pins_gravi
 
 #: Speed below which the carriage counts as still (m/s), for the sign columns.
 V_EPS = 2e-3
+#: Search ranges of the effects' nonlinear parameters (grid and refinement alike).
+CURRENT_LIMIT_GRID_A = tuple(np.arange(2.0, 16.01, 0.5).tolist())
+STRIBECK_VELOCITY_RANGE_M_S = (2e-3, 0.05)
 #: Start of the record left out of the windowed fit (s): the longest dead time
 #: searched (80 ms) plus the lags' settling (~5 tau).
 SETTLE_S = 0.1
@@ -518,7 +521,7 @@ def _grids(
                 [fixed["tau_s"]] if "tau_s" in fixed else list(np.arange(1.5e-3, 8.01e-3, 5e-4))
             )
     if "stribeck_friction" in spec.effects:
-        axes["stribeck_velocity_m_s"] = list(np.geomspace(2e-3, 0.05, 12))
+        axes["stribeck_velocity_m_s"] = list(np.geomspace(*STRIBECK_VELOCITY_RANGE_M_S, 12))
     if "position_dependent_friction" in spec.effects:
         lo, hi = np.percentile(sig.x, [1, 99])
         axes["center_m"] = list(np.arange(lo, hi, 2.5e-3))
@@ -528,7 +531,7 @@ def _grids(
         # encoder's counts (0.3125 mm at 0.1 m/s is one count per 3 ms).
         axes["delay_s"] = list(np.arange(0.005, 0.0801, max(sig.dt, 0.001)))
     if "current_limit" in spec.effects:
-        axes["limit_a"] = list(np.arange(2.0, 16.01, 0.5))
+        axes["limit_a"] = list(CURRENT_LIMIT_GRID_A)
     for k, vals in axes.items():
         if around and k in around and len(vals) > 5:
             # A local search: the five grid values nearest the previous estimate.
@@ -689,7 +692,8 @@ def channel_residual(
     sig: Signals, fit: Fit, base: dict[str, float]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Residual and target on the force/voltage channel (V for "paper", N for
-    "linear"): for the paper's model the velocity residual times K1."""
+    "linear"): for the paper's model the window's travel residual as a mean voltage
+    error (times K1 over the window's length), against the window-mean ``V_m``."""
     _, y, y_hat = evaluate(sig, fit, base)
     if fit.spec.nominal == "linear":
         return y - y_hat, y
