@@ -225,7 +225,7 @@ def friction_substep(
     friction_v: Any,
     k1: Any = None,
     tau: Any = None,
-) -> tuple[Any, Any, Any, Any]:
+) -> tuple[Any, Any, Any, Any, Any]:
     """One substep with a state-dependent friction voltage held at its start value.
 
     ``drive_v`` is the armature voltage less gravity; ``friction_v(ops, speed,
@@ -237,7 +237,9 @@ def friction_substep(
     The error is first order in ``h_s``; the convergence test halves ``h_s``.
     ``k1``, ``tau``: as in :func:`free_segment`.
 
-    Returns ``(x1, v1, integral v^2 dt, friction work in J)``.
+    Returns ``(x1, v1, integral v^2 dt, friction work in J, moving)`` with ``moving``
+    the direction of motion times the fraction of the substep spent moving (0 when the
+    carriage stays stuck; the stop point is exact): the friction the substep really saw.
     """
     k1 = c.k1_v_s_m if k1 is None else k1
     tau = c.tau_s if tau is None else tau
@@ -259,4 +261,6 @@ def friction_substep(
     v1 = ops.where(crossed, 0.0, v1)
     v2_int = ops.where(crossed, v2s, v2_int)
     work = f_v * c.torque_force_n_v * (x1 - x0)
-    return x1, v1, v2_int, work
+    safe_h = ops.where(h_s > 0.0, h_s, 1.0)
+    moving_frac = direction * ops.where(crossed, t_star / safe_h, (v1 != 0.0) * 1.0)
+    return x1, v1, v2_int, work, moving_frac

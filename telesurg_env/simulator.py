@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -38,14 +39,46 @@ from telesurg_env.plant import (
     turning_position,
 )
 from telesurg_env.sensors import ENCODER_MODES
+from telesurg_env.streams import Streams
 
-__all__ = ["AxisSimulator", "StepResult"]
+__all__ = ["AxisSimulator", "Replay", "StepResult"]
 
 #: Tolerance, as a fraction of a period, when mapping a time to a control step.
 _TIME_TOL = 1e-9
 
 StepResult = tuple[Any, Any, Any, Any, Any, Any, Any, Any]
 """``(x, v, electrical_j, copper_j, friction_j, peak_power_w, current_a, hit_stop)``."""
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The motion of one axis driven by a recorded input (:meth:`AxisSimulator.replay`).
+
+    ``x`` and ``v`` are the true position and velocity at each sample time (``n + 1``
+    of them, the first the start). The other arrays hold one entry per constant-input
+    piece or friction substep the integrator took, in time order: ``sample`` is the
+    period it belongs to, ``h_s`` its duration, ``speed_m_s`` the speed at its start,
+    ``moving`` the direction times the fraction of it spent moving (for a model without
+    friction, the sign of the velocity), ``x_m`` the position at its start,
+    ``drive_v`` the armature voltage that drove it (after the deadzone and any current
+    limit) and ``driven`` 1 where the command was outside the deadzone.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    sample: np.ndarray
+    h_s: np.ndarray
+    speed_m_s: np.ndarray
+    moving: np.ndarray
+    x_m: np.ndarray
+    drive_v: np.ndarray
+    driven: np.ndarray
+
+    def per_sample(self, values: np.ndarray) -> np.ndarray:
+        """Time-weighted mean over each period of a per-piece quantity."""
+        n = self.x.size - 1
+        w = np.bincount(self.sample, weights=self.h_s * values, minlength=n)
+        return w / np.bincount(self.sample, weights=self.h_s, minlength=n)
 
 
 class AxisSimulator:
@@ -130,6 +163,8 @@ class AxisSimulator:
         self._home_m: Any = np.array(homes) if self.batched else homes[0]
         self._bidx = np.arange(self.n)
         self.horizon = 0
+        #: Per-piece / per-substep record of the motion, filled by :meth:`replay` only.
+        self._probe: list[tuple[float, float, float, float, float, float]] | None = None
         # Array back-end with deterministic links: every copy sees the same split of
         # each period, so commands and readings live in ring buffers indexed by a
         # global step counter (slices, no per-copy gathers) and no table is drawn.
@@ -380,6 +415,8 @@ class AxisSimulator:
             ops.maximum(abs(v_m * (v_m - kbk * v0)), abs(v_m * (v_m - kbk * v)))
             * c.inv_resistance_s
         )
+        if self._probe is not None:
+            self._probe.append((h, v0, ops.sign(v0) if v0 != 0.0 else ops.sign(v), x0, v_m, driven))
         dticks = 0.0
         if single:
             res = c.encoder_resolution_m
@@ -452,7 +489,7 @@ class AxisSimulator:
                     # inside one, at near-zero speed, moves the carriage far below a count.)
                     xt = turning_position(ops, c, x0, v0, drive_v, hs, x)
             else:
-                x, v, v2, work = friction_substep(
+                x, v, v2, work, moving = friction_substep(
                     ops, c, x0, v0, drive_v, hs, decay, friction, k1_i, tau_i
                 )
                 xt = x
@@ -479,12 +516,74 @@ class AxisSimulator:
                 v_term = ops.where(driven > 0.0, v_term, kbk * v)
             e_el, e_cu, e_fr = e_el + de_el, e_cu + de_cu, e_fr + de_fr
             peak = ops.maximum(peak, p_peak)
+            if self._probe is not None:
+                if friction is None:
+                    moving = ops.sign(v0) if v0 != 0.0 else ops.sign(v)
+                vm_eff = v_m if i_lim is None else ops.where(active, sgn * span, v_m)
+                self._probe.append((hs, v0, moving, x0, vm_eff, driven))
             if direction is not None:
                 n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(
                     ops.floor(x / res + 0.5) - ops.floor(xt / res + 0.5)
                 )
                 ticks = ticks + direction * n_edges
         return x, v, (e_el, e_cu, e_fr, peak, v_term, ticks)
+
+    def replay(
+        self,
+        u_v: np.ndarray,
+        *,
+        x0_m: float = 0.0,
+        x_meas_m: np.ndarray | None = None,
+        anchors: np.ndarray | None = None,
+    ) -> Replay:
+        """Scalar back-end: drive the axis with a recorded input, one sample per period.
+
+        ``u_v[k]`` is the command issued at ``t_k`` (saturated to the supply here); the
+        links and effects act as in every env step (this is :meth:`advance`, the env's
+        own code path). At the sample indices ``anchors`` the position is set to the
+        measured ``x_meas_m`` (the velocity carries on): the identification compares
+        the travel over windows that start where the record says the carriage is.
+        Starts at rest at ``x0_m``. Returns a :class:`Replay`.
+        """
+        if self.batched:
+            raise RuntimeError("replay() is for the scalar back-end")
+        u = np.clip(np.asarray(u_v, dtype=np.float64), -self.c.supply_v, self.c.supply_v)
+        n = int(u.size)
+        self.reset(n, Streams(np.random.default_rng(0)).fresh(), x0_m)
+        at = np.zeros(n, dtype=bool)
+        if anchors is not None:
+            if x_meas_m is None:
+                raise ValueError("anchors need x_meas_m")
+            at[np.asarray(anchors, dtype=np.int64)[np.asarray(anchors) < n]] = True
+        xm = [] if x_meas_m is None else np.asarray(x_meas_m, dtype=np.float64).tolist()
+        xs = np.empty(n + 1)
+        vs = np.empty(n + 1)
+        starts = np.empty(n + 1, dtype=np.int64)
+        self._probe = probe = []
+        try:
+            for k, (uk, ak) in enumerate(zip(u.tolist(), at.tolist(), strict=True)):
+                xs[k], vs[k] = self.x, self.v  # where the model arrives at t_k
+                if ak:
+                    self.x = xm[k]
+                starts[k] = len(probe)
+                self.advance(uk)
+        finally:
+            self._probe = None
+        xs[n], vs[n] = self.x, self.v
+        starts[n] = len(probe)
+        arr = np.array(probe, dtype=np.float64).reshape(-1, 6)
+        sample = np.repeat(np.arange(n), np.diff(starts))
+        return Replay(
+            x=xs,
+            v=vs,
+            sample=sample,
+            h_s=arr[:, 0],
+            speed_m_s=np.abs(arr[:, 1]),
+            moving=arr[:, 2],
+            x_m=arr[:, 3],
+            drive_v=arr[:, 4],
+            driven=arr[:, 5],
+        )
 
     def encoder_reading(self) -> Any:
         """The reading the controller sees now (newest arrived through the sensor link)."""

@@ -9,14 +9,16 @@ attributes end in ``_``):
    force channel;
 2. keeps its residuals for the analysis (against velocity, its sign, position, time
    since the last reversal, lagged input) and the plots;
-3. fits every candidate effect on top of the re-fitted nominal, one by one and in
-   pairs of the best three, and ranks them by their error on held-out data (the last
-   30 %, or a second recording) with a BIC penalty for their extra parameters; the best
-   is reported only if it is significant (an F-test on the fit data, p < ``alpha``),
-   physical, and lowers the held-out error by at least ``min_gain``; a friction
-   candidate of the paper's model is refined on its own simulated motion
-   (:meth:`Diagnoser._output_error`);
-4. reports the held-out gain on the force channel and, when the recording says which
+3. fits every candidate effect the data can decide (:mod:`telesurg.ident.select`)
+   on top of the re-fitted nominal, one by one and in pairs of the best three; a
+   state-dependent candidate of the paper's model is refined on its own motion, which
+   the simulator computes (:meth:`Diagnoser._refine`); every model is judged by the
+   simulator's own travel against the held-out data (the last 30 %, or a second
+   recording);
+4. reports the best one only if it is physical, not at the edge of a search range,
+   and lowers the held-out error by at least ``min_gain`` with the lower end of a
+   block-bootstrap interval over held-out segments above zero;
+5. reports the held-out gain on the force channel and, when the recording says which
    PI produced it, in closed-loop re-simulation (:mod:`telesurg.ident.resim`).
 
 The paper's encoder direction error is not a force-channel effect: it is decided by
@@ -33,19 +35,15 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
-from scipy.optimize import least_squares
 
 from telesurg.ident.data import DataError, Recording
+from telesurg.ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg.ident.models import (
     CANDIDATES,
-    CURRENT_LIMIT_GRID_A,
-    FRICTION_KEYS,
-    STRIBECK_VELOCITY_RANGE_M_S,
     Fit,
     ModelSpec,
     Signals,
     channel_residual,
-    design,
     effect_params,
     effects_of,
     evaluate,
@@ -54,12 +52,13 @@ from telesurg.ident.models import (
     physically_valid,
     pins_gravity,
     signals,
-    simulate_velocity,
+    simulated_travel,
 )
 from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
-from telesurg_env.effects import Effect, EncoderDirectionError, combined_friction
-from telesurg_env.ops import SCALAR
+from telesurg.ident.select import Settings, at_edge, cannot_decide, excitation, segment_gain
+from telesurg_env.effects import Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
+from telesurg_env.simulator import AxisSimulator
 
 __all__ = ["Diagnoser", "NotFittedError"]
 
@@ -86,10 +85,9 @@ class Diagnoser:
     base_params : AxisParams, optional
         Motor constants the current-limit candidate needs (back-EMF, resistance);
         default the paper's z axis.
-    alpha : float
-        Significance level of the F-test (default 1e-3).
     min_gain : float
-        Smallest relative drop of the held-out error that counts (default 0.05).
+        Smallest relative drop of the held-out error that counts (default: that of
+        ``settings``, 0.05).
     cutoff_hz : float, optional
         Low-pass cutoff of the derivative filter (``"linear"``).
     window_s : float
@@ -97,11 +95,19 @@ class Diagnoser:
         long enough that an encoder count's rounding is small beside the travel, short
         enough that the input's detail is not averaged away.
     refine : int
-        Refinement passes of a state-dependent candidate (default 1): refit with
-        the friction columns evaluated on the candidate's own predicted velocity.
+        Refinement passes of a state-dependent candidate (default 2): refit with
+        the friction switched by the candidate's own simulated motion.
     resimulate_closed_loop : bool
         Also judge nominal and extended models by re-simulating the held-out data in
         closed loop (paper nominal, when the recording has ``ref`` and its PI gains).
+    input_model : {"auto", "recorded", "loop_law"}
+        How the recorded input is treated (:mod:`telesurg.ident.inputs`): ``"auto"``
+        (default) replaces it by the output of the PI law that explains it down to
+        white noise, when the recording has ``ref``; ``"recorded"`` uses it as
+        recorded; ``"loop_law"`` requires the law.
+    settings : Settings, optional
+        Every other threshold, each with its reason (:class:`~telesurg.ident.select.
+        Settings`).
     """
 
     def __init__(
@@ -110,12 +116,13 @@ class Diagnoser:
         *,
         candidates: tuple[str, ...] = CANDIDATES,
         base_params: AxisParams | None = None,
-        alpha: float = 1e-3,
-        min_gain: float = 0.05,
+        min_gain: float | None = None,
         cutoff_hz: float | None = None,
         window_s: float = 0.05,
-        refine: int = 1,
+        refine: int = 2,
         resimulate_closed_loop: bool = True,
+        input_model: str = "auto",
+        settings: Settings | None = None,
     ) -> None:
         if nominal not in ("paper", "linear"):
             raise ValueError(f"nominal must be 'paper' or 'linear', got {nominal!r}")
@@ -127,14 +134,23 @@ class Diagnoser:
         self.nominal = nominal
         self.candidates = tuple(candidates)
         self.base_params = base_params or paper_axis("z")
-        self.alpha = float(alpha)
-        self.min_gain = float(min_gain)
+        self.settings = settings or Settings()
+        self.min_gain = float(self.settings.min_gain if min_gain is None else min_gain)
+        if not 0.0 <= self.min_gain < 1.0:
+            raise ValueError(f"min_gain must be in [0, 1), got {min_gain!r}")
         self.cutoff_hz = cutoff_hz
         if not window_s > 0:
             raise ValueError(f"window_s must be > 0 s, got {window_s!r}")
         self.window_s = float(window_s)
-        self.refine = int(refine)
+        if not (isinstance(refine, int) and 0 <= refine <= 10):
+            raise ValueError(f"refine must be an integer in [0, 10], got {refine!r}")
+        self.refine = refine
         self.resimulate_closed_loop = bool(resimulate_closed_loop)
+        if input_model not in ("auto", "recorded", "loop_law"):
+            raise ValueError(
+                f"input_model must be 'auto', 'recorded' or 'loop_law', got {input_model!r}"
+            )
+        self.input_model = input_model
 
     # ---------------------------------------------------------------- fitting
     def _base(self) -> dict[str, float]:
@@ -147,6 +163,15 @@ class Diagnoser:
     def fit(self, recording: Recording, validation: Recording | None = None) -> Diagnoser:
         """Fit on ``recording`` (its first 70 % if no ``validation`` is given) and
         judge on the held-out data."""
+        if self.nominal == "paper":
+            # The recorded input is a measurement: denoise it through the loop law that
+            # made it, when there is one (telesurg.ident.inputs).
+            self.input_ = self._input(recording)
+            recording = replace(recording, u=self.input_.u)
+            if validation is not None:
+                validation = replace(validation, u=self._input(validation).u)
+        else:
+            self.input_ = None
         if validation is None:
             fit_rec, ho_rec = recording.split(0.7)
         else:
@@ -173,6 +198,18 @@ class Diagnoser:
         self._nominal_fit = nominal
 
         single_theta: dict[str, dict[str, float]] = {}
+        paper = self.nominal == "paper"
+        settings = self.settings
+        self.excitation_ = excitation(raw_f, self._base(), settings) if paper else None
+        undecidable = (
+            {
+                c: why
+                for c in self.candidates
+                if (why := cannot_decide(c, self.excitation_, settings))
+            }
+            if self.excitation_ is not None
+            else {}
+        )
 
         def judge(spec: ModelSpec) -> dict[str, Any]:
             # Pairs keep their members' nonlinear parameters from the single fits.
@@ -181,58 +218,45 @@ class Diagnoser:
                 for e in spec.effects:
                     extra.update(single_theta.get(e, {}))
             fixed_here = {**fixed, **extra}
-            if self.nominal == "paper":
+            if paper:
                 # tau is re-fitted for every candidate; it starts from the axis's own
                 # (an effect the nominal lacks distorts the nominal's, up to the bound).
                 fixed_here["tau_s"] = self.base_params.time_constant_s
             if pins_gravity(spec):
                 fixed_here["gravity_v"] = self.base_params.gravity_v
             if spec == nominal_spec:
-                fit, sh = nominal, raw_h
+                fit = nominal
             else:
-                if spec.effects == ("current_limit",) and self.nominal == "paper":
-                    fit = self._fit_current_limit(raw_f, spec, fixed_here, f_eff)
-                else:
-                    fit = fit_model(
-                        raw_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
-                    )
-                sh = raw_h
-                if self.nominal == "paper" and self._state_dependent(spec):
-                    # Output-error refinement: the friction columns' state (velocity)
-                    # from the candidate's own prediction, not the nominal's.
-                    for _ in range(self.refine):
-                        if not physically_valid(fit):
-                            break  # not what it claims to be: nothing to simulate
-                        sf = self._with_model(raw_f, fit)
-                        fixed_here = {**fixed_here, "tau_s": fit.theta["tau_s"]}
-                        fit = fit_model(
-                            sf,
-                            spec,
-                            base,
-                            fixed=fixed_here,
-                            n_eff_factor=f_eff,
-                            free_tau=True,
-                            around=fit.theta,
-                        )
-                    fit = self._output_error(raw_f, fit, f_eff)
-                    if physically_valid(fit):
-                        sh = self._with_model(raw_h, fit)
+                fit = fit_model(
+                    raw_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
+                )
+            if paper and self._state_dependent(spec):
+                fit = self._refine(raw_f, fit, fixed_here, f_eff)
             if len(spec.effects) == 1:
                 single_theta[spec.effects[0]] = {
                     k: v for k, v in fit.theta.items() if k not in fixed and k != "gravity_v"
                 }
-            sse_h, y_h, _ = evaluate(sh, fit, base)
+            if paper:
+                # Judged on the simulator's own motion of the fitted model.
+                y_h, y_sim = simulated_travel(self._with_model(raw_h, fit))
+            else:
+                _, y_h, y_sim = evaluate(raw_h, fit, base)
+            r2 = (y_h - y_sim) ** 2
+            sse_h = float(np.sum(r2))
             return {
                 "spec": spec,
                 "fit": fit,
                 "sse_heldout": sse_h,
+                "r2_heldout": r2,
                 "n_heldout": y_h.size,
                 "bic": _bic(sse_h, y_h.size, fit.n_params, f_eff),
             }
 
         nominal_row = judge(nominal_spec)
         cands = [
-            c for c in self.candidates if not (c == "current_limit" and self.nominal != "paper")
+            c
+            for c in self.candidates
+            if not (c == "current_limit" and not paper) and c not in undecidable
         ]
         singles = [judge(ModelSpec(self.nominal, (c,))) for c in cands]
         singles.sort(key=lambda r: r["bic"])
@@ -248,26 +272,30 @@ class Diagnoser:
         ]
         results = sorted([*singles, *pairs], key=lambda r: r["bic"])
         for r in results:
-            r["p_value"] = self._f_test(nominal, r["fit"], f_eff)
-            r["heldout_gain"] = 1.0 - r["sse_heldout"] / nominal_row["sse_heldout"]
+            r["heldout_gain"], r["gain_ci"] = segment_gain(
+                nominal_row["r2_heldout"], r["r2_heldout"], settings
+            )
             r["valid"] = physically_valid(r["fit"])
+            r["at_edge"] = at_edge(r["fit"], raw_f, settings) if paper else []
             r["significant"] = bool(
                 r["valid"]
-                and r["p_value"] < self.alpha
+                and not r["at_edge"]
                 and r["heldout_gain"] >= self.min_gain
-                and r["bic"] < nominal_row["bic"]
+                and r["gain_ci"][0] > 0.0
             )
         chosen = next((r for r in results if r["significant"]), None)
-        # A bigger model is kept over a smaller one only if it is significantly better
-        # and, held out, either explains min_gain more of the nominal's error or halves
-        # the smaller one's (a fine encoder leaves Coulomb friction's residual of a
-        # Stribeck curve far under 5 % of the nominal's error, but far above its noise).
+        # A bigger model is kept over a smaller one only if, held out, it explains
+        # min_gain more of the nominal's error or halves the smaller one's, and the
+        # improvement holds across the held-out segments (its lower confidence bound is
+        # above zero): a fine encoder leaves Coulomb friction's residual of a Stribeck
+        # curve far under 5 % of the nominal's error, but far above its noise.
         sse_nominal = nominal_row["sse_heldout"]
 
         def explains_more(small: dict[str, Any], big: dict[str, Any]) -> bool:
             gained = small["sse_heldout"] - big["sse_heldout"]
             enough = gained >= self.min_gain * sse_nominal or gained >= 0.5 * small["sse_heldout"]
-            return bool(enough and self._f_test(small["fit"], big["fit"], f_eff) < self.alpha)
+            _, ci = segment_gain(small["r2_heldout"], big["r2_heldout"], settings)
+            return bool(enough and ci[0] > 0.0)
 
         # A pair is kept only if it beats its best single member so.
         if chosen is not None and len(chosen["spec"].effects) == 2:
@@ -288,6 +316,7 @@ class Diagnoser:
         ):
             if not explains_more(coulomb, chosen):
                 chosen = coulomb
+        self.undecidable_ = undecidable
         chosen = self._weight_check(chosen, singles)
         self.nominal_ = nominal_row
         self._singles = singles
@@ -335,108 +364,6 @@ class Diagnoser:
         out["ratio"] = out["rms_mm_extended"] / max(out["rms_mm_nominal"], 1e-12)
         return out
 
-    def _output_error(self, raw: Signals, fit: Fit, f_eff: float) -> Fit:
-        """Least squares on the model's own travel: the amplitudes, ``tau`` and the
-        effect's continuous parameters (current limit, Stribeck velocity), with the
-        friction's switch (when and for how long the carriage moves) simulated by the
-        same parameters, not held from an earlier pass. Friction amplitudes are bounded
-        to >= 0. Two starts: the fit so far, and the base axis's own K1, tau and weight
-        (the paper's constants, with the fit's friction); the better one is kept.
-
-        (The refinement passes before it only move the switch to the last fit's; their
-        fixed points need not minimise the error, and with a large friction they do
-        not: friction, K1 and tau trade off at every stop.)
-        """
-        base = self._base()
-        names = list(fit.columns)
-        n_amp = len(names)
-        extra = [k for k in ("limit_a", "stribeck_velocity_m_s") if k in fit.theta]
-        ranges = {
-            "limit_a": (CURRENT_LIMIT_GRID_A[0], CURRENT_LIMIT_GRID_A[-1]),
-            "stribeck_velocity_m_s": STRIBECK_VELOCITY_RANGE_M_S,
-        }
-
-        def model(p: np.ndarray) -> Fit:
-            theta = {**fit.theta, "tau_s": float(p[n_amp])}
-            theta.update({k: float(v) for k, v in zip(extra, p[n_amp + 1 :], strict=True)})
-            beta = dict(zip(names, map(float, p[:n_amp]), strict=True))
-            return replace(fit, theta=theta, beta=beta)
-
-        def resid(p: np.ndarray) -> np.ndarray:
-            f = model(p)
-            with np.errstate(all="ignore"):
-                y, x, _ = design(self._with_model(raw, f), f.spec, f.theta, base)
-                r = y - x @ p[:n_amp]
-            return np.where(np.isfinite(r), r, 1.0)  # 1 m: far off, still finite
-
-        p_fit = np.array(
-            [*(fit.beta[n] for n in names), fit.theta["tau_s"], *(fit.theta[k] for k in extra)]
-        )
-        lo = np.full(p_fit.size, -np.inf)
-        hi = np.full(p_fit.size, np.inf)
-        # 1/K1 within a factor of 3 of the linear fit's; friction >= 0; tau 1-10 ms.
-        inv_k1 = max(p_fit[0], 1e-6)
-        lo[0], hi[0] = inv_k1 / 3, 3 * inv_k1
-        for i, n in enumerate(names):
-            if n in FRICTION_KEYS:
-                hi[i] = 0.0  # columns oppose the motion: amplitude = -friction / K1
-        lo[n_amp], hi[n_amp] = 1e-3, 1e-2
-        for i, k in enumerate(extra):
-            lo[n_amp + 1 + i], hi[n_amp + 1 + i] = ranges[k]
-        # The prior start: the base axis's K1, tau and weight, the fit's friction (V).
-        p_base = self.base_params
-        k1_fit = 1.0 / inv_k1
-        p_prior = p_fit.copy()
-        p_prior[0] = 1.0 / p_base.k1_v_s_m
-        p_prior[n_amp] = p_base.time_constant_s
-        for i, n in enumerate(names):
-            if n == "gravity_over_k1":
-                p_prior[i] = -p_base.gravity_v / p_base.k1_v_s_m
-            elif n in FRICTION_KEYS:
-                p_prior[i] = p_fit[i] * k1_fit / p_base.k1_v_s_m
-        best = None
-        for start in (p_fit, p_prior):
-            x0 = np.clip(start, lo, hi)
-            try:
-                sol = least_squares(resid, x0, bounds=(lo, hi), x_scale="jac", max_nfev=60)
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            if best is None or sol.cost < best.cost:
-                best = sol
-        if best is None:
-            return fit
-        out = model(best.x)
-        sse = float(best.fun @ best.fun)
-        if not (sse < fit.sse or not physically_valid(fit)):
-            return fit
-        sigma2 = sse / max(fit.n - best.x.size, 1)
-        try:
-            cov = np.linalg.inv(best.jac.T @ best.jac) * sigma2 / max(f_eff, 1e-9)
-            std = np.sqrt(np.clip(np.diag(cov)[:n_amp], 0, None))
-        except np.linalg.LinAlgError:
-            std = np.full(n_amp, np.nan)
-        return replace(out, sse=sse, beta_std=dict(zip(names, map(float, std), strict=True)))
-
-    def _fit_current_limit(
-        self, raw: Signals, spec: ModelSpec, fixed: dict[str, float], f_eff: float
-    ) -> Fit:
-        """The current limit changes the speed it is judged at (the back-EMF), so each
-        limit on the grid is fitted with the speed the nominal predicts under that
-        limit: a self-consistent grid (one open-loop simulation per limit)."""
-        base = self._base()
-        best: Fit | None = None
-        for limit in CURRENT_LIMIT_GRID_A:
-            trial = replace(self._nominal_fit, spec=spec, theta={**self._nominal_fit.theta})
-            trial.theta["limit_a"] = float(limit)
-            sig = self._with_model(raw, trial)
-            f = fit_model(
-                sig, spec, base, fixed={**fixed, "limit_a": float(limit)}, n_eff_factor=f_eff
-            )
-            if best is None or f.sse < best.sse:
-                best = f
-        assert best is not None
-        return best
-
     def _weight_check(
         self, chosen: dict[str, Any] | None, singles: list[dict[str, Any]]
     ) -> dict[str, Any] | None:
@@ -460,29 +387,66 @@ class Diagnoser:
     def _state_dependent(spec: ModelSpec) -> bool:
         return any(e != "transport_delay" for e in spec.effects)
 
+    def _refine(self, raw: Signals, fit: Fit, fixed: dict[str, float], f_eff: float) -> Fit:
+        """Re-fit a state-dependent candidate on its own motion: the simulator runs the
+        fitted model under the recorded input, the regression re-fits the amplitudes
+        with the friction switched where that model's carriage moves, and so on for
+        ``refine`` passes. The regression is only the step; each pass is scored by the
+        simulator's own travel against the record, and the best is kept (with that
+        score as its ``sse``)."""
+        base = self._base()
+        best: tuple[float, Fit] | None = None
+        current = fit
+        for i in range(self.refine + 1):
+            if not physically_valid(current):
+                break  # not what it claims to be: nothing to simulate
+            sig = self._with_model(raw, current)
+            y, y_sim = simulated_travel(sig)
+            sse = float(np.sum((y - y_sim) ** 2))
+            if best is None or sse < best[0]:
+                best = (sse, current)
+            if i == self.refine:
+                break
+            current = fit_model(
+                sig,
+                current.spec,
+                base,
+                fixed={**fixed, "tau_s": current.theta["tau_s"]},
+                n_eff_factor=f_eff,
+                free_tau=True,
+                around=current.theta,
+            )
+        if best is None:
+            return fit
+        return replace(best[1], sse=best[0])
+
+    def _input(self, rec: Recording) -> InputEstimate:
+        if self.input_model == "recorded":
+            return InputEstimate(rec.u, "recorded", input_noise_v(rec.u), reason="as asked")
+        est = reconstruct_input(rec, supply_v=self.base_params.supply_v)
+        if self.input_model == "loop_law" and est.method != "loop_law":
+            raise DataError(f"{rec.name}: input_model='loop_law' but {est.reason}")
+        return est
+
     def _with_model(self, sig: Signals, fit: Fit | None = None) -> Signals:
-        """Add a fitted model's open-loop velocity prediction (paper model; default the
-        nominal's)."""
+        """Add a fitted model's motion under the recorded input (paper model; default
+        the nominal's), computed by the simulator itself and anchored at each window's
+        start (:meth:`~telesurg_env.simulator.AxisSimulator.replay`)."""
         if self.nominal != "paper":
             return sig
         fit = fit or self._nominal_fit
+        assert sig.x_raw is not None
+        motion = self._simulator(fit, sig.dt).replay(
+            sig.u, x0_m=float(sig.x_raw[0]), x_meas_m=sig.x_raw, anchors=sig.bounds[:-1]
+        )
+        return replace(sig, motion=motion)
+
+    def _simulator(self, fit: Fit, dt: float) -> AxisSimulator:
+        """The simulator of a fitted model: the axis parameters and effect plug-ins that
+        :meth:`model_params` hands to ``gym.make``."""
         phys = physical(fit.beta, "paper", fit.theta)
-        motion = simulate_velocity(
-            sig.u,
-            sig.dt,
-            phys,
-            fit.theta["deadzone_v"],
-            effects=effects_of(fit),
-            x=sig.x,
-            base=self._base(),
-        )
-        return replace(
-            sig,
-            v_model=motion.v,
-            m_model=motion.moving,
-            v_sub=motion.v_sub,
-            m_sub=motion.m_sub,
-        )
+        params = axis_params(self.base_params, phys, fit.theta["deadzone_v"])
+        return AxisSimulator(params, dt=dt, effects=effects_of(fit))
 
     def _raw_signals(self, recording: Recording) -> Signals:
         if self.nominal != "paper":
@@ -501,50 +465,36 @@ class Diagnoser:
                 "direction of motion cannot be decided from this data"
             )
 
-    def _f_test(self, small: Fit, big: Fit, f_eff: float) -> float:
-        n = small.n * f_eff
-        k = big.n_params - small.n_params
-        if k <= 0 or big.sse >= small.sse:
-            return 1.0
-        f = ((small.sse - big.sse) / k) / (big.sse / max(n - big.n_params, 1.0))
-        return float(stats.f.sf(f, k, max(n - big.n_params, 1.0)))
-
     def _coasting_travel(self, rec: Recording) -> tuple[float, float]:
         """Travel (m) the model expects the carriage to coast on after each reversal of
         the command while it moves, and the travel the record shows going on the old
-        way (a single-channel encoder counts it backwards instead)."""
+        way (a single-channel encoder counts it backwards instead). The expectation is
+        the extended model's own motion in the simulator (its friction stops the
+        carriage sooner, its dead time later), started at each reversal from where the
+        record says the carriage is."""
         fit = self.extended_["fit"]
-        phys = physical(fit.beta, "paper", fit.theta)
-        k1, tau, g = phys["K1_v_s_m"], fit.theta["tau_s"], phys["K3g_v"]
-        dz, delay = fit.theta["deadzone_v"], fit.theta.get("delay_s", 0.0)
-        effects = effects_of(fit)
-        friction = combined_friction(effects) or (lambda ops, speed, direction, x: 0.0)
         u, x = rec.u, rec.x
         flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
         back = max(2, int(round(0.02 / rec.dt)))  # speed before: over the last 20 ms
-        window = max(3, int(round(6 * tau / rec.dt)))
-        expected = observed = 0.0
+        window = max(3, int(round(6 * fit.theta["tau_s"] / rec.dt)))
+        keep = []
         for k in flips:
             if k <= back or k + window >= u.size:
                 continue
             v0 = (x[k] - x[k - back]) / (back * rec.dt)  # causal: not smeared by the flip
-            if v0 * u[k - 1] <= 0 or abs(v0) < 1e-2:
-                continue
-            # The fitted model's stop: the new drive, the weight while driven, and the
-            # friction (at half the speed: it is passed through on the way down).
-            d = math.copysign(1.0, v0)
-            f = friction(SCALAR, 0.5 * abs(v0), d, float(x[k]))
-            c = (u[k] - g if abs(u[k]) >= dz else 0.0) - d * f
-            v_inf = c / k1
-            if v_inf * v0 > 0:
-                continue  # the model does not stop it: no prediction
-            if v_inf == 0.0:
-                coast = tau * abs(v0)
-            else:
-                coast = abs(tau * v0 + v_inf * tau * math.log(1 - v0 / v_inf))
-            expected += coast + abs(v0) * delay  # the dead time: on the old way meanwhile
-            seg = x[k : k + window] - x[k]
-            observed += max(0.0, float(np.max(seg * np.sign(v0))))
+            if v0 * u[k - 1] > 0 and abs(v0) >= 1e-2:
+                keep.append((int(k), math.copysign(1.0, v0)))
+        if not keep:
+            return 0.0, 0.0
+        motion = self._simulator(fit, rec.dt).replay(
+            u, x0_m=float(x[0]), x_meas_m=x, anchors=np.array([k for k, _ in keep])
+        )
+        expected = observed = 0.0
+        for k, d in keep:
+            sim = (motion.x[k + 1 : k + window] - x[k]) * d
+            expected += max(0.0, float(np.max(sim)))
+            seg = (x[k : k + window] - x[k]) * d
+            observed += max(0.0, float(np.max(seg)))
         return expected, observed
 
     def _encoder_test(self, recs: list[Recording]) -> dict[str, Any]:
@@ -591,8 +541,14 @@ class Diagnoser:
                     {
                         "name": name,
                         "params": {k: float(v) for k, v in effect_params(name, f).items()},
-                        "p_value": self.chosen_["p_value"],
                         "heldout_gain": self.chosen_["heldout_gain"],
+                        "heldout_gain_ci95": list(self.chosen_["gain_ci"]),
+                        "evidence": (
+                            f"explains {100 * self.chosen_['heldout_gain']:.1f} % of the "
+                            "nominal's held-out error (95 % interval over held-out "
+                            f"segments {100 * self.chosen_['gain_ci'][0]:.1f} to "
+                            f"{100 * self.chosen_['gain_ci'][1]:.1f} %)"
+                        ),
                     }
                 )
         if self.encoder_ is not None and self.encoder_.get("present"):
@@ -652,6 +608,7 @@ class Diagnoser:
         nom = model(self.nominal_, "nominal")
         ext = model(self.extended_, "extended")
         return {
+            "input": None if self.input_ is None else self.input_.summary(),
             "effects": self.effects_,
             "nominal": nom,
             "extended": ext,
@@ -668,10 +625,16 @@ class Diagnoser:
                     "structure": r["spec"].name,
                     "bic": r["bic"],
                     "heldout_gain": r["heldout_gain"],
-                    "p_value": r["p_value"],
+                    "heldout_gain_ci95": list(r["gain_ci"]),
+                    "at_edge": r["at_edge"],
+                    "physical": r["valid"],
                     "significant": r["significant"],
                 }
                 for r in self.ranking_
             ],
+            "cannot_decide": [
+                {"effect": k, "reason": v} for k, v in sorted(self.undecidable_.items())
+            ],
+            "excitation": None if self.excitation_ is None else self.excitation_.summary(),
             "encoder_test": self.encoder_,
         }

@@ -27,17 +27,25 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import butter, lfilter, sosfiltfilt
 
 from telesurg.ident.data import DataError, Recording
-from telesurg_env.effects import Effect, combined_friction, make_effect
-from telesurg_env.ops import SCALAR
+from telesurg_env.effects import Effect, make_effect
+from telesurg_env.simulator import Replay
 
-__all__ = ["CANDIDATES", "Fit", "ModelSpec", "Signals", "fit_model", "pins_gravity", "signals"]
+__all__ = [
+    "CANDIDATES",
+    "Fit",
+    "ModelSpec",
+    "Signals",
+    "fit_model",
+    "pins_gravity",
+    "signals",
+    "simulated_travel",
+]
 
 #: Speed below which the carriage counts as still (m/s), for the sign columns.
 V_EPS = 2e-3
@@ -61,17 +69,13 @@ class Signals:
     gain: float
     sos: np.ndarray
     dt: float
-    #: Velocity predicted by the fitted nominal model from the input alone (open-loop
-    #: simulation, at the sample times), where a candidate needs to know when a
-    #: state-dependent condition holds without using the measured velocity it tries to
-    #: explain (a coarse encoder's velocity is worst exactly where friction matters).
-    v_model: np.ndarray | None = None
-    #: Direction times the fraction of each sample the model's carriage moves (the
-    #: friction columns' switch), from the same simulation.
-    m_model: np.ndarray | None = None
-    #: The same per substep (speed and switch), when the model has friction.
-    v_sub: np.ndarray | None = None
-    m_sub: np.ndarray | None = None
+    #: The candidate model's own motion under the recorded input, computed by the
+    #: simulator (:meth:`telesurg_env.simulator.AxisSimulator.replay`, anchored at the
+    #: window starts): when and how fast the model's carriage moves, per piece and
+    #: substep, so a state-dependent condition is judged on the model's motion and not
+    #: on the measured velocity it tries to explain (a coarse encoder's velocity is
+    #: worst exactly where friction matters); and the model's travel over each window.
+    motion: Replay | None = None
     #: The recorded positions, unfiltered (``x_raw[k]`` at ``t_k``; one more than ``u``).
     x_raw: np.ndarray | None = None
     #: Window length (samples) of the position-increment form, 0 for per-sample.
@@ -102,19 +106,6 @@ class Signals:
         return out if self.keep is None else out[self.keep]
 
 
-#: Substeps per sample of :func:`simulate_velocity` (the simulator's 0.25 ms at 1 kHz).
-SUBSTEPS = 4
-
-
-class Motion(NamedTuple):
-    """A model's predicted motion (see :func:`simulate_velocity`)."""
-
-    v: np.ndarray
-    moving: np.ndarray
-    v_sub: np.ndarray | None = None
-    m_sub: np.ndarray | None = None
-
-
 def delayed(s: np.ndarray, delay_samples: float) -> np.ndarray:
     """``s`` delayed by a fractional number of samples (zero before the start): a dead
     time that ends inside a sample gives that sample the time-weighted mix of the old
@@ -128,115 +119,6 @@ def delayed(s: np.ndarray, delay_samples: float) -> np.ndarray:
         return np.r_[np.zeros(min(m, s.size)), s[: max(s.size - m, 0)]]
 
     return shift(n) if phi < 1e-9 else (1.0 - phi) * shift(n) + phi * shift(n + 1)
-
-
-def simulate_velocity(
-    u: np.ndarray,
-    dt: float,
-    phys: dict[str, float],
-    deadzone_v: float,
-    *,
-    effects: Sequence[Effect] = (),
-    x: np.ndarray | None = None,
-    base: dict[str, float] | None = None,
-) -> Motion:
-    """Open-loop velocity of the paper's model driven by ``u`` (zero-order hold):
-    stable (first order, ``tau = K2 / K1`` of a few ms), so it needs no measured state.
-
-    ``effects`` (the simulator's own plug-ins) add friction (evaluated at the measured
-    positions ``x``; the carriage sticks when the drive cannot overcome the friction at
-    rest and stops rather than reverse under friction alone), a dead time on the input,
-    and a current limit (``base`` gives R_a and the back-EMF constant).
-
-    Returns a :class:`Motion`: ``v[k]`` is the velocity at ``t_k``, before ``u[k]``
-    acts; ``moving[k]`` the direction of motion times the fraction of sample ``k``
-    spent moving (a stop inside a substep is found exactly, as in
-    :func:`telesurg_env.plant.friction_substep`): the friction the sample really saw;
-    and both per substep. Without friction or a current limit, ``moving`` is
-    ``sign(v)`` smoothed over ``V_EPS`` (the carriage never quite stops in the model's
-    exponential decay) and there are no substeps.
-    """
-    k1, k2, g = phys["K1_v_s_m"], phys["K2_v_s2_m"], phys["K3g_v"]
-    if not (k1 > 0 and k2 > 0):
-        raise ValueError(f"K1 and K2 must be > 0 to simulate, got K1={k1!r}, K2={k2!r}")
-    decay = math.exp(-dt * k1 / k2)
-    d = sum(e.input_delay_s for e in effects) / dt
-    drv = delayed((np.abs(u) >= deadzone_v) * 1.0, d)
-    vm_in = delayed(u * (np.abs(u) >= deadzone_v), d)
-    out = np.empty_like(u)
-    friction = combined_friction(effects)
-    limits = [e.current_limit_a for e in effects if e.current_limit_a is not None]
-    if friction is None and not limits:
-        v_inf = (vm_in - g * drv) / k1
-        v = 0.0
-        for k, vi in enumerate(v_inf.tolist()):
-            out[k] = v
-            v = vi + (v - vi) * decay
-        return Motion(out, _sgn(out))
-    if limits and base is None:
-        raise ValueError("a current limit needs base (R_a and the back-EMF constant)")
-    span = min(limits) * base["armature_resistance_ohm"] if limits and base else math.inf
-    kb = base["back_emf_v_s_m"] if base else 0.0
-    xs = np.zeros_like(u) if x is None else x
-    fr = friction or (lambda ops, speed, direction, x: 0.0)
-    # Substeps as the simulator's (friction and the current-limit mode held over each,
-    # the stop point inside one exact): plant.friction_substep's equations.
-    h = dt / SUBSTEPS
-    k1_lim = k1 - kb
-    free = (k1, k2 / k1, math.exp(-h * k1 / k2))
-    lim = (k1_lim, k2 / k1_lim, math.exp(-h * k1_lim / k2)) if k1_lim > 0 else free
-    free_dt = (k1, k2 / k1, math.exp(-dt * k1 / k2))
-    lim_dt = (k1_lim, k2 / k1_lim, math.exp(-dt * k1_lim / k2)) if k1_lim > 0 else free_dt
-    # Substeps only where the friction or the mode can change within a sample: below
-    # a few Stribeck velocities, or near the current limit. Elsewhere one step is exact
-    # (constant friction, the stop point found exactly).
-    slow = max(
-        (3.0 * e.stribeck_velocity_m_s for e in effects if hasattr(e, "stribeck_velocity_m_s")),
-        default=0.0,
-    )
-    v_sub = np.zeros((u.size, SUBSTEPS))
-    m_sub = np.zeros((u.size, SUBSTEPS))
-    v = 0.0
-    for k, (vm, dk, xk) in enumerate(zip(vm_in.tolist(), drv.tolist(), xs.tolist(), strict=True)):
-        out[k] = v
-        if v == 0.0 and vm == 0.0 and dk == 0.0:
-            continue  # at rest, not driven: stays so
-        fine = abs(v) < slow or abs(vm - kb * v) > 0.5 * span
-        n_sub = SUBSTEPS if fine else 1
-        hh, free_h, lim_h = (h, free, lim) if fine else (dt, free_dt, lim_dt)
-        for j in range(n_sub):
-            v_sub[k, j] = v
-            over = vm - kb * v
-            if abs(over) > span:
-                drive = math.copysign(span, over) - g * dk
-                k1_i, tau_i, dec = lim_h
-            else:
-                drive = vm - g * dk
-                k1_i, tau_i, dec = free_h
-            if v == 0.0:
-                direction = 1.0 if drive > 0 else -1.0
-                f0 = fr(SCALAR, 0.0, direction, xk)
-                if abs(drive) <= f0:
-                    continue  # stays at rest
-                vi = (drive - direction * f0) / k1_i
-                v = vi * (1.0 - dec)
-                m_sub[k, j] = direction
-                continue
-            direction = 1.0 if v > 0 else -1.0
-            vi = (drive - direction * fr(SCALAR, abs(v), direction, xk)) / k1_i
-            v_new = vi + (v - vi) * dec
-            if v_new * v > 0:
-                m_sub[k, j] = direction
-                v = v_new
-            else:
-                # Stops at t*: v(t*) = 0, exp(-t*/tau) = vi / (vi - v).
-                t_star = -tau_i * math.log(min(max(vi / (vi - v), 1e-300), 1.0))
-                m_sub[k, j] = direction * min(t_star / hh, 1.0)
-                v = 0.0
-        if n_sub == 1:
-            v_sub[k, 1:] = v_sub[k, 0]
-            m_sub[k, 1:] = m_sub[k, 0]
-    return Motion(out, m_sub.mean(axis=1), v_sub, m_sub)
 
 
 def signals(
@@ -370,34 +252,37 @@ def _friction_columns(
     theta: dict[str, float],
     v: np.ndarray,
     x: np.ndarray,
-    s: np.ndarray | None = None,
-    sub: tuple[np.ndarray, np.ndarray] | None = None,
+    motion: Replay | None = None,
 ) -> tuple[list[np.ndarray], list[str]]:
-    """The candidates' friction columns (the switch ``s``, default ``sign(v)``
-    smoothed, times a shape), opposing ``v``; ``sub`` the speed and switch per
-    substep, for a shape that changes within a sample."""
-    s = _sgn(v) if s is None else s
+    """The candidates' friction columns, opposing the motion: the switch (the model's
+    own direction times the fraction of each sample it moves, from ``motion``; without
+    one, ``sign(v)`` smoothed) times each effect's shape, averaged over the pieces and
+    substeps the simulator took (a Stribeck bump lasts about a millisecond)."""
+    if motion is not None:
+        m, speed, xs = motion.moving, motion.speed_m_s, motion.x_m
+        avg = motion.per_sample
+    else:
+        m, speed, xs = _sgn(v), np.abs(v), x
+
+        def avg(s: np.ndarray) -> np.ndarray:
+            return s
+
     cols: list[np.ndarray] = []
     names: list[str] = []
     for eff in spec.effects:
         if eff == "coulomb_friction":
-            cols.append(s)
+            cols.append(avg(m))
             names.append("level")
         elif eff == "stribeck_friction":
-            if sub is not None:  # the bump lasts ~1 ms: averaged over the substeps
-                r = sub[0] / theta["stribeck_velocity_m_s"]
-                bump = np.mean(sub[1] * np.exp(-r * r), axis=1)
-            else:
-                r = v / theta["stribeck_velocity_m_s"]
-                bump = s * np.exp(-r * r)
-            cols += [s, bump]
+            r = speed / theta["stribeck_velocity_m_s"]
+            cols += [avg(m), avg(m * np.exp(-r * r))]
             names += ["running", "breakaway_excess"]
         elif eff == "asymmetric_friction":
-            cols += [np.maximum(s, 0.0), np.minimum(s, 0.0)]
+            cols += [avg(np.maximum(m, 0.0)), avg(np.minimum(m, 0.0))]
             names += ["positive", "negative"]
         elif eff == "position_dependent_friction":
-            inside = np.abs(x - theta["center_m"]) <= 0.5 * theta["width_m"]
-            cols.append(s * inside)
+            inside = np.abs(xs - theta["center_m"]) <= 0.5 * theta["width_m"]
+            cols.append(avg(m * inside))
             names.append("extra")
         elif eff in ("transport_delay", "current_limit"):
             pass  # these act through the input
@@ -425,24 +310,20 @@ def _design_increments(
     dz = theta["deadzone_v"]
     on = (np.abs(sig.u) >= dz) * 1.0
     driven, v_m = delayed(on, d), delayed(sig.u * on, d)  # d: the dead time in samples
-    v_state = sig.v_model if sig.v_model is not None else sig.v
+    motion = sig.motion
     if "current_limit" in spec.effects:
         # Constant-current mode: the voltage beyond R_a I_max + the back-EMF does not
-        # drive the carriage; the back-EMF at the model's own speed per substep (or at
-        # the sample's mean speed): the limited mode changes the speed fast, ~80 m/s^2
-        # at 10 A.
-        span = theta["limit_a"] * base["armature_resistance_ohm"]
-        kb = base["back_emf_v_s_m"]
-        if sig.v_sub is not None:
-            over = v_m[:, None] - kb * sig.v_sub
-            lost = np.mean(np.sign(over) * np.maximum(np.abs(over) - span, 0.0), axis=1)
+        # drive the carriage. The armature voltage the simulator applied, per piece and
+        # substep (the limited mode changes the speed fast, ~80 m/s^2 at 10 A); without
+        # the model's motion, at the measured speed.
+        if motion is not None:
+            v_m = motion.per_sample(motion.drive_v)
         else:
-            v_mid = 0.5 * (v_state + np.r_[v_state[1:], v_state[-1]])
-            over = v_m - kb * v_mid
-            lost = np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
-        v_m = v_m - lost
-    sub = None if sig.v_sub is None or sig.m_sub is None else (np.abs(sig.v_sub), sig.m_sub)
-    fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, sig.m_model, sub)
+            span = theta["limit_a"] * base["armature_resistance_ohm"]
+            over = v_m - base["back_emf_v_s_m"] * sig.v
+            v_m = v_m - np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
+    v_state = sig.v if motion is None else 0.5 * (motion.v[:-1] + motion.v[1:])
+    fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, motion)
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
         drive = [v_m - theta["gravity_v"] * driven]
@@ -459,6 +340,20 @@ def _design_increments(
     if sig.keep is not None:
         y, x = y[sig.keep], x[sig.keep]
     return y, x, [*dnames, *fnames]
+
+
+def simulated_travel(sig: Signals) -> tuple[np.ndarray, np.ndarray]:
+    """``(measured, simulated)`` travel over the kept windows: the simulator's own
+    motion of the model in ``sig.motion`` (anchored at each window's start) against
+    the record. This, not the regression, is what every verdict is judged on."""
+    if sig.motion is None or sig.x_raw is None:
+        raise ValueError("simulated_travel needs signals with the model's motion")
+    b = sig.bounds
+    y = sig.x_raw[b[1:]] - sig.x_raw[b[:-1]]
+    y_sim = sig.motion.x[b[1:]] - sig.x_raw[b[:-1]]
+    if sig.keep is not None:
+        y, y_sim = y[sig.keep], y_sim[sig.keep]
+    return y, y_sim
 
 
 def pins_gravity(spec: ModelSpec) -> bool:
@@ -504,6 +399,28 @@ def physical(
     return out
 
 
+#: Search range of the dead time (s): from 5 ms (shorter ones are indistinguishable
+#: from the lag of a coarse encoder's counts: 0.3125 mm at 0.1 m/s is one count per
+#: 3 ms) to 80 ms.
+DELAY_RANGE_S = (0.005, 0.08)
+
+
+def search_ranges(spec: ModelSpec, sig: Signals) -> dict[str, tuple[float, float]]:
+    """The search range of each nonlinear parameter of ``spec`` that a fit can run into
+    (grid and refinement alike): a fit at an end of one is not a measurement."""
+    out: dict[str, tuple[float, float]] = {}
+    if "current_limit" in spec.effects:
+        out["limit_a"] = (CURRENT_LIMIT_GRID_A[0], CURRENT_LIMIT_GRID_A[-1])
+    if "stribeck_friction" in spec.effects:
+        out["stribeck_velocity_m_s"] = STRIBECK_VELOCITY_RANGE_M_S
+    if "transport_delay" in spec.effects:
+        out["delay_s"] = DELAY_RANGE_S
+    if "position_dependent_friction" in spec.effects:
+        lo, hi = np.percentile(sig.x, [1, 99])
+        out["center_m"] = (float(lo), float(hi))
+    return out
+
+
 def _grids(
     spec: ModelSpec,
     sig: Signals,
@@ -527,9 +444,8 @@ def _grids(
         axes["center_m"] = list(np.arange(lo, hi, 2.5e-3))
         axes["width_m"] = [0.01, 0.015, 0.02, 0.03, 0.04]
     if "transport_delay" in spec.effects:
-        # From 5 ms: shorter dead times are indistinguishable from the lag of a coarse
-        # encoder's counts (0.3125 mm at 0.1 m/s is one count per 3 ms).
-        axes["delay_s"] = list(np.arange(0.005, 0.0801, max(sig.dt, 0.001)))
+        lo, hi = DELAY_RANGE_S
+        axes["delay_s"] = list(np.arange(lo, hi + 1e-4, max(sig.dt, 0.001)))
     if "current_limit" in spec.effects:
         axes["limit_a"] = list(CURRENT_LIMIT_GRID_A)
     for k, vals in axes.items():
@@ -630,7 +546,7 @@ def fit_model(
             d0 = theta["delay_s"]
             res = minimize_scalar(
                 lambda dl: sse_with("delay_s", dl),
-                bounds=(max(d0 - step, 0.0), d0 + step),
+                bounds=(max(d0 - step, DELAY_RANGE_S[0]), min(d0 + step, DELAY_RANGE_S[1])),
                 method="bounded",
             )
             if res.fun < sse_with("delay_s", d0):
@@ -646,7 +562,7 @@ def fit_model(
                 sse_pair,
                 np.array([theta["tau_s"], theta["delay_s"]]),
                 method="Powell",
-                bounds=[(1e-3, 1e-2), (0.0, 0.09)],
+                bounds=[(1e-3, 1e-2), DELAY_RANGE_S],
             )
             if res.fun < sse_pair(np.array([theta["tau_s"], theta["delay_s"]])):
                 theta = {**theta, "tau_s": float(res.x[0]), "delay_s": float(res.x[1])}
@@ -694,7 +610,10 @@ def channel_residual(
     """Residual and target on the force/voltage channel (V for "paper", N for
     "linear"): for the paper's model the window's travel residual as a mean voltage
     error (times K1 over the window's length), against the window-mean ``V_m``."""
-    _, y, y_hat = evaluate(sig, fit, base)
+    if fit.spec.nominal == "paper" and sig.motion is not None:
+        y, y_hat = simulated_travel(sig)
+    else:
+        _, y, y_hat = evaluate(sig, fit, base)
     if fit.spec.nominal == "linear":
         return y - y_hat, y
     k1 = 1.0 / fit.beta["inv_k1"]

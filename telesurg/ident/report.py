@@ -28,7 +28,8 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
         for e in report["effects"]:
             params = ", ".join(f"{k}={v:.4g}" for k, v in e["params"].items())
             lines.append(
-                f"effect found: {e['name']} ({params}; channel unit {unit}), p = {e['p_value']:.2g}"
+                f"effect found: {e['name']} ({params}; channel unit {unit}): "
+                f"{e.get('evidence', '')}"
             )
         lines.append(
             f"extended model held-out error: {report['gain']['heldout_pct_extended']:.2f} % "
@@ -36,6 +37,11 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
         )
     else:
         lines.append("no effect: the nominal structure fits once its parameters are re-fitted")
+    for row in report.get("cannot_decide", []):
+        lines.append(f"the data cannot decide {row['effect']}: {row['reason']}")
+    inp = report.get("input")
+    if inp is not None and inp["method"] == "loop_law":
+        lines.append(f"input: {inp['reason']}")
     cl = report["gain"].get("closed_loop")
     if cl is not None:
         lines.append(
@@ -171,14 +177,16 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
         summary(d, report),
         "```",
         "",
-        "| structure | held-out gain | p-value | significant |",
-        "|---|---|---|---|",
+        "| structure | held-out gain | 95 % interval over segments | at edge | significant |",
+        "|---|---|---|---|---|",
     ]
     for row in report["ranking"]:
+        lo, hi = row["heldout_gain_ci95"]
         cells = (
             row["structure"],
             f"{row['heldout_gain']:+.3f}",
-            f"{row['p_value']:.2g}",
+            f"{lo:+.3f} to {hi:+.3f}",
+            ", ".join(row["at_edge"]) or "-",
             row["significant"],
         )
         md.append("| " + " | ".join(map(str, cells)) + " |")

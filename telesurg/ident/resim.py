@@ -33,9 +33,17 @@ def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> 
     gamma, k = base.gamma_m, base.pitch_constant_m_rad
     d = (phys["K1_v_s_m"] - base.back_emf_v_s_rad / k) * ka / (ra * gamma)
     m = (phys["K2_v_s2_m"] - ra * base.screw_inertia_kg_m2 / (ka * k)) * ka / (ra * gamma)
-    m = max(m, 1e-3)
+    density = base.steel_density_kg_m3
+    m_floor = 0.05 * base.carriage_mass_kg
+    if m < m_floor:
+        # A time constant below what the screw's own inertia allows: a lighter screw
+        # (its density scaled; J_l is M r^2 / 2), so that K2 is still the fitted one.
+        m = m_floor
+        j_needed = (phys["K2_v_s2_m"] - ra * m * gamma / ka) * ka * k / ra
+        density *= max(j_needed, 1e-3 * base.screw_inertia_kg_m2) / base.screw_inertia_kg_m2
     k3 = ra * gamma * m / ka
     return base.with_(
+        steel_density_kg_m3=density,
         # D >= 1 % of the base's: at D = 0 a current-limited motor would not be damped.
         viscous_friction_n_s_m=max(d, 0.01 * base.viscous_friction_n_s_m),
         carriage_mass_kg=m,

@@ -1,0 +1,163 @@
+"""Honest verdicts: held-out gains with intervals over segments, search-range edges,
+and what the data cannot decide.
+
+Residuals of an output error over windows are correlated (a misfit lasts as long as the
+motion that causes it) and quantised (a coarse encoder's counts), so an F-test or a BIC
+that counts every window as an independent sample overstates the evidence by orders of
+magnitude: 0.02 V of input noise once turned a clean record into p = 1e-187 for a
+current limit that is not there. Here the evidence is the held-out error itself, summed
+over contiguous segments of the held-out record and resampled by segment (a block
+bootstrap): an effect counts when it lowers the held-out error by ``min_gain`` and the
+lower end of the interval stays above zero, so that no single stretch of the record
+carries the verdict.
+
+Every threshold lives in :class:`Settings`, with its reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from telesurg.ident.models import Fit, Signals, search_ranges
+
+__all__ = ["Excitation", "Settings", "at_edge", "cannot_decide", "excitation", "segment_gain"]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The identification's thresholds, each with the reason for its value."""
+
+    #: Smallest share of the nominal's held-out error an effect must explain: below
+    #: 5 % a model mismatch (D, mass, deadzone off by 30 %) re-fitted by the nominal
+    #: leaves differences of that order between candidates.
+    min_gain: float = 0.05
+    #: Contiguous held-out segments for the block bootstrap: ten keep each one several
+    #: moves long on a 60 s record's 18 s held out, and are enough for a percentile
+    #: interval.
+    n_segments: int = 10
+    #: Bootstrap resamples (the interval's ends move by < 0.01 beyond 2000).
+    n_bootstrap: int = 2000
+    #: Two-sided confidence of the interval on the held-out gain.
+    confidence: float = 0.95
+    #: A nonlinear parameter within this share of its search range from either end is
+    #: "at the edge": the data asked for more than the range allows, so the fit is a
+    #: stand-in for some other misfit, not a measurement.
+    edge_fraction: float = 0.02
+    #: Below this share of time in motion nothing about friction can be learnt.
+    min_moving_fraction: float = 0.03
+    #: Direction-dependent friction needs the motion to reverse at least this often.
+    min_reversals: int = 4
+    #: A breakaway (Stribeck) bump shows at starts from rest: at least this many.
+    min_starts: int = 5
+    #: A band of extra friction needs the carriage to cover at least this much travel
+    #: (twice the widest band searched).
+    min_span_m: float = 0.02
+    #: A current limit needs the current to reach the bottom of its search range.
+    min_peak_current_a: float = 2.0
+    #: Speed below which the carriage counts as still (m/s): under a quarter of a
+    #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
+    still_m_s: float = 1.5e-3
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """How much the record exercises the plant (measured on the fit data)."""
+
+    moving_fraction: float
+    reversals: int
+    starts: int
+    span_m: float
+    peak_current_a: float
+
+    def summary(self) -> dict[str, float]:
+        return {
+            "moving_fraction": self.moving_fraction,
+            "reversals": self.reversals,
+            "starts": self.starts,
+            "span_m": self.span_m,
+            "peak_current_a": self.peak_current_a,
+        }
+
+
+def excitation(sig: Signals, base: dict[str, float], settings: Settings) -> Excitation:
+    """Motion, reversals, starts from rest, travel covered and the peak current (from
+    the input less the back-EMF at the measured speed) of windowed signals."""
+    assert sig.x_raw is not None
+    b = sig.bounds
+    travel = sig.x_raw[b[1:]] - sig.x_raw[b[:-1]]
+    speed = np.abs(travel) / (sig.window * sig.dt)
+    moving = speed > settings.still_m_s
+    direction = np.sign(travel[moving])
+    reversals = int(np.sum(direction[1:] != direction[:-1]))
+    starts = int(np.sum(moving[1:] & ~moving[:-1]))
+    lo, hi = np.percentile(sig.x, [1, 99])
+    on = np.abs(sig.u) >= 0.5  # any drive: the deadzone is not known yet
+    current = np.abs(sig.u * on - base["back_emf_v_s_m"] * sig.v) / base["armature_resistance_ohm"]
+    return Excitation(
+        moving_fraction=float(np.mean(moving)),
+        reversals=reversals,
+        starts=starts,
+        span_m=float(hi - lo),
+        peak_current_a=float(np.percentile(current, 99.9)),
+    )
+
+
+def cannot_decide(effect: str, exc: Excitation, settings: Settings) -> str:
+    """Why the data cannot decide ``effect`` (empty when it can)."""
+    if exc.moving_fraction < settings.min_moving_fraction:
+        return (
+            f"too little motion: the carriage moves {100 * exc.moving_fraction:.1f} % of "
+            f"the time (needs {100 * settings.min_moving_fraction:.0f} %)"
+        )
+    friction = effect.endswith("_friction")
+    if friction and exc.reversals < settings.min_reversals:
+        return f"too few reversals of the motion ({exc.reversals}; needs {settings.min_reversals})"
+    if effect == "stribeck_friction" and exc.starts < settings.min_starts:
+        return f"too few starts from rest ({exc.starts}; needs {settings.min_starts})"
+    if effect == "position_dependent_friction" and exc.span_m < settings.min_span_m:
+        return (
+            f"the carriage covers only {exc.span_m * 1e3:.1f} mm (needs "
+            f"{settings.min_span_m * 1e3:.0f} mm)"
+        )
+    if effect == "current_limit" and exc.peak_current_a < settings.min_peak_current_a:
+        return f"the current never reaches the searched limits (peak {exc.peak_current_a:.1f} A)"
+    return ""
+
+
+def segment_gain(
+    r2_small: np.ndarray, r2_big: np.ndarray, settings: Settings
+) -> tuple[float, tuple[float, float]]:
+    """Held-out gain ``1 - SSE_big / SSE_small`` of one model over another, and its
+    block-bootstrap interval over contiguous segments of the held-out windows."""
+    n = int(r2_small.size)
+    k = int(min(settings.n_segments, max(2, n // 5)))
+    edges = np.linspace(0, n, k + 1).astype(np.int64)[:-1]
+    a = np.add.reduceat(r2_small, edges)
+    b = np.add.reduceat(r2_big, edges)
+    total = float(a.sum())
+    if total <= 0.0:
+        return 0.0, (0.0, 0.0)
+    gain = 1.0 - float(b.sum()) / total
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, k, size=(settings.n_bootstrap, k))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = 1.0 - b[idx].sum(axis=1) / a[idx].sum(axis=1)
+    g = g[np.isfinite(g)]
+    alpha = 1.0 - settings.confidence
+    lo, hi = np.quantile(g, [alpha / 2, 1 - alpha / 2]) if g.size else (gain, gain)
+    return gain, (float(lo), float(hi))
+
+
+def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
+    """The fit's nonlinear parameters that sit at an end of their search range."""
+    out = []
+    for key, (lo, hi) in search_ranges(fit.spec, sig).items():
+        if key not in fit.theta:
+            continue
+        span = hi - lo
+        v = fit.theta[key]
+        if v <= lo + settings.edge_fraction * span or v >= hi - settings.edge_fraction * span:
+            out.append(key)
+    return out
