@@ -1,102 +1,157 @@
-"""How often the diagnosis finds the effect hidden in generated recordings.
+"""How often the diagnosis finds the effect hidden in recordings it has never seen.
 
-Runs ``--cases`` seeded cases (the effects in turn, including "no effect") plus
-``--no-effect-cases`` more without an effect (case ``i`` uses seed ``1000 + i``), with
-the paper's 0.3125 mm encoder and with a fine 1 um one, and
-prints, as one JSON object per encoder: the hit rate (the right effect named first),
-the no-effect false-positive rate, the held-out error ratio extended / nominal where an
-effect is present (on the voltage channel, and in closed-loop re-simulation; for the
-encoder direction error, which is not on the voltage channel, the closed-loop one), the
-parameter error when the effect is named, and the per-effect hits.
+Each case ``i`` (seed ``2000 + i``) draws every nuisance a real recording has
+(:class:`telesurg.ident.generator.Nuisances`: the independent plant or the project's
+simulator, a hard or smooth Coulomb law, the axis, 100 Hz-1 kHz, 20-120 s, 0-0.1 V of
+noise on the recorded input, 1 um-0.375 mm encoders and position noise, PI gains Kp
+30-300 and Ki 0-500 stated or not, ±30 % mismatch of D, mass and deadzone), then one
+hidden effect (the library's in turn, and "no effect"), plus ``--no-effect-cases`` more
+without one. For every case the generator also makes its no-effect twin (same seed,
+reference and nuisances, the effect removed) and measures how much the effect changes
+the recording: a case whose effect moves the encoder by under 2 counts and the input by
+under 0.2 V RMS is one the data cannot show, and "cannot decide" is the right answer
+there and only there.
 
-    python benchmarks/hidden_effects.py --cases 40 --json
+Prints (and with ``--out`` writes) one JSON object: the hit rate on the cases the twin
+test calls decidable (the right effect named first), the no-effect false-positive
+rate, "cannot decide" answers against the twin test, the median seconds per case, the
+same broken down by each nuisance, and every case.
+
+    python benchmarks/hidden_effects.py --cases 112 --no-effect-cases 24 --out docs/hidden/benchmark.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from telesurg.ident.diagnose import Diagnoser
-from telesurg.ident.generator import HIDDEN_EFFECTS, make_case
+from telesurg.ident.generator import HIDDEN_EFFECTS, Nuisances, make_case
+from telesurg_env.params import paper_axis
 
-#: The parameter whose recovery is reported per effect.
-MAIN_PARAM = {
-    "coulomb_friction": "level_v",
-    "stribeck_friction": "breakaway_excess_v",
-    "asymmetric_friction": "positive_v",
-    "transport_delay": "delay_s",
-    "position_dependent_friction": "center_m",
-    "current_limit": "limit_a",
-}
+#: The twin test's thresholds (the issue's): smaller changes the data cannot show.
+TWIN_COUNTS = 2.0
+TWIN_U_RMS_V = 0.2
 
 
-def one_case(seed: int, effect: str | None, encoder: str) -> dict:
-    """Diagnose one generated case; the truth beside what was found."""
-    case = make_case(seed, effect=effect, encoder=encoder)
-    rep = Diagnoser().fit(case.recording).report()
+def nuisances_of(seed: int) -> Nuisances:
+    """Case ``seed``'s nuisances (their own stream, so the twin shares them)."""
+    return Nuisances.draw(np.random.default_rng([seed, 1]))
+
+
+def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float]:
+    """How much the effect changes the recording against its no-effect twin."""
+    if effect is None:
+        return {"counts": 0.0, "u_rms_v": 0.0}
+    case = make_case(seed, effect=effect, nuisances=nz)
+    twin = make_case(seed, effect=None, nuisances=nz, reference=case.reference)
+    res = paper_axis(nz.axis).pitch_m / max(1, round(paper_axis(nz.axis).pitch_m / nz.resolution_m))
+    dx = np.max(np.abs(case.recording.x - twin.recording.x)) / res
+    du = np.sqrt(np.mean((case.recording.u - twin.recording.u) ** 2))
+    return {"counts": float(dx), "u_rms_v": float(du)}
+
+
+def one_case(seed: int, effect: str | None) -> dict:
+    """Diagnose one generated case; the truth and the twin test beside what was found."""
+    nz = nuisances_of(seed)
+    case = make_case(seed, effect=effect, nuisances=nz)
+    d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
+    t0 = time.process_time()
+    rep = d.fit(case.recording).report()
+    seconds = time.process_time() - t0
     found = rep["effects"][0]["name"] if rep["effects"] else None
     truth = None if case.effect is None else case.effect.name
-    key = MAIN_PARAM.get(str(truth))
-    cl = rep["gain"]["closed_loop"]
-    # The encoder error is not on the voltage channel: its gain is in closed loop.
-    ratio = rep["gain"]["ratio"]
-    if truth == "encoder_direction_error" and cl is not None:
-        ratio = cl["ratio"]
+    change = twin_change(seed, truth, nz)
+    decidable = change["counts"] >= TWIN_COUNTS or change["u_rms_v"] >= TWIN_U_RMS_V
+    undecided = [row["effect"] for row in rep["cannot_decide"]]
     return {
         "seed": seed,
         "truth": truth,
         "found": found,
-        "ratio": ratio,
-        "closed_loop_ratio": None if cl is None else cl["ratio"],
-        "param_error": abs(rep["effects"][0]["params"][key] - case.effect.params[key])
-        if found == truth and key is not None and case.effect is not None
-        else None,
+        "hit": found == truth,
+        "cannot_decide": undecided,
+        "twin": change,
+        "decidable": bool(decidable) if truth is not None else True,
+        "reference": case.reference,
+        "nuisances": nz.summary(),
+        "input_method": rep["input"]["method"],
+        "seconds": seconds,
+        "samples": case.recording.n,
+        "heldout_ratio": rep["gain"]["ratio"],
+        "params_true": None if case.effect is None else case.effect.params,
+        "params_found": rep["effects"][0]["params"] if rep["effects"] else None,
     }
 
 
-def run(cases: int, encoder: str, progress: bool, no_effect_cases: int = 10, jobs: int = 1) -> dict:
-    # The effects in turn, then extra no-effect cases (with their ±30 % D and mass
-    # mismatch) so that the false-positive rate rests on enough cases.
-    plan = [HIDDEN_EFFECTS[i % len(HIDDEN_EFFECTS)] for i in range(cases)]
-    plan += [None] * no_effect_cases
-    args = [(1000 + i, effect, encoder) for i, effect in enumerate(plan)]
-    bar = tqdm(total=len(args), desc=f"{encoder} encoder", disable=not progress)
-    rows = []
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for row in pool.map(one_case, *zip(*args, strict=True)):
-            rows.append(row)
-            bar.update()
-    bar.close()
-    per: dict[str, list[bool]] = defaultdict(list)
-    param_err: dict[str, list[float]] = defaultdict(list)
-    for r in rows:
-        per[str(r["truth"])].append(r["found"] == r["truth"])
-        if r["param_error"] is not None:
-            param_err[f"{r['truth']}.{MAIN_PARAM[r['truth']]}"].append(r["param_error"])
-    with_effect = [r for r in rows if r["truth"] is not None]
-    ratios = np.array([r["ratio"] for r in with_effect])
-    cl_ratios = [r["closed_loop_ratio"] for r in with_effect if r["closed_loop_ratio"] is not None]
-    false_pos = [r["found"] is not None for r in rows if r["truth"] is None]
-    hits = [h for v in per.values() for h in v]
+def _bins(row: dict) -> dict[str, str]:
+    """The nuisance bins a case falls in, for the breakdown."""
+    nz = row["nuisances"]
+    res_um = nz["resolution_m"] * 1e6
     return {
-        "encoder": encoder,
-        "cases": len(plan),
-        "hit_rate": float(np.mean(hits)),
-        "no_effect_cases": len(false_pos),
-        "false_positive_rate": float(np.mean(false_pos)) if false_pos else None,
-        "median_heldout_ratio_with_effect": float(np.median(ratios)) if ratios.size else None,
-        "share_ratio_below_half": float(np.mean(ratios <= 0.5)) if ratios.size else None,
-        "median_closed_loop_ratio_with_effect": float(np.median(cl_ratios)) if cl_ratios else None,
-        "median_abs_param_error_when_named": {
-            k: float(np.median(v)) for k, v in sorted(param_err.items())
-        },
-        "hits_by_effect": {k: f"{sum(v)}/{len(v)}" for k, v in sorted(per.items())},
+        "plant": nz["plant"] + ("/smooth" if nz["friction_law"] == "smooth" else ""),
+        "axis": nz["axis"],
+        "rate_hz": f"{nz['rate_hz']:g}",
+        "duration": "20-50 s"
+        if nz["duration_s"] < 50
+        else ("50-90 s" if nz["duration_s"] < 90 else "90-120 s"),
+        "input_noise": "0"
+        if nz["input_noise_v"] == 0
+        else ("0-0.05 V" if nz["input_noise_v"] < 0.05 else "0.05-0.1 V"),
+        "encoder": "1-10 um" if res_um < 10 else ("10-100 um" if res_um < 100 else "100-375 um"),
+        "gains": ("stated" if nz["gains_known"] else "unknown")
+        + (" P-only" if nz["ki_v_m_s"] == 0 else ""),
+        "mismatch_deadzone": "<= 15 %" if abs(nz["deadzone_mismatch"]) <= 0.15 else "15-30 %",
+    }
+
+
+def _score(rows: list[dict]) -> dict:
+    with_effect = [r for r in rows if r["truth"] is not None]
+    decidable = [r for r in with_effect if r["decidable"]]
+    no_effect = [r for r in rows if r["truth"] is None]
+    undecidable = [r for r in with_effect if not r["decidable"]]
+    return {
+        "cases": len(rows),
+        "hit_rate_decidable": float(np.mean([r["hit"] for r in decidable])) if decidable else None,
+        "decidable_cases": len(decidable),
+        "hit_rate_all_with_effect": float(np.mean([r["hit"] for r in with_effect]))
+        if with_effect
+        else None,
+        "no_effect_cases": len(no_effect),
+        "false_positive_rate": float(np.mean([r["found"] is not None for r in no_effect]))
+        if no_effect
+        else None,
+        "undecidable_by_twin": len(undecidable),
+        "cannot_decide_on_decidable": sum(r["truth"] in r["cannot_decide"] for r in decidable),
+        "cannot_decide_on_undecidable": sum(r["truth"] in r["cannot_decide"] for r in undecidable),
+    }
+
+
+def summarize(rows: list[dict]) -> dict:
+    per_effect: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        per_effect[str(r["truth"])].append(r)
+    breakdown: dict[str, dict[str, dict]] = defaultdict(dict)
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in rows:
+        for k, v in _bins(r).items():
+            groups[(k, v)].append(r)
+    for (k, v), rs in sorted(groups.items()):
+        breakdown[k][v] = _score(rs)
+    seconds = np.array([r["seconds"] for r in rows])
+    per_60s_1khz = np.array([r["seconds"] * 60_000 / r["samples"] for r in rows])
+    return {
+        **_score(rows),
+        "median_seconds_per_case": float(np.median(seconds)),
+        "median_seconds_per_60s_at_1khz": float(np.median(per_60s_1khz)),
+        "per_effect": {k: _score(v) for k, v in sorted(per_effect.items())},
+        "per_nuisance": breakdown,
         "cases_detail": rows,
     }
 
@@ -106,25 +161,40 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument(
-        "--cases", type=int, default=40, help="cases per encoder, effects in turn (default: 40)"
+        "--cases", type=int, default=112, help="cases with the effects in turn (default: 112)"
     )
     p.add_argument(
         "--no-effect-cases",
         type=int,
-        default=10,
-        help="extra no-effect cases per encoder, with D and mass off by up to 30 %% (default: 10)",
-    )
-    p.add_argument(
-        "--encoder", choices=("paper", "fine", "both"), default="both", help="which encoder(s)"
+        default=24,
+        help="extra cases without an effect (default: 24; with the 1 in 8 of --cases, 38)",
     )
     p.add_argument(
         "--jobs", type=int, default=2, help="worker processes (default: 2, the CI machine's cores)"
     )
-    p.add_argument("--json", action="store_true", help="print JSON only")
+    p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args()
-    encoders = ("paper", "fine") if args.encoder == "both" else (args.encoder,)
-    results = [run(args.cases, e, not args.json, args.no_effect_cases, args.jobs) for e in encoders]
-    print(json.dumps(results, indent=None if args.json else 2))
+    if args.cases < 0 or args.no_effect_cases < 0 or args.jobs < 1:
+        p.error("--cases and --no-effect-cases must be >= 0 and --jobs >= 1")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        if not args.out.parent.is_dir():
+            p.error(f"--out: cannot write into {args.out.parent}")
+    plan = [HIDDEN_EFFECTS[i % len(HIDDEN_EFFECTS)] for i in range(args.cases)]
+    plan += [None] * args.no_effect_cases
+    seeds = [2000 + i for i in range(len(plan))]
+    rows = []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for row in tqdm(
+            pool.map(one_case, seeds, plan), total=len(plan), disable=args.quiet, desc="cases"
+        ):
+            rows.append(row)
+    out = summarize(rows)
+    text = json.dumps(out, indent=1)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    print(json.dumps({k: v for k, v in out.items() if k != "cases_detail"}, indent=1))
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
+import numpy as np
+
 from telesurg_env.ops import Ops
 
 __all__ = [
@@ -68,6 +70,13 @@ class Effect:
         """Armature current limit this effect imposes (A), or None."""
         return None
 
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        """An instance with parameters drawn from the test library's ranges (the hidden-
+        effect generator's sampler); ``center_range_m`` is where the record's motion
+        lies, for effects that sit at a place on the travel."""
+        return cls()
+
     @property
     def params(self) -> dict[str, float]:
         """The effect's parameters, by field name."""
@@ -97,6 +106,10 @@ class CoulombFriction(Effect):
 
     def __post_init__(self) -> None:
         self._check_range("level_v", 0.0, 13.8)
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        return cls(level_v=float(rng.uniform(0.5, 3.0)))
 
     def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
         return self.level_v + 0.0 * speed
@@ -130,6 +143,14 @@ class StribeckFriction(Effect):
         self._check_range("breakaway_excess_v", 0.0, 13.8)
         self._check_range("stribeck_velocity_m_s", 1e-5, 1.0)
 
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        return cls(
+            running_v=float(rng.uniform(0.3, 1.0)),
+            breakaway_excess_v=float(rng.uniform(1.0, 3.0)),
+            stribeck_velocity_m_s=float(rng.uniform(5e-3, 20e-3)),
+        )
+
     def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
         r = speed / self.stribeck_velocity_m_s
         return self.running_v + self.breakaway_excess_v * ops.exp(-r * r)
@@ -154,6 +175,14 @@ class AsymmetricFriction(Effect):
     def __post_init__(self) -> None:
         self._check_range("positive_v", 0.0, 13.8)
         self._check_range("negative_v", 0.0, 13.8)
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        low = float(rng.uniform(0.5, 1.5))
+        high = low * float(rng.uniform(1.4, 3.0))
+        if rng.random() < 0.5:
+            return cls(positive_v=high, negative_v=low)
+        return cls(positive_v=low, negative_v=high)
 
     def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
         pos = (direction > 0) * 1.0
@@ -185,6 +214,14 @@ class PositionDependentFriction(Effect):
         self._check_range("center_m", -1.0, 1.0)
         self._check_range("width_m", 1e-4, 1.0)
 
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        return cls(
+            extra_v=float(rng.uniform(1.5, 4.0)),
+            center_m=float(rng.uniform(*center_range_m)),
+            width_m=float(rng.uniform(0.010, 0.040)),
+        )
+
     def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
         inside = (abs(x - self.center_m) <= 0.5 * self.width_m) * 1.0
         return self.extra_v * inside + 0.0 * speed
@@ -213,6 +250,10 @@ class CurrentLimit(Effect):
     def __post_init__(self) -> None:
         self._check_range("limit_a", 1e-3, 1e3)
 
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        return cls(limit_a=float(rng.uniform(4.0, 12.0)))
+
     @property
     def current_limit_a(self) -> float | None:
         return float(self.limit_a)
@@ -233,6 +274,10 @@ class TransportDelay(Effect):
 
     def __post_init__(self) -> None:
         self._check_range("delay_s", 0.0, 10.0)
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
+        return cls(delay_s=float(rng.uniform(0.010, 0.060)))
 
     @property
     def input_delay_s(self) -> float:

@@ -1,31 +1,40 @@
-"""'Measured' recordings with one hidden effect, made by the simulator itself.
+"""'Measured' recordings with one hidden effect, and their nuisances.
 
-Each case runs the paper's z axis in closed loop under the paper's PI (Kp = 55 V/m,
-Ki = 150 V/(m.s): the gains are known, so the loop can be re-simulated) at 1 kHz for
-60 s, tracking a surgeon-like, point-to-point or multi-sine reference, with one effect
-from the library drawn at random (seeded), its parameters drawn from the ranges below,
-or no effect (then the plant's D and mass may be off by up to ±30 %: a parameter
-mismatch alone is not an effect). The recorded position is the encoder's reading (the
-paper's 0.3125 mm encoder, or a fine 1 um one with 2 um of noise); the recorded input is
-the controller's output, known exactly (noise on it would also misplace samples across
-the deadzone threshold, where the paper's integrating PI spends much of its time).
+By default (no :class:`Nuisances`) each case runs the paper's z axis in closed loop
+under the paper's PI (Kp = 55 V/m, Ki = 150 V/(m.s): the gains are known, so the loop
+can be re-simulated) at 1 kHz for 60 s, tracking a surgeon-like, point-to-point or
+multi-sine reference, with one effect from the library drawn at random (seeded), its
+parameters drawn by the effect's own sampler, or no effect (then the plant's D and mass
+may be off by up to ±30 %: a parameter mismatch alone is not an effect). The recorded
+position is the encoder's reading (the paper's 0.3125 mm encoder, or a fine 1 um one
+with 2 um of noise); the recorded input is the controller's output, known exactly (noise
+on it would also misplace samples across the deadzone threshold, where the paper's
+integrating PI spends much of its time).
+
+With :class:`Nuisances` (drawn by :meth:`Nuisances.draw`) every departure a real
+recording has is drawn instead: the independent implementation of the plant
+(:mod:`telesurg.ident.independent`) or the project's simulator, a smooth or hard
+Coulomb law, the axis, the sample rate, the duration, noise on the recorded input and
+position, the encoder's resolution, the PI's gains (stated or not), and mismatches of
+D, mass and deadzone. The effects' parameters come from their plug-ins' samplers.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
 from baselines.pi import PaperPI
 from telesurg.ident.data import Recording
+from telesurg.ident.independent import closed_loop_independent
 from telesurg.ident.resim import closed_loop
 from telesurg_env.effects import EFFECTS, Effect
 from telesurg_env.params import paper_axis
 from telesurg_env.references import Surgeon
 
-__all__ = ["HIDDEN_EFFECTS", "HiddenCase", "draw_effect", "make_case"]
+__all__ = ["HIDDEN_EFFECTS", "HiddenCase", "Nuisances", "draw_effect", "make_case"]
 
 #: The identification library's effects (issue's fixed names) and "no effect".
 HIDDEN_EFFECTS = (*EFFECTS, None)
@@ -43,35 +52,94 @@ class HiddenCase:
 
 
 def draw_effect(name: str, rng: np.random.Generator, center_range: tuple[float, float]) -> Effect:
-    """An effect ``name`` with parameters drawn from the issue's ranges."""
-    cls = EFFECTS[name]
-    if name == "coulomb_friction":
-        return cls(level_v=float(rng.uniform(0.5, 3.0)))
-    if name == "stribeck_friction":
+    """An effect ``name`` with parameters drawn by its own sampler (its plug-in's
+    :meth:`~telesurg_env.effects.Effect.sample`)."""
+    return EFFECTS[name].sample(rng, center_range)
+
+
+@dataclass(frozen=True)
+class Nuisances:
+    """What a real recording has and the generator's clean default does not.
+
+    Attributes
+    ----------
+    plant : {"telesurg", "independent"}
+        Which implementation makes the recording: the project's simulator, or the
+        independent one (:mod:`telesurg.ident.independent`: another integrator, another
+        stick law, another PI).
+    friction_law : {"hard", "smooth"}
+        The independent plant's Coulomb law (Karnopp stick or tanh); the project's
+        simulator is always "hard".
+    axis : {"x", "y", "z"}
+        The paper's axis (the mismatches below apply on top).
+    rate_hz, duration_s : float
+        Sample (and control) rate, and the record's length.
+    input_noise_v : float
+        Gaussian noise (V RMS) on the recorded ``u``; the plant got the clean command.
+    resolution_m, position_noise_m : float
+        Encoder count, and Gaussian noise (m RMS) on the recorded position.
+    kp_v_m, ki_v_m_s : float
+        The PI's gains; ``gains_known`` says whether the recording states them.
+    d_mismatch, mass_mismatch, deadzone_mismatch : float
+        Relative errors of D, the carriage mass and the deadzone threshold against the
+        paper's axis (not effects: the nominal re-fits them).
+    """
+
+    plant: str = "telesurg"
+    friction_law: str = "hard"
+    axis: str = "z"
+    rate_hz: float = 1000.0
+    duration_s: float = 60.0
+    input_noise_v: float = 0.0
+    resolution_m: float = 0.3125e-3
+    position_noise_m: float = 0.0
+    kp_v_m: float = PaperPI.KP_V_M
+    ki_v_m_s: float = PaperPI.KI_V_M_S
+    gains_known: bool = True
+    d_mismatch: float = 0.0
+    mass_mismatch: float = 0.0
+    deadzone_mismatch: float = 0.0
+
+    #: The ranges :meth:`draw` draws from (the issue's), in one place.
+    RATES_HZ: ClassVar[tuple[float, ...]] = (100.0, 200.0, 250.0, 500.0, 1000.0)
+    DURATION_S: ClassVar[tuple[float, float]] = (20.0, 120.0)
+    INPUT_NOISE_V: ClassVar[tuple[float, float]] = (0.0, 0.1)
+    RESOLUTION_M: ClassVar[tuple[float, float]] = (1e-6, 0.375e-3)
+    POSITION_NOISE_M: ClassVar[tuple[float, float]] = (0.0, 5e-6)
+    KP_V_M: ClassVar[tuple[float, float]] = (30.0, 300.0)
+    KI_V_M_S: ClassVar[tuple[float, float]] = (0.0, 500.0)
+    MISMATCH: ClassVar[float] = 0.3
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> Nuisances:
+        """Every nuisance drawn from its range: half the recordings from the independent
+        plant (half of those with the smooth law), a fifth without input noise, a
+        fifth P-only, half without the gains."""
+        independent = bool(rng.random() < 0.5)
+        noise = 0.0 if rng.random() < 0.2 else float(rng.uniform(*cls.INPUT_NOISE_V))
+        lo, hi = np.log(cls.RESOLUTION_M)
+        ki = 0.0 if rng.random() < 0.2 else float(rng.uniform(*cls.KI_V_M_S))
+        m = cls.MISMATCH
         return cls(
-            running_v=float(rng.uniform(0.3, 1.0)),
-            breakaway_excess_v=float(rng.uniform(1.0, 3.0)),
-            stribeck_velocity_m_s=float(rng.uniform(5e-3, 20e-3)),
+            plant="independent" if independent else "telesurg",
+            friction_law="smooth" if independent and rng.random() < 0.5 else "hard",
+            axis=("x", "y", "z")[int(rng.integers(3))],
+            rate_hz=float(cls.RATES_HZ[int(rng.integers(len(cls.RATES_HZ)))]),
+            duration_s=float(rng.uniform(*cls.DURATION_S)),
+            input_noise_v=noise,
+            resolution_m=float(np.exp(rng.uniform(lo, hi))),
+            position_noise_m=float(rng.uniform(*cls.POSITION_NOISE_M)),
+            kp_v_m=float(np.exp(rng.uniform(*np.log(cls.KP_V_M)))),
+            ki_v_m_s=ki,
+            gains_known=bool(rng.random() < 0.5),
+            d_mismatch=float(rng.uniform(-m, m)),
+            mass_mismatch=float(rng.uniform(-m, m)),
+            deadzone_mismatch=float(rng.uniform(-m, m)),
         )
-    if name == "asymmetric_friction":
-        low = float(rng.uniform(0.5, 1.5))
-        high = low * float(rng.uniform(1.4, 3.0))
-        return (
-            cls(positive_v=high, negative_v=low)
-            if rng.random() < 0.5
-            else cls(positive_v=low, negative_v=high)
-        )
-    if name == "transport_delay":
-        return cls(delay_s=float(rng.uniform(0.010, 0.060)))
-    if name == "position_dependent_friction":
-        return cls(
-            extra_v=float(rng.uniform(1.5, 4.0)),
-            center_m=float(rng.uniform(*center_range)),
-            width_m=float(rng.uniform(0.010, 0.040)),
-        )
-    if name == "current_limit":
-        return cls(limit_a=float(rng.uniform(4.0, 12.0)))
-    return cls()
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON-able fields."""
+        return asdict(self)
 
 
 def _reference(kind: str, rng: np.random.Generator, t: np.ndarray) -> np.ndarray:
@@ -108,19 +176,31 @@ def make_case(
     duration_s: float = 60.0,
     dt: float = 1e-3,
     mismatch: float | None = None,
+    nuisances: Nuisances | None = None,
 ) -> HiddenCase:
     """Generate case ``seed``. ``effect="random"`` draws one of :data:`HIDDEN_EFFECTS`;
-    a name (or None) fixes it. ``mismatch``: relative error of D and mass (drawn in
-    ±30 % for no-effect cases when None)."""
+    a name (or None) fixes it.
+
+    Without ``nuisances``: the paper's z axis under the paper's PI, on the project's
+    simulator, ``encoder`` "paper" (0.3125 mm) or "fine" (1 um, 2 um noise), and
+    ``mismatch`` the relative error of D and mass (drawn in ±30 % for no-effect cases
+    when None). With ``nuisances`` those four arguments are ignored and every departure
+    comes from it (:class:`Nuisances`). The same seed, reference and nuisances with the
+    effect removed make the case's no-effect twin.
+    """
     rng = np.random.default_rng(seed)
     if effect == "random":
         effect = HIDDEN_EFFECTS[int(rng.integers(len(HIDDEN_EFFECTS)))]
-    ref_kind = reference or ("surgeon", "point_to_point", "multisine")[int(rng.integers(3))]
+    # Drawn even when given, so that a case and its twin share the stream.
+    drawn = ("surgeon", "point_to_point", "multisine")[int(rng.integers(3))]
+    ref_kind = reference or drawn
     if effect == "encoder_direction_error" and reference is None:
         # The error shows only while the carriage moves against the command; under the
         # paper's PI that needs the aborted moves of the point-to-point reference (on
         # the others the recording is bit-identical to a no-effect one: tested).
         ref_kind = "point_to_point"
+    if nuisances is not None:
+        dt, duration_s = 1.0 / nuisances.rate_hz, nuisances.duration_s
     t = np.arange(int(round(duration_s / dt)) + 1) * dt
     ref = np.clip(_reference(ref_kind, rng, t), -0.15, 0.15)
     eff = (
@@ -130,22 +210,55 @@ def make_case(
             effect, rng, (float(np.percentile(ref, 20)), float(np.percentile(ref, 80)))
         )
     )
-    if mismatch is None:
-        mismatch = float(rng.uniform(-0.3, 0.3)) if eff is None else 0.0
-    base = paper_axis("z")
-    sectors = 4 if encoder == "paper" else int(round(base.pitch_m / 1e-6))
+    effects = [] if eff is None else [eff]
+    noise = np.random.default_rng(seed + 1_000_003)
+    if nuisances is None:
+        if mismatch is None:
+            mismatch = float(rng.uniform(-0.3, 0.3)) if eff is None else 0.0
+        base = paper_axis("z")
+        sectors = 4 if encoder == "paper" else int(round(base.pitch_m / 1e-6))
+        params = base.with_(
+            viscous_friction_n_s_m=base.viscous_friction_n_s_m * (1 + mismatch),
+            carriage_mass_kg=base.carriage_mass_kg * (1 + mismatch),
+            encoder_sectors_per_rev=sectors,
+        )
+        u_rec, x_rec = closed_loop(
+            params, effects, ref, dt, kp_v_m=PaperPI.KP_V_M, ki_v_m_s=PaperPI.KI_V_M_S, seed=seed
+        )
+        u_meas = u_rec  # the controller's own output: known exactly (not a measurement)
+        x_meas = x_rec + (noise.normal(0.0, 2e-6, size=x_rec.shape) if encoder != "paper" else 0.0)
+        ctrl = {"kind": "pi", "kp_v_m": PaperPI.KP_V_M, "ki_v_m_s": PaperPI.KI_V_M_S}
+        rec = Recording(t, u_meas, x_meas, ref, controller=ctrl, name=f"hidden-{seed}")
+        return HiddenCase(rec, eff, {"D_and_mass": mismatch}, ref_kind, encoder)
+    nz = nuisances
+    base = paper_axis(nz.axis)
+    # Sectors per revolution from the resolution: the count is pitch / sectors, so the
+    # drawn resolution is met to within a rounding of the sector count.
+    sectors = max(1, int(round(base.pitch_m / nz.resolution_m)))
     params = base.with_(
-        viscous_friction_n_s_m=base.viscous_friction_n_s_m * (1 + mismatch),
-        carriage_mass_kg=base.carriage_mass_kg * (1 + mismatch),
+        viscous_friction_n_s_m=base.viscous_friction_n_s_m * (1 + nz.d_mismatch),
+        carriage_mass_kg=base.carriage_mass_kg * (1 + nz.mass_mismatch),
+        deadzone_v=base.deadzone_v * (1 + nz.deadzone_mismatch),
         encoder_sectors_per_rev=sectors,
     )
-    effects = [] if eff is None else [eff]
-    u_rec, x_rec = closed_loop(
-        params, effects, ref, dt, kp_v_m=PaperPI.KP_V_M, ki_v_m_s=PaperPI.KI_V_M_S, seed=seed
-    )
-    noise = np.random.default_rng(seed + 1_000_003)
-    u_meas = u_rec  # the controller's own output: known exactly (not a measurement)
-    x_meas = x_rec + (noise.normal(0.0, 2e-6, size=x_rec.shape) if encoder != "paper" else 0.0)
-    ctrl = {"kind": "pi", "kp_v_m": PaperPI.KP_V_M, "ki_v_m_s": PaperPI.KI_V_M_S}
+    if nz.plant == "independent":
+        u_rec, x_rec = closed_loop_independent(
+            params,
+            effects,
+            ref,
+            dt,
+            kp_v_m=nz.kp_v_m,
+            ki_v_m_s=nz.ki_v_m_s,
+            resolution_m=params.encoder_resolution_m,
+            friction_law=nz.friction_law,
+        )
+    else:
+        u_rec, x_rec = closed_loop(
+            params, effects, ref, dt, kp_v_m=nz.kp_v_m, ki_v_m_s=nz.ki_v_m_s, seed=seed
+        )
+    u_meas = u_rec + noise.normal(0.0, 1.0, size=u_rec.shape) * nz.input_noise_v
+    x_meas = x_rec + noise.normal(0.0, 1.0, size=x_rec.shape) * nz.position_noise_m
+    ctrl = {"kind": "pi", "kp_v_m": nz.kp_v_m, "ki_v_m_s": nz.ki_v_m_s} if nz.gains_known else None
     rec = Recording(t, u_meas, x_meas, ref, controller=ctrl, name=f"hidden-{seed}")
-    return HiddenCase(rec, eff, {"D_and_mass": mismatch}, ref_kind, encoder)
+    mis = {"D": nz.d_mismatch, "mass": nz.mass_mismatch, "deadzone": nz.deadzone_mismatch}
+    return HiddenCase(rec, eff, mis, ref_kind, f"{params.encoder_resolution_m * 1e6:.1f}um")

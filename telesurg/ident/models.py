@@ -380,7 +380,7 @@ def physical(
     (volts / N, positive friction)."""
     b = dict(fit_beta)
     if nominal == "paper":
-        k1 = 1.0 / b["inv_k1"]
+        k1 = 1.0 / b["inv_k1"] if b["inv_k1"] != 0.0 else math.inf
         k2 = theta["tau_s"] * k1 if theta is not None and "tau_s" in theta else math.nan
         g = (
             theta["gravity_v"]
@@ -399,6 +399,10 @@ def physical(
     return out
 
 
+#: Search range of the deadzone threshold (V), and the steps of its fine search below
+#: the grid's 0.1 V.
+DEADZONE_RANGE_V = (0.0, 8.0)
+DEADZONE_STEPS_V = (0.02, 0.004, 0.001)
 #: Search range of the dead time (s): from 5 ms (shorter ones are indistinguishable
 #: from the lag of a coarse encoder's counts: 0.3125 mm at 0.1 m/s is one count per
 #: 3 ms) to 80 ms.
@@ -431,7 +435,9 @@ def _grids(
     axes: dict[str, Sequence[float]] = {}
     if spec.nominal == "paper":
         axes["deadzone_v"] = (
-            [fixed["deadzone_v"]] if "deadzone_v" in fixed else list(np.arange(0.0, 8.01, 0.1))
+            [fixed["deadzone_v"]]
+            if "deadzone_v" in fixed
+            else list(np.arange(DEADZONE_RANGE_V[0], DEADZONE_RANGE_V[1] + 0.01, 0.1))
         )
         if sig.window:
             axes["tau_s"] = (
@@ -531,6 +537,14 @@ def fit_model(
             theta = _grid_search(
                 sig, spec, base, {k: v for k, v in theta.items() if k != "deadzone_v"}, theta
             )
+            # Then finer than the grid: an integrating PI ramps slowly through the
+            # threshold while the carriage is stuck, so a threshold 10 mV off starts
+            # the model's motion tenths of a second early or late at every start.
+            for step in DEADZONE_STEPS_V:
+                trial = theta["deadzone_v"] + step * np.arange(-5, 6)
+                trial = trial[(trial >= 0.0) & (trial <= DEADZONE_RANGE_V[1])]
+                errs = [sse_with("deadzone_v", float(dz)) for dz in trial]
+                theta = {**theta, "deadzone_v": float(trial[int(np.argmin(errs))])}
         if "tau_s" in free:
             res = minimize_scalar(
                 lambda tau: sse_with("tau_s", tau), bounds=(1e-3, 1e-2), method="bounded"
