@@ -403,6 +403,8 @@ def physical(
 #: the grid's 0.1 V.
 DEADZONE_RANGE_V = (0.0, 8.0)
 DEADZONE_STEPS_V = (0.02, 0.004, 0.001)
+#: At most this many sample-value midpoints are tried in the last, exact stage.
+DEADZONE_MIDPOINTS = 40
 #: Search range of the dead time (s): from 5 ms (shorter ones are indistinguishable
 #: from the lag of a coarse encoder's counts: 0.3125 mm at 0.1 m/s is one count per
 #: 3 ms) to 80 ms.
@@ -545,6 +547,17 @@ def fit_model(
                 trial = trial[(trial >= 0.0) & (trial <= DEADZONE_RANGE_V[1])]
                 errs = [sse_with("deadzone_v", float(dz)) for dz in trial]
                 theta = {**theta, "deadzone_v": float(trial[int(np.argmin(errs))])}
+            # Last, exactly: the error changes only where the threshold passes a sample's
+            # |u|, so the candidates are the midpoints between the nearest such values.
+            dz0 = theta["deadzone_v"]
+            mags = np.unique(np.abs(sig.u))
+            near = mags[np.abs(mags - dz0) <= DEADZONE_STEPS_V[-1]]
+            if near.size > 1:
+                mids = 0.5 * (near[1:] + near[:-1])
+                mids = mids[np.argsort(np.abs(mids - dz0))[:DEADZONE_MIDPOINTS]]
+                errs = [sse_with("deadzone_v", float(dz)) for dz in mids]
+                if min(errs) < sse_with("deadzone_v", dz0):
+                    theta = {**theta, "deadzone_v": float(mids[int(np.argmin(errs))])}
         if "tau_s" in free:
             res = minimize_scalar(
                 lambda tau: sse_with("tau_s", tau), bounds=(1e-3, 1e-2), method="bounded"
