@@ -17,7 +17,8 @@ test calls decidable (the right effect named first), the no-effect false-positiv
 rate, "cannot decide" answers against the twin test, the median seconds per case, the
 same broken down by each nuisance, and every case.
 
-    python benchmarks/hidden_effects.py --cases 112 --no-effect-cases 24 --out docs/hidden/benchmark.json
+    python benchmarks/hidden_effects.py --cases 112 --no-effect-cases 24 \
+        --out docs/hidden/benchmark.json
 """
 
 from __future__ import annotations

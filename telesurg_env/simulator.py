@@ -60,8 +60,9 @@ class Replay:
     period it belongs to, ``h_s`` its duration, ``speed_m_s`` the speed at its start,
     ``moving`` the direction times the fraction of it spent moving (for a model without
     friction, the sign of the velocity), ``x_m`` the position at its start,
-    ``drive_v`` the armature voltage that drove it (after the deadzone and any current
-    limit) and ``driven`` 1 where the command was outside the deadzone.
+    ``drive_v`` the armature's terminal voltage (after the deadzone; in a current
+    limit's constant-current mode, the back-EMF plus the limit's drop) and ``driven``
+    1 where the command was outside the deadzone.
     """
 
     x: np.ndarray
@@ -519,7 +520,13 @@ class AxisSimulator:
             if self._probe is not None:
                 if friction is None:
                     moving = ops.sign(v0) if v0 != 0.0 else ops.sign(v)
-                vm_eff = v_m if i_lim is None else ops.where(active, sgn * span, v_m)
+                # The terminal voltage (in the limited mode it follows the back-EMF,
+                # at the substep's mean speed): K2 v' + K1 v = V - K3g holds in both.
+                vm_eff = (
+                    v_m
+                    if i_lim is None
+                    else ops.where(active, kbk * 0.5 * (v0 + v) + sgn * span, v_m)
+                )
                 self._probe.append((hs, v0, moving, x0, vm_eff, driven))
             if direction is not None:
                 n_edges = abs(ops.floor(xt / res + 0.5) - ops.floor(x0 / res + 0.5)) + abs(

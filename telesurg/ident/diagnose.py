@@ -176,7 +176,6 @@ class Diagnoser:
             fit_rec, ho_rec = recording.split(0.7)
         else:
             fit_rec, ho_rec = recording, validation
-        self._check(fit_rec)
         # A candidate's first pass switches its friction on the measured velocity; the
         # refinements on the candidate's own predicted one (Signals.v_model).
         raw_f = self._raw_signals(fit_rec)
@@ -456,14 +455,6 @@ class Diagnoser:
 
     def _signals(self, recording: Recording, fit: Fit | None = None) -> Signals:
         return self._with_model(self._raw_signals(recording), fit)
-
-    def _check(self, rec: Recording) -> None:
-        v = np.diff(rec.x)
-        if not (np.any(v > 0) and np.any(v < 0)):
-            raise DataError(
-                f"{rec.name}: the position never reverses: friction that depends on the "
-                "direction of motion cannot be decided from this data"
-            )
 
     def _coasting_travel(self, rec: Recording) -> tuple[float, float]:
         """Travel (m) the model expects the carriage to coast on after each reversal of

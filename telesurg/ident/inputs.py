@@ -33,9 +33,6 @@ __all__ = ["InputEstimate", "input_noise_v", "reconstruct_input"]
 MAX_RESIDUAL_CORRELATION = 0.3
 #: ... and explain this share of the input's variance.
 MIN_R2 = 0.99
-#: A law residual this correlated with the position's fast part is the position's
-#: noise seen through Kp, not noise on the input.
-MAX_POSITION_CORRELATION = 0.5
 #: Below this residual (V) the recorded input is already exact: it is used as it is.
 EXACT_V = 1e-4
 #: A stretch of at least this long with a zero command is the PWM switched off (s).
@@ -189,20 +186,10 @@ def reconstruct_input(
         sigma = float(np.sqrt(np.mean(r * r)))
         rc = r - r.mean()
         rho = float(rc[1:] @ rc[:-1] / max(rc @ rc, 1e-300))
-        # Noise on the recorded position (a logger's sensor the controller did not see)
-        # enters the law through Kp: then the residual follows the position's fast part
-        # and the recorded input is the exact one.
-        x_fast = rec.x - np.convolve(rec.x, np.ones(5) / 5, mode="same")
-        xf = -kp * x_fast[~off]
-        corr = float(
-            abs(rc @ (xf - xf.mean()))
-            / max(np.linalg.norm(rc) * np.std(xf) * np.sqrt(xf.size), 1e-300)
-        )
         cand = InputEstimate(u_hat, "loop_law", sigma, kp, ki, lag, r2)
         if best is None or (cand.noise_rms_v < best.noise_rms_v):
             best = cand
             best_rho = rho
-            best_corr = corr
     if best is None:
         return InputEstimate(
             u, "recorded", sigma0, reason="too few unsaturated samples to fit a loop law"
@@ -222,7 +209,7 @@ def reconstruct_input(
                 "the recorded input is used as it is"
             ),
         )
-    if best.noise_rms_v < EXACT_V or best_corr > MAX_POSITION_CORRELATION:
+    if best.noise_rms_v < EXACT_V:
         return InputEstimate(
             u,
             "recorded",
@@ -231,10 +218,7 @@ def reconstruct_input(
             best.ki_v_m_s,
             best.lag_samples,
             best.r2,
-            reason=(
-                "a PI law reproduces the recorded input (up to the recorded position's own "
-                "noise): used as recorded"
-            ),
+            reason="a PI law reproduces the recorded input exactly: used as recorded",
         )
     return InputEstimate(
         best.u,

@@ -1,0 +1,270 @@
+"""The identification's pieces, each against an answer: its motion is the env's (one
+physics), its regression step is the linearisation of that motion, the recorded input
+is denoised through its loop law, and the verdict rules (segment intervals, search-range
+edges, what the data cannot decide) do what they say."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from telesurg.ident.data import Recording
+from telesurg.ident.diagnose import Diagnoser
+from telesurg.ident.generator import Nuisances, make_case
+from telesurg.ident.independent import closed_loop_independent
+from telesurg.ident.inputs import input_noise_v, reconstruct_input
+from telesurg.ident.models import (
+    Fit,
+    ModelSpec,
+    design,
+    effects_of,
+    signals,
+    simulated_travel,
+)
+from telesurg.ident.resim import axis_params, closed_loop
+from telesurg.ident.select import Settings, at_edge, segment_gain
+from telesurg_env.effects import (
+    CoulombFriction,
+    CurrentLimit,
+    Effect,
+    PositionDependentFriction,
+    StribeckFriction,
+    TransportDelay,
+    make_effect,
+)
+from telesurg_env.params import paper_axis
+
+EFFECTS = [
+    None,
+    CoulombFriction(level_v=1.5),
+    StribeckFriction(running_v=0.5, breakaway_excess_v=2.0, stribeck_velocity_m_s=0.01),
+    make_effect({"name": "asymmetric_friction", "positive_v": 1.8, "negative_v": 0.6}),
+    TransportDelay(delay_s=0.0234),
+    PositionDependentFriction(extra_v=2.5, center_m=0.01, width_m=0.02),
+    CurrentLimit(limit_a=6.0),
+]
+#: Friction amplitudes of the regression, by effect: (regression key, plug-in field).
+AMPLITUDES = {
+    "coulomb_friction": [("level", "level_v")],
+    "stribeck_friction": [("running", "running_v"), ("breakaway_excess", "breakaway_excess_v")],
+    "asymmetric_friction": [("positive", "positive_v"), ("negative", "negative_v")],
+    "position_dependent_friction": [("extra", "extra_v")],
+}
+NONLINEAR = {
+    "stribeck_friction": ["stribeck_velocity_m_s"],
+    "transport_delay": ["delay_s"],
+    "position_dependent_friction": ["center_m", "width_m"],
+    "current_limit": ["limit_a"],
+}
+
+
+def true_fit(effect: Effect | None) -> Fit:
+    """The fitted-model object of the paper's z axis with ``effect``, at its true
+    parameters (what a perfect fit would return)."""
+    p = paper_axis("z")
+    k1 = p.k1_v_s_m
+    spec = ModelSpec("paper", () if effect is None else (effect.name,))
+    theta = {"tau_s": p.time_constant_s, "deadzone_v": p.deadzone_v}
+    beta = {"inv_k1": 1.0 / k1, "gravity_over_k1": -p.gravity_v / k1}
+    if effect is not None:
+        for key, fld in AMPLITUDES.get(effect.name, []):
+            beta[key] = -getattr(effect, fld) / k1
+        for fld in NONLINEAR.get(effect.name, []):
+            theta[fld] = getattr(effect, fld)
+    return Fit(spec, theta, beta, dict.fromkeys(beta, 0.0), 0.0, 1, len(beta), list(beta))
+
+
+def voltages(dt: float) -> np.ndarray:
+    """Starts, stops in the deadzone, reversals while moving, slow ramps through the
+    threshold, saturation: 3 s of command."""
+    t = np.arange(int(round(3.0 / dt))) * dt
+    u = np.select(
+        [t < 0.4, t < 0.6, t < 1.0, t < 1.1, t < 1.3, t < 1.5, t < 2.2],
+        [8.0, 3.0, -9.0, 13.8, -13.8, 0.0, 4.0 + 3.0 * np.sin(2 * np.pi * 2 * t)],
+        default=-6.0 + 2.0 * np.sin(2 * np.pi * 5 * t),
+    )
+    return u
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.001])
+@pytest.mark.parametrize("effect", EFFECTS, ids=lambda e: "nominal" if e is None else e.name)
+def test_the_identifications_motion_is_the_envs_count_for_count(
+    effect: Effect | None, dt: float
+) -> None:
+    """One physics: the motion the identification judges a model by (its simulator,
+    built from the fitted object) equals the motion of ``gym.make`` with that model's
+    parameters and plug-ins, through starts, stops, reversals and saturation."""
+    fit = true_fit(effect)
+    params = axis_params(paper_axis("z"), {"K1_v_s_m": 1 / fit.beta["inv_k1"],
+                         "K2_v_s2_m": fit.theta["tau_s"] / fit.beta["inv_k1"],
+                         "K3g_v": -fit.beta["gravity_over_k1"] / fit.beta["inv_k1"]},
+                         fit.theta["deadzone_v"])  # fmt: skip
+    u = voltages(dt)
+    env = gym.make(
+        "TeleSurg/LeadScrew-v0",
+        dt=dt,
+        params=params,
+        effects=effects_of(fit),
+        encoder="quadrature",
+        max_episode_steps=u.size,
+    )
+    env.reset(seed=0)
+    x_env, volts = [], []
+    for uk in u:
+        _, _, term, _, info = env.step(np.array([uk / 13.8], dtype=np.float32))
+        x_env.append(info["true_position_m"])
+        volts.append(info["voltage_v"])
+        assert not term
+    motion = Diagnoser()._simulator(fit, dt).replay(np.array(volts))
+    res = params.encoder_resolution_m
+    assert np.array_equal(np.floor(motion.x[1:] / res + 0.5), np.floor(np.array(x_env) / res + 0.5))
+    assert np.max(np.abs(motion.x[1:] - np.array(x_env))) < 1e-12
+    moved = np.abs(np.diff(motion.x))
+    assert np.sum(moved == 0.0) > 0 or effect is None or effect.name == "current_limit"
+
+
+@pytest.mark.parametrize("effect", EFFECTS[1:], ids=lambda e: e.name)
+def test_the_regression_step_is_the_linearisation_of_that_motion(effect: Effect) -> None:
+    """At the true parameters, with the friction switched where the simulator's carriage
+    moves, the regression's window travel equals the simulator's to well under a count:
+    the regression is only the estimation step of the same physics."""
+    fit = true_fit(effect)
+    d = Diagnoser()
+    dt = 1e-3
+    u = voltages(dt)
+    rec_x = d._simulator(fit, dt).replay(u).x
+    rec = Recording(np.arange(u.size + 1) * dt, np.r_[u, u[-1]], rec_x, name="synthetic")
+    sig = signals(rec, window_s=0.05)
+    sig = d._with_model(sig, fit)
+    y, y_sim = simulated_travel(sig)
+    assert np.max(np.abs(y - y_sim)) < 1e-9  # anchored replay of the record's own model
+    _, x_cols, names = design(sig, fit.spec, fit.theta, d._base())
+    y_hat = x_cols @ np.array([fit.beta[n] for n in names])
+    assert np.max(np.abs(y_hat - y_sim)) < 0.5 * paper_axis("z").encoder_resolution_m
+
+
+# ------------------------------------------------------------------ inputs
+@pytest.fixture(scope="module")
+def pi_record() -> Recording:
+    return make_case(
+        3, effect=None, reference="point_to_point", nuisances=Nuisances(duration_s=20)
+    ).recording
+
+
+@pytest.mark.parametrize("noise_v", [0.02, 0.1])
+@pytest.mark.parametrize("gains_known", [True, False])
+def test_noise_on_the_recorded_input_is_removed_through_the_loop_law(
+    pi_record: Recording, noise_v: float, gains_known: bool
+) -> None:
+    """The plant got the clean command; the recording has it plus white noise. The
+    loop law (gains fitted when not stated) gives the clean command back to well under
+    the noise, and the samples it puts on the wrong side of the 5 V threshold are far
+    fewer than the noisy record's."""
+    clean = pi_record.u
+    noisy = clean + np.random.default_rng(1).normal(0.0, noise_v, clean.size)
+    rec = replace(pi_record, u=noisy, controller=pi_record.controller if gains_known else None)
+    est = reconstruct_input(rec, supply_v=13.8)
+    assert est.method == "loop_law"
+    assert est.noise_rms_v == pytest.approx(noise_v, rel=0.05)
+    assert est.kp_v_m == pytest.approx(55.0, rel=0.01) and est.ki_v_m_s == pytest.approx(
+        150, rel=0.01
+    )
+    driven = np.abs(clean) >= 5.0
+    wrong_noisy = np.sum((np.abs(noisy) >= 5.0) != driven)
+    wrong_law = np.sum((np.abs(est.u) >= 5.0) != driven)
+    assert wrong_law < 0.1 * wrong_noisy
+    assert np.sqrt(np.mean((est.u - clean)[np.abs(clean) > 1.0] ** 2)) < 0.1 * noise_v
+
+
+def test_a_p_only_loop_and_a_record_without_reference() -> None:
+    case = make_case(
+        4,
+        effect=None,
+        reference="point_to_point",
+        nuisances=Nuisances(duration_s=20, kp_v_m=250.0, ki_v_m_s=0.0, gains_known=False),
+    )
+    noisy = replace(
+        case.recording,
+        u=case.recording.u + 0.05 * np.random.default_rng(2).normal(size=case.recording.n),
+    )
+    est = reconstruct_input(noisy, supply_v=13.8)
+    assert est.method == "loop_law" and est.ki_v_m_s == pytest.approx(0.0, abs=1.0)
+    assert est.kp_v_m == pytest.approx(250.0, rel=0.01)
+    bare = replace(noisy, ref=None)
+    est = reconstruct_input(bare, supply_v=13.8)
+    assert est.method == "recorded" and "no reference" in est.reason
+    assert input_noise_v(np.random.default_rng(3).normal(0, 0.07, 20000)) == pytest.approx(
+        0.07, rel=0.05
+    )
+
+
+def test_noise_on_the_recorded_position_costs_the_input_only_kp_times_it(
+    pi_record: Recording,
+) -> None:
+    """Position noise the controller never saw (a logger's own sensor) enters the law
+    through Kp: the input then used is off the exact one by about Kp times that noise,
+    0.3 mV here, a few ms of a slow ramp through the threshold."""
+    sigma_x = 5e-6
+    rec = replace(
+        pi_record, x=pi_record.x + np.random.default_rng(4).normal(0, sigma_x, pi_record.n)
+    )
+    est = reconstruct_input(rec, supply_v=13.8)
+    assert np.sqrt(np.mean((est.u - pi_record.u) ** 2)) < 2 * 55.0 * sigma_x
+
+
+# ----------------------------------------------------------------- verdicts
+def test_segment_gain_intervals() -> None:
+    s = Settings()
+    rng = np.random.default_rng(0)
+    a = rng.exponential(1.0, 400)
+    gain, (lo, hi) = segment_gain(a, a, s)
+    assert gain == 0.0 and lo == 0.0 and hi == 0.0
+    gain, (lo, hi) = segment_gain(a, 0.5 * a, s)
+    assert gain == pytest.approx(0.5) and lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
+    # A gain carried by one stretch of the record alone: the interval reaches below zero.
+    b = a.copy()
+    b[:40] *= 0.0
+    b[40:] *= 1.05
+    gain, (lo, hi) = segment_gain(a, b, s)
+    assert gain > 0.0 and lo < 0.0 < hi
+
+
+def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
+    case = make_case(5, effect=None, nuisances=Nuisances(duration_s=20))
+    sig = signals(case.recording, window_s=0.05)
+    fit = replace(true_fit(CurrentLimit(limit_a=16.0)))
+    assert at_edge(fit, sig, Settings()) == ["limit_a"]
+    assert at_edge(true_fit(CurrentLimit(limit_a=8.0)), sig, Settings()) == []
+
+
+def test_too_little_motion_cannot_decide_anything() -> None:
+    """A P-only loop with a low gain and small moves: the deadzone holds the carriage
+    almost all the time. Every friction effect is reported as undecidable, with the
+    reason, and none is found."""
+    case = make_case(
+        8,
+        effect="coulomb_friction",
+        reference="multisine",
+        nuisances=Nuisances(duration_s=20, kp_v_m=40.0, ki_v_m_s=0.0, rate_hz=250.0),
+    )
+    rep = Diagnoser(resimulate_closed_loop=False).fit(case.recording).report()
+    assert rep["effects"] == []
+    reasons = {r["effect"]: r["reason"] for r in rep["cannot_decide"]}
+    assert "coulomb_friction" in reasons and "too little motion" in reasons["coulomb_friction"]
+
+
+# ------------------------------------------------------------- the judge
+def test_the_independent_plant_agrees_with_the_simulator_on_the_nominal_axis() -> None:
+    """The judge's second implementation is the same plant: on the nominal axis, with a
+    fine encoder, its record stays within a few counts of the simulator's."""
+    p = paper_axis("z").with_(encoder_sectors_per_rev=1250)  # 1 um
+    ref = np.clip(np.sin(np.arange(5001) * 1e-3 * 2 * np.pi * 0.5) * 0.05, -1, 1)
+    u1, x1 = closed_loop(p, [], ref, 1e-3, kp_v_m=55.0, ki_v_m_s=150.0)
+    u2, x2 = closed_loop_independent(
+        p, [], ref, 1e-3, kp_v_m=55.0, ki_v_m_s=150.0, resolution_m=1e-6
+    )
+    assert np.max(np.abs(x1 - x2)) < 20e-6
+    assert np.sqrt(np.mean((u1 - u2) ** 2)) < 0.05
