@@ -60,7 +60,37 @@ def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float
 
 
 def one_case(seed: int, effect: str | None) -> dict:
-    """Diagnose one generated case; the truth and the twin test beside what was found."""
+    """Diagnose one generated case; the truth and the twin test beside what was found
+    (a case the workflow fails on with an error is a miss, with the error kept)."""
+    try:
+        return _one_case(seed, effect)
+    except Exception as err:  # the benchmark reports failures, it does not stop on one
+        nz = nuisances_of(seed)
+        try:
+            twin = twin_change(seed, effect, nz)
+        except Exception:  # the generator itself failed: nothing to compare
+            twin = {"counts": float("nan"), "u_rms_v": float("nan")}
+        return {
+            "seed": seed,
+            "truth": effect,
+            "found": "error",
+            "hit": False,
+            "cannot_decide": [],
+            "twin": twin,
+            "decidable": True,
+            "reference": None,
+            "nuisances": nz.summary(),
+            "input_method": None,
+            "seconds": 0.0,
+            "samples": 1,
+            "heldout_ratio": None,
+            "params_true": None,
+            "params_found": None,
+            "error": f"{type(err).__name__}: {err}",
+        }
+
+
+def _one_case(seed: int, effect: str | None) -> dict:
     nz = nuisances_of(seed)
     case = make_case(seed, effect=effect, nuisances=nz)
     d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)

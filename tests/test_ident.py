@@ -68,10 +68,15 @@ def test_too_few_samples_no_motion_and_no_reversal(tmp_path: Path) -> None:
     still = [f"{k * 1e-3},1.0,0.0" for k in range(300)]
     with pytest.raises(DataError, match="never moves"):
         load_recording(write_csv(tmp_path / "b.csv", "t,u,x", still))
-    ramp = [f"{k * 1e-3},6.0,{k * 1e-5}" for k in range(300)]
+    # One way only: nothing that depends on the direction of motion can be decided, and
+    # the report says so instead of guessing.
+    ramp = [f"{k * 1e-3},6.0,{k * 1e-5}" for k in range(2000)]
     rec = load_recording(write_csv(tmp_path / "c.csv", "t,u,x", ramp))
-    with pytest.raises(DataError, match=r"never reverses.*cannot be decided"):
-        Diagnoser().fit(rec)
+    rep = Diagnoser(resimulate_closed_loop=False).fit(rec).report()
+    reasons = {r["effect"]: r["reason"] for r in rep["cannot_decide"]}
+    assert "too few reversals" in reasons["coulomb_friction"]
+    assert "too few reversals" in reasons["asymmetric_friction"]
+    assert rep["effects"] == []
 
 
 def test_missing_file_and_not_fitted(tmp_path: Path) -> None:

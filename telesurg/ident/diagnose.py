@@ -235,7 +235,17 @@ class Diagnoser:
                 single_theta[spec.effects[0]] = {
                     k: v for k, v in fit.theta.items() if k not in fixed and k != "gravity_v"
                 }
-            if paper:
+            if paper and not physically_valid(fit):
+                if spec == nominal_spec:
+                    raise DataError(
+                        f"{recording.name}: the paper's model cannot be fitted to this record "
+                        f"(K1 = {physical(fit.beta, 'paper', fit.theta)['K1_v_s_m']:.3g} V.s/m): "
+                        "is the carriage driven at all?"
+                    )
+                # Not what it claims to be: nothing to simulate, never chosen.
+                y_h = np.ones(1)
+                y_sim = np.full(1, np.inf)
+            elif paper:
                 # Judged on the simulator's own motion of the fitted model.
                 y_h, y_sim = simulated_travel(self._with_model(raw_h, fit))
             else:
@@ -570,7 +580,10 @@ class Diagnoser:
         self._require()
         row = self.extended_ if model == "extended" else self.nominal_
         r, y = channel_residual(self._signals(recording, row["fit"]), row["fit"], self._base())
-        return float(100 * np.linalg.norm(r) / np.linalg.norm(y))
+        norm = float(np.linalg.norm(y))
+        # A held-out stretch in which the motor is never driven has no channel to
+        # compare with: no figure rather than a division by zero.
+        return float(100 * np.linalg.norm(r) / norm) if norm > 0.0 else math.nan
 
     def score(self, recording: Recording) -> float:
         """Coefficient of determination R^2 of the extended model on the channel."""
@@ -606,7 +619,9 @@ class Diagnoser:
             "gain": {
                 "heldout_pct_nominal": nom["error"]["heldout_pct"],
                 "heldout_pct_extended": ext["error"]["heldout_pct"],
-                "ratio": ext["error"]["heldout_pct"] / nom["error"]["heldout_pct"],
+                "ratio": ext["error"]["heldout_pct"] / nom["error"]["heldout_pct"]
+                if nom["error"]["heldout_pct"] > 0
+                else math.nan,
                 "closed_loop": None
                 if self.closed_loop_ is None
                 else {k: v for k, v in self.closed_loop_.items() if not k.startswith("x_")},

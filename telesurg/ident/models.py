@@ -697,7 +697,9 @@ def physically_valid(fit: Fit) -> bool:
     """Friction amplitudes must come out >= 0 (else the structure is not what it
     claims to be), inertia and K2 > 0."""
     phys = physical(fit.beta, fit.spec.nominal, fit.theta)
-    if fit.spec.nominal == "paper" and not phys["K1_v_s_m"] > 0:
+    if fit.spec.nominal == "paper" and not (
+        0 < phys["K1_v_s_m"] < math.inf and 0 < phys["K2_v_s2_m"] < math.inf
+    ):
         return False
     return all(phys[k] >= 0 for k in FRICTION_KEYS if k in phys)
 
