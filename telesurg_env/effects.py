@@ -28,6 +28,7 @@ import numpy as np
 from telesurg_env.ops import Ops
 
 __all__ = [
+    "CANDIDATES",
     "EFFECTS",
     "EXTRA_EFFECTS",
     "AsymmetricFriction",
@@ -70,6 +71,65 @@ class Effect:
         """Armature current limit this effect imposes (A), or None."""
         return None
 
+    # ----------------------------------------------- identification hooks
+    #: Whether the identification library fits this effect as a candidate.
+    identifiable: ClassVar[bool] = False
+    #: Regression amplitudes, ``(column name, field)``: friction levels (V) that enter
+    #: the model linearly, each with the column :meth:`columns` returns.
+    amplitudes: ClassVar[tuple[tuple[str, str], ...]] = ()
+    #: Effects of one family are nested in its simplest member (a constant friction
+    #: level is Stribeck friction without the bump, asymmetric friction with equal
+    #: sides): pairs within a family say nothing new, and a bigger member must beat
+    #: the simplest one clearly.
+    family: ClassVar[str | None] = None
+    #: Friction that differs by direction: on a self-locking screw it is confounded
+    #: with the weight term, which the identification then pins at the known mass.
+    direction_dependent: ClassVar[bool] = False
+    #: Acts on the terminal voltage (the regression takes the simulator's own), so it
+    #: needs the paper's voltage-driven model.
+    acts_on_terminal_voltage: ClassVar[bool] = False
+
+    @classmethod
+    def search_ranges(
+        cls, positions_m: tuple[float, float], dt: float
+    ) -> dict[str, tuple[float, float]]:
+        """The search range of each nonlinear parameter (a fit at an end of one is not
+        a measurement); ``positions_m`` is where the record's carriage was."""
+        return {}
+
+    @classmethod
+    def grid(cls, positions_m: tuple[float, float], dt: float) -> dict[str, list[float]]:
+        """The starting grid of each nonlinear parameter (within its search range)."""
+        return {}
+
+    @classmethod
+    def columns(
+        cls, theta: dict[str, float], moving: np.ndarray, speed: np.ndarray, x: np.ndarray
+    ) -> list[np.ndarray]:
+        """One regression column per amplitude, per integration piece: the motion
+        switch ``moving`` (direction times the fraction of the piece spent moving) times
+        the friction's shape at ``speed`` and ``x``, with ``theta`` the nonlinear
+        parameters. The fitted amplitude is minus the level over K1."""
+        return []
+
+    @classmethod
+    def nonlinear_fields(cls) -> list[str]:
+        """The fields searched on a grid or in a range (not fitted linearly)."""
+        probe = ((0.0, 0.0), 1e-3)
+        return list(dict.fromkeys([*cls.search_ranges(*probe), *cls.grid(*probe)]))
+
+    @classmethod
+    def cannot_decide(cls, excitation: Any, settings: Any) -> str:
+        """Why a record cannot decide this effect ("" when it can). ``excitation`` has
+        ``reversals``, ``starts``, ``span_m`` and ``peak_current_a``; ``settings`` the
+        matching ``min_*`` thresholds (:mod:`telesurg.ident.select`)."""
+        if cls.family is not None and excitation.reversals < settings.min_reversals:
+            return (
+                f"too few reversals of the motion ({excitation.reversals}; needs "
+                f"{settings.min_reversals})"
+            )
+        return ""
+
     @classmethod
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
         """An instance with parameters drawn from the test library's ranges (the hidden-
@@ -102,7 +162,16 @@ class CoulombFriction(Effect):
 
     name: ClassVar[str] = "coulomb_friction"
     needs_substeps: ClassVar[bool] = True
+    identifiable: ClassVar[bool] = True
+    amplitudes: ClassVar[tuple[tuple[str, str], ...]] = (("level", "level_v"),)
+    family: ClassVar[str | None] = "level"
     level_v: float = 1.0
+
+    @classmethod
+    def columns(
+        cls, theta: dict[str, float], moving: np.ndarray, speed: np.ndarray, x: np.ndarray
+    ) -> list[np.ndarray]:
+        return [moving]
 
     def __post_init__(self) -> None:
         self._check_range("level_v", 0.0, 13.8)
@@ -134,6 +203,15 @@ class StribeckFriction(Effect):
 
     name: ClassVar[str] = "stribeck_friction"
     needs_substeps: ClassVar[bool] = True
+    identifiable: ClassVar[bool] = True
+    amplitudes: ClassVar[tuple[tuple[str, str], ...]] = (
+        ("running", "running_v"),
+        ("breakaway_excess", "breakaway_excess_v"),
+    )
+    family: ClassVar[str | None] = "level"
+    #: The Stribeck velocity's search range (m/s), and its grid's size (log-spaced).
+    VELOCITY_RANGE_M_S: ClassVar[tuple[float, float]] = (2e-3, 0.05)
+    VELOCITY_GRID: ClassVar[int] = 12
     running_v: float = 0.5
     breakaway_excess_v: float = 2.0
     stribeck_velocity_m_s: float = 0.01
@@ -155,6 +233,30 @@ class StribeckFriction(Effect):
         r = speed / self.stribeck_velocity_m_s
         return self.running_v + self.breakaway_excess_v * ops.exp(-r * r)
 
+    @classmethod
+    def search_ranges(
+        cls, positions_m: tuple[float, float], dt: float
+    ) -> dict[str, tuple[float, float]]:
+        return {"stribeck_velocity_m_s": cls.VELOCITY_RANGE_M_S}
+
+    @classmethod
+    def grid(cls, positions_m: tuple[float, float], dt: float) -> dict[str, list[float]]:
+        vs = np.geomspace(*cls.VELOCITY_RANGE_M_S, cls.VELOCITY_GRID)
+        return {"stribeck_velocity_m_s": vs.tolist()}
+
+    @classmethod
+    def columns(
+        cls, theta: dict[str, float], moving: np.ndarray, speed: np.ndarray, x: np.ndarray
+    ) -> list[np.ndarray]:
+        r = speed / theta["stribeck_velocity_m_s"]
+        return [moving, moving * np.exp(-r * r)]
+
+    @classmethod
+    def cannot_decide(cls, excitation: Any, settings: Any) -> str:
+        if excitation.starts < settings.min_starts:
+            return f"too few starts from rest ({excitation.starts}; needs {settings.min_starts})"
+        return super().cannot_decide(excitation, settings)
+
 
 @dataclass(frozen=True)
 class AsymmetricFriction(Effect):
@@ -169,6 +271,13 @@ class AsymmetricFriction(Effect):
 
     name: ClassVar[str] = "asymmetric_friction"
     needs_substeps: ClassVar[bool] = True
+    identifiable: ClassVar[bool] = True
+    amplitudes: ClassVar[tuple[tuple[str, str], ...]] = (
+        ("positive", "positive_v"),
+        ("negative", "negative_v"),
+    )
+    family: ClassVar[str | None] = "level"
+    direction_dependent: ClassVar[bool] = True
     positive_v: float = 1.5
     negative_v: float = 0.5
 
@@ -188,6 +297,12 @@ class AsymmetricFriction(Effect):
         pos = (direction > 0) * 1.0
         return self.positive_v * pos + self.negative_v * (1.0 - pos) + 0.0 * speed
 
+    @classmethod
+    def columns(
+        cls, theta: dict[str, float], moving: np.ndarray, speed: np.ndarray, x: np.ndarray
+    ) -> list[np.ndarray]:
+        return [np.maximum(moving, 0.0), np.minimum(moving, 0.0)]
+
 
 @dataclass(frozen=True)
 class PositionDependentFriction(Effect):
@@ -205,6 +320,13 @@ class PositionDependentFriction(Effect):
 
     name: ClassVar[str] = "position_dependent_friction"
     needs_substeps: ClassVar[bool] = True
+    identifiable: ClassVar[bool] = True
+    amplitudes: ClassVar[tuple[tuple[str, str], ...]] = (("extra", "extra_v"),)
+    family: ClassVar[str | None] = "band"
+    #: The band's grid: centres every 2.5 mm over the travel the record covers (its
+    #: 1st to 99th percentile, the search range), and these widths (m).
+    CENTER_STEP_M: ClassVar[float] = 2.5e-3
+    WIDTHS_M: ClassVar[tuple[float, ...]] = (0.01, 0.015, 0.02, 0.03, 0.04)
     extra_v: float = 2.0
     center_m: float = 0.0
     width_m: float = 0.02
@@ -226,6 +348,34 @@ class PositionDependentFriction(Effect):
         inside = (abs(x - self.center_m) <= 0.5 * self.width_m) * 1.0
         return self.extra_v * inside + 0.0 * speed
 
+    @classmethod
+    def search_ranges(
+        cls, positions_m: tuple[float, float], dt: float
+    ) -> dict[str, tuple[float, float]]:
+        return {"center_m": positions_m}
+
+    @classmethod
+    def grid(cls, positions_m: tuple[float, float], dt: float) -> dict[str, list[float]]:
+        return {
+            "center_m": np.arange(positions_m[0], positions_m[1], cls.CENTER_STEP_M).tolist(),
+            "width_m": list(cls.WIDTHS_M),
+        }
+
+    @classmethod
+    def columns(
+        cls, theta: dict[str, float], moving: np.ndarray, speed: np.ndarray, x: np.ndarray
+    ) -> list[np.ndarray]:
+        return [moving * (np.abs(x - theta["center_m"]) <= 0.5 * theta["width_m"])]
+
+    @classmethod
+    def cannot_decide(cls, excitation: Any, settings: Any) -> str:
+        if excitation.span_m < settings.min_span_m:
+            return (
+                f"the carriage covers only {excitation.span_m * 1e3:.1f} mm (needs "
+                f"{settings.min_span_m * 1e3:.0f} mm)"
+            )
+        return super().cannot_decide(excitation, settings)
+
 
 @dataclass(frozen=True)
 class CurrentLimit(Effect):
@@ -245,6 +395,10 @@ class CurrentLimit(Effect):
 
     name: ClassVar[str] = "current_limit"
     needs_substeps: ClassVar[bool] = True
+    identifiable: ClassVar[bool] = True
+    acts_on_terminal_voltage: ClassVar[bool] = True
+    #: The limit's grid (A), whose ends are its search range.
+    GRID_A: ClassVar[tuple[float, ...]] = tuple(np.arange(2.0, 16.01, 0.5).tolist())
     limit_a: float = 8.0
 
     def __post_init__(self) -> None:
@@ -258,6 +412,25 @@ class CurrentLimit(Effect):
     def current_limit_a(self) -> float | None:
         return float(self.limit_a)
 
+    @classmethod
+    def search_ranges(
+        cls, positions_m: tuple[float, float], dt: float
+    ) -> dict[str, tuple[float, float]]:
+        return {"limit_a": (cls.GRID_A[0], cls.GRID_A[-1])}
+
+    @classmethod
+    def grid(cls, positions_m: tuple[float, float], dt: float) -> dict[str, list[float]]:
+        return {"limit_a": list(cls.GRID_A)}
+
+    @classmethod
+    def cannot_decide(cls, excitation: Any, settings: Any) -> str:
+        if excitation.peak_current_a < cls.GRID_A[0]:
+            return (
+                f"the current never reaches the searched limits (peak "
+                f"{excitation.peak_current_a:.1f} A)"
+            )
+        return ""
+
 
 @dataclass(frozen=True)
 class TransportDelay(Effect):
@@ -270,6 +443,11 @@ class TransportDelay(Effect):
     """
 
     name: ClassVar[str] = "transport_delay"
+    identifiable: ClassVar[bool] = True
+    #: Search range (s): from 5 ms (shorter dead times are indistinguishable from the
+    #: lag of a coarse encoder's counts: 0.3125 mm at 0.1 m/s is one count per 3 ms)
+    #: to 80 ms, on a grid of the sample period (at least 1 ms).
+    RANGE_S: ClassVar[tuple[float, float]] = (0.005, 0.08)
     delay_s: float = 0.02
 
     def __post_init__(self) -> None:
@@ -282,6 +460,17 @@ class TransportDelay(Effect):
     @property
     def input_delay_s(self) -> float:
         return float(self.delay_s)
+
+    @classmethod
+    def search_ranges(
+        cls, positions_m: tuple[float, float], dt: float
+    ) -> dict[str, tuple[float, float]]:
+        return {"delay_s": cls.RANGE_S}
+
+    @classmethod
+    def grid(cls, positions_m: tuple[float, float], dt: float) -> dict[str, list[float]]:
+        lo, hi = cls.RANGE_S
+        return {"delay_s": np.arange(lo, hi + 1e-4, max(dt, 1e-3)).tolist()}
 
 
 @dataclass(frozen=True)
@@ -322,6 +511,11 @@ EFFECTS: dict[str, type[Effect]] = {
         EncoderDirectionError,
     )
 }
+
+
+#: The effects the identification fits as candidates (the rest it decides otherwise,
+#: like the encoder's direction error, or not at all).
+CANDIDATES: tuple[str, ...] = tuple(n for n, c in EFFECTS.items() if c.identifiable)
 
 
 #: Further effects, outside the identification library (extensions of the model).

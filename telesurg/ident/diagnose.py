@@ -56,7 +56,7 @@ from telesurg.ident.models import (
 )
 from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
 from telesurg.ident.select import Settings, at_edge, cannot_decide, excitation, segment_gain
-from telesurg_env.effects import Effect, EncoderDirectionError
+from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.simulator import AxisSimulator
 
@@ -265,19 +265,19 @@ class Diagnoser:
         cands = [
             c
             for c in self.candidates
-            if not (c == "current_limit" and not paper) and c not in undecidable
+            if not (EFFECTS[c].acts_on_terminal_voltage and not paper) and c not in undecidable
         ]
         singles = [judge(ModelSpec(self.nominal, (c,))) for c in cands]
         singles.sort(key=lambda r: r["bic"])
         # Pairs of the best three; the constant-level frictions are nested in one
         # another (Coulomb is Stribeck without the bump, and asymmetric with equal
         # sides), so pairs among them say nothing new.
-        nested = {"coulomb_friction", "stribeck_friction", "asymmetric_friction"}
         pairs = [
             judge(ModelSpec(self.nominal, tuple(sorted((ea, eb)))))
             for i, a in enumerate(singles[:3])
             for b in singles[i + 1 : 3]
-            if not {ea := a["spec"].effects[0], eb := b["spec"].effects[0]} <= nested
+            if EFFECTS[ea := a["spec"].effects[0]].family is None
+            or EFFECTS[ea].family != EFFECTS[eb := b["spec"].effects[0]].family
         ]
         results = sorted([*singles, *pairs], key=lambda r: r["bic"])
         for r in results:
@@ -314,17 +314,22 @@ class Diagnoser:
             )
             if single["significant"] and not explains_more(single, chosen):
                 chosen = single
-        # Nested frictions: Coulomb is Stribeck without the bump and asymmetric friction
-        # with equal sides; keep the bigger model only if it beats Coulomb clearly.
-        coulomb = next((r for r in singles if r["spec"].effects == ("coulomb_friction",)), None)
-        if (
-            chosen is not None
-            and coulomb is not None
-            and coulomb["significant"]
-            and chosen["spec"].effects in (("stribeck_friction",), ("asymmetric_friction",))
-        ):
-            if not explains_more(coulomb, chosen):
-                chosen = coulomb
+        # Nested frictions: within a family (Coulomb is Stribeck without the bump and
+        # asymmetric friction with equal sides) keep a bigger member only if it beats the
+        # simplest one clearly.
+        if chosen is not None and len(chosen["spec"].effects) == 1:
+            family = EFFECTS[chosen["spec"].effects[0]].family
+            simplest = min(
+                (r for r in singles if EFFECTS[r["spec"].effects[0]].family == family),
+                key=lambda r: len(EFFECTS[r["spec"].effects[0]].amplitudes),
+            )
+            if (
+                family is not None
+                and simplest is not chosen
+                and simplest["significant"]
+                and not explains_more(simplest, chosen)
+            ):
+                chosen = simplest
         self.undecidable_ = undecidable
         chosen = self._weight_check(chosen, singles)
         self.nominal_ = nominal_row
@@ -382,19 +387,30 @@ class Diagnoser:
         the difference counts as friction that depends on direction."""
         if chosen is None or self.nominal != "paper":
             return chosen
-        if chosen["spec"].effects not in (("coulomb_friction",), ("stribeck_friction",)):
+        if len(chosen["spec"].effects) != 1:
+            return chosen
+        cls = EFFECTS[chosen["spec"].effects[0]]
+        if cls.family is None or cls.direction_dependent:
             return chosen
         f = chosen["fit"]
         g_fit = physical(f.beta, "paper", f.theta)["K3g_v"]
         g0 = self.base_params.gravity_v
-        asym = next((r for r in singles if r["spec"].effects == ("asymmetric_friction",)), None)
+        asym = next(
+            (
+                r
+                for r in singles
+                if EFFECTS[r["spec"].effects[0]].direction_dependent
+                and EFFECTS[r["spec"].effects[0]].family == cls.family
+            ),
+            None,
+        )
         if asym is not None and asym["significant"] and abs(g_fit - g0) > max(0.5 * g0, 0.05):
             return asym
         return chosen
 
     @staticmethod
     def _state_dependent(spec: ModelSpec) -> bool:
-        return any(e != "transport_delay" for e in spec.effects)
+        return any(EFFECTS[e].needs_substeps for e in spec.effects)
 
     def _refine(self, raw: Signals, fit: Fit, fixed: dict[str, float], f_eff: float) -> Fit:
         """Re-fit a state-dependent candidate on its own motion: the simulator runs the

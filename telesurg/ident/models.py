@@ -15,10 +15,12 @@ Nominal structures:
 * ``"linear"``: ``F = M a + Fv v + offset`` (EMPS's plain linear model), an inverse
   dynamic model on the force channel with filtered derivatives.
 
-Candidate effects (names as in :data:`telesurg_env.effects.EFFECTS`), each adding
-columns (or changing the input) on top of the nominal; the friction columns oppose the
-motion (``sign(v)``, smoothed over ``V_EPS``), with ``v`` the model's own predicted
-velocity for ``"paper"`` (:func:`simulate_velocity`).
+Candidate effects are the plug-ins of :data:`telesurg_env.effects.CANDIDATES`; each
+declares its identification hooks in its own class (amplitudes and their columns,
+nonlinear parameters with their grid and search range), and this module only
+assembles them: the friction columns oppose the motion, switched by the model's own
+motion for ``"paper"`` (computed by the simulator, :class:`Signals.motion`), or by
+``sign(v)`` smoothed over ``V_EPS`` before there is one.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import butter, lfilter, sosfiltfilt
 
 from telesurg.ident.data import DataError, Recording
-from telesurg_env.effects import Effect, make_effect
+from telesurg_env.effects import CANDIDATES, EFFECTS, Effect, TransportDelay, make_effect
 from telesurg_env.simulator import Replay
 
 __all__ = [
@@ -49,9 +51,6 @@ __all__ = [
 
 #: Speed below which the carriage counts as still (m/s), for the sign columns.
 V_EPS = 2e-3
-#: Search ranges of the effects' nonlinear parameters (grid and refinement alike).
-CURRENT_LIMIT_GRID_A = tuple(np.arange(2.0, 16.01, 0.5).tolist())
-STRIBECK_VELOCITY_RANGE_M_S = (2e-3, 0.05)
 #: Start of the record left out of the windowed fit (s): the longest dead time
 #: searched (80 ms) plus the lags' settling (~5 tau).
 SETTLE_S = 0.1
@@ -269,25 +268,10 @@ def _friction_columns(
 
     cols: list[np.ndarray] = []
     names: list[str] = []
-    for eff in spec.effects:
-        if eff == "coulomb_friction":
-            cols.append(avg(m))
-            names.append("level")
-        elif eff == "stribeck_friction":
-            r = speed / theta["stribeck_velocity_m_s"]
-            cols += [avg(m), avg(m * np.exp(-r * r))]
-            names += ["running", "breakaway_excess"]
-        elif eff == "asymmetric_friction":
-            cols += [avg(np.maximum(m, 0.0)), avg(np.minimum(m, 0.0))]
-            names += ["positive", "negative"]
-        elif eff == "position_dependent_friction":
-            inside = np.abs(xs - theta["center_m"]) <= 0.5 * theta["width_m"]
-            cols.append(avg(m * inside))
-            names.append("extra")
-        elif eff in ("transport_delay", "current_limit"):
-            pass  # these act through the input
-        else:
-            raise ValueError(f"unknown effect {eff!r}")
+    for name in spec.effects:
+        cls = EFFECTS[name]
+        cols += [avg(c) for c in cls.columns(theta, m, speed, xs)]
+        names += [col for col, _ in cls.amplitudes]
     return cols, names
 
 
@@ -311,7 +295,7 @@ def _design_increments(
     on = (np.abs(sig.u) >= dz) * 1.0
     driven, v_m = delayed(on, d), delayed(sig.u * on, d)  # d: the dead time in samples
     motion = sig.motion
-    if "current_limit" in spec.effects:
+    if any(EFFECTS[e].acts_on_terminal_voltage for e in spec.effects):
         # Constant-current mode: the voltage beyond R_a I_max + the back-EMF does not
         # drive the carriage. The armature voltage the simulator applied, per piece and
         # substep (the limited mode changes the speed fast, ~80 m/s^2 at 10 A); without
@@ -366,11 +350,11 @@ def pins_gravity(spec: ModelSpec) -> bool:
     candidate takes the weight from the carriage's mass (``K3 g`` of ``base_params``:
     the mass is a number one weighs; zero on a horizontal axis).
     """
-    return spec.nominal == "paper" and "asymmetric_friction" in spec.effects
+    return spec.nominal == "paper" and any(EFFECTS[e].direction_dependent for e in spec.effects)
 
 
 #: Regression amplitudes that are friction levels (must come out >= 0 as volts).
-FRICTION_KEYS = ("level", "running", "breakaway_excess", "positive", "negative", "extra")
+FRICTION_KEYS = tuple(dict.fromkeys(col for c in EFFECTS.values() for col, _ in c.amplitudes))
 
 
 def physical(
@@ -405,25 +389,23 @@ DEADZONE_RANGE_V = (0.0, 8.0)
 DEADZONE_STEPS_V = (0.02, 0.004, 0.001)
 #: At most this many sample-value midpoints are tried in the last, exact stage.
 DEADZONE_MIDPOINTS = 40
-#: Search range of the dead time (s): from 5 ms (shorter ones are indistinguishable
-#: from the lag of a coarse encoder's counts: 0.3125 mm at 0.1 m/s is one count per
-#: 3 ms) to 80 ms.
-DELAY_RANGE_S = (0.005, 0.08)
+#: The dead time's search range (s), declared by its plug-in.
+DELAY_RANGE_S = TransportDelay.RANGE_S
+
+
+def positions_range(sig: Signals) -> tuple[float, float]:
+    """Where the record's carriage was (1st to 99th percentile of the position)."""
+    lo, hi = np.percentile(sig.x, [1, 99])
+    return float(lo), float(hi)
 
 
 def search_ranges(spec: ModelSpec, sig: Signals) -> dict[str, tuple[float, float]]:
     """The search range of each nonlinear parameter of ``spec`` that a fit can run into
-    (grid and refinement alike): a fit at an end of one is not a measurement."""
+    (grid and refinement alike), as its effects declare them: a fit at an end of one is
+    not a measurement."""
     out: dict[str, tuple[float, float]] = {}
-    if "current_limit" in spec.effects:
-        out["limit_a"] = (CURRENT_LIMIT_GRID_A[0], CURRENT_LIMIT_GRID_A[-1])
-    if "stribeck_friction" in spec.effects:
-        out["stribeck_velocity_m_s"] = STRIBECK_VELOCITY_RANGE_M_S
-    if "transport_delay" in spec.effects:
-        out["delay_s"] = DELAY_RANGE_S
-    if "position_dependent_friction" in spec.effects:
-        lo, hi = np.percentile(sig.x, [1, 99])
-        out["center_m"] = (float(lo), float(hi))
+    for name in spec.effects:
+        out.update(EFFECTS[name].search_ranges(positions_range(sig), sig.dt))
     return out
 
 
@@ -445,17 +427,8 @@ def _grids(
             axes["tau_s"] = (
                 [fixed["tau_s"]] if "tau_s" in fixed else list(np.arange(1.5e-3, 8.01e-3, 5e-4))
             )
-    if "stribeck_friction" in spec.effects:
-        axes["stribeck_velocity_m_s"] = list(np.geomspace(*STRIBECK_VELOCITY_RANGE_M_S, 12))
-    if "position_dependent_friction" in spec.effects:
-        lo, hi = np.percentile(sig.x, [1, 99])
-        axes["center_m"] = list(np.arange(lo, hi, 2.5e-3))
-        axes["width_m"] = [0.01, 0.015, 0.02, 0.03, 0.04]
-    if "transport_delay" in spec.effects:
-        lo, hi = DELAY_RANGE_S
-        axes["delay_s"] = list(np.arange(lo, hi + 1e-4, max(sig.dt, 0.001)))
-    if "current_limit" in spec.effects:
-        axes["limit_a"] = list(CURRENT_LIMIT_GRID_A)
+    for name in spec.effects:
+        axes.update(EFFECTS[name].grid(positions_range(sig), sig.dt))
     for k, vals in axes.items():
         if around and k in around and len(vals) > 5:
             # A local search: the five grid values nearest the previous estimate.
@@ -653,29 +626,14 @@ def channel_residual(
 
 
 def effect_params(name: str, f: Fit) -> dict[str, float]:
-    """The parameters of effect ``name`` in a fitted model, as the plug-in takes them."""
+    """The parameters of effect ``name`` in a fitted model, as the plug-in takes them
+    (its own :meth:`~telesurg_env.effects.Effect.from_fit`)."""
     phys = physical(f.beta, f.spec.nominal, f.theta)
-    if name == "coulomb_friction":
-        return {"level_v": phys["level"]}
-    if name == "stribeck_friction":
-        return {
-            "running_v": phys["running"],
-            "breakaway_excess_v": phys["breakaway_excess"],
-            "stribeck_velocity_m_s": f.theta["stribeck_velocity_m_s"],
-        }
-    if name == "asymmetric_friction":
-        return {"positive_v": phys["positive"], "negative_v": phys["negative"]}
-    if name == "transport_delay":
-        return {"delay_s": f.theta["delay_s"]}
-    if name == "position_dependent_friction":
-        return {
-            "extra_v": phys["extra"],
-            "center_m": f.theta["center_m"],
-            "width_m": f.theta["width_m"],
-        }
-    if name == "current_limit":
-        return {"limit_a": f.theta["limit_a"]}
-    raise ValueError(f"unknown effect {name!r}")
+    cls = EFFECTS[name]
+    levels = {col: phys[col] for col, _ in cls.amplitudes}
+    return {fld: levels[col] for col, fld in cls.amplitudes} | {
+        k: f.theta[k] for k in cls.nonlinear_fields()
+    }
 
 
 def effects_of(f: Fit) -> list[Effect]:
@@ -702,14 +660,3 @@ def physically_valid(fit: Fit) -> bool:
     ):
         return False
     return all(phys[k] >= 0 for k in FRICTION_KEYS if k in phys)
-
-
-#: The candidate effects the workflow tries, by the names tools read.
-CANDIDATES = (
-    "coulomb_friction",
-    "stribeck_friction",
-    "asymmetric_friction",
-    "transport_delay",
-    "position_dependent_friction",
-    "current_limit",
-)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from telesurg.ident.models import Fit, Signals, search_ranges
+from telesurg_env.effects import EFFECTS
 
 __all__ = ["Excitation", "Settings", "at_edge", "cannot_decide", "excitation", "segment_gain"]
 
@@ -54,8 +55,6 @@ class Settings:
     #: A band of extra friction needs the carriage to cover at least this much travel
     #: (twice the widest band searched).
     min_span_m: float = 0.02
-    #: A current limit needs the current to reach the bottom of its search range.
-    min_peak_current_a: float = 2.0
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3
@@ -105,25 +104,14 @@ def excitation(sig: Signals, base: dict[str, float], settings: Settings) -> Exci
 
 
 def cannot_decide(effect: str, exc: Excitation, settings: Settings) -> str:
-    """Why the data cannot decide ``effect`` (empty when it can)."""
+    """Why the data cannot decide ``effect`` (empty when it can): too little motion for
+    any of them, else what the effect's own plug-in asks of the record."""
     if exc.moving_fraction < settings.min_moving_fraction:
         return (
             f"too little motion: the carriage moves {100 * exc.moving_fraction:.1f} % of "
             f"the time (needs {100 * settings.min_moving_fraction:.0f} %)"
         )
-    friction = effect.endswith("_friction")
-    if friction and exc.reversals < settings.min_reversals:
-        return f"too few reversals of the motion ({exc.reversals}; needs {settings.min_reversals})"
-    if effect == "stribeck_friction" and exc.starts < settings.min_starts:
-        return f"too few starts from rest ({exc.starts}; needs {settings.min_starts})"
-    if effect == "position_dependent_friction" and exc.span_m < settings.min_span_m:
-        return (
-            f"the carriage covers only {exc.span_m * 1e3:.1f} mm (needs "
-            f"{settings.min_span_m * 1e3:.0f} mm)"
-        )
-    if effect == "current_limit" and exc.peak_current_a < settings.min_peak_current_a:
-        return f"the current never reaches the searched limits (peak {exc.peak_current_a:.1f} A)"
-    return ""
+    return EFFECTS[effect].cannot_decide(exc, settings)
 
 
 def segment_gain(
