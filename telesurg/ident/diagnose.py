@@ -243,8 +243,9 @@ class Diagnoser:
                         "is the carriage driven at all?"
                     )
                 # Not what it claims to be: nothing to simulate, never chosen.
-                y_h = np.ones(1)
-                y_sim = np.full(1, np.inf)
+                n_h = len(raw_h.bounds) - 1 if raw_h.keep is None else int(raw_h.keep.sum())
+                y_h = np.zeros(n_h)
+                y_sim = np.full(n_h, np.inf)
             elif paper:
                 # Judged on the simulator's own motion of the fitted model.
                 y_h, y_sim = simulated_travel(self._with_model(raw_h, fit))
