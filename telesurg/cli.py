@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -113,14 +114,46 @@ def _leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_writable(path: Path, flag: str, *, directory: bool) -> None:
+    """Fail now, not after the work, if ``path`` cannot be written."""
+    if directory:
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"{flag} {path}: exists and is not a folder")
+        probe = path if path.is_dir() else path.parent
+    else:
+        if path.is_dir():
+            raise ValueError(f"{flag} {path}: is a folder, not a file")
+        probe = path.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not (probe.is_dir() and os.access(probe, os.W_OK | os.X_OK)):
+        raise ValueError(f"{flag} {path}: cannot write there ({probe} is not a writable folder)")
+    if not directory and path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"{flag} {path}: the file exists and is not writable")
+
+
 def _diagnose(args: argparse.Namespace) -> int:
-    from telesurg.ident.data import load_recording
+    from telesurg.ident.data import check_plausible, load_recording
     from telesurg.ident.diagnose import Diagnoser
     from telesurg.ident.report import summary, write_json, write_report
     from telesurg_env.params import paper_axis
 
+    # Every output is checked before any work: a fit of a minute must not end on an
+    # unwritable path.
+    if args.json:
+        _check_writable(Path(args.json), "--json", directory=False)
+    if args.report:
+        _check_writable(Path(args.report), "--report", directory=True)
+    axis = paper_axis(args.axis)
     rec = load_recording(args.data)
     val = load_recording(args.validate) if args.validate else None
+    if not rec.meta.get("emps"):
+        for r in (rec, val):
+            if r is None:
+                continue
+            travel = (axis.travel_min_m, axis.travel_max_m)
+            for w in check_plausible(r, supply_v=axis.supply_v, travel_m=travel):
+                print(f"telesurg diagnose: warning: {r.name}: {w}", file=sys.stderr)
     if (args.kp is None) != (args.ki is None):
         raise ValueError("--kp and --ki go together (the recorded loop's PI gains)")
     if args.kp is not None:
@@ -131,7 +164,7 @@ def _diagnose(args: argparse.Namespace) -> int:
         rec = replace(rec, controller=ctrl)
         val = None if val is None else replace(val, controller=ctrl)
     nominal = args.nominal or ("linear" if rec.meta.get("emps") else "paper")
-    d = Diagnoser(nominal, base_params=paper_axis(args.axis)).fit(rec, validation=val)
+    d = Diagnoser(nominal, base_params=axis, input_model=args.input_model).fit(rec, validation=val)
     report = d.report()
     print(summary(d, report))
     if args.json:
@@ -275,18 +308,21 @@ def build_parser() -> argparse.ArgumentParser:
     dg = sub.add_parser(
         "diagnose",
         help="what the simulation gets wrong about a recording, why, and the gain of fixing it",
-        description="Fit the nominal model to a recording of one axis (CSV with t, u, x and "
-        "optional ref; or an EMPS .mat file), rank the candidate physical effects by held-out "
-        "error with a penalty for extra parameters, test the best for significance, and report "
-        "the held-out gain of the extended model. The input u[k] is taken as held over "
-        "[t_k, t_k+1).",
+        description="Fit the nominal model to a recording of one axis (CSV with t in s, u in "
+        "V, x in m and optional ref in m; or an EMPS .mat file), fit every candidate physical "
+        "effect the data can decide, judge each by the simulator's own motion against the last "
+        "30 % of the record (or --validate), and report the best one only if it lowers that "
+        "held-out error by 5 % with a 95 % block-bootstrap interval over held-out segments "
+        "above zero and no parameter at the edge of its search range. Effects the data cannot "
+        "decide are listed with the reason. The input u[k] is taken as held over [t_k, t_k+1). "
+        "Unit errors (t in ms, u in mV, x in mm, absurd cells) stop before any fitting.",
     )
     dg.add_argument("data", help="the recording (.csv or EMPS .mat)")
     dg.add_argument(
         "--axis",
         choices=("x", "y", "z"),
         default="z",
-        help="axis whose motor constants to assume (default: z)",
+        help="axis whose motor constants, supply and travel to assume (default: z)",
     )
     dg.add_argument(
         "--validate",
@@ -310,7 +346,21 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument(
         "--ki", type=float, default=None, help="integral gain (V/(m.s)) of that PI (with --kp)"
     )
-    dg.add_argument("--json", default=None, help="write the result as JSON here")
+    dg.add_argument(
+        "--input-model",
+        choices=("auto", "recorded", "loop_law"),
+        default="auto",
+        help="how the recorded input u is treated: 'auto' (default) replaces it by the output "
+        "of the PI law u = Kp (ref - x) + Ki int(ref - x) fitted to it, when the recording has "
+        "a 'ref' column and the law explains u down to white noise (noise on u misplaces "
+        "samples across the deadzone threshold); 'recorded' uses u as it is; 'loop_law' "
+        "requires the law",
+    )
+    dg.add_argument(
+        "--json",
+        default=None,
+        help="write the result as JSON here (checked for writability before the fit)",
+    )
     dg.add_argument(
         "--report", default=None, help="write diagnosis.md and PNG plots to this folder"
     )

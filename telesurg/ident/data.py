@@ -20,9 +20,15 @@ import numpy as np
 
 from telesurg.io import atomic_write_csv
 
-__all__ = ["DataError", "Recording", "load_recording"]
+__all__ = ["DataError", "Recording", "check_plausible", "load_recording"]
 
 MIN_SAMPLES = 200
+#: No column of a recording of a lead-screw axis in SI units comes near this: a cell
+#: beyond it is a unit or export error (1e300, a sentinel, a timestamp in ns...).
+ABSURD = 1e6
+#: The slowest sample rate the windowed fit can use (Hz): its 50 ms windows need a few
+#: samples each.
+MIN_RATE_HZ = 50.0
 SAMPLING_TOLERANCE = 0.05  # max |dt - median dt| / median dt
 
 
@@ -109,6 +115,12 @@ def _validate(
             raise DataError(
                 f"{name}: column '{col}' has a NaN or infinite value at data row {int(bad[0]) + 1}"
             )
+        big = np.flatnonzero(np.abs(v) > ABSURD)
+        if big.size:
+            raise DataError(
+                f"{name}: column '{col}' is {v[big[0]]:.3g} at data row {int(big[0]) + 1}, "
+                f"beyond any plausible value (|{col}| <= {ABSURD:g} in SI units)"
+            )
     if t.size < MIN_SAMPLES:
         raise DataError(f"{name}: too few samples ({t.size}); need at least {MIN_SAMPLES}")
     dt = np.diff(t)
@@ -130,30 +142,70 @@ def _validate(
         raise DataError(f"{name}: column 'x' never moves: the data cannot identify a plant")
 
 
+def check_plausible(rec: Recording, *, supply_v: float, travel_m: tuple[float, float]) -> list[str]:
+    """Unit errors caught before any fitting: a :class:`DataError` for a recording no
+    axis of this kind can have made, and the warnings (one line each) for one that is
+    merely unusual. Units are SI: t in s, u in V, x in m."""
+    where = rec.name
+    fs = 1.0 / rec.dt
+    if fs < MIN_RATE_HZ:
+        raise DataError(
+            f"{where}: column 't' steps by {rec.dt:g} s ({fs:g} Hz); the fit needs at least "
+            f"{MIN_RATE_HZ:g} Hz: is t in ms?"
+        )
+    u_max = float(np.max(np.abs(rec.u)))
+    if u_max > 10 * supply_v:
+        raise DataError(
+            f"{where}: column 'u' reaches {u_max:g} V against a {supply_v:g} V supply: is u in "
+            "mV (or a PWM count)?"
+        )
+    span = travel_m[1] - travel_m[0]
+    x_span = float(np.ptp(rec.x))
+    if x_span > 2 * span:
+        raise DataError(
+            f"{where}: column 'x' spans {x_span:g} m on a {span:g} m travel: is x in mm?"
+        )
+    warnings = []
+    if u_max > 1.05 * supply_v:
+        warnings.append(
+            f"column 'u' reaches {u_max:.3g} V, above the {supply_v:g} V supply: the driver "
+            "saturates there, the fit takes the recorded value"
+        )
+    if fs < 100.0:
+        warnings.append(
+            f"{fs:g} Hz sampling: below 100 Hz a 50 ms window holds fewer than 5 samples"
+        )
+    return warnings
+
+
 def load_csv(path: Path) -> Recording:
     """Read and validate a CSV recording (``t``, ``u``, ``x``, optional ``ref``)."""
-    with path.open(newline="") as f:
-        reader = csv.reader(f)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DataError(f"{path}: empty file") from None
-        missing = [c for c in ("t", "u", "x") if c not in header]
-        if missing:
-            raise DataError(f"{path}: missing column(s) {missing}; the header is {header}")
-        idx = {c: header.index(c) for c in ("t", "u", "x", "ref") if c in header}
-        data: dict[str, list[float]] = {c: [] for c in idx}
-        for row_no, row in enumerate(reader, start=1):  # data rows, after the header
-            if not row:
-                continue
-            for col, i in idx.items():
-                try:
-                    data[col].append(float(row[i]))
-                except (ValueError, IndexError):
-                    cell = row[i] if i < len(row) else ""
-                    raise DataError(
-                        f"{path}: data row {row_no}, column '{col}': {cell!r} is not a number"
-                    ) from None
+    try:
+        with path.open(newline="", errors="strict") as f:
+            reader = csv.reader(f)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise DataError(f"{path}: empty file") from None
+            missing = [c for c in ("t", "u", "x") if c not in header]
+            if missing:
+                raise DataError(f"{path}: missing column(s) {missing}; the header is {header}")
+            idx = {c: header.index(c) for c in ("t", "u", "x", "ref") if c in header}
+            data: dict[str, list[float]] = {c: [] for c in idx}
+            for row_no, row in enumerate(reader, start=1):  # data rows, after the header
+                if not row:
+                    continue
+                for col, i in idx.items():
+                    try:
+                        data[col].append(float(row[i]))
+                    except (ValueError, IndexError):
+                        cell = row[i] if i < len(row) else ""
+                        raise DataError(
+                            f"{path}: data row {row_no}, column '{col}': {cell!r} is not a number"
+                        ) from None
+    except (UnicodeDecodeError, csv.Error) as err:
+        # A binary or mis-encoded file: say so, with the file's name.
+        raise DataError(f"{path}: not a text CSV file ({type(err).__name__}: {err})") from None
     arr = {c: np.asarray(v, dtype=np.float64) for c, v in data.items()}
     ref = arr.get("ref")
     _validate(arr["t"], arr["u"], arr["x"], ref, str(path))
