@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -126,8 +127,13 @@ def _check_writable(path: Path, flag: str, *, directory: bool) -> None:
         probe = path.parent
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
-    if not (probe.is_dir() and os.access(probe, os.W_OK | os.X_OK)):
-        raise ValueError(f"{flag} {path}: cannot write there ({probe} is not a writable folder)")
+    try:  # a real write: permission bits say nothing for root, or on /proc
+        if not probe.is_dir():
+            raise OSError(f"{probe} is not a folder")
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as err:
+        raise ValueError(f"{flag} {path}: cannot write there ({err})") from None
     if not directory and path.exists() and not os.access(path, os.W_OK):
         raise ValueError(f"{flag} {path}: the file exists and is not writable")
 

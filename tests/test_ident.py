@@ -262,3 +262,52 @@ def test_cli_diagnose_bad_file_is_a_clear_error(tmp_path: Path) -> None:
     bad = write_csv(tmp_path / "bad.csv", "t,u", ["0,1", "1,2"])
     assert main(["diagnose", str(bad), "--json", str(tmp_path / "o.json")]) == 2
     assert not (tmp_path / "o.json").exists()
+
+
+def pi_csv(tmp_path: Path, name: str = "r.csv", *, t_scale: float = 1.0, u_scale: float = 1.0,
+           x_scale: float = 1.0, cell: tuple[int, str] | None = None) -> Path:  # fmt: skip
+    """A short generated PI recording as a CSV, with its units scaled (a unit error)."""
+    rec = make_case(12, effect=None, encoder="paper", duration_s=3.0).recording
+    rows = [
+        f"{float(t * t_scale)!r},{float(u * u_scale)!r},{float(x * x_scale)!r},{float(r)!r}"
+        for t, u, x, r in zip(rec.t, rec.u, rec.x, rec.ref, strict=True)
+    ]
+    if cell is not None:
+        rows[cell[0]] = cell[1]
+    return write_csv(tmp_path / name, "t,u,x,ref", rows)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"cell": (40, "0.04,1e300,0.0,0.0")}, r"column 'u' is 1e\+300 at data row 41"),
+        ({"u_scale": 1000.0}, r"column 'u' reaches .* V against a 13.8 V supply: is u in mV"),
+        ({"t_scale": 1000.0}, r"column 't' steps by 1 s .*: is t in ms"),
+        ({"x_scale": 1000.0}, r"column 'x' spans .* m on a 0.4 m travel: is x in mm"),
+    ],
+)
+def test_cli_unit_errors_stop_before_any_fit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], kwargs: dict, match: str
+) -> None:
+    path = pi_csv(tmp_path, **kwargs)
+    assert main(["diagnose", str(path), "--json", str(tmp_path / "o.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("telesurg diagnose: error:")
+    import re
+
+    assert re.search(match, err), err
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_cli_unwritable_outputs_and_binary_files_fail_at_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = pi_csv(tmp_path)
+    for args in (["--json", "/proc/x.json"], ["--json", str(tmp_path)], ["--report", str(path)]):
+        assert main(["diagnose", str(path), *args]) == 2
+        assert "error:" in capsys.readouterr().err
+    binary = tmp_path / "b.csv"
+    binary.write_bytes(bytes(range(256)) * 8)
+    assert main(["diagnose", str(binary)]) == 2
+    err = capsys.readouterr().err
+    assert "b.csv: not a text CSV file" in err and len(err.strip().splitlines()) == 1

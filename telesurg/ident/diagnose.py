@@ -273,12 +273,12 @@ class Diagnoser:
         # Pairs of the best three; the constant-level frictions are nested in one
         # another (Coulomb is Stribeck without the bump, and asymmetric with equal
         # sides), so pairs among them say nothing new.
+        top = [r["spec"].effects[0] for r in singles[:3]]
         pairs = [
             judge(ModelSpec(self.nominal, tuple(sorted((ea, eb)))))
-            for i, a in enumerate(singles[:3])
-            for b in singles[i + 1 : 3]
-            if EFFECTS[ea := a["spec"].effects[0]].family is None
-            or EFFECTS[ea].family != EFFECTS[eb := b["spec"].effects[0]].family
+            for i, ea in enumerate(top)
+            for eb in top[i + 1 :]
+            if EFFECTS[ea].family is None or EFFECTS[ea].family != EFFECTS[eb].family
         ]
         results = sorted([*singles, *pairs], key=lambda r: r["bic"])
         for r in results:
