@@ -167,7 +167,7 @@ def _score(rows: list[dict]) -> dict:
 def summarize(rows: list[dict]) -> dict:
     per_effect: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
-        per_effect[str(r["truth"])].append(r)
+        per_effect[r["truth"] or "no effect"].append(r)
     breakdown: dict[str, dict[str, dict]] = defaultdict(dict)
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in rows:
@@ -185,6 +185,55 @@ def summarize(rows: list[dict]) -> dict:
         "per_nuisance": breakdown,
         "cases_detail": rows,
     }
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def markdown(out: dict, peer: dict | None = None) -> str:
+    """The README's tables, from the benchmark's JSON (and the peer's, if given)."""
+
+    def row(name: str, s: dict) -> str:
+        return (
+            f"| {name} | {s['cases']} | {_pct(s['hit_rate_decidable'])} "
+            f"({s['decidable_cases']}) | {s['no_effect_cases']} | "
+            f"{_pct(s['false_positive_rate'])} | {s['undecidable_by_twin']} | "
+            f"{s['cannot_decide_on_decidable']} |"
+        )
+
+    head = (
+        "| | cases | right effect named first (decidable cases) | no-effect cases | "
+        "effect reported on them | undecidable by the twin test | 'cannot decide' on a "
+        "decidable case |\n|---|---|---|---|---|---|---|"
+    )
+    lines = [
+        "Overall, and per hidden effect:",
+        "",
+        head,
+        row("all", out),
+        *(row(k, v) for k, v in out["per_effect"].items()),
+        "",
+        f"Median CPU time per case: {out['median_seconds_per_case']:.1f} s; per 60 s of "
+        f"1 kHz data: {out['median_seconds_per_60s_at_1khz']:.1f} s.",
+        "",
+    ]
+    for nuisance, bins in out["per_nuisance"].items():
+        lines += [f"By {nuisance}:", "", head, *(row(k, v) for k, v in bins.items()), ""]
+    if peer is not None:
+        lines += [
+            "Side by side with the peer (pysindy STLSQ, same cases, same candidate terms):",
+            "",
+            "| | right effect named first (all cases with an effect) | effect reported on "
+            "no-effect cases |",
+            "|---|---|---|",
+            f"| telesurg diagnose | {_pct(out['hit_rate_all_with_effect'])} | "
+            f"{_pct(out['false_positive_rate'])} |",
+            f"| {peer['peer']} | {_pct(peer['hit_rate_all_with_effect'])} | "
+            f"{_pct(peer['false_positive_rate'])} |",
+            "",
+        ]
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -205,7 +254,19 @@ def main() -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--markdown",
+        type=Path,
+        default=None,
+        help="render the tables of an earlier --out JSON (and --peer's) as Markdown and exit",
+    )
+    p.add_argument("--peer", type=Path, default=None, help="the peer's JSON, for --markdown")
     args = p.parse_args()
+    if args.markdown is not None:
+        out = json.loads(args.markdown.read_text())
+        peer = json.loads(args.peer.read_text()) if args.peer else None
+        print(markdown(out, peer))
+        return
     if args.cases < 0 or args.no_effect_cases < 0 or args.jobs < 1:
         p.error("--cases and --no-effect-cases must be >= 0 and --jobs >= 1")
     if args.out is not None:
