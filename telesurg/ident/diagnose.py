@@ -188,9 +188,13 @@ class Diagnoser:
             f_eff = min(1.0, 2 * fc / fs)
         base = self._base()
         nominal_spec = ModelSpec(self.nominal)
-        nominal = fit_model(raw_f, nominal_spec, base, n_eff_factor=f_eff)
+        # A horizontal axis carries no weight: its K3g is 0, not a free parameter (a free
+        # one would take up part of a friction that differs by direction).
+        level = self.nominal == "paper" and self.base_params.gravity_v == 0.0
+        pinned = {"gravity_v": 0.0} if level else {}
+        nominal = fit_model(raw_f, nominal_spec, base, fixed=pinned, n_eff_factor=f_eff)
         fixed = (
-            {k: nominal.theta[k] for k in ("deadzone_v", "tau_s")}
+            {**pinned, **{k: nominal.theta[k] for k in ("deadzone_v", "tau_s")}}
             if self.nominal == "paper"
             else {}
         )
@@ -209,6 +213,15 @@ class Diagnoser:
             if self.excitation_ is not None
             else {}
         )
+        if paper:
+            # Every verdict is judged on the held-out data: they must move too.
+            held = excitation(raw_h, self._base(), settings)
+            if held.moving_fraction < settings.min_moving_fraction:
+                why = (
+                    f"the held-out data hardly move ({100 * held.moving_fraction:.1f} % of the "
+                    "time): nothing to judge a fit on"
+                )
+                undecidable = {c: undecidable.get(c, why) for c in self.candidates}
 
         def judge(spec: ModelSpec) -> dict[str, Any]:
             # Pairs keep their members' nonlinear parameters from the single fits.

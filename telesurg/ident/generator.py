@@ -149,17 +149,25 @@ def _reference(kind: str, rng: np.random.Generator, t: np.ndarray) -> np.ndarray
         # Moves between targets; about one in two is aborted mid-way for a target on
         # the far side (the surgeon changes their mind): the reference jumps against
         # the motion, so the command reverses while the carriage moves.
-        hold = rng.uniform(1.0, 2.5, size=64)
-        targets = rng.uniform(-0.08, 0.08, size=64)
-        abort = rng.random(64) < 0.5
-        for i in range(1, 64):
-            if abort[i - 1]:
-                hold[i - 1] = rng.uniform(0.15, 0.4)
-                far = -np.sign(targets[i - 1] - (targets[i - 2] if i > 1 else 0.0))
-                targets[i] = far * rng.uniform(0.08, 0.12)
-        edges = np.cumsum(hold)
+        # Blocks of 64 moves (a 60 s record needs one), drawn until the record is covered.
+        holds, targets_all = [], []
+        covered = 0.0
+        while covered <= t[-1]:
+            hold = rng.uniform(1.0, 2.5, size=64)
+            targets = rng.uniform(-0.08, 0.08, size=64)
+            abort = rng.random(64) < 0.5
+            for i in range(1, 64):
+                if abort[i - 1]:
+                    hold[i - 1] = rng.uniform(0.15, 0.4)
+                    far = -np.sign(targets[i - 1] - (targets[i - 2] if i > 1 else 0.0))
+                    targets[i] = far * rng.uniform(0.08, 0.12)
+            holds.append(hold)
+            targets_all.append(targets)
+            covered += float(hold.sum())
+        edges = np.cumsum(np.concatenate(holds))
+        targets = np.concatenate(targets_all)
         idx = np.searchsorted(edges, t)
-        return np.where(t < 0.5, 0.0, targets[np.minimum(idx, 63)])
+        return np.where(t < 0.5, 0.0, targets[np.minimum(idx, targets.size - 1)])
     freqs = rng.uniform(0.05, 0.6, size=3)
     amps = rng.uniform(0.02, 0.05, size=3)
     phases = rng.uniform(0, 2 * np.pi, size=3)

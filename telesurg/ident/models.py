@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import minimize, minimize_scalar
+from scipy.optimize import lsq_linear, minimize, minimize_scalar
 from scipy.signal import butter, lfilter, sosfiltfilt
 
 from telesurg.ident.data import DataError, Recording
@@ -447,6 +447,27 @@ def _lstsq(y: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]
     return beta, sse, r
 
 
+def _lstsq_physical(
+    y: np.ndarray, x: np.ndarray, names: list[str], nominal: str
+) -> tuple[np.ndarray, float]:
+    """Least squares with the friction levels kept physical (>= 0), when the plain
+    solution is not: a friction that came out negative (the first pass's switch, on the
+    measured velocity, is where a coarse encoder is worst) is held at zero instead, so
+    the refinement on the model's own motion can start from a model it can simulate."""
+    beta, sse, _ = _lstsq(y, x)
+    # The paper's columns oppose the motion with amplitude -level / K1; the linear
+    # model's are levels.
+    sign = -1.0 if nominal == "paper" else 1.0
+    fr = np.array([n in FRICTION_KEYS for n in names])
+    if not np.any(fr & (sign * beta < 0)):
+        return beta, sse
+    lo = np.where(fr & (sign < 0), -np.inf, np.where(fr, 0.0, -np.inf))
+    hi = np.where(fr & (sign < 0), 0.0, np.inf)
+    sol = lsq_linear(x, y, bounds=(lo, hi), method="bvls")
+    r = y - x @ sol.x
+    return sol.x, float(r @ r)
+
+
 def _grid_search(
     sig: Signals,
     spec: ModelSpec,
@@ -569,7 +590,7 @@ def fit_model(
         keep = {k: theta[k] for k in ("tau_s", "delay_s", "deadzone_v") if k in theta}
         theta = _grid_search(sig, spec, base, {**pinned, **keep}, theta)
     y, x, names = design(sig, spec, theta, base)
-    beta, sse, _ = _lstsq(y, x)
+    beta, sse = _lstsq_physical(y, x, names, spec.nominal)
     n = y.size
     # Standard errors: sigma^2 (X'X)^-1, inflated by 1 / n_eff_factor because the
     # filtered samples are correlated (about 2 fc / fs of them are independent).
