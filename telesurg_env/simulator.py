@@ -392,6 +392,13 @@ class AxisSimulator:
         single = self.single_channel
         if single:
             direction = ops.where(volts != 0.0, ops.sign(volts), direction)
+        if not self.batched and v == 0.0 and driven == 0.0:
+            # At rest and not driven: the self-locking screw holds the carriage (no
+            # drive, so no friction and no current either), exactly, whatever the
+            # effects: nothing moves, no energy flows.
+            if self._probe is not None:
+                self._probe.append((h, 0.0, 0.0, x, 0.0, 0.0))
+            return x, v, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), direction
         if self.use_substeps:
             x, v, seg = self._substeps(x, v, v_m, driven, h, direction if single else None)
             return x, v, seg, direction

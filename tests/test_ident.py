@@ -127,10 +127,11 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
     assert cl is not None and cl["ratio"] == 1.0 and cl["rms_mm_nominal"] < 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("effect", "seed", "encoder", "check"),
     [
-        # Cases of benchmarks/hidden_effects.py (seed 1000 + i, the effects in turn).
+        # The clean generator (no nuisances: the paper's z axis and PI at 1 kHz, 60 s).
         ("coulomb_friction", 1000, "paper", ("level_v", 0.3)),
         ("stribeck_friction", 1001, "fine", ("breakaway_excess_v", 0.5)),
         ("asymmetric_friction", 1002, "paper", ("negative_v", 0.3)),
@@ -159,6 +160,7 @@ def test_the_hidden_effect_is_named_and_its_parameter_recovered(
     assert rep["gain"]["ratio"] <= 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1043, 1048])
 def test_a_parameter_mismatch_on_the_paper_encoder_is_not_an_effect(seed: int) -> None:
     case = make_case(seed, effect=None, encoder="paper")
