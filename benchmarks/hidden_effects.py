@@ -34,7 +34,8 @@ import numpy as np
 from tqdm import tqdm
 
 from telesurg.ident.diagnose import Diagnoser
-from telesurg.ident.generator import HIDDEN_EFFECTS, Nuisances, make_case
+from telesurg.ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
+from telesurg_env.effects import CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
@@ -47,16 +48,29 @@ def nuisances_of(seed: int) -> Nuisances:
     return Nuisances.draw(np.random.default_rng([seed, 1]))
 
 
+def _change(a: HiddenCase, b: HiddenCase, nz: Nuisances) -> tuple[float, float]:
+    pitch = paper_axis(nz.axis).pitch_m
+    res = pitch / max(1, round(pitch / nz.resolution_m))
+    dx = np.max(np.abs(a.recording.x - b.recording.x)) / res
+    du = np.sqrt(np.mean((a.recording.u - b.recording.u) ** 2))
+    return float(dx), float(du)
+
+
 def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float]:
-    """How much the effect changes the recording against its no-effect twin."""
+    """How much the effect changes the recording against its no-effect twin; for a
+    Stribeck curve also against its Coulomb twin (the running level alone): how much
+    the breakaway bump itself shows."""
     if effect is None:
         return {"counts": 0.0, "u_rms_v": 0.0}
     case = make_case(seed, effect=effect, nuisances=nz)
     twin = make_case(seed, effect=None, nuisances=nz, reference=case.reference)
-    res = paper_axis(nz.axis).pitch_m / max(1, round(paper_axis(nz.axis).pitch_m / nz.resolution_m))
-    dx = np.max(np.abs(case.recording.x - twin.recording.x)) / res
-    du = np.sqrt(np.mean((case.recording.u - twin.recording.u) ** 2))
-    return {"counts": float(dx), "u_rms_v": float(du)}
+    dx, du = _change(case, twin, nz)
+    out = {"counts": dx, "u_rms_v": du}
+    if isinstance(case.effect, StribeckFriction):
+        level = CoulombFriction(level_v=case.effect.running_v)
+        family = make_case(seed, effect=level, nuisances=nz, reference=case.reference)
+        out["bump_counts"], out["bump_u_rms_v"] = _change(case, family, nz)
+    return out
 
 
 def one_case(seed: int, effect: str | None) -> dict:

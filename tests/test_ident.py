@@ -13,7 +13,7 @@ import pytest
 from telesurg.cli import main
 from telesurg.ident.data import DataError, Recording, load_recording
 from telesurg.ident.diagnose import Diagnoser, NotFittedError
-from telesurg.ident.generator import make_case
+from telesurg.ident.generator import HiddenCase, Nuisances, make_case
 
 EMPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
 needs_emps = pytest.mark.skipif(
@@ -313,3 +313,50 @@ def test_cli_unwritable_outputs_and_binary_files_fail_at_once(
     assert main(["diagnose", str(binary)]) == 2
     err = capsys.readouterr().err
     assert "b.csv: not a text CSV file" in err and len(err.strip().splitlines()) == 1
+
+
+# ------------------------------------ a seeded subset of the nuisance benchmark
+def benchmark_case(seed: int, effect: str | None) -> tuple[Nuisances, HiddenCase]:
+    """Case ``seed`` of ``benchmarks/hidden_effects.py``: its own nuisances."""
+    nz = Nuisances.draw(np.random.default_rng([seed, 1]))
+    return nz, make_case(seed, effect=effect, nuisances=nz)
+
+
+@pytest.mark.parametrize(
+    ("seed", "effect", "check"),
+    [
+        # Short cases of the benchmark, across the nuisances (the plant, the friction law,
+        # the axis, the rate, noise on u, the encoder, gains stated or not).
+        (2008, "coulomb_friction", ("level_v", 0.15)),
+        (2010, "asymmetric_friction", ("positive_v", 0.15)),
+        (2012, "position_dependent_friction", ("center_m", 0.005)),
+        (2003, "transport_delay", ("delay_s", 0.002)),
+        (2014, "encoder_direction_error", None),
+        (2015, None, None),
+    ],
+)
+def test_benchmark_subset_the_right_effect_or_none(
+    seed: int, effect: str | None, check: tuple[str, float] | None
+) -> None:
+    from telesurg_env.params import paper_axis
+
+    nz, case = benchmark_case(seed, effect)
+    rep = (
+        Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
+        .fit(case.recording)
+        .report()
+    )
+    found = [e["name"] for e in rep["effects"]]
+    if effect is None:
+        assert found == []
+        return
+    assert found and found[0] == effect
+    if check is not None:
+        key, tol = check
+        got, true = rep["effects"][0]["params"][key], case.effect.params[key]
+        if key.endswith("_v"):
+            assert got == pytest.approx(true, rel=tol)
+        else:
+            assert got == pytest.approx(true, abs=tol)
+        lo, hi = rep["effects"][0]["heldout_gain_ci95"]
+        assert 0.0 < lo <= rep["effects"][0]["heldout_gain"] <= hi

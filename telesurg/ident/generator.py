@@ -187,7 +187,7 @@ def make_case(
     nuisances: Nuisances | None = None,
 ) -> HiddenCase:
     """Generate case ``seed``. ``effect="random"`` draws one of :data:`HIDDEN_EFFECTS`;
-    a name (or None) fixes it.
+    a name (or None) fixes it, its parameters drawn; an :class:`Effect` is used as given.
 
     Without ``nuisances``: the paper's z axis under the paper's PI, on the project's
     simulator, ``encoder`` "paper" (0.3125 mm) or "fine" (1 um, 2 um noise), and
@@ -211,13 +211,12 @@ def make_case(
         dt, duration_s = 1.0 / nuisances.rate_hz, nuisances.duration_s
     t = np.arange(int(round(duration_s / dt)) + 1) * dt
     ref = np.clip(_reference(ref_kind, rng, t), -0.15, 0.15)
-    eff = (
-        None
-        if effect is None
-        else draw_effect(
+    if effect is None or isinstance(effect, Effect):
+        eff = effect  # given whole: nothing drawn (the reference is drawn before)
+    else:
+        eff = draw_effect(
             effect, rng, (float(np.percentile(ref, 20)), float(np.percentile(ref, 80)))
         )
-    )
     effects = [] if eff is None else [eff]
     noise = np.random.default_rng(seed + 1_000_003)
     if nuisances is None:
