@@ -27,7 +27,7 @@ import argparse
 import json
 import time
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -291,15 +291,26 @@ def main() -> None:
     plan += [None] * args.no_effect_cases
     seeds = [2000 + i for i in range(len(plan))]
     rows = []
+    # Each finished case is also appended to OUT.partial.jsonl, so a long run can be
+    # read while it goes (and what it did survives an interruption).
+    partial = None if args.out is None else args.out.with_suffix(".partial.jsonl")
+    if partial is not None:
+        partial.write_text("")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for row in tqdm(
-            pool.map(one_case, seeds, plan), total=len(plan), disable=args.quiet, desc="cases"
-        ):
+        futures = [pool.submit(one_case, s, e) for s, e in zip(seeds, plan, strict=True)]
+        for fut in tqdm(as_completed(futures), total=len(plan), disable=args.quiet, desc="cases"):
+            row = fut.result()
             rows.append(row)
+            if partial is not None:
+                with partial.open("a") as f:
+                    f.write(json.dumps(row) + "\n")
+    rows.sort(key=lambda r: r["seed"])
     out = summarize(rows)
     text = json.dumps(out, indent=1)
     if args.out is not None:
         args.out.write_text(text + "\n")
+        if partial is not None:
+            partial.unlink()
     print(json.dumps({k: v for k, v in out.items() if k != "cases_detail"}, indent=1))
 
 
