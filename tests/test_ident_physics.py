@@ -268,3 +268,16 @@ def test_the_independent_plant_agrees_with_the_simulator_on_the_nominal_axis() -
     )
     assert np.max(np.abs(x1 - x2)) < 20e-6
     assert np.sqrt(np.mean((u1 - u2) ** 2)) < 0.05
+
+
+def test_a_time_constant_below_the_screws_own_goes_back_into_the_simulator() -> None:
+    """A fitted K2 under the screw's own inertia term (tau < 3.3 ms on z) cannot be a
+    lighter carriage, nor a K1 under the back-EMF term a smaller D: the screw is made
+    lighter and the motor weaker instead, and K1, K2, K3g come back exactly."""
+    base = paper_axis("z")
+    phys = {"K1_v_s_m": 40.0, "K2_v_s2_m": 0.12, "K3g_v": 0.1}
+    got = axis_params(base, phys, 5.0)
+    assert got.k1_v_s_m == pytest.approx(40.0, rel=1e-9)
+    assert got.k2_v_s2_m == pytest.approx(0.12, rel=1e-9)
+    assert got.gravity_v == pytest.approx(0.1, rel=1e-9)
+    assert got.screw_inertia_kg_m2 < base.screw_inertia_kg_m2

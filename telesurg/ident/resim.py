@@ -28,10 +28,21 @@ __all__ = ["axis_params", "closed_loop", "encoder_resolution"]
 
 def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> AxisParams:
     """``base`` with ``D``, the mass, gravity and the deadzone set so that its K1, K2,
-    K3g and threshold are the fitted ones (each clipped to its physical range)."""
+    K3g and threshold are the fitted ones; where one of them is beyond what ``D`` or the
+    mass can give, the motor constant or the screw's inertia takes up the rest (the
+    gravity and the deadzone clipped to their physical ranges)."""
     ra, ka = base.armature_resistance_ohm, base.torque_constant_n_m_a
     gamma, k = base.gamma_m, base.pitch_constant_m_rad
-    d = (phys["K1_v_s_m"] - base.back_emf_v_s_rad / k) * ka / (ra * gamma)
+    k1 = phys["K1_v_s_m"]
+    d = (k1 - base.back_emf_v_s_rad / k) * ka / (ra * gamma)
+    # D >= 1 % of the base's: at D = 0 a current-limited motor would not be damped.
+    d_floor = 0.01 * base.viscous_friction_n_s_m
+    if d < d_floor:
+        # A K1 below the back-EMF term K_b / K: a weaker motor (K_a = K_b), solved from
+        # K1 = K_a / K + D R_a gamma / K_a at the floor of D, so that K1 is the fitted one.
+        d = d_floor
+        c = d * ra * gamma
+        ka = k * (k1 + np.sqrt(max(k1 * k1 - 4.0 * c / k, 0.0))) / 2.0
     m = (phys["K2_v_s2_m"] - ra * base.screw_inertia_kg_m2 / (ka * k)) * ka / (ra * gamma)
     density = base.steel_density_kg_m3
     m_floor = 0.05 * base.carriage_mass_kg
@@ -43,9 +54,9 @@ def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> 
         density *= max(j_needed, 1e-3 * base.screw_inertia_kg_m2) / base.screw_inertia_kg_m2
     k3 = ra * gamma * m / ka
     return base.with_(
+        torque_constant_n_m_a=float(ka),
         steel_density_kg_m3=density,
-        # D >= 1 % of the base's: at D = 0 a current-limited motor would not be damped.
-        viscous_friction_n_s_m=max(d, 0.01 * base.viscous_friction_n_s_m),
+        viscous_friction_n_s_m=d,
         carriage_mass_kg=m,
         gravity_m_s2=max(phys["K3g_v"], 0.0) / k3,
         deadzone_v=float(np.clip(deadzone_v, 0.0, 0.99 * base.supply_v)),
