@@ -209,7 +209,7 @@ def load_csv(path: Path) -> Recording:
     arr = {c: np.asarray(v, dtype=np.float64) for c, v in data.items()}
     ref = arr.get("ref")
     _validate(arr["t"], arr["u"], arr["x"], ref, str(path))
-    return Recording(arr["t"], arr["u"], arr["x"], ref, name=path.name)
+    return Recording(arr["t"], arr["u"], arr["x"], ref, name=str(path))
 
 
 def load_emps(path: Path) -> Recording:

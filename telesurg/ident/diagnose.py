@@ -30,13 +30,14 @@ single-channel encoder counts it backwards).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from scipy import stats
 
-from telesurg.ident.data import DataError, Recording
+from telesurg.ident.data import DataError, Recording, check_plausible
 from telesurg.ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg.ident.models import (
     CANDIDATES,
@@ -163,7 +164,18 @@ class Diagnoser:
     def fit(self, recording: Recording, validation: Recording | None = None) -> Diagnoser:
         """Fit on ``recording`` (its first 70 % if no ``validation`` is given) and
         judge on the held-out data."""
+        self.warnings_: list[str] = []
         if self.nominal == "paper":
+            # Unit errors stop here, before any fitting (the command line says so too).
+            p = self.base_params
+            for rec in (recording, validation):
+                if rec is None:
+                    continue
+                for w in check_plausible(
+                    rec, supply_v=p.supply_v, travel_m=(p.travel_min_m, p.travel_max_m)
+                ):
+                    self.warnings_.append(f"{rec.name}: {w}")
+                    warnings.warn(f"{rec.name}: {w}", UserWarning, stacklevel=2)
             # The recorded input is a measurement: denoise it through the loop law that
             # made it, when there is one (telesurg.ident.inputs).
             self.input_ = self._input(recording)

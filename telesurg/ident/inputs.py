@@ -204,9 +204,10 @@ def reconstruct_input(
             best.lag_samples,
             best.r2,
             reason=(
-                f"a PI law u = Kp (ref - x) + Ki int(ref - x) does not explain the input "
-                f"(R^2 {best.r2:.4f}, residual lag-1 correlation {best_rho:.2f}): "
-                "the recorded input is used as it is"
+                "a PI law u = Kp (ref - x) + Ki int(ref - x) explains "
+                f"{100 * (best.r2 or 0.0):.2f} % of the input's variance but leaves a "
+                f"residual that is not white noise (lag-1 correlation {best_rho:.2f}): "
+                "nothing to remove, the recorded input is used as it is"
             ),
         )
     if best.noise_rms_v < EXACT_V:
