@@ -189,7 +189,7 @@ class Diagnoser:
         else:
             fit_rec, ho_rec = recording, validation
         # A candidate's first pass switches its friction on the measured velocity; the
-        # refinements on the candidate's own predicted one (Signals.v_model).
+        # refinements on the candidate's own simulated motion (Signals.motion).
         raw_f = self._raw_signals(fit_rec)
         raw_h = self._raw_signals(ho_rec)
         if self.nominal == "paper":

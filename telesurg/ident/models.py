@@ -288,8 +288,8 @@ def _design_increments(
     neither filtered nor differentiated, so a coarse encoder's counts only add their
     rounding (``res / sqrt(6)`` per window) instead of the stair-step velocity that a
     derivative makes of them, which friction terms would fit. The friction columns are
-    evaluated on the velocity the fitted nominal predicts from the input
-    (``Signals.v_model``), for the same reason.
+    switched by the model's own motion in the simulator (``Signals.motion``), for the
+    same reason; without it (a first pass), by the measured velocity.
     """
     dz = theta["deadzone_v"]
     on = (np.abs(sig.u) >= dz) * 1.0
