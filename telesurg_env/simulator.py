@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -75,11 +76,15 @@ class Replay:
     drive_v: np.ndarray
     driven: np.ndarray
 
+    @cached_property
+    def _period_s(self) -> np.ndarray:
+        """Length of each period (the sum of its pieces), computed once."""
+        return np.bincount(self.sample, weights=self.h_s, minlength=self.x.size - 1)
+
     def per_sample(self, values: np.ndarray) -> np.ndarray:
         """Time-weighted mean over each period of a per-piece quantity."""
         n = self.x.size - 1
-        w = np.bincount(self.sample, weights=self.h_s * values, minlength=n)
-        return w / np.bincount(self.sample, weights=self.h_s, minlength=n)
+        return np.bincount(self.sample, weights=self.h_s * values, minlength=n) / self._period_s
 
 
 class AxisSimulator:

@@ -20,7 +20,7 @@ to judge). The choice, the gains and the noise travel in :class:`InputEstimate`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -72,16 +72,8 @@ class InputEstimate:
     reason: str = ""
 
     def summary(self) -> dict[str, object]:
-        """The JSON-able description (without the signal)."""
-        return {
-            "method": self.method,
-            "noise_rms_v": self.noise_rms_v,
-            "kp_v_m": self.kp_v_m,
-            "ki_v_m_s": self.ki_v_m_s,
-            "lag_samples": self.lag_samples,
-            "r2": self.r2,
-            "reason": self.reason,
-        }
+        """The JSON-able description (every field but the signal)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "u"}
 
 
 def input_noise_v(u: np.ndarray) -> float:

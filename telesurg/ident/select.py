@@ -16,7 +16,7 @@ Every threshold lives in :class:`Settings`, with its reason.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -71,13 +71,8 @@ class Excitation:
     peak_current_a: float
 
     def summary(self) -> dict[str, float]:
-        return {
-            "moving_fraction": self.moving_fraction,
-            "reversals": self.reversals,
-            "starts": self.starts,
-            "span_m": self.span_m,
-            "peak_current_a": self.peak_current_a,
-        }
+        """The JSON-able fields."""
+        return asdict(self)
 
 
 def excitation(sig: Signals, base: dict[str, float], settings: Settings) -> Excitation:
