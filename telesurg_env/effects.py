@@ -123,11 +123,12 @@ class Effect:
         """Why a record cannot decide this effect ("" when it can). ``excitation`` has
         ``reversals``, ``starts``, ``span_m`` and ``peak_current_a``; ``settings`` the
         matching ``min_*`` thresholds (:mod:`telesurg.ident.select`)."""
-        if cls.family is not None and excitation.reversals < settings.min_reversals:
-            return (
-                f"too few reversals of the motion ({excitation.reversals}; needs "
-                f"{settings.min_reversals})"
-            )
+        # Friction that differs by direction needs both directions, several times; a
+        # level that does not, both directions once (one way only, it trades with the
+        # weight term and the deadzone).
+        needs = settings.min_reversals if cls.direction_dependent else settings.min_reversals_level
+        if cls.family is not None and excitation.reversals < needs:
+            return f"too few reversals of the motion ({excitation.reversals}; needs {needs})"
         return ""
 
     @classmethod
@@ -374,7 +375,9 @@ class PositionDependentFriction(Effect):
                 f"the carriage covers only {excitation.span_m * 1e3:.1f} mm (needs "
                 f"{settings.min_span_m * 1e3:.0f} mm)"
             )
-        return super().cannot_decide(excitation, settings)
+        # A band shows where the carriage passes it, in either direction: no reversal
+        # needed.
+        return ""
 
 
 @dataclass(frozen=True)

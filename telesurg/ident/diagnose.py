@@ -56,10 +56,17 @@ from telesurg.ident.models import (
     simulated_travel,
 )
 from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
-from telesurg.ident.select import Settings, at_edge, cannot_decide, excitation, segment_gain
+from telesurg.ident.select import (
+    Settings,
+    at_edge,
+    cannot_decide,
+    excitation,
+    heldout_windows,
+    segment_gain,
+)
 from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
-from telesurg_env.simulator import AxisSimulator
+from telesurg_env.simulator import AxisSimulator, Replay
 
 __all__ = ["Diagnoser", "NotFittedError"]
 
@@ -184,14 +191,25 @@ class Diagnoser:
                 validation = replace(validation, u=self._input(validation).u)
         else:
             self.input_ = None
-        if validation is None:
-            fit_rec, ho_rec = recording.split(0.7)
-        else:
-            fit_rec, ho_rec = recording, validation
-        # A candidate's first pass switches its friction on the measured velocity; the
+        # Held out: interleaved blocks of the record's windows (the paper's model), so
+        # that both parts see the whole record's excitation; a second recording if one
+        # is given; the last 30 % for the linear model's per-sample regression. A
+        # candidate's first pass switches its friction on the measured velocity, the
         # refinements on the candidate's own simulated motion (Signals.motion).
-        raw_f = self._raw_signals(fit_rec)
-        raw_h = self._raw_signals(ho_rec)
+        self._shared = validation is None and self.nominal == "paper"
+        if self._shared:
+            fit_rec = ho_rec = recording
+            raw = self._raw_signals(recording)
+            ho = heldout_windows(raw.bounds.size - 1, self.settings)
+            kept = np.ones(ho.size, dtype=bool) if raw.keep is None else raw.keep
+            raw_f, raw_h = replace(raw, keep=kept & ~ho), replace(raw, keep=kept & ho)
+        else:
+            if validation is None:
+                fit_rec, ho_rec = recording.split(0.7)
+            else:
+                fit_rec, ho_rec = recording, validation
+            raw_f = self._raw_signals(fit_rec)
+            raw_h = self._raw_signals(ho_rec)
         if self.nominal == "paper":
             f_eff = 1.0  # one sample per window
         else:
@@ -254,12 +272,14 @@ class Diagnoser:
                 fit = fit_model(
                     raw_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
                 )
+            motion = None  # the fitted model's motion over raw_f's record
             if paper and self._state_dependent(spec):
-                fit = self._refine(raw_f, fit, fixed_here, f_eff)
+                fit, motion = self._refine(raw_f, fit, fixed_here, f_eff)
             if len(spec.effects) == 1:
                 single_theta[spec.effects[0]] = {
                     k: v for k, v in fit.theta.items() if k not in fixed and k != "gravity_v"
                 }
+            held_sig: Signals | None = None
             if paper and not physically_valid(fit):
                 if spec == nominal_spec:
                     raise DataError(
@@ -272,8 +292,15 @@ class Diagnoser:
                 y_h = np.zeros(n_h)
                 y_sim = np.full(n_h, np.inf)
             elif paper:
-                # Judged on the simulator's own motion of the fitted model.
-                y_h, y_sim = simulated_travel(self._with_model(raw_h, fit))
+                # Judged on the simulator's own motion of the fitted model (one replay
+                # of the record serves the fit's refinement and the held-out blocks).
+                if self._shared:
+                    if motion is None:
+                        motion = self._with_model(raw_f, fit).motion
+                    held_sig = replace(raw_h, motion=motion)
+                else:
+                    held_sig = self._with_model(raw_h, fit)
+                y_h, y_sim = simulated_travel(held_sig)
             else:
                 _, y_h, y_sim = evaluate(raw_h, fit, base)
             r2 = (y_h - y_sim) ** 2
@@ -281,6 +308,7 @@ class Diagnoser:
             return {
                 "spec": spec,
                 "fit": fit,
+                "heldout": held_sig,
                 "sse_heldout": sse_h,
                 "r2_heldout": r2,
                 "n_heldout": y_h.size,
@@ -364,7 +392,8 @@ class Diagnoser:
         self.chosen_ = chosen
         self.extended_ = chosen if chosen is not None else nominal_row
         # The encoder test fits nothing, so it reads all the data.
-        self.encoder_ = self._encoder_test([fit_rec, ho_rec]) if self.nominal == "paper" else None
+        recs = [recording] if self._shared else [fit_rec, ho_rec]
+        self.encoder_ = self._encoder_test(recs) if self.nominal == "paper" else None
         self.signals_ = {"fit": raw_f, "heldout": raw_h}
         self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
         self.effects_ = self._effects_list()
@@ -392,11 +421,15 @@ class Diagnoser:
         return resimulate(recording, params, effects)
 
     def _closed_loop(self, rec: Recording) -> dict[str, Any] | None:
-        """Held-out position error in closed-loop re-simulation, nominal vs. extended
-        (None when the recording does not say what tracked what)."""
+        """Position error in closed-loop re-simulation, nominal vs. extended (None when
+        the recording does not say what tracked what). A closed-loop run needs a
+        contiguous stretch: with interleaved held-out blocks it is the whole record
+        (``data`` says so), else the held-out recording."""
         if self.nominal != "paper" or rec.ref is None or not rec.controller:
             return None
-        out: dict[str, Any] = {}
+        out: dict[str, Any] = {
+            "data": "whole record (fit and held-out windows)" if self._shared else "held-out"
+        }
         for model in ("nominal", "extended"):
             x_sim = self.resimulate(rec, model=model)
             out[f"rms_mm_{model}"] = float(1e3 * np.sqrt(np.mean((x_sim - rec.x) ** 2)))
@@ -438,15 +471,17 @@ class Diagnoser:
     def _state_dependent(spec: ModelSpec) -> bool:
         return any(EFFECTS[e].needs_substeps for e in spec.effects)
 
-    def _refine(self, raw: Signals, fit: Fit, fixed: dict[str, float], f_eff: float) -> Fit:
+    def _refine(
+        self, raw: Signals, fit: Fit, fixed: dict[str, float], f_eff: float
+    ) -> tuple[Fit, Replay | None]:
         """Re-fit a state-dependent candidate on its own motion: the simulator runs the
         fitted model under the recorded input, the regression re-fits the amplitudes
         with the friction switched where that model's carriage moves, and so on for
         ``refine`` passes. The regression is only the step; each pass is scored by the
         simulator's own travel against the record, and the best is kept (with that
-        score as its ``sse``)."""
+        score as its ``sse``), with its motion."""
         base = self._base()
-        best: tuple[float, Fit] | None = None
+        best: tuple[float, Fit, Replay | None] | None = None
         current = fit
         for i in range(self.refine + 1):
             if not physically_valid(current):
@@ -455,7 +490,7 @@ class Diagnoser:
             y, y_sim = simulated_travel(sig)
             sse = float(np.sum((y - y_sim) ** 2))
             if best is None or sse < best[0]:
-                best = (sse, current)
+                best = (sse, current, sig.motion)
             if i == self.refine:
                 break
             current = fit_model(
@@ -468,8 +503,8 @@ class Diagnoser:
                 around=current.theta,
             )
         if best is None:
-            return fit
-        return replace(best[1], sse=best[0])
+            return fit, None
+        return replace(best[1], sse=best[0]), best[2]
 
     def _input(self, rec: Recording) -> InputEstimate:
         if self.input_model == "recorded":
@@ -621,7 +656,10 @@ class Diagnoser:
         """Relative channel error ``100 ||y - y_hat|| / ||y||`` (the EMPS measure)."""
         self._require()
         row = self.extended_ if model == "extended" else self.nominal_
-        r, y = channel_residual(self._signals(recording, row["fit"]), row["fit"], self._base())
+        return self._error_pct(self._signals(recording, row["fit"]), row["fit"])
+
+    def _error_pct(self, sig: Signals, fit: Fit) -> float:
+        r, y = channel_residual(sig, fit, self._base())
         norm = float(np.linalg.norm(y))
         # A held-out stretch in which the motor is never driven has no channel to
         # compare with: no figure rather than a division by zero.
@@ -641,13 +679,20 @@ class Diagnoser:
 
         def model(row: dict[str, Any], name: str) -> dict[str, Any]:
             f: Fit = row["fit"]
+            # The held-out windows with the model's motion (interleaved blocks), else
+            # the held-out recording.
+            pct = (
+                self._error_pct(row["heldout"], f)
+                if row.get("heldout") is not None
+                else self.error_pct(ho, model=name)
+            )
             return {
                 "structure": f.spec.name,
                 "params": {**physical(f.beta, f.spec.nominal, f.theta), **f.theta},
                 "std": f.beta_std,
                 "error": {
                     "heldout_rms": math.sqrt(row["sse_heldout"] / row["n_heldout"]),
-                    "heldout_pct": self.error_pct(ho, model=name),
+                    "heldout_pct": pct,
                 },
             }
 

@@ -45,7 +45,7 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
     cl = report["gain"].get("closed_loop")
     if cl is not None:
         lines.append(
-            f"closed-loop re-simulation of the held-out data: {cl['rms_mm_nominal']:.2f} mm "
+            f"closed-loop re-simulation ({cl['data']}): {cl['rms_mm_nominal']:.2f} mm "
             f"RMS (nominal), {cl['rms_mm_extended']:.2f} mm (extended)"
         )
     enc = report.get("encoder_test")
@@ -141,10 +141,16 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
     plt.close(fig)
     # Held-out: measured channel vs. nominal and extended predictions.
     ho = d.recordings_["heldout"]
-    y_nom = d.predict(ho, model="nominal")
-    y_ext = d.predict(ho)
-    sig_h = d._signals(ho)
-    _, y = channel_residual(sig_h, d.nominal_["fit"], base)
+
+    def heldout(row: dict[str, Any]) -> tuple[Any, np.ndarray, np.ndarray]:
+        # The held-out windows with the model's own motion (interleaved blocks of the
+        # record), else the held-out recording.
+        sig_h = row.get("heldout") or d._signals(ho, row["fit"])
+        r_h, y_h = channel_residual(sig_h, row["fit"], base)
+        return sig_h, y_h, y_h - r_h
+
+    sig_h, y, y_nom = heldout(d.nominal_)
+    _, _, y_ext = heldout(d.extended_)
     t_h = sig_h.per_window(sig_h.t)
     n = int(np.searchsorted(t_h, t_h[0] + 5.0))
     g = report["gain"]
@@ -154,7 +160,7 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
             (y[:n], y_nom[:n], y_ext[:n]),
             (f"{g['heldout_pct_nominal']:.1f} %", f"{g['heldout_pct_extended']:.1f} %"),
             ("time (s)", f"channel ({unit})"),
-            "Held-out data: nominal vs. extended model (first 5 s)",
+            "Held-out windows: nominal vs. extended model (the first 5 s of them)",
             out_dir / "heldout.png",
         )
     )
@@ -165,8 +171,8 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
                 ho.t - ho.t[0],
                 (ho.x * 1e3, cl["x_nominal"] * 1e3, cl["x_extended"] * 1e3),
                 (f"{cl['rms_mm_nominal']:.2f} mm RMS", f"{cl['rms_mm_extended']:.2f} mm RMS"),
-                ("time into the held-out data (s)", "position (mm)"),
-                "Held-out data re-simulated in closed loop under the recording's PI",
+                ("time (s)", "position (mm)"),
+                f"Re-simulated in closed loop under the recording's PI ({cl['data']})",
                 out_dir / "closed_loop.png",
             )
         )

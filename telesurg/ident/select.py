@@ -16,6 +16,7 @@ Every threshold lives in :class:`Settings`, with its reason.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -23,7 +24,15 @@ import numpy as np
 from telesurg.ident.models import Fit, Signals, search_ranges
 from telesurg_env.effects import EFFECTS
 
-__all__ = ["Excitation", "Settings", "at_edge", "cannot_decide", "excitation", "segment_gain"]
+__all__ = [
+    "Excitation",
+    "Settings",
+    "at_edge",
+    "cannot_decide",
+    "excitation",
+    "heldout_windows",
+    "segment_gain",
+]
 
 
 @dataclass(frozen=True)
@@ -34,10 +43,15 @@ class Settings:
     #: 5 % a model mismatch (D, mass, deadzone off by 30 %) re-fitted by the nominal
     #: leaves differences of that order between candidates.
     min_gain: float = 0.05
-    #: Contiguous held-out segments for the block bootstrap: ten keep each one several
-    #: moves long on a 60 s record's 18 s held out, and are enough for a percentile
-    #: interval.
+    #: Held-out blocks, interleaved with the fit data, and the block bootstrap's
+    #: segments: ten keep each one several moves long on a 60 s record's 18 s held out,
+    #: are enough for a percentile interval, and spread the held-out data over the whole
+    #: record, so fit and held-out data see the same excitation (a record that ends in a
+    #: dwell would otherwise leave nothing to judge on).
     n_segments: int = 10
+    #: Share of each of the ``n_segments`` cycles of the record that is held out (its
+    #: last windows; the rest is fitted).
+    heldout_fraction: float = 0.3
     #: Bootstrap resamples (the interval's ends move by < 0.01 beyond 2000).
     n_bootstrap: int = 2000
     #: Two-sided confidence of the interval on the held-out gain.
@@ -48,8 +62,12 @@ class Settings:
     edge_fraction: float = 0.02
     #: Below this share of time in motion nothing about friction can be learnt.
     min_moving_fraction: float = 0.03
-    #: Direction-dependent friction needs the motion to reverse at least this often.
-    min_reversals: int = 4
+    #: Direction-dependent friction needs the motion to reverse at least this often
+    #: (each direction seen twice at least, so no single move carries a side).
+    min_reversals: int = 3
+    #: A friction level the same both ways needs both directions (one way only, it
+    #: trades with the weight term on z and with the deadzone).
+    min_reversals_level: int = 1
     #: A breakaway (Stribeck) bump shows at starts from rest: at least this many.
     min_starts: int = 5
     #: A band of extra friction needs the carriage to cover at least this much travel
@@ -75,22 +93,44 @@ class Excitation:
         return asdict(self)
 
 
+def heldout_windows(n_windows: int, settings: Settings) -> np.ndarray:
+    """Which of ``n_windows`` windows are held out: the last ``heldout_fraction`` of
+    each of ``n_segments`` equal cycles of the record (blocks, so that a held-out
+    window's neighbours, whose misfit it shares, are mostly held out too)."""
+    edges = np.linspace(0, n_windows, settings.n_segments + 1)
+    out = np.zeros(n_windows, dtype=bool)
+    for lo, hi in itertools.pairwise(edges):
+        cut = int(round(hi - settings.heldout_fraction * (hi - lo)))
+        out[cut : int(round(hi))] = True
+    return out
+
+
 def excitation(sig: Signals, base: dict[str, float], settings: Settings) -> Excitation:
     """Motion, reversals, starts from rest, travel covered and the peak current (from
-    the input less the back-EMF at the measured speed) of windowed signals."""
+    the input less the back-EMF at the measured speed) of windowed signals, over the
+    windows they keep."""
     assert sig.x_raw is not None
     b = sig.bounds
     travel = sig.x_raw[b[1:]] - sig.x_raw[b[:-1]]
+    at = np.ones(travel.size, dtype=bool) if sig.keep is None else sig.keep
+    travel = travel[at]
     speed = np.abs(travel) / (sig.window * sig.dt)
     moving = speed > settings.still_m_s
     direction = np.sign(travel[moving])
     reversals = int(np.sum(direction[1:] != direction[:-1]))
     starts = int(np.sum(moving[1:] & ~moving[:-1]))
-    lo, hi = np.percentile(sig.x, [1, 99])
-    on = np.abs(sig.u) >= 0.5  # any drive: the deadzone is not known yet
-    current = np.abs(sig.u * on - base["back_emf_v_s_m"] * sig.v) / base["armature_resistance_ohm"]
+    # The samples of the kept windows.
+    samples = np.zeros(sig.u.size, dtype=bool)
+    for i0, i1 in zip(b[:-1][at], b[1:][at], strict=True):
+        samples[i0:i1] = True
+    if not samples.any():
+        samples[:] = True
+    lo, hi = np.percentile(sig.x[samples], [1, 99])
+    u, v = sig.u[samples], sig.v[samples]
+    on = np.abs(u) >= 0.5  # any drive: the deadzone is not known yet
+    current = np.abs(u * on - base["back_emf_v_s_m"] * v) / base["armature_resistance_ohm"]
     return Excitation(
-        moving_fraction=float(np.mean(moving)),
+        moving_fraction=float(np.mean(moving)) if moving.size else 0.0,
         reversals=reversals,
         starts=starts,
         span_m=float(hi - lo),
