@@ -4,8 +4,10 @@ Each effect is one small frozen dataclass with named parameters (units in the na
 and a fixed ``name`` that tools read (the identification workflow reports these
 names). The simulator asks each effect for one of four things:
 
-* ``friction_v(ops, speed, direction, x)``: a friction magnitude, in volts of
-  armature-voltage equivalent (V = R_a/K_a x torque), opposing the motion;
+* ``kernel_terms()``: its friction, as terms of the compiled plant's friction law
+  (:data:`telesurg_env.plant.FRICTION_TERMS`: a level per direction, a Stribeck bump, a
+  band of the travel; volts of armature-voltage equivalent, V = R_a/K_a x torque),
+  opposing the motion;
 * ``current_limit_a``: a limit on the armature current (the driver's);
 * ``input_delay_s``: a dead time on the input (added to the actuation latency);
 * ``single_channel_encoder``: the paper's encoder that counts in the direction of
@@ -19,13 +21,10 @@ The friction effects act on top of the paper's deadzone, which stays in place.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-
-from telesurg_env.ops import Ops
 
 __all__ = [
     "CANDIDATES",
@@ -61,10 +60,11 @@ class Effect:
         """Dead time this effect adds on the input (s)."""
         return 0.0
 
-    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
-        """Friction magnitude (V equivalent, >= 0) at ``speed`` >= 0 moving in
-        ``direction`` (+1 / -1) at position ``x``."""
-        return 0.0 * speed
+    def kernel_terms(self) -> dict[str, float]:
+        """The effect's friction as terms of the plant's friction law
+        (:func:`telesurg_env.plant.friction_v`; names in
+        :data:`~telesurg_env.plant.FRICTION_TERMS`); none for an effect without friction."""
+        return {}
 
     @property
     def current_limit_a(self) -> float | None:
@@ -181,8 +181,8 @@ class CoulombFriction(Effect):
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
         return cls(level_v=float(rng.uniform(0.5, 3.0)))
 
-    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
-        return self.level_v + 0.0 * speed
+    def kernel_terms(self) -> dict[str, float]:
+        return {"level_positive_v": self.level_v, "level_negative_v": self.level_v}
 
 
 @dataclass(frozen=True)
@@ -230,9 +230,13 @@ class StribeckFriction(Effect):
             stribeck_velocity_m_s=float(rng.uniform(5e-3, 20e-3)),
         )
 
-    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
-        r = speed / self.stribeck_velocity_m_s
-        return self.running_v + self.breakaway_excess_v * ops.exp(-r * r)
+    def kernel_terms(self) -> dict[str, float]:
+        return {
+            "level_positive_v": self.running_v,
+            "level_negative_v": self.running_v,
+            "stribeck_excess_v": self.breakaway_excess_v,
+            "stribeck_velocity_m_s": self.stribeck_velocity_m_s,
+        }
 
     @classmethod
     def search_ranges(
@@ -294,9 +298,8 @@ class AsymmetricFriction(Effect):
             return cls(positive_v=high, negative_v=low)
         return cls(positive_v=low, negative_v=high)
 
-    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
-        pos = (direction > 0) * 1.0
-        return self.positive_v * pos + self.negative_v * (1.0 - pos) + 0.0 * speed
+    def kernel_terms(self) -> dict[str, float]:
+        return {"level_positive_v": self.positive_v, "level_negative_v": self.negative_v}
 
     @classmethod
     def columns(
@@ -345,9 +348,12 @@ class PositionDependentFriction(Effect):
             width_m=float(rng.uniform(0.010, 0.040)),
         )
 
-    def friction_v(self, ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
-        inside = (abs(x - self.center_m) <= 0.5 * self.width_m) * 1.0
-        return self.extra_v * inside + 0.0 * speed
+    def kernel_terms(self) -> dict[str, float]:
+        return {
+            "band_extra_v": self.extra_v,
+            "band_center_m": self.center_m,
+            "band_width_m": self.width_m,
+        }
 
     @classmethod
     def search_ranges(
@@ -544,20 +550,3 @@ def make_effect(spec: Effect | str | dict[str, Any]) -> Effect:
         return known[name](**params)
     except TypeError as err:
         raise TypeError(f"bad parameters for effect {name!r}: {err}") from None
-
-
-def combined_friction(effects: Sequence[Effect]) -> Any:
-    """One friction function summing the friction of ``effects`` (None if none)."""
-    fr = [e for e in effects if type(e).friction_v is not Effect.friction_v]
-    if not fr:
-        return None
-    if len(fr) == 1:
-        return fr[0].friction_v
-
-    def friction_v(ops: Ops, speed: Any, direction: Any, x: Any) -> Any:
-        total = 0.0
-        for e in fr:
-            total = total + e.friction_v(ops, speed, direction, x)
-        return total
-
-    return friction_v
