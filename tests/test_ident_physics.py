@@ -5,7 +5,9 @@ edges, what the data cannot decide) do what they say."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -281,3 +283,30 @@ def test_a_time_constant_below_the_screws_own_goes_back_into_the_simulator() -> 
     assert got.k2_v_s2_m == pytest.approx(0.12, rel=1e-9)
     assert got.gravity_v == pytest.approx(0.1, rel=1e-9)
     assert got.screw_inertia_kg_m2 < base.screw_inertia_kg_m2
+
+
+@pytest.mark.parametrize(
+    ("dt", "window", "first"), [(1e-3, 50, 200), (1e-2, 5, 20), (4e-3, 12, 36)]
+)
+@pytest.mark.parametrize("tau_s", [1e-3, 3.5e-3, 1e-2])
+def test_window_increments_equal_the_lag_integrated_sample_by_sample(
+    dt: float, window: int, first: int, tau_s: float
+) -> None:
+    """The regression's window sums are the per-sample recursion of the lag (exact
+    zero-order-hold solution, summed), not an approximation of it."""
+    from scipy.signal import lfilter
+
+    from telesurg.ident.models import lag_increments
+
+    rng = np.random.default_rng(3)
+    n = first + 40 * window + window // 2
+    cols = rng.normal(size=(n, 3))
+    sig = SimpleNamespace(dt=dt, window=window, bounds=np.arange(first, n + 1, window))
+    a = math.exp(-dt / tau_s)
+    v = lfilter([0.0, 1.0 - a], [1.0, -a], cols, axis=0)  # v[k] at the sample's start
+    dx = cols * dt + (v - cols) * tau_s * (1.0 - a)
+    c = np.vstack([np.zeros((1, 3)), np.cumsum(dx, axis=0)])
+    b = sig.bounds
+    expected = c[b[1:]] - c[b[:-1]]
+    got = lag_increments(sig, tau_s, cols)  # type: ignore[arg-type]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * np.abs(expected).max())

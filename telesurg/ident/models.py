@@ -29,6 +29,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy.optimize import lsq_linear, minimize, minimize_scalar
@@ -82,6 +83,11 @@ class Signals:
     #: Windows used (position-increment form): not those in which the carriage
     #: touches an end stop, which the model does not know.
     keep: np.ndarray | None = None
+    #: Friction columns already built, by effect and nonlinear parameters (they do not
+    #: change while the threshold, time constant or dead time is searched).
+    column_cache: dict[Any, list[np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     def filt(self, s: np.ndarray) -> np.ndarray:
         return sosfiltfilt(self.sos, s)
@@ -177,15 +183,32 @@ def lag_increments(sig: Signals, tau_s: float, cols: np.ndarray) -> np.ndarray:
     ``cols``, held over each sample: zero-order hold, integrated exactly).
 
     Per sample ``k``: ``v[k+1] = a v[k] + (1 - a) c[k]`` with ``a = exp(-dt / tau)``,
-    and the travel over the sample is ``c[k] dt + (v[k] - c[k]) tau (1 - a)``.
+    and the travel over the sample is ``c[k] dt + (v[k] - c[k]) tau (1 - a)``. Summed
+    over a window of ``W`` samples starting at ``s`` this is exactly::
+
+        I = sum_p c[s + p] (dt - tau (1 - a) a^(W-1-p)) + tau (1 - a^W) v[s]
+
+    and the lag's state at the window starts obeys ``v[s + W] = a^W v[s] + (1 - a)
+    sum_p a^(W-1-p) c[s + p]``: two weighted sums per window and a recursion over the
+    windows, instead of a filter over every sample (the regression calls this
+    thousands of times per fit).
     """
-    dt = sig.dt
+    dt, w = sig.dt, sig.window
     a = math.exp(-dt / max(tau_s, 1e-9))
-    v = lfilter([0.0, 1.0 - a], [1.0, -a], cols, axis=0)
-    dx = cols * dt + (v - cols) * (tau_s * (1.0 - a))
-    c = np.concatenate([np.zeros((1, cols.shape[1])), np.cumsum(dx, axis=0)])
     b = sig.bounds
-    return c[b[1:]] - c[b[:-1]]
+    first, n_w = int(b[0]), b.size - 1
+    k = cols.shape[1]
+    block = cols[first : first + n_w * w].reshape(n_w, w, k)
+    p = np.arange(w)
+    tail = a ** (w - 1 - p)
+    own = block.transpose(0, 2, 1) @ (dt - tau_s * (1.0 - a) * tail)
+    into_next = block.transpose(0, 2, 1) @ tail
+    # The state at the first window's start, from the samples before it.
+    v_first = (1.0 - a) * (a ** (first - 1 - np.arange(first))) @ cols[:first] if first else 0.0
+    a_w = a**w
+    v_start = lfilter([0.0, 1.0 - a], [1.0, -a_w], into_next, axis=0)
+    v_start = v_start + np.outer(a_w ** np.arange(n_w), np.broadcast_to(v_first, (k,)))
+    return own + tau_s * (1.0 - a_w) * v_start
 
 
 def _sgn(v: np.ndarray) -> np.ndarray:
@@ -242,7 +265,7 @@ def design(
     y = sig.filt(sig.gain * u)
     cols = [sig.a, sig.v, np.ones_like(sig.v)]
     names = ["inertia", "damping", "offset"]
-    fcols, fnames = _friction_columns(spec, theta, sig.v, sig.x)
+    fcols, fnames = _friction_columns(spec, theta, sig.v, sig.x, cache=sig.column_cache)
     return y, np.column_stack([*cols, *fcols]), names + fnames
 
 
@@ -252,25 +275,27 @@ def _friction_columns(
     v: np.ndarray,
     x: np.ndarray,
     motion: Replay | None = None,
+    cache: dict[Any, list[np.ndarray]] | None = None,
 ) -> tuple[list[np.ndarray], list[str]]:
     """The candidates' friction columns, opposing the motion: the switch (the model's
     own direction times the fraction of each sample it moves, from ``motion``; without
     one, ``sign(v)`` smoothed) times each effect's shape, averaged over the pieces and
     substeps the simulator took (a Stribeck bump lasts about a millisecond)."""
-    if motion is not None:
-        m, speed, xs = motion.moving, motion.speed_m_s, motion.x_m
-        avg = motion.per_sample
-    else:
-        m, speed, xs = _sgn(v), np.abs(v), x
-
-        def avg(s: np.ndarray) -> np.ndarray:
-            return s
-
+    cache = {} if cache is None else cache
     cols: list[np.ndarray] = []
     names: list[str] = []
     for name in spec.effects:
         cls = EFFECTS[name]
-        cols += [avg(c) for c in cls.columns(theta, m, speed, xs)]
+        key = (name, *(theta.get(f) for f in cls.nonlinear_fields()))
+        if key not in cache:
+            if motion is not None:
+                cache[key] = [
+                    motion.per_sample(c)
+                    for c in cls.columns(theta, motion.moving, motion.speed_m_s, motion.x_m)
+                ]
+            else:
+                cache[key] = cls.columns(theta, _sgn(v), np.abs(v), x)
+        cols += cache[key]
         names += [col for col, _ in cls.amplitudes]
     return cols, names
 
@@ -307,7 +332,7 @@ def _design_increments(
             over = v_m - base["back_emf_v_s_m"] * sig.v
             v_m = v_m - np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
     v_state = sig.v if motion is None else 0.5 * (motion.v[:-1] + motion.v[1:])
-    fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, motion)
+    fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, motion, cache=sig.column_cache)
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
         drive = [v_m - theta["gravity_v"] * driven]
