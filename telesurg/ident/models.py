@@ -333,6 +333,18 @@ def _design_increments(
             v_m = v_m - np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
     v_state = sig.v if motion is None else 0.5 * (motion.v[:-1] + motion.v[1:])
     fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, motion, cache=sig.column_cache)
+    if fcols:
+        # Static friction: while the carriage sticks, the friction cancels the drive
+        # (up to the breakaway level), so the drive acts only for the time it moves. A
+        # drive column without this mask asks a stuck, driven carriage to move, and
+        # the least squares answer with a negative friction. The moving time is the
+        # model's own (every piece and substep); before there is a model, the measured
+        # velocity's.
+        if motion is not None:
+            free = motion.per_sample(np.abs(motion.moving))
+        else:
+            free = np.abs(_sgn(sig.v))
+        v_m, driven = v_m * free, driven * free
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
         drive = [v_m - theta["gravity_v"] * driven]
