@@ -33,8 +33,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from telesurg.ident.data import Undecidable
 from telesurg.ident.diagnose import Diagnoser
 from telesurg.ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
+from telesurg.ident.models import CANDIDATES
 from telesurg_env.effects import CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
 
@@ -109,7 +111,19 @@ def _one_case(seed: int, effect: str | None) -> dict:
     case = make_case(seed, effect=effect, nuisances=nz)
     d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
     t0 = time.process_time()
-    rep = d.fit(case.recording).report()
+    try:
+        rep = d.fit(case.recording).report()
+    except Undecidable as err:
+        # The workflow's answer for a record that hardly moves: nothing can be decided.
+        reason = str(err)
+        rep = {
+            "effects": [],
+            "cannot_decide": [
+                {"effect": c, "reason": reason} for c in (*CANDIDATES, "encoder_direction_error")
+            ],
+            "input": {"method": "none"},
+            "gain": {"ratio": None},
+        }
     seconds = time.process_time() - t0
     found = rep["effects"][0]["name"] if rep["effects"] else None
     truth = None if case.effect is None else case.effect.name

@@ -88,6 +88,17 @@ class Effect:
     #: Acts on the terminal voltage (the regression takes the simulator's own), so it
     #: needs the paper's voltage-driven model.
     acts_on_terminal_voltage: ClassVar[bool] = False
+    #: Shows mostly in when the carriage starts (a breakaway level): the regression,
+    #: which sees the moving carriage, cannot place it, so its parameters are polished
+    #: on the simulator's own travel (output error).
+    polish_on_motion: ClassVar[bool] = False
+
+    @classmethod
+    def nested_levels(cls, level_v: float) -> dict[str, float]:
+        """A member of a friction family: the amplitudes (by column) that make it a
+        constant level ``level_v`` in both directions, the family's simplest member (a
+        start for its fit that is never worse than that member)."""
+        raise NotImplementedError(f"{cls.__name__} is not a member of a friction family")
 
     @classmethod
     def search_ranges(
@@ -178,6 +189,10 @@ class CoulombFriction(Effect):
         self._check_range("level_v", 0.0, 13.8)
 
     @classmethod
+    def nested_levels(cls, level_v: float) -> dict[str, float]:
+        return {"level": level_v}
+
+    @classmethod
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
         return cls(level_v=float(rng.uniform(0.5, 3.0)))
 
@@ -210,9 +225,10 @@ class StribeckFriction(Effect):
         ("breakaway_excess", "breakaway_excess_v"),
     )
     family: ClassVar[str | None] = "level"
+    polish_on_motion: ClassVar[bool] = True
     #: The Stribeck velocity's search range (m/s), and its grid's size (log-spaced).
-    VELOCITY_RANGE_M_S: ClassVar[tuple[float, float]] = (2e-3, 0.05)
-    VELOCITY_GRID: ClassVar[int] = 12
+    VELOCITY_RANGE_M_S: ClassVar[tuple[float, float]] = (2e-3, 0.2)
+    VELOCITY_GRID: ClassVar[int] = 14
     running_v: float = 0.5
     breakaway_excess_v: float = 2.0
     stribeck_velocity_m_s: float = 0.01
@@ -237,6 +253,10 @@ class StribeckFriction(Effect):
             "stribeck_excess_v": self.breakaway_excess_v,
             "stribeck_velocity_m_s": self.stribeck_velocity_m_s,
         }
+
+    @classmethod
+    def nested_levels(cls, level_v: float) -> dict[str, float]:
+        return {"running": level_v, "breakaway_excess": 0.0}
 
     @classmethod
     def search_ranges(
@@ -289,6 +309,10 @@ class AsymmetricFriction(Effect):
     def __post_init__(self) -> None:
         self._check_range("positive_v", 0.0, 13.8)
         self._check_range("negative_v", 0.0, 13.8)
+
+    @classmethod
+    def nested_levels(cls, level_v: float) -> dict[str, float]:
+        return {"positive": level_v, "negative": level_v}
 
     @classmethod
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:

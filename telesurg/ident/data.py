@@ -20,7 +20,7 @@ import numpy as np
 
 from telesurg.io import atomic_write_csv
 
-__all__ = ["DataError", "Recording", "check_plausible", "load_recording"]
+__all__ = ["DataError", "Recording", "Undecidable", "check_plausible", "load_recording"]
 
 MIN_SAMPLES = 200
 #: No column of a recording of a lead-screw axis in SI units comes near this: a cell
@@ -34,6 +34,10 @@ SAMPLING_TOLERANCE = 0.05  # max |dt - median dt| / median dt
 
 class DataError(ValueError):
     """A recording that cannot be used, or cannot decide a question."""
+
+
+class Undecidable(DataError):
+    """A recording that cannot decide any effect (the carriage hardly moves)."""
 
 
 @dataclass(frozen=True)

@@ -36,11 +36,13 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
+from scipy.optimize import minimize
 
-from telesurg.ident.data import DataError, Recording, check_plausible
+from telesurg.ident.data import DataError, Recording, Undecidable, check_plausible
 from telesurg.ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg.ident.models import (
     CANDIDATES,
+    DEADZONE_RANGE_V,
     Fit,
     ModelSpec,
     Signals,
@@ -52,6 +54,7 @@ from telesurg.ident.models import (
     physical,
     physically_valid,
     pins_gravity,
+    search_ranges,
     signals,
     simulated_travel,
 )
@@ -217,6 +220,16 @@ class Diagnoser:
             fc = min(50.0, 0.2 * fs / 2) if self.cutoff_hz is None else self.cutoff_hz
             f_eff = min(1.0, 2 * fc / fs)
         base = self._base()
+        if self.nominal == "paper":
+            moving = excitation(raw_f, base, self.settings).moving_fraction
+            if moving < self.settings.min_moving_fraction:
+                # Not even the nominal can be fitted: the record does not say how the
+                # carriage answers its input.
+                raise Undecidable(
+                    f"{recording.name}: the carriage moves {100 * moving:.1f} % of the time "
+                    f"(the fit needs {100 * self.settings.min_moving_fraction:.0f} %): the "
+                    "data cannot decide any effect"
+                )
         nominal_spec = ModelSpec(self.nominal)
         # A horizontal axis carries no weight: its K3g is 0, not a free parameter (a free
         # one would take up part of a friction that differs by direction).
@@ -231,6 +244,8 @@ class Diagnoser:
         self._nominal_fit = nominal
 
         single_theta: dict[str, dict[str, float]] = {}
+        #: Each friction family's simplest member's fit (judged first).
+        simplest: dict[str, Fit] = {}
         paper = self.nominal == "paper"
         settings = self.settings
         self.excitation_ = excitation(raw_f, self._base(), settings) if paper else None
@@ -275,7 +290,16 @@ class Diagnoser:
             motion = None  # the fitted model's motion over raw_f's record
             if paper and self._state_dependent(spec):
                 fit, motion = self._refine(raw_f, fit, fixed_here, f_eff)
+                if any(EFFECTS[e].polish_on_motion for e in spec.effects):
+                    family = EFFECTS[spec.effects[0]].family
+                    if len(spec.effects) == 1 and family in simplest:
+                        # Never worse than the family's simplest member, which it nests.
+                        fit, motion = self._nested_start(raw_f, fit, motion, simplest[family])
+                    fit, motion = self._output_error(raw_f, fit, motion)
             if len(spec.effects) == 1:
+                cls = EFFECTS[spec.effects[0]]
+                if cls.family is not None and len(cls.amplitudes) == 1 and physically_valid(fit):
+                    simplest[cls.family] = fit
                 single_theta[spec.effects[0]] = {
                     k: v for k, v in fit.theta.items() if k not in fixed and k != "gravity_v"
                 }
@@ -321,6 +345,8 @@ class Diagnoser:
             for c in self.candidates
             if not (EFFECTS[c].acts_on_terminal_voltage and not paper) and c not in undecidable
         ]
+        # A family's simplest member first: its fit starts the bigger ones.
+        cands.sort(key=lambda c: len(EFFECTS[c].amplitudes) if EFFECTS[c].family else 0)
         singles = [judge(ModelSpec(self.nominal, (c,))) for c in cands]
         singles.sort(key=lambda r: r["bic"])
         # Pairs of the best three; the constant-level frictions are nested in one
@@ -505,6 +531,101 @@ class Diagnoser:
         if best is None:
             return fit, None
         return replace(best[1], sse=best[0]), best[2]
+
+    def _nested_start(
+        self, raw: Signals, fit: Fit, motion: Replay | None, simple: Fit
+    ) -> tuple[Fit, Replay | None]:
+        """``fit``, or the family's simplest member's fit written as this member (its
+        :meth:`~telesurg_env.effects.Effect.nested_levels`) if that simulates better."""
+        cls = EFFECTS[fit.spec.effects[0]]
+        col = EFFECTS[simple.spec.effects[0]].amplitudes[0][0]
+        k1 = 1.0 / simple.beta["inv_k1"]
+        amps = cls.nested_levels(-simple.beta[col] * k1)
+        beta = {k: v for k, v in simple.beta.items() if k != col}
+        beta.update({c: -v / k1 for c, v in amps.items()})
+        theta = {**simple.theta, **{k: fit.theta[k] for k in cls.nonlinear_fields()}}
+        start = replace(fit, beta=beta, theta=theta, beta_std={**fit.beta_std})
+        if not physically_valid(start):
+            return fit, motion
+        sig = self._with_model(raw, start)
+        y, y_sim = simulated_travel(sig)
+        sse = float(np.sum((y - y_sim) ** 2))
+        if sse < fit.sse:
+            return replace(start, sse=sse), sig.motion
+        return fit, motion
+
+    def _output_error(
+        self, raw: Signals, fit: Fit, motion: Replay | None
+    ) -> tuple[Fit, Replay | None]:
+        """Polish the effects' levels and nonlinear parameters, and the deadzone, on the
+        simulator's own travel (bounded Nelder-Mead, the rest of the model held): a
+        breakaway level shows in when the carriage starts, which the regression does
+        not see. Kept only if it lowers the simulated error."""
+        if not physically_valid(fit) or motion is None:
+            return fit, motion
+        spec = fit.spec
+        k1 = 1.0 / fit.beta["inv_k1"]
+        levels = [col for e in spec.effects for col, _ in EFFECTS[e].amplitudes]
+        ranges = search_ranges(spec, raw)
+        nonlinear = [k for k in ranges if k in fit.theta]
+        z0 = np.array(
+            [-fit.beta[c] * k1 for c in levels]
+            + [fit.theta[k] for k in nonlinear]
+            + [fit.theta["deadzone_v"]]
+        )
+        bounds = (
+            [(0.0, self.base_params.supply_v)] * len(levels)
+            + [ranges[k] for k in nonlinear]
+            + [DEADZONE_RANGE_V]
+        )
+        # Steps of the first simplex: a quarter volt, a fifth of a nonlinear range.
+        steps = [0.25] * len(levels) + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
+        steps.append(0.05)
+        lo = np.array([b[0] for b in bounds])
+        hi = np.array([b[1] for b in bounds])
+        z0 = np.clip(z0, lo, hi)
+        simplex = [z0] + [
+            np.clip(z0 + np.eye(z0.size)[i] * s_i * (1 if z0[i] + s_i <= hi[i] else -1), lo, hi)
+            for i, s_i in enumerate(steps)
+        ]
+
+        def trial(z: np.ndarray) -> Fit:
+            beta = {**fit.beta, **{c: -float(z[i]) / k1 for i, c in enumerate(levels)}}
+            theta = {
+                **fit.theta,
+                **{k: float(z[len(levels) + i]) for i, k in enumerate(nonlinear)},
+                "deadzone_v": float(z[-1]),
+            }
+            return replace(fit, beta=beta, theta=theta)
+
+        seen: dict[bytes, tuple[float, Replay | None]] = {}
+
+        def cost(z: np.ndarray) -> float:
+            z = np.clip(z, lo, hi)
+            key = z.tobytes()
+            if key not in seen:
+                sig = self._with_model(raw, trial(z))
+                y, y_sim = simulated_travel(sig)
+                seen[key] = (float(np.sum((y - y_sim) ** 2)), sig.motion)
+            return seen[key][0]
+
+        res = minimize(
+            cost,
+            z0,
+            method="Nelder-Mead",
+            bounds=bounds,
+            options={
+                "initial_simplex": np.array(simplex),
+                "maxfev": self.settings.polish_evaluations,
+                "xatol": 1e-3,
+                "fatol": 1e-3 * fit.sse,
+            },
+        )
+        z = np.clip(res.x, lo, hi)
+        sse = cost(z)
+        if sse >= fit.sse:
+            return fit, motion
+        return replace(trial(z), sse=sse), seen[z.tobytes()][1]
 
     def _input(self, rec: Recording) -> InputEstimate:
         if self.input_model == "recorded":
