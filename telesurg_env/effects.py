@@ -90,8 +90,15 @@ class Effect:
     acts_on_terminal_voltage: ClassVar[bool] = False
     #: Shows mostly in when the carriage starts (a breakaway level): the regression,
     #: which sees the moving carriage, cannot place it, so its parameters are polished
-    #: on the simulator's own travel (output error).
+    #: on the simulator's own travel (output error), from the best of the starts in
+    #: :meth:`polish_grid`.
     polish_on_motion: ClassVar[bool] = False
+
+    @classmethod
+    def polish_grid(cls) -> dict[str, tuple[float, ...]]:
+        """Starting values of the output-error polish, by amplitude column (V) or
+        nonlinear field; the others start where the regression left them."""
+        return {}
 
     @classmethod
     def nested_levels(cls, level_v: float) -> dict[str, float]:
@@ -257,6 +264,15 @@ class StribeckFriction(Effect):
     @classmethod
     def nested_levels(cls, level_v: float) -> dict[str, float]:
         return {"running": level_v, "breakaway_excess": 0.0}
+
+    @classmethod
+    def polish_grid(cls) -> dict[str, tuple[float, ...]]:
+        # The breakaway is what the regression cannot see: 0.5-4 V above the running
+        # level, over a decade of Stribeck velocities.
+        return {
+            "breakaway_excess": (0.5, 1.0, 2.0, 3.0, 4.0),
+            "stribeck_velocity_m_s": (0.004, 0.01, 0.025),
+        }
 
     @classmethod
     def search_ranges(

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -41,6 +41,14 @@ __all__ = ["AxisSimulator", "Replay", "StepResult"]
 
 #: Tolerance, as a fraction of a period, when mapping a time to a control step.
 _TIME_TOL = 1e-9
+
+
+@lru_cache(maxsize=16)
+def _fixed_schedule(n_steps: int, dt: float, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pieces of ``n_steps`` periods behind a fixed latency (no jitter, no loss):
+    the same for every replay of a recording with that latency, so drawn once."""
+    arrivals = draw_arrivals(np.arange(n_steps) * dt, LinkParams(latency_s))
+    return piecewise_schedule(arrivals, dt, n_steps)
 
 
 class StepResult(NamedTuple):
@@ -398,7 +406,10 @@ class AxisSimulator:
             raise RuntimeError("replay() is for one axis")
         u = np.clip(np.asarray(u_v, dtype=np.float64), -self.supply_v, self.supply_v)
         n = int(u.size)
-        dur, src, _ = self._draw_links(n, Streams(np.random.default_rng(0)).fresh())
+        if self.actuation.is_fixed:
+            dur, src = _fixed_schedule(n, self.dt, self.actuation.latency_s)
+        else:
+            dur, src, _ = self._draw_links(n, Streams(np.random.default_rng(0)).fresh())
         at = np.zeros(n, dtype=bool)
         xm = np.zeros(n)
         if anchors is not None:

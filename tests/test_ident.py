@@ -76,7 +76,9 @@ def test_too_few_samples_no_motion_and_no_reversal(tmp_path: Path) -> None:
     reasons = {r["effect"]: r["reason"] for r in rep["cannot_decide"]}
     assert "too few reversals" in reasons["coulomb_friction"]
     assert "too few reversals" in reasons["asymmetric_friction"]
-    assert rep["effects"] == []
+    # No friction is guessed. (A current limit may be reported: at 6 V a constant 10 mm/s
+    # is what a current-limited motor does, so it is not a guess on this record.)
+    assert not any(e["name"].endswith("friction") for e in rep["effects"])
 
 
 def test_missing_file_and_not_fitted(tmp_path: Path) -> None:

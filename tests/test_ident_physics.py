@@ -310,3 +310,19 @@ def test_window_increments_equal_the_lag_integrated_sample_by_sample(
     expected = c[b[1:]] - c[b[:-1]]
     got = lag_increments(sig, tau_s, cols)  # type: ignore[arg-type]
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+
+
+def test_a_record_that_never_leaves_the_deadzone_is_undecidable() -> None:
+    """A P-only loop too weak to leave the deadzone: the carriage never moves, nothing
+    can be fitted, and the answer is "the data cannot decide any effect", not a number."""
+    from telesurg.ident.data import Undecidable
+
+    case = make_case(
+        9,
+        effect=None,
+        reference="multisine",
+        nuisances=Nuisances(duration_s=20, kp_v_m=20.0, ki_v_m_s=0.0, rate_hz=250.0),
+    )
+    assert np.abs(case.recording.u).max() < paper_axis("z").deadzone_v
+    with pytest.raises(Undecidable, match="cannot decide any effect"):
+        Diagnoser(resimulate_closed_loop=False).fit(case.recording)

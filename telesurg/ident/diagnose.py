@@ -29,6 +29,7 @@ single-channel encoder counts it backwards).
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from dataclasses import replace
@@ -220,16 +221,6 @@ class Diagnoser:
             fc = min(50.0, 0.2 * fs / 2) if self.cutoff_hz is None else self.cutoff_hz
             f_eff = min(1.0, 2 * fc / fs)
         base = self._base()
-        if self.nominal == "paper":
-            moving = excitation(raw_f, base, self.settings).moving_fraction
-            if moving < self.settings.min_moving_fraction:
-                # Not even the nominal can be fitted: the record does not say how the
-                # carriage answers its input.
-                raise Undecidable(
-                    f"{recording.name}: the carriage moves {100 * moving:.1f} % of the time "
-                    f"(the fit needs {100 * self.settings.min_moving_fraction:.0f} %): the "
-                    "data cannot decide any effect"
-                )
         nominal_spec = ModelSpec(self.nominal)
         # A horizontal axis carries no weight: its K3g is 0, not a free parameter (a free
         # one would take up part of a friction that differs by direction).
@@ -289,13 +280,15 @@ class Diagnoser:
                 )
             motion = None  # the fitted model's motion over raw_f's record
             if paper and self._state_dependent(spec):
+                first = fit
                 fit, motion = self._refine(raw_f, fit, fixed_here, f_eff)
                 if any(EFFECTS[e].polish_on_motion for e in spec.effects):
+                    fit, motion = self._output_error(raw_f, fit, motion, first)
                     family = EFFECTS[spec.effects[0]].family
                     if len(spec.effects) == 1 and family in simplest:
-                        # Never worse than the family's simplest member, which it nests.
+                        # Never worse than the family's simplest member, which it nests
+                        # (a floor only: polished from there, the bump stays at zero).
                         fit, motion = self._nested_start(raw_f, fit, motion, simplest[family])
-                    fit, motion = self._output_error(raw_f, fit, motion)
             if len(spec.effects) == 1:
                 cls = EFFECTS[spec.effects[0]]
                 if cls.family is not None and len(cls.amplitudes) == 1 and physically_valid(fit):
@@ -306,6 +299,15 @@ class Diagnoser:
             held_sig: Signals | None = None
             if paper and not physically_valid(fit):
                 if spec == nominal_spec:
+                    moving = excitation(raw_f, base, settings).moving_fraction
+                    if moving < settings.min_moving_fraction:
+                        # The record does not say how the carriage answers its input.
+                        raise Undecidable(
+                            f"{recording.name}: the carriage moves {100 * moving:.1f} % of "
+                            f"the time (needs {100 * settings.min_moving_fraction:.0f} %): "
+                            "not even the nominal model can be fitted, and the data cannot "
+                            "decide any effect"
+                        )
                     raise DataError(
                         f"{recording.name}: the paper's model cannot be fitted to this record "
                         f"(K1 = {physical(fit.beta, 'paper', fit.theta)['K1_v_s_m']:.3g} V.s/m): "
@@ -555,12 +557,16 @@ class Diagnoser:
         return fit, motion
 
     def _output_error(
-        self, raw: Signals, fit: Fit, motion: Replay | None
+        self, raw: Signals, fit: Fit, motion: Replay | None, first: Fit
     ) -> tuple[Fit, Replay | None]:
         """Polish the effects' levels and nonlinear parameters, and the deadzone, on the
-        simulator's own travel (bounded Nelder-Mead, the rest of the model held): a
-        breakaway level shows in when the carriage starts, which the regression does
-        not see. Kept only if it lowers the simulated error."""
+        simulator's own travel (bounded Nelder-Mead from the best of the regression's
+        estimate and the plug-ins' :meth:`~telesurg_env.effects.Effect.polish_grid`,
+        the rest of the model held): a breakaway level shows in when the carriage
+        starts, which the regression does not see. The grid is laid around the refined
+        fit and around ``first``, the regression's own estimate (the refinement, judged
+        on simulated travel without a breakaway yet, may have traded the friction for a
+        higher threshold). Kept only if it lowers the simulated error."""
         if not physically_valid(fit) or motion is None:
             return fit, motion
         spec = fit.spec
@@ -568,26 +574,28 @@ class Diagnoser:
         levels = [col for e in spec.effects for col, _ in EFFECTS[e].amplitudes]
         ranges = search_ranges(spec, raw)
         nonlinear = [k for k in ranges if k in fit.theta]
-        z0 = np.array(
-            [-fit.beta[c] * k1 for c in levels]
-            + [fit.theta[k] for k in nonlinear]
-            + [fit.theta["deadzone_v"]]
-        )
+        names = [*levels, *nonlinear, "deadzone_v"]
         bounds = (
             [(0.0, self.base_params.supply_v)] * len(levels)
             + [ranges[k] for k in nonlinear]
             + [DEADZONE_RANGE_V]
         )
-        # Steps of the first simplex: a quarter volt, a fifth of a nonlinear range.
-        steps = [0.25] * len(levels) + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
-        steps.append(0.05)
         lo = np.array([b[0] for b in bounds])
         hi = np.array([b[1] for b in bounds])
-        z0 = np.clip(z0, lo, hi)
-        simplex = [z0] + [
-            np.clip(z0 + np.eye(z0.size)[i] * s_i * (1 if z0[i] + s_i <= hi[i] else -1), lo, hi)
-            for i, s_i in enumerate(steps)
-        ]
+
+        def vector(f: Fit) -> np.ndarray:
+            kf = 1.0 / f.beta["inv_k1"]
+            return np.clip(
+                np.array(
+                    [-f.beta[c] * kf for c in levels]
+                    + [f.theta[k] for k in nonlinear]
+                    + [f.theta["deadzone_v"]]
+                ),
+                lo,
+                hi,
+            )
+
+        z0 = vector(fit)
 
         def trial(z: np.ndarray) -> Fit:
             beta = {**fit.beta, **{c: -float(z[i]) / k1 for i, c in enumerate(levels)}}
@@ -598,7 +606,7 @@ class Diagnoser:
             }
             return replace(fit, beta=beta, theta=theta)
 
-        seen: dict[bytes, tuple[float, Replay | None]] = {}
+        seen: dict[bytes, tuple[float, Replay | None]] = {z0.tobytes(): (fit.sse, motion)}
 
         def cost(z: np.ndarray) -> float:
             z = np.clip(z, lo, hi)
@@ -609,9 +617,33 @@ class Diagnoser:
                 seen[key] = (float(np.sum((y - y_sim) ** 2)), sig.motion)
             return seen[key][0]
 
+        grid: dict[int, tuple[float, ...]] = {}
+        for e in spec.effects:
+            for key, values in EFFECTS[e].polish_grid().items():
+                if key in names:
+                    grid[names.index(key)] = values
+        starts = [z0]
+        bases = [z0] + ([vector(first)] if physically_valid(first) else [])
+        for zb in bases:
+            for combo in itertools.product(*grid.values()):
+                z = zb.copy()
+                z[list(grid)] = combo
+                starts.append(np.clip(z, lo, hi))
+        start = min(starts, key=cost)
+        # The first simplex: a quarter volt, a fifth of a nonlinear range, 50 mV.
+        steps = [0.25] * len(levels) + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
+        steps.append(0.05)
+        simplex = [start] + [
+            np.clip(
+                start + np.eye(start.size)[i] * s_i * (1 if start[i] + s_i <= hi[i] else -1),
+                lo,
+                hi,
+            )
+            for i, s_i in enumerate(steps)
+        ]
         res = minimize(
             cost,
-            z0,
+            start,
             method="Nelder-Mead",
             bounds=bounds,
             options={
@@ -625,7 +657,23 @@ class Diagnoser:
         sse = cost(z)
         if sse >= fit.sse:
             return fit, motion
-        return replace(trial(z), sse=sse), seen[z.tobytes()][1]
+        best, best_motion = replace(trial(z), sse=sse), seen[z.tobytes()][1]
+        # The amplitudes and the lag once more by regression, on the polished model's
+        # own motion, with its breakaway and threshold held.
+        again = fit_model(
+            replace(raw, motion=best_motion),
+            spec,
+            self._base(),
+            fixed={**best.theta},
+            free_tau=False,
+        )
+        if physically_valid(again):
+            sig = self._with_model(raw, again)
+            y, y_sim = simulated_travel(sig)
+            sse_again = float(np.sum((y - y_sim) ** 2))
+            if sse_again < sse:
+                return replace(again, sse=sse_again), sig.motion
+        return best, best_motion
 
     def _input(self, rec: Recording) -> InputEstimate:
         if self.input_model == "recorded":

@@ -340,10 +340,13 @@ def _design_increments(
         # the least squares answer with a negative friction. The moving time is the
         # model's own (every piece and substep); before there is a model, the measured
         # velocity's.
-        if motion is not None:
-            free = motion.per_sample(np.abs(motion.moving))
-        else:
-            free = np.abs(_sgn(sig.v))
+        if "free" not in sig.column_cache:
+            sig.column_cache["free"] = [
+                motion.per_sample(np.abs(motion.moving))
+                if motion is not None
+                else np.abs(_sgn(sig.v))
+            ]
+        free = sig.column_cache["free"][0]
         v_m, driven = v_m * free, driven * free
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
@@ -557,6 +560,7 @@ def fit_model(
     if "delay_s" in theta and "delay_s" not in fixed:
         free.add("delay_s")
     pinned = {k: v for k, v in fixed.items() if k not in free}
+    friction = any(EFFECTS[e].amplitudes for e in spec.effects)
 
     def sse_with(key: str, value: float) -> float:
         y, x, _ = design(sig, spec, {**theta, key: value}, base)
@@ -565,10 +569,17 @@ def fit_model(
     # Coordinate descent on the continuous parameters (the nominal's and the dead
     # time), each with the rest held, then the grid again around the result: the
     # nominal's threshold and time constant come out distorted by an effect it lacks.
-    for _ in range(2 if free else 0):
+    for sweep in range(2 if free else 0):
         if "deadzone_v" in free:
+            # With friction, first the whole threshold grid: static friction and the deadzone
+            # trade off (a threshold too high stands in for a breakaway level), and from
+            # the nominal's threshold the nearest grid values are a local trap.
             theta = _grid_search(
-                sig, spec, base, {k: v for k, v in theta.items() if k != "deadzone_v"}, theta
+                sig,
+                spec,
+                base,
+                {k: v for k, v in theta.items() if k != "deadzone_v"},
+                None if friction and sweep == 0 else theta,
             )
             # Then finer than the grid: an integrating PI ramps slowly through the
             # threshold while the carriage is stuck, so a threshold 10 mV off starts

@@ -17,6 +17,7 @@ Every threshold lives in :class:`Settings`, with its reason.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -182,8 +183,11 @@ def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
     for key, (lo, hi) in search_ranges(fit.spec, sig).items():
         if key not in fit.theta:
             continue
-        span = hi - lo
         v = fit.theta[key]
+        if lo > 0.0 and hi >= 10.0 * lo:
+            # A range of a decade or more is a scale: its edges are measured in log.
+            lo, hi, v = math.log(lo), math.log(hi), math.log(max(v, 1e-300))
+        span = hi - lo
         if v <= lo + settings.edge_fraction * span or v >= hi - settings.edge_fraction * span:
             out.append(key)
     return out
