@@ -469,6 +469,8 @@ def _grids(
             )
     for name in spec.effects:
         axes.update(EFFECTS[name].grid(positions_range(sig), sig.dt))
+    # A held parameter is one point, not an axis of the product.
+    axes.update({k: [fixed[k]] for k in axes if k in fixed})
     for k, vals in axes.items():
         if around and k in around and len(vals) > 5:
             # A local search: the five grid values nearest the previous estimate.
