@@ -28,6 +28,7 @@ import json
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,13 +37,17 @@ from tqdm import tqdm
 from telesurg.ident.data import Undecidable
 from telesurg.ident.diagnose import Diagnoser
 from telesurg.ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
-from telesurg.ident.models import CANDIDATES
+from telesurg.ident.models import CANDIDATES, simulated_travel
 from telesurg_env.effects import CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
+from telesurg_env.simulator import AxisSimulator
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0
 TWIN_U_RMS_V = 0.2
+#: The truth must beat the re-fitted nominal by this much held out (the workflow's own
+#: min_gain) for a case to count as decidable by the oracle test.
+ORACLE_GAIN = 0.05
 
 
 def nuisances_of(seed: int) -> Nuisances:
@@ -73,6 +78,29 @@ def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float
         family = make_case(seed, effect=level, nuisances=nz, reference=case.reference)
         out["bump_counts"], out["bump_u_rms_v"] = _change(case, family, nz)
     return out
+
+
+def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
+    """The held-out gain of the truth itself (the generator's axis and effect, in the
+    project's simulator, on the same held-out windows and input) over the nominal the
+    diagnosis re-fitted: what any method that re-fits the nominal could gain at best.
+    Under the workflow's 5 % the effect is absorbed by the nominal's parameters, whatever
+    the twin test says (for the independent plant it is an estimate: the truth is then
+    simulated by the other integrator)."""
+    held = d.signals_["heldout"]
+    if held.x_raw is None or case.params is None:
+        return None
+    sim = AxisSimulator(
+        case.params, dt=held.dt, effects=[] if case.effect is None else [case.effect]
+    )
+    motion = sim.replay(
+        held.u, x0_m=float(held.x_raw[0]), x_meas_m=held.x_raw, anchors=held.bounds[:-1]
+    )
+    y, y_sim = simulated_travel(replace(held, motion=motion))
+    sse_nominal = d.nominal_["sse_heldout"]
+    if not sse_nominal > 0:
+        return None
+    return float(1.0 - np.sum((y - y_sim) ** 2) / sse_nominal)
 
 
 def one_case(seed: int, effect: str | None) -> dict:
@@ -125,6 +153,7 @@ def _one_case(seed: int, effect: str | None) -> dict:
             "gain": {"ratio": None},
         }
     seconds = time.process_time() - t0
+    oracle = oracle_gain(d, case) if hasattr(d, "nominal_") else None
     found = rep["effects"][0]["name"] if rep["effects"] else None
     truth = None if case.effect is None else case.effect.name
     change = twin_change(seed, truth, nz)
@@ -144,6 +173,7 @@ def _one_case(seed: int, effect: str | None) -> dict:
         "seconds": seconds,
         "samples": case.recording.n,
         "heldout_ratio": rep["gain"]["ratio"],
+        "oracle_gain": oracle,
         "params_true": None if case.effect is None else case.effect.params,
         "params_found": rep["effects"][0]["params"] if rep["effects"] else None,
     }
@@ -189,6 +219,11 @@ def _score(rows: list[dict]) -> dict:
         "undecidable_by_twin": len(undecidable),
         "cannot_decide_on_decidable": sum(r["truth"] in r["cannot_decide"] for r in decidable),
         "cannot_decide_on_undecidable": sum(r["truth"] in r["cannot_decide"] for r in undecidable),
+        # The stricter test: the truth beats the re-fitted nominal by the workflow's 5 %.
+        "hit_rate_oracle_decidable": float(np.mean([r["hit"] for r in oracle]))
+        if (oracle := [r for r in decidable if (r.get("oracle_gain") or 0.0) >= ORACLE_GAIN])
+        else None,
+        "oracle_decidable_cases": len(oracle),
     }
 
 
@@ -227,13 +262,15 @@ def markdown(out: dict, peer: dict | None = None) -> str:
             f"| {name} | {s['cases']} | {_pct(s['hit_rate_decidable'])} "
             f"({s['decidable_cases']}) | {s['no_effect_cases']} | "
             f"{_pct(s['false_positive_rate'])} | {s['undecidable_by_twin']} | "
-            f"{s['cannot_decide_on_decidable']} |"
+            f"{s['cannot_decide_on_decidable']} | "
+            f"{_pct(s.get('hit_rate_oracle_decidable'))} ({s.get('oracle_decidable_cases', 0)}) |"
         )
 
     head = (
         "| | cases | right effect named first (decidable cases) | no-effect cases | "
         "effect reported on them | undecidable by the twin test | 'cannot decide' on a "
-        "decidable case |\n|---|---|---|---|---|---|---|"
+        "decidable case | right first where the truth beats the re-fitted nominal by 5 % "
+        "(cases) |\n|---|---|---|---|---|---|---|---|"
     )
     lines = [
         "Overall, and per hidden effect:",

@@ -31,7 +31,7 @@ from telesurg.ident.data import Recording
 from telesurg.ident.independent import closed_loop_independent
 from telesurg.ident.resim import closed_loop
 from telesurg_env.effects import EFFECTS, Effect
-from telesurg_env.params import paper_axis
+from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.references import Surgeon
 
 __all__ = ["HIDDEN_EFFECTS", "HiddenCase", "Nuisances", "draw_effect", "make_case"]
@@ -49,6 +49,8 @@ class HiddenCase:
     mismatch: dict[str, float]
     reference: str
     encoder: str
+    #: The axis that made the recording (with its mismatches).
+    params: AxisParams | None = None
 
 
 def draw_effect(name: str, rng: np.random.Generator, center_range: tuple[float, float]) -> Effect:
@@ -236,7 +238,7 @@ def make_case(
         x_meas = x_rec + (noise.normal(0.0, 2e-6, size=x_rec.shape) if encoder != "paper" else 0.0)
         ctrl = {"kind": "pi", "kp_v_m": PaperPI.KP_V_M, "ki_v_m_s": PaperPI.KI_V_M_S}
         rec = Recording(t, u_meas, x_meas, ref, controller=ctrl, name=f"hidden-{seed}")
-        return HiddenCase(rec, eff, {"D_and_mass": mismatch}, ref_kind, encoder)
+        return HiddenCase(rec, eff, {"D_and_mass": mismatch}, ref_kind, encoder, params)
     nz = nuisances
     base = paper_axis(nz.axis)
     # Sectors per revolution from the resolution: the count is pitch / sectors, so the
@@ -268,4 +270,4 @@ def make_case(
     ctrl = {"kind": "pi", "kp_v_m": nz.kp_v_m, "ki_v_m_s": nz.ki_v_m_s} if nz.gains_known else None
     rec = Recording(t, u_meas, x_meas, ref, controller=ctrl, name=f"hidden-{seed}")
     mis = {"D": nz.d_mismatch, "mass": nz.mass_mismatch, "deadzone": nz.deadzone_mismatch}
-    return HiddenCase(rec, eff, mis, ref_kind, f"{params.encoder_resolution_m * 1e6:.1f}um")
+    return HiddenCase(rec, eff, mis, ref_kind, f"{params.encoder_resolution_m * 1e6:.1f}um", params)
