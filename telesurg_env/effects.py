@@ -184,6 +184,9 @@ class CoulombFriction(Effect):
     identifiable: ClassVar[bool] = True
     amplitudes: ClassVar[tuple[tuple[str, str], ...]] = (("level", "level_v"),)
     family: ClassVar[str | None] = "level"
+    #: Polished like the family's bigger members, so that nested fits compete on equal
+    #: terms (a polished Stribeck fit beat an unpolished Coulomb one on Coulomb data).
+    polish_on_motion: ClassVar[bool] = True
     level_v: float = 1.0
 
     @classmethod
@@ -319,6 +322,7 @@ class AsymmetricFriction(Effect):
     )
     family: ClassVar[str | None] = "level"
     direction_dependent: ClassVar[bool] = True
+    polish_on_motion: ClassVar[bool] = True
     positive_v: float = 1.5
     negative_v: float = 0.5
 

@@ -74,9 +74,9 @@ class Settings:
     #: A band of extra friction needs the carriage to cover at least this much travel
     #: (twice the widest band searched).
     min_span_m: float = 0.02
-    #: Simulations an output-error polish may spend (Nelder-Mead on 4 parameters
-    #: settles within about 60).
-    polish_evaluations: int = 60
+    #: Simulations an output-error polish may spend (Nelder-Mead on 2-4 parameters
+    #: settles within about 40 on the benchmark's cases).
+    polish_evaluations: int = 40
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3
