@@ -146,6 +146,12 @@ def test_the_regression_step_is_the_linearisation_of_that_motion(effect: Effect)
     _, x_cols, names = design(sig, fit.spec, fit.theta, d._base())
     y_hat = x_cols @ np.array([fit.beta[n] for n in names])
     assert np.max(np.abs(y_hat - y_sim)) < 0.5 * paper_axis("z").encoder_resolution_m
+    if effect.kernel_terms():
+        # Friction: the carriage sticks while driven below the breakaway (the 4 + 3 sin
+        # stretch), and there the friction cancels the drive. The regression knows it
+        # (its drive acts only while the model moves): to a few um, where a drive left
+        # on there misses by 30-60 um.
+        assert np.max(np.abs(y_hat - y_sim)) < 2e-6
 
 
 # ------------------------------------------------------------------ inputs

@@ -26,7 +26,8 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
     ]
     if report["effects"]:
         for e in report["effects"]:
-            params = ", ".join(f"{k}={v:.4g}" for k, v in e["params"].items())
+            # (+ 0.0: a level clipped at zero prints as 0, not -0.)
+            params = ", ".join(f"{k}={v + 0.0:.4g}" for k, v in e["params"].items())
             lines.append(
                 f"effect found: {e['name']} ({params}; channel unit {unit}): "
                 f"{e.get('evidence', '')}"
