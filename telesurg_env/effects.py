@@ -203,10 +203,6 @@ class CoulombFriction(Effect):
         return {"level": level_v}
 
     @classmethod
-    def polish_grid(cls) -> dict[str, tuple[float, ...]]:
-        return {"level": (0.5, 1.0, 2.0, 3.0)}
-
-    @classmethod
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:
         return cls(level_v=float(rng.uniform(0.5, 3.0)))
 
@@ -337,10 +333,6 @@ class AsymmetricFriction(Effect):
     @classmethod
     def nested_levels(cls, level_v: float) -> dict[str, float]:
         return {"positive": level_v, "negative": level_v}
-
-    @classmethod
-    def polish_grid(cls) -> dict[str, tuple[float, ...]]:
-        return {"positive": (0.5, 1.5, 3.0), "negative": (0.5, 1.5, 3.0)}
 
     @classmethod
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:

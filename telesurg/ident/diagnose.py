@@ -303,9 +303,10 @@ class Diagnoser:
                 if any(EFFECTS[e].polish_on_motion for e in spec.effects):
                     fit, motion = self._output_error(raw_f, fit, motion, first)
                     family = EFFECTS[spec.effects[0]].family
-                    if len(spec.effects) == 1 and family in simplest:
+                    if len(spec.effects) == 1 and family in simplest and not pins_gravity(spec):
                         # Never worse than the family's simplest member, which it nests
-                        # (a floor only: polished from there, the bump stays at zero).
+                        # (a floor only: polished from there, the bump stays at zero; not
+                        # for a member that pins the weight, which Coulomb leaves free).
                         fit, motion = self._nested_start(raw_f, fit, motion, simplest[family])
             if len(spec.effects) == 1:
                 cls = EFFECTS[spec.effects[0]]
@@ -584,24 +585,18 @@ class Diagnoser:
     def _output_error(
         self, raw: Signals, fit: Fit, motion: Replay | None, first: Fit
     ) -> tuple[Fit, Replay | None]:
-        """Polish a friction candidate on the simulator's own travel: a breakaway shows
-        in when the carriage starts, which the regression does not see, and a fit
-        without enough friction has its other parameters distorted too (a higher
-        threshold stands in for the breakaway, a larger K1 for the friction's drag).
-
-        1. Starts: the plug-ins' :meth:`~telesurg_env.effects.Effect.polish_grid` laid
-           around the refined fit and around ``first`` (the regression's own estimate),
-           each with the threshold lowered by the friction it adds (per direction);
-           each start's K1, weight and levels re-fitted by regression on its own
-           simulated motion.
-        2. The best of them (or the refined fit) is polished by bounded Nelder-Mead on
-           its levels, nonlinear parameters and threshold, the rest held.
-
-        Kept only if it lowers the simulated error."""
+        """Polish the effects' levels and nonlinear parameters, and the deadzone, on the
+        simulator's own travel (bounded Nelder-Mead from the best of the regression's
+        estimate and the plug-ins' :meth:`~telesurg_env.effects.Effect.polish_grid`,
+        the rest of the model held): a breakaway level shows in when the carriage
+        starts, which the regression does not see. The grid is laid around the refined
+        fit and around ``first``, the regression's own estimate (the refinement, judged
+        on simulated travel without a breakaway yet, may have traded the friction for a
+        higher threshold). Kept only if it lowers the simulated error."""
         if not physically_valid(fit) or motion is None:
             return fit, motion
         spec = fit.spec
-        base = self._base()
+        k1 = 1.0 / fit.beta["inv_k1"]
         levels = [col for e in spec.effects for col, _ in EFFECTS[e].amplitudes]
         ranges = search_ranges(spec, raw)
         nonlinear = [k for k in ranges if k in fit.theta]
@@ -613,7 +608,6 @@ class Diagnoser:
         )
         lo = np.array([b[0] for b in bounds])
         hi = np.array([b[1] for b in bounds])
-        n_lv = len(levels)
 
         def vector(f: Fit) -> np.ndarray:
             kf = 1.0 / f.beta["inv_k1"]
@@ -627,65 +621,47 @@ class Diagnoser:
                 hi,
             )
 
-        def trial(held: Fit, z: np.ndarray) -> Fit:
-            kf = 1.0 / held.beta["inv_k1"]
-            beta = {**held.beta, **{c: -float(z[i]) / kf for i, c in enumerate(levels)}}
+        z0 = vector(fit)
+
+        def trial(z: np.ndarray) -> Fit:
+            beta = {**fit.beta, **{c: -float(z[i]) / k1 for i, c in enumerate(levels)}}
             theta = {
-                **held.theta,
-                **{k: float(z[n_lv + i]) for i, k in enumerate(nonlinear)},
+                **fit.theta,
+                **{k: float(z[len(levels) + i]) for i, k in enumerate(nonlinear)},
                 "deadzone_v": float(z[-1]),
             }
-            return replace(held, beta=beta, theta=theta)
+            return replace(fit, beta=beta, theta=theta)
 
-        def simulate(f: Fit) -> tuple[float, Replay | None]:
-            if not physically_valid(f):
-                return math.inf, None
-            sig = self._with_model(raw, f)
-            y, y_sim = simulated_travel(sig)
-            return float(np.sum((y - y_sim) ** 2)), sig.motion
-
-        # 1. Starts, each re-fitted on its own motion.
-        grid: dict[int, tuple[float, ...]] = {}
-        for e in spec.effects:
-            for key, values in EFFECTS[e].polish_grid().items():
-                if key in names:
-                    grid[names.index(key)] = values
-        per_direction = 2.0 if any(EFFECTS[e].direction_dependent for e in spec.effects) else 1.0
-        best: tuple[float, Fit, Replay | None] = (fit.sse, fit, motion)
-        for held in [fit] + ([first] if physically_valid(first) else []):
-            zb = vector(held)
-            for combo in itertools.product(*grid.values()):
-                z = zb.copy()
-                z[list(grid)] = combo
-                z[-1] -= (z[:n_lv].sum() - zb[:n_lv].sum()) / per_direction
-                start = trial(held, np.clip(z, lo, hi))
-                _, start_motion = simulate(start)
-                if start_motion is None:
-                    continue
-                again = fit_model(
-                    replace(raw, motion=start_motion), spec, base, fixed={**start.theta}
-                )
-                sse, again_motion = simulate(again)
-                if sse < best[0]:
-                    best = (sse, replace(again, sse=sse), again_motion)
-        # 2. Nelder-Mead around the best.
-        held = best[1]
-        z0 = vector(held)
-        seen: dict[bytes, tuple[float, Replay | None]] = {z0.tobytes(): (best[0], best[2])}
+        seen: dict[bytes, tuple[float, Replay | None]] = {z0.tobytes(): (fit.sse, motion)}
 
         def cost(z: np.ndarray) -> float:
             z = np.clip(z, lo, hi)
             key = z.tobytes()
             if key not in seen:
-                seen[key] = simulate(trial(held, z))
+                sig = self._with_model(raw, trial(z))
+                y, y_sim = simulated_travel(sig)
+                seen[key] = (float(np.sum((y - y_sim) ** 2)), sig.motion)
             return seen[key][0]
 
+        grid: dict[int, tuple[float, ...]] = {}
+        for e in spec.effects:
+            for key, values in EFFECTS[e].polish_grid().items():
+                if key in names:
+                    grid[names.index(key)] = values
+        starts = [z0]
+        bases = [z0] + ([vector(first)] if physically_valid(first) else [])
+        for zb in bases:
+            for combo in itertools.product(*grid.values()):
+                z = zb.copy()
+                z[list(grid)] = combo
+                starts.append(np.clip(z, lo, hi))
+        start = min(starts, key=cost)
         # The first simplex: a quarter volt, a fifth of a nonlinear range, 50 mV.
-        steps = [0.25] * n_lv + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
+        steps = [0.25] * len(levels) + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
         steps.append(0.05)
-        simplex = [z0] + [
+        simplex = [start] + [
             np.clip(
-                z0 + np.eye(z0.size)[i] * s_i * (1 if z0[i] + s_i <= hi[i] else -1),
+                start + np.eye(start.size)[i] * s_i * (1 if start[i] + s_i <= hi[i] else -1),
                 lo,
                 hi,
             )
@@ -693,23 +669,37 @@ class Diagnoser:
         ]
         res = minimize(
             cost,
-            z0,
+            start,
             method="Nelder-Mead",
             bounds=bounds,
             options={
                 "initial_simplex": np.array(simplex),
                 "maxfev": self.settings.polish_evaluations,
                 "xatol": 1e-3,
-                "fatol": 1e-3 * max(best[0], 1e-30),
+                "fatol": 1e-3 * fit.sse,
             },
         )
         z = np.clip(res.x, lo, hi)
         sse = cost(z)
-        if sse < best[0]:
-            best = (sse, replace(trial(held, z), sse=sse), seen[z.tobytes()][1])
-        if best[0] >= fit.sse:
+        if sse >= fit.sse:
             return fit, motion
-        return best[1], best[2]
+        best, best_motion = replace(trial(z), sse=sse), seen[z.tobytes()][1]
+        # The amplitudes and the lag once more by regression, on the polished model's
+        # own motion, with its breakaway and threshold held.
+        again = fit_model(
+            replace(raw, motion=best_motion),
+            spec,
+            self._base(),
+            fixed={**best.theta},
+            free_tau=False,
+        )
+        if physically_valid(again):
+            sig = self._with_model(raw, again)
+            y, y_sim = simulated_travel(sig)
+            sse_again = float(np.sum((y - y_sim) ** 2))
+            if sse_again < sse:
+                return replace(again, sse=sse_again), sig.motion
+        return best, best_motion
 
     def _input(self, rec: Recording) -> InputEstimate:
         if self.input_model == "recorded":

@@ -198,8 +198,10 @@ def reconstruct_input(
             reason=(
                 "a PI law u = Kp (ref - x) + Ki int(ref - x) explains "
                 f"{100 * (best.r2 or 0.0):.2f} % of the input's variance but leaves a "
-                f"residual that is not white noise (lag-1 correlation {best_rho:.2f}): "
-                "nothing to remove, the recorded input is used as it is"
+                f"residual that is not white noise (lag-1 correlation {best_rho:.2f}), so "
+                "the loop is not that law (saturation with anti-windup, another "
+                "controller) and the residual is not noise: the recorded input is used as "
+                "it is"
             ),
         )
     if best.noise_rms_v < EXACT_V:
