@@ -133,7 +133,9 @@ def _check_writable(path: Path, flag: str, *, directory: bool) -> None:
         with tempfile.TemporaryFile(dir=probe):
             pass
     except OSError as err:
-        raise ValueError(f"{flag} {path}: cannot write there ({err})") from None
+        # The reason without the probe file's own name (a temporary file of ours).
+        why = err.strerror or str(err)
+        raise ValueError(f"{flag} {path}: cannot write in {probe} ({why})") from None
     if not directory and path.exists() and not os.access(path, os.W_OK):
         raise ValueError(f"{flag} {path}: the file exists and is not writable")
 

@@ -161,7 +161,7 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
             (y[:n], y_nom[:n], y_ext[:n]),
             (f"{g['heldout_pct_nominal']:.1f} %", f"{g['heldout_pct_extended']:.1f} %"),
             ("time (s)", f"channel ({unit})"),
-            "Held-out windows: nominal vs. extended model (the first 5 s of them)",
+            "Held-out windows: nominal vs. extended model (5 s from the first one)",
             out_dir / "heldout.png",
         )
     )
