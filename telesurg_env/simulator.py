@@ -454,7 +454,7 @@ class AxisSimulator:
         return self._enc_hist[self._sens[self.k]]
 
     def home(self, volts: float, max_time_s: float = 30.0) -> float:
-        """Scalar back-end: the paper's calibration run ([1]: "calibrated to remove any
+        """One axis: the paper's calibration run ([1]: "calibrated to remove any
         cumulative error").
 
         Drives the carriage at ``volts`` towards the home switch with the motor

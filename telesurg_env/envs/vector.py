@@ -21,7 +21,8 @@ __all__ = ["LeadScrewVectorEnv"]
 
 class LeadScrewVectorEnv(VectorEnv):
     """N independent copies of :class:`~telesurg_env.envs.lead_screw.LeadScrewEnv`,
-    integrated together on NumPy arrays (the same physics code, array back-end).
+    integrated together by the compiled plant (:func:`telesurg_env.plant.step_many`: the
+    single env's period, looped over the copies).
 
     Same observation, action, reward, termination and ``info`` keys as the single env
     (``info`` values are arrays of shape ``(num_envs,)``). Seeding follows
