@@ -300,7 +300,8 @@ class Diagnoser:
             if paper and self._state_dependent(spec):
                 first = fit
                 fit, motion = self._refine(raw_f, fit, fixed_here, f_eff)
-                if any(EFFECTS[e].polish_on_motion for e in spec.effects):
+                # (Singles only: a pair starts from its members' polished parameters.)
+                if len(spec.effects) == 1 and EFFECTS[spec.effects[0]].polish_on_motion:
                     fit, motion = self._output_error(raw_f, fit, motion, first)
                     family = EFFECTS[spec.effects[0]].family
                     if len(spec.effects) == 1 and family in simplest and not pins_gravity(spec):
