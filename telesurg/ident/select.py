@@ -61,6 +61,10 @@ class Settings:
     #: "at the edge": the data asked for more than the range allows, so the fit is a
     #: stand-in for some other misfit, not a measurement.
     edge_fraction: float = 0.02
+    #: A friction effect whose largest level is under this (V) is not a finding: 0.1 V
+    #: is 2 % of the paper's deadzone and under the loop law's residual on a noisy
+    #: input, while the smallest level the test library draws is 0.3 V.
+    min_level_v: float = 0.1
     #: Below this share of time in motion nothing about friction can be learnt.
     min_moving_fraction: float = 0.03
     #: Direction-dependent friction needs the motion to reverse at least this often
@@ -178,8 +182,15 @@ def segment_gain(
 
 
 def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
-    """The fit's nonlinear parameters that sit at an end of their search range."""
+    """The fit's nonlinear parameters that sit at an end of their search range, and
+    ``"level"`` when its friction levels all sit at the bottom of theirs (a friction
+    under ``min_level_v`` is a stand-in for some other misfit, not a measurement)."""
     out = []
+    cols = [col for e in fit.spec.effects for col, _ in EFFECTS[e].amplitudes]
+    if cols and fit.spec.nominal == "paper":
+        k1 = 1.0 / fit.beta["inv_k1"] if fit.beta.get("inv_k1") else math.inf
+        if max(-fit.beta[c] * k1 for c in cols) < settings.min_level_v:
+            out.append("level")
     for key, (lo, hi) in search_ranges(fit.spec, sig).items():
         if key not in fit.theta:
             continue
