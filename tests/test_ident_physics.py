@@ -246,6 +246,12 @@ def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
     fit = replace(true_fit(CurrentLimit(limit_a=16.0)))
     assert at_edge(fit, sig, Settings()) == ["limit_a"]
     assert at_edge(true_fit(CurrentLimit(limit_a=8.0)), sig, Settings()) == []
+    # A friction of tens of millivolts sits at the bottom of its range; a Stribeck
+    # velocity of 2.5 mm/s is inside a range that spans two decades (edges in log).
+    assert at_edge(true_fit(CoulombFriction(level_v=0.03)), sig, Settings()) == ["level"]
+    assert at_edge(true_fit(CoulombFriction(level_v=0.5)), sig, Settings()) == []
+    stribeck = StribeckFriction(running_v=0.1, breakaway_excess_v=2.0, stribeck_velocity_m_s=2.5e-3)
+    assert at_edge(true_fit(stribeck), sig, Settings()) == []
 
 
 def test_too_little_motion_cannot_decide_anything() -> None:
