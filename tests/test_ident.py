@@ -145,14 +145,18 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
             1000,
             "paper",
             ("level_v", 0.3),
-            marks=pytest.mark.xfail(strict=True, reason="named asymmetric (weight check)"),
+            marks=pytest.mark.xfail(
+                strict=True, reason="named right, level 2.54 V for 2.86 V (tolerance 0.3)"
+            ),
         ),
         pytest.param(
             "stribeck_friction",
             1001,
             "fine",
             ("breakaway_excess_v", 0.5),
-            marks=pytest.mark.xfail(strict=True, reason="breakaway not refined"),
+            marks=pytest.mark.xfail(
+                strict=True, reason="breakaway excess 1.27 V for 2.97 V after the polish"
+            ),
         ),
         ("asymmetric_friction", 1002, "paper", ("negative_v", 0.3)),
         ("transport_delay", 1003, "paper", ("delay_s", 0.003)),
@@ -162,7 +166,9 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
             1005,
             "fine",
             ("limit_a", 1.0),
-            marks=pytest.mark.xfail(strict=True, reason="limit on its grid, not refined"),
+            marks=pytest.mark.xfail(
+                strict=True, reason="limit 12.0 A for 10.3 A: on its grid, not polished"
+            ),
         ),
         ("encoder_direction_error", 1006, "paper", None),
     ],
