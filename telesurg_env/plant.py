@@ -66,6 +66,7 @@ __all__ = [
     "replay",
     "segment_energy",
     "step_many",
+    "step_many_fixed",
     "step_one",
     "turning_position",
 ]
