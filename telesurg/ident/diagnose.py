@@ -79,11 +79,6 @@ class NotFittedError(RuntimeError):
     """``predict``/``score`` called before ``fit``."""
 
 
-#: A bigger friction member within this of its simplest one (sides within 50 mV, a bump
-#: under 50 mV) is that member under another name.
-NESTED_V = 0.05
-
-
 def _nested_gap(row: dict[str, Any]) -> float:
     """How far a friction family member's fit is from its simplest member (V): the
     largest difference between its levels and the nested ones at its first level."""
@@ -304,7 +299,7 @@ class Diagnoser:
                 if len(spec.effects) == 1 and EFFECTS[spec.effects[0]].polish_on_motion:
                     fit, motion = self._output_error(raw_f, fit, motion, first)
                     family = EFFECTS[spec.effects[0]].family
-                    if len(spec.effects) == 1 and family in simplest and not pins_gravity(spec):
+                    if family in simplest and not pins_gravity(spec):
                         # Never worse than the family's simplest member, which it nests
                         # (a floor only: polished from there, the bump stays at zero; not
                         # for a member that pins the weight, which Coulomb leaves free).
@@ -429,7 +424,7 @@ class Diagnoser:
                 family is not None
                 and simplest is not chosen
                 and simplest["significant"]
-                and (not explains_more(simplest, chosen) or _nested_gap(chosen) < NESTED_V)
+                and (not explains_more(simplest, chosen) or _nested_gap(chosen) < settings.nested_v)
             ):
                 # (A bigger member whose fit is its simplest one under another name,
                 # equal sides or no bump, is the simplest member.)
@@ -517,7 +512,7 @@ class Diagnoser:
             asym is not None
             and asym["significant"]
             and abs(g_fit - g0) > max(0.5 * g0, 0.05)
-            and _nested_gap(asym) >= NESTED_V
+            and _nested_gap(asym) >= self.settings.nested_v
         ):
             return asym
         return chosen

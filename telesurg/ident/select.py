@@ -65,6 +65,9 @@ class Settings:
     #: is 2 % of the paper's deadzone and under the loop law's residual on a noisy
     #: input, while the smallest level the test library draws is 0.3 V.
     min_level_v: float = 0.1
+    #: A bigger friction family member within this of its simplest one (V: sides within
+    #: 50 mV, a bump under 50 mV) is that member under another name.
+    nested_v: float = 0.05
     #: Below this share of time in motion nothing about friction can be learnt.
     min_moving_fraction: float = 0.03
     #: Direction-dependent friction needs the motion to reverse at least this often
