@@ -167,6 +167,22 @@ class AxisParams:
         )
 
     @property
+    def gamma_back_m(self) -> float:
+        """``gamma_b = r (sin a - mu cos a) / (cos a + mu sin a)``: the same relation
+        ``tau_mech = gamma_b F_w`` while the load back-drives the screw (``F_w v < 0``:
+        braking, lowering). The friction torque then opposes the load's, so for a
+        self-locking screw ``gamma_b < 0``: even lowering the weight takes motor torque
+        in the direction of motion. The power-screw relations of Shigley's *Mechanical
+        Engineering Design* (10th ed., section 8-2: raising and lowering torque), with
+        [1]'s lead angle and ``mu``; -4.09e-5 m for z, against ``gamma = 4.403e-4 m``."""
+        a, mu = self.lead_angle_rad, self.thread_friction_coefficient
+        return (
+            self.screw_radius_m
+            * (math.sin(a) - mu * math.cos(a))
+            / (math.cos(a) + mu * math.sin(a))
+        )
+
+    @property
     def self_locking(self) -> bool:
         """True when the load cannot back-drive the screw: ``alpha < arctan(mu)``."""
         return self.lead_angle_rad < math.atan(self.thread_friction_coefficient)
@@ -225,6 +241,49 @@ class AxisParams:
     def gravity_v(self) -> float:
         """``K3 g``: armature voltage that holds the carriage's weight (V)."""
         return self.k3_v_s2_m * self.gravity_m_s2
+
+    @property
+    def k1_back_v_s_m(self) -> float:
+        """``K1`` with ``gamma_b`` for ``gamma``: the velocity coefficient while the load
+        back-drives the screw (see :attr:`gamma_back_m`)."""
+        return (
+            self.viscous_friction_n_s_m
+            * self.armature_resistance_ohm
+            * self.gamma_back_m
+            / self.torque_constant_n_m_a
+            + self.back_emf_v_s_rad / self.pitch_constant_m_rad
+        )
+
+    @property
+    def k2_back_v_s2_m(self) -> float:
+        """``K2`` with ``gamma_b`` for ``gamma`` (back-driven; see :attr:`gamma_back_m`)."""
+        ra, ka = self.armature_resistance_ohm, self.torque_constant_n_m_a
+        return (
+            ra * self.screw_inertia_kg_m2 / (ka * self.pitch_constant_m_rad)
+            + ra * self.carriage_mass_kg * self.gamma_back_m / ka
+        )
+
+    @property
+    def gravity_back_v(self) -> float:
+        """``K3 g`` with ``gamma_b`` for ``gamma``: the weight's term while the load
+        back-drives the screw; negative for a self-locking screw (lowering takes
+        torque), -0.0104 V on z against +0.112 V raising."""
+        return (
+            self.armature_resistance_ohm
+            * self.gamma_back_m
+            * self.carriage_mass_kg
+            * self.gravity_m_s2
+            / self.torque_constant_n_m_a
+        )
+
+    @property
+    def screw_inertia_v_s2_m(self) -> float:
+        """``R_a J_l / (K_a K)``: the screw's share of ``K2`` (the same in both modes)."""
+        return (
+            self.armature_resistance_ohm
+            * self.screw_inertia_kg_m2
+            / (self.torque_constant_n_m_a * self.pitch_constant_m_rad)
+        )
 
     @property
     def time_constant_s(self) -> float:

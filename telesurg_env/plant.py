@@ -60,15 +60,12 @@ __all__ = [
     "constants",
     "effect_terms",
     "free_segment",
-    "friction_substep",
     "friction_v",
     "piece",
     "replay",
-    "segment_energy",
     "step_many",
     "step_many_fixed",
     "step_one",
-    "turning_position",
 ]
 
 # ------------------------------------------------------------- axis constants
@@ -88,7 +85,17 @@ C_TRAVEL_MIN = 12  # (m)
 C_TRAVEL_MAX = 13  # (m)
 C_RESOLUTION = 14  # encoder resolution (m)
 C_HOME = 15  # home switch (m)
-N_CONSTANTS = 16
+C_K2 = 16  # K2 (V s^2/m)
+C_K1_B = 17  # K1 while the load back-drives the screw (V s/m)
+C_K2_B = 18  # K2 back-driven (V s^2/m)
+C_GRAVITY_B = 19  # K3 g back-driven (V; < 0 for a self-locking screw)
+C_THREAD_LOSS_B = 20  # gamma_b / K - 1 (<= -1 for a self-locking screw)
+C_N0 = 21  # R_a J_l g / (K_a K): the mode test's constant (V)
+C_N1 = 22  # R_a J_l D / (K_a K m): the mode test's slope (V s/m)
+C_SELF_LOCK = 23  # 1: the load cannot back-drive the screw
+C_MASS_EQ = 24  # carriage + screw rotation (kg): kinetic energy lost at an end stop
+C_RHO = 25  # gamma_b / gamma: the weight's term back-driven, per unit of K3 g raising
+N_CONSTANTS = 26
 
 # ------------------------------------------------------ effects and modes
 E_SUBSTEP_S = 0  # largest substep (s)
@@ -144,6 +151,16 @@ def constants(p: AxisParams) -> np.ndarray:
     c[C_TRAVEL_MAX] = p.travel_max_m
     c[C_RESOLUTION] = p.encoder_resolution_m
     c[C_HOME] = p.home_switch_m
+    c[C_K2] = p.k2_v_s2_m
+    c[C_K1_B] = p.k1_back_v_s_m
+    c[C_K2_B] = p.k2_back_v_s2_m
+    c[C_GRAVITY_B] = p.gravity_back_v
+    c[C_THREAD_LOSS_B] = p.gamma_back_m / k - 1.0
+    c[C_N0] = p.screw_inertia_v_s2_m * p.gravity_m_s2
+    c[C_N1] = p.screw_inertia_v_s2_m * p.viscous_friction_n_s_m / p.carriage_mass_kg
+    c[C_SELF_LOCK] = float(p.self_locking)
+    c[C_MASS_EQ] = p.equivalent_mass_kg
+    c[C_RHO] = p.gamma_back_m / p.gamma_m
     return c
 
 
@@ -222,73 +239,6 @@ def free_segment(
 
 
 @njit(cache=True)
-def turning_position(
-    c: np.ndarray, x0: float, v0: float, u_v: float, h_s: float, x1: float
-) -> float:
-    """Where the carriage turns round inside the interval, else ``x1``.
-
-    The velocity is monotonic on a constant-input interval, so it changes sign at most
-    once, at ``t* = tau ln(1 - v0 / v_inf)`` when ``v0`` and ``v_inf`` have opposite
-    signs; there ``x* = x0 + tau v0 + v_inf t*``. The single-channel encoder needs it:
-    it counts every sector edge crossed, in both legs.
-    """
-    v_inf = u_v / c[C_K1]
-    if v0 * v_inf < 0.0:
-        t_star = c[C_TAU] * math.log(1.0 - v0 / v_inf)
-        if t_star < h_s:
-            return x0 + c[C_TAU] * v0 + v_inf * t_star
-    return x1
-
-
-@njit(cache=True)
-def _edges(x0: float, xt: float, x1: float, res: float) -> float:
-    """Sector edges crossed going ``x0 -> xt -> x1`` (both legs of a turn)."""
-    return abs(_count(xt, res) - _count(x0, res)) + abs(_count(x1, res) - _count(xt, res))
-
-
-@njit(cache=True)
-def segment_energy(
-    c: np.ndarray,
-    v_m: float,
-    driven: float,
-    x0: float,
-    x1: float,
-    v0: float,
-    v1: float,
-    v2_int: float,
-    h_s: float,
-    friction_work_j: float,
-) -> tuple[float, float, float]:
-    """Electrical energy in, copper loss and friction loss over one interval (J).
-
-    With ``I = (V_m - (K_b/K) v) / R_a``:
-
-    * electrical: ``integral V_m I dt = V_m (V_m h - (K_b/K) dx) / R_a``
-    * copper: ``integral R_a I^2 dt``, from ``integral v dt = dx`` and ``integral v^2 dt``
-    * friction: ``D int v^2 + (gamma/K - 1) int F_w v dt`` (thread friction of the load
-      force ``F_w = D v + m g + m a`` [1]) ``- m g dx`` when the lock holds the weight
-      (not driven), plus ``friction_work_j`` of the friction effects.
-
-    Kinetic energy ``m_eq v^2 / 2`` and potential energy ``m g x`` close the balance.
-    """
-    dx = x1 - x0
-    kbk = c[C_KBK]
-    inv_r = c[C_INV_R]
-    e_elec = v_m * (v_m * h_s - kbk * dx) * inv_r
-    e_cu = (v_m * v_m * h_s - 2.0 * v_m * kbk * dx + kbk * kbk * v2_int) * inv_r
-    load_work = (
-        c[C_DAMPING] * v2_int + c[C_WEIGHT] * dx * driven + 0.5 * c[C_MASS] * (v1 * v1 - v0 * v0)
-    )
-    e_fric = (
-        c[C_DAMPING] * v2_int
-        + c[C_THREAD_LOSS] * load_work
-        - c[C_WEIGHT] * dx * (1.0 - driven)
-        + friction_work_j
-    )
-    return e_elec, e_cu, e_fric
-
-
-@njit(cache=True)
 def friction_v(e: np.ndarray, speed: float, direction: float, x: float) -> float:
     """The friction magnitude (V equivalent, >= 0) of the effects in ``e`` at ``speed``
     >= 0 moving in ``direction`` (+1 / -1) at position ``x``: the level of that
@@ -304,54 +254,6 @@ def friction_v(e: np.ndarray, speed: float, direction: float, x: float) -> float
 
 
 @njit(cache=True)
-def friction_substep(
-    c: np.ndarray,
-    e: np.ndarray,
-    x0: float,
-    v0: float,
-    drive_v: float,
-    h_s: float,
-    decay: float,
-    k1: float,
-    tau: float,
-) -> tuple[float, float, float, float, float]:
-    """One substep with the friction (:func:`friction_v`) held at its start value.
-
-    ``drive_v`` is the armature voltage less gravity. Moving, friction opposes the
-    velocity; at rest it opposes the drive up to the breakaway level ``friction_v(0,
-    sign(drive), x)`` (stiction: a drive below it leaves the carriage at rest). If the
-    velocity reaches zero inside the substep the carriage sticks there (exact stop
-    point; the next substep decides breakaway). The error is first order in ``h_s``;
-    the convergence test halves ``h_s``. ``k1``, ``tau``: as in :func:`free_segment`.
-
-    Returns ``(x1, v1, integral v^2 dt, friction work in J, moving)`` with ``moving``
-    the direction of motion times the fraction of the substep spent moving (0 when the
-    carriage stays stuck; the stop point is exact): the friction the substep really saw.
-    """
-    moving = v0 != 0.0
-    direction = _sign(v0) if moving else _sign(drive_v)
-    f_mag = friction_v(e, abs(v0), direction, x0)
-    if moving:
-        f_v = direction * f_mag
-    else:
-        f_v = min(max(drive_v, -f_mag), f_mag)
-    u = drive_v - f_v
-    x1, v1, v2_int = free_segment(x0, v0, u, h_s, decay, k1, tau)
-    frac = 1.0 if v1 != 0.0 else 0.0
-    if moving and v1 * v0 <= 0.0:
-        # Stop point: v(t*) = 0 with exp(-t*/tau) = v_inf / (v_inf - v0). (Clipped: if
-        # v1 only underflowed to 0 with v_inf = 0 the stop is at the end.)
-        v_inf = u / k1
-        decay_star = min(max(v_inf / (v_inf - v0), 1e-300), 1.0)
-        t_star = -tau * math.log(decay_star)
-        x1, _, v2_int = free_segment(x0, v0, u, t_star, decay_star, k1, tau)
-        v1 = 0.0
-        frac = t_star / h_s if h_s > 0.0 else 0.0
-    work = f_v * c[C_TORQUE_FORCE] * (x1 - x0)
-    return x1, v1, v2_int, work, direction * frac
-
-
-@njit(cache=True)
 def _record(
     probe: np.ndarray,
     n: int,
@@ -361,9 +263,12 @@ def _record(
     x0: float,
     drive_v: float,
     driven: float,
+    weight: float,
 ) -> int:
     """One row of a replay's record (``h``, start speed, moving, start position,
-    terminal voltage, driven), if ``probe`` has room (the env's steps pass none)."""
+    terminal voltage, driven, weight: the share of ``K3 g`` that acted, 1 raising and
+    ``gamma_b / gamma`` back-driven, time-weighted), if ``probe`` has room (the env's
+    steps pass none)."""
     if n < probe.shape[0]:
         probe[n, 0] = h
         probe[n, 1] = v0
@@ -371,8 +276,211 @@ def _record(
         probe[n, 3] = x0
         probe[n, 4] = drive_v
         probe[n, 5] = driven
+        probe[n, 6] = weight
         return n + 1
     return n
+
+
+@njit(cache=True)
+def _at_rest(c: np.ndarray, src: float, f_pos: float, f_neg: float) -> float:
+    """The direction a carriage at rest breaks away in (+1, -1), or 0: it stays.
+
+    ``src`` is the motor's drive in volts (the terminal voltage, or ``R_a I`` at a
+    current limit), ``f_pos`` / ``f_neg`` the friction effects' breakaway levels. It
+    moves up if the net voltage of the mode that motion would be in (see
+    :func:`_advance`) is positive, down if negative; a self-locking screw undriven
+    satisfies neither and holds its weight. The two cannot both hold.
+    """
+    g_up = c[C_GRAVITY] if c[C_N0] + src - f_pos > 0.0 else c[C_GRAVITY_B]
+    if src - g_up - f_pos > 0.0:
+        return 1.0
+    g_down = c[C_GRAVITY] if c[C_N0] + src + f_neg < 0.0 else c[C_GRAVITY_B]
+    if src - g_down + f_neg < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def _motion(
+    x0: float, v0: float, u_v: float, k1: float, k2: float, t: float
+) -> tuple[float, float, float]:
+    """:func:`free_segment` for ``K2 v' + k1 v = u`` with any sign of ``k1``: a mode's
+    damping can be negative (back-driven at a constant current, the carriage's share of
+    the damping passes the thread with ``gamma_b < 0``) and is then short-lived (the
+    mode ends where the thread force does); nearly undamped over ``t``, the constant-
+    acceleration limit. Returns ``(x1, v1, integral of v^2 dt)``."""
+    lam_t = k1 * t / k2
+    if abs(lam_t) < 1e-7:
+        a = (u_v - k1 * v0) / k2
+        v1 = v0 + a * t
+        return x0 + v0 * t + 0.5 * a * t * t, v1, t * (v0 * v0 + v0 * v1 + v1 * v1) / 3.0
+    tau = k2 / k1
+    return free_segment(x0, v0, u_v, t, math.exp(-lam_t), k1, tau)
+
+
+@njit(cache=True)
+def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float) -> float:
+    """When ``K2 v' + k1 v = u`` takes the velocity from ``v0`` to ``target`` (inf if
+    never; see :func:`_motion` for the signs)."""
+    if abs(k1) * abs(target - v0) < 1e-9 * abs(u_v - k1 * v0):
+        a = (u_v - k1 * v0) / k2
+        t = (target - v0) / a if a != 0.0 else math.inf
+    else:
+        v_inf = u_v / k1
+        if v0 == v_inf:
+            return math.inf
+        r = (target - v_inf) / (v0 - v_inf)
+        t = -(k2 / k1) * math.log(r) if r > 0.0 else math.inf
+    return t if t > 1e-13 else math.inf
+
+
+@njit(cache=True)
+def _impact_time(
+    x0: float, v0: float, u_v: float, t_max: float, k1: float, k2: float, wall: float
+) -> float:
+    """When the monotonic path of :func:`_motion` from ``x0`` reaches ``wall`` inside
+    ``t_max`` (bisection to 1e-15 of it: an impact is rare, exactness matters)."""
+    lo, hi = 0.0, t_max
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        xm, _, _ = _motion(x0, v0, u_v, k1, k2, mid)
+        if (xm - wall) * (x0 - wall) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@njit(cache=True)
+def _advance(
+    c: np.ndarray,
+    x: float,
+    v: float,
+    src: float,
+    volt: bool,
+    h: float,
+    f_run: float,
+    f_pos: float,
+    f_neg: float,
+    stick: bool,
+) -> tuple[float, float, float, float, float, float, float, float, float, float, float]:
+    """Integrate ``h`` seconds at a constant drive, exactly, through the screw's modes.
+
+    The drive is ``src`` volts: the terminal voltage when ``volt`` (the back-EMF then
+    brakes), else ``R_a I`` at a constant current (a current limit; 0 for an open
+    motor). Friction effects are held at ``f_run`` while moving (``f_pos`` / ``f_neg``
+    from rest, the breakaway levels); with ``stick`` the carriage stays where its
+    velocity reaches zero (the next substep decides), without it it turns round there.
+
+    The screw's two modes ([1]'s state equation, with ``gamma`` or ``gamma_b``: see
+    :attr:`~telesurg_env.params.AxisParams.gamma_back_m`): the motor drives the load
+    while the thread force ``F_w = D v + m g + m a`` does work on it (``F_w v > 0``),
+    the load back-drives the screw otherwise. Both are linear, so each stretch has
+    the exponential solution of :func:`free_segment`; the motor torque fixes the sign
+    of ``F_w`` in both at once, through ``n = R_a J_l (g + D v / m) / (K_a K) + drive
+    - friction`` (linear in ``v``), so the modes switch where ``v`` crosses 0 or the
+    ``v`` at which ``n = 0`` (there ``F_w = 0`` and the acceleration is continuous).
+    The end stops are reached at their exact time; the impact destroys the kinetic
+    energy and a carriage driven into a stop stays there (stalled).
+
+    Returns ``(x, v, electrical_j, copper_j, friction_j, peak_w, edges, moving_s,
+    first_direction, hit, weight_s)``: ``friction_j`` holds the viscous, thread, effect and
+    impact losses, ``edges`` the encoder counts crossed (every stretch is monotonic),
+    ``moving_s`` the time spent moving, ``first_direction`` that of the first motion,
+    ``weight_s`` the time integral of the weight's share (1 raising, ``gamma_b /
+    gamma`` back-driven).
+    """
+    kbk, inv_r, res = c[C_KBK], c[C_INV_R], c[C_RESOLUTION]
+    lo, hi = c[C_TRAVEL_MIN], c[C_TRAVEL_MAX]
+    n1 = c[C_N1] - (kbk if volt else 0.0)
+    e_el = e_cu = e_fr = peak = edges = moving = first = hit = w_grav = 0.0
+    t_left = h
+    f_mag = f_run
+    force_mode = 0  # after a switch at n = 0: +1 forward, -1 back-driven (no re-test)
+    for _ in range(64):
+        if t_left <= 0.0:
+            break
+        if v == 0.0:
+            d = _at_rest(c, src, f_pos, f_neg)
+            if (d > 0.0 and x >= hi) or (d < 0.0 and x <= lo):
+                hit = 1.0  # driven into the stop: stalled
+                d = 0.0
+            if d == 0.0:
+                # At rest for the rest of ``h``: the current of a stalled motor.
+                e_el += src * src * inv_r * t_left
+                e_cu += src * src * inv_r * t_left
+                peak = max(peak, src * src * inv_r)
+                break
+            f_mag = f_pos if d > 0.0 else f_neg
+        else:
+            d = 1.0 if v > 0.0 else -1.0
+        fs = d * f_mag
+        n0 = c[C_N0] + src - fs
+        forward = (n0 + n1 * v) * d > 0.0 if force_mode == 0 else force_mode > 0
+        force_mode = 0
+        if forward:
+            k1, k2, gv, loss = c[C_K1], c[C_K2], c[C_GRAVITY], c[C_THREAD_LOSS]
+        else:
+            k1, k2, gv, loss = c[C_K1_B], c[C_K2_B], c[C_GRAVITY_B], c[C_THREAD_LOSS_B]
+        if not volt:
+            k1 -= kbk
+        u = src - gv - fs
+        # The first event: the velocity reaching zero, or the mode's boundary.
+        t_seg = t_left
+        kind = 0
+        t0 = _time_to(v, u, k1, k2, 0.0)
+        if t0 < t_seg:
+            t_seg, kind = t0, 1
+        v_n = -n0 / n1 if n1 != 0.0 else 0.0
+        if v_n * d > 0.0:
+            t_n = _time_to(v, u, k1, k2, v_n)
+            if t_n < t_seg:
+                t_seg, kind = t_n, 2
+        x1, v1, v2 = _motion(x, v, u, k1, k2, t_seg)
+        wall = hi if d > 0.0 else lo
+        if (x1 - wall) * d > 0.0:
+            t_seg = _impact_time(x, v, u, t_seg, k1, k2, wall)
+            x1, v1, v2 = _motion(x, v, u, k1, k2, t_seg)
+            x1 = wall
+            kind = 3
+        elif kind == 1:
+            v1 = 0.0
+        elif kind == 2:
+            v1 = v_n
+        dx = x1 - x
+        if volt:
+            e_el += src * (src * t_seg - kbk * dx) * inv_r
+            e_cu += (src * src * t_seg - 2.0 * src * kbk * dx + kbk * kbk * v2) * inv_r
+            p_peak = max(abs(src * (src - kbk * v)), abs(src * (src - kbk * v1))) * inv_r
+        else:
+            e_el += src * (src * t_seg + kbk * dx) * inv_r
+            e_cu += src * src * t_seg * inv_r
+            p_peak = max(abs(src * (src + kbk * v)), abs(src * (src + kbk * v1))) * inv_r
+        peak = max(peak, p_peak)
+        load = c[C_DAMPING] * v2 + c[C_WEIGHT] * dx + 0.5 * c[C_MASS] * (v1 * v1 - v * v)
+        e_fr += c[C_DAMPING] * v2 + loss * load + fs * c[C_TORQUE_FORCE] * dx
+        edges += abs(_count(x1, res) - _count(x, res))
+        moving += t_seg
+        w_grav += t_seg if forward else t_seg * c[C_RHO]
+        if first == 0.0:
+            first = d
+        x, v = x1, v1
+        t_left -= t_seg
+        if kind == 3:
+            # The impact: the carriage stops dead, its kinetic energy is lost.
+            e_fr += 0.5 * c[C_MASS_EQ] * v * v
+            v = 0.0
+            hit = 1.0
+        elif kind == 2:
+            force_mode = -1 if forward else 1
+        elif kind == 1 and stick:
+            # Stuck until the next substep, which decides the breakaway; a driven motor
+            # is stalled meanwhile.
+            e_el += src * src * inv_r * t_left
+            e_cu += src * src * inv_r * t_left
+            peak = max(peak, src * src * inv_r)
+            t_left = 0.0
+    return x, v, e_el, e_cu, e_fr, peak, edges, moving, first, hit, w_grav
 
 
 @njit(cache=True)
@@ -387,75 +495,61 @@ def _substeps(
     direction: float,
     probe: np.ndarray,
     n_probe: int,
-) -> tuple[float, float, float, float, float, float, float, float, int]:
+) -> tuple[float, float, float, float, float, float, float, float, float, int]:
     """State-dependent effects: substeps of at most ``E_SUBSTEP_S``, each exact for the
-    friction (and the current-limit mode) held at its start. Returns ``(x, v,
-    electrical_j, copper_j, friction_j, peak_w, terminal_v, ticks, n_probe)``."""
+    friction (and the current-limit mode) held at its start (see :func:`_advance`).
+    Returns ``(x, v, electrical_j, copper_j, friction_j, peak_w, terminal_v, ticks,
+    hit, n_probe)``."""
     n_sub = max(1, math.ceil(h / e[E_SUBSTEP_S] - 1e-9))
     hs = h / n_sub
-    tau, k1, kbk = c[C_TAU], c[C_K1], c[C_KBK]
-    inv_r, res, gravity = c[C_INV_R], c[C_RESOLUTION], c[C_GRAVITY]
-    single = e[E_SINGLE_CHANNEL] > 0.0
+    kbk, inv_r = c[C_KBK], c[C_INV_R]
     has_friction = e[E_FRICTION] > 0.0
     i_lim = e[E_CURRENT_LIMIT_A]
-    limited = i_lim > 0.0
     span = i_lim / inv_r  # R_a * I_max
-    k1_lim = k1 - kbk  # velocity coefficient at constant current
-    tau_lim = tau * k1 / k1_lim if limited else tau
-    decay_lim = math.exp(-hs / tau_lim)
     # Open circuit inside the deadzone: no current, no back-EMF braking.
     open_motor = e[E_COAST] > 0.0 and driven == 0.0
-    k1_off = k1 - kbk if open_motor else k1
-    tau_off = tau * k1 / k1_off
-    decay_off = math.exp(-hs / tau_off)
-    e_el = e_cu = e_fr = peak = ticks = 0.0
+    e_el = e_cu = e_fr = peak = ticks = hit = 0.0
     v_term = v_m
     for _ in range(n_sub):
         x0, v0 = x, v
-        active = False
-        sgn = 0.0
-        if limited:
-            over = v_m - kbk * v0
-            active = abs(over) > span and not open_motor  # an open motor draws no current
-            sgn = _sign(over)
+        over = v_m - kbk * v0
+        active = i_lim > 0.0 and abs(over) > span and not open_motor
+        sgn = _sign(over)
         if active:
-            drive_v, k1_i, tau_i, decay = sgn * span - gravity * driven, k1_lim, tau_lim, decay_lim
+            src, volt = sgn * span, False
+        elif open_motor:
+            src, volt = 0.0, False
         else:
-            drive_v, k1_i, tau_i, decay = v_m - gravity * driven, k1_off, tau_off, decay_off
+            src, volt = v_m, True
+        f_run = f_pos = f_neg = 0.0
         if has_friction:
-            x, v, v2, work, moving = friction_substep(c, e, x0, v0, drive_v, hs, decay, k1_i, tau_i)
-            xt = x
-        else:
-            x, v, v2 = free_segment(x0, v0, drive_v, hs, decay, k1_i, tau_i)
-            work = 0.0
-            moving = _sign(v0) if v0 != 0.0 else _sign(v)
-            # (With a current limit the substeps are short enough that a turn inside
-            # one, at near-zero speed, moves the carriage far below a count.)
-            xt = turning_position(c, x0, v0, drive_v, hs, x) if single and not limited else x
-        de_el, de_cu, de_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, hs, work)
-        p_peak = max(abs(v_m * (v_m - kbk * v0)), abs(v_m * (v_m - kbk * v))) * inv_r
-        v_term = v_m
-        vm_eff = v_m
-        if active:
-            # Constant current sgn * I_max: V = (K_b/K) v + sgn R_a I_max.
-            de_el = sgn * i_lim * kbk * (x - x0) + i_lim * span * hs
-            de_cu = i_lim * span * hs
-            p_peak = i_lim * max(abs(kbk * v0 + sgn * span), abs(kbk * v + sgn * span))
-            v_term = kbk * v + sgn * span
-            # The terminal voltage follows the back-EMF, at the substep's mean speed:
-            # K2 v' + K1 v = V - K3g holds in both modes.
-            vm_eff = kbk * 0.5 * (v0 + v) + sgn * span
-        if open_motor:
-            de_cu = 0.0
-            v_term = kbk * v
+            if v0 != 0.0:
+                f_run = friction_v(e, abs(v0), _sign(v0), x0)
+            else:
+                f_pos = friction_v(e, 0.0, 1.0, x0)
+                f_neg = friction_v(e, 0.0, -1.0, x0)
+        x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav = _advance(
+            c, x0, v0, src, volt, hs, f_run, f_pos, f_neg, has_friction
+        )
         e_el += de_el
         e_cu += de_cu
         e_fr += de_fr
         peak = max(peak, p_peak)
-        n_probe = _record(probe, n_probe, hs, v0, moving, x0, vm_eff, driven)
-        if single:
-            ticks += direction * _edges(x0, xt, x, res)
-    return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, n_probe
+        hit = max(hit, dhit)
+        v_term = v_m
+        vm_eff = v_m
+        if active:
+            # Constant current sgn * I_max: V = (K_b/K) v + sgn R_a I_max; the
+            # terminal voltage follows the back-EMF, at the substep's mean speed.
+            v_term = kbk * v + sgn * span
+            vm_eff = kbk * 0.5 * (v0 + v) + sgn * span
+        elif open_motor:
+            v_term = kbk * v
+        n_probe = _record(
+            probe, n_probe, hs, v0, first * t_mov / hs, x0, vm_eff, driven, w_grav / hs
+        )
+        ticks += direction * edges
+    return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, hit, n_probe
 
 
 @njit(cache=True)
@@ -469,52 +563,39 @@ def _piece(
     direction: float,
     probe: np.ndarray,
     n_probe: int,
-) -> tuple[float, float, float, float, float, float, float, float, float, int]:
+) -> tuple[float, float, float, float, float, float, float, float, float, float, int]:
     """Integrate one constant-command piece of length ``h`` (``volts`` saturated).
 
     Returns ``(x, v, electrical_j, copper_j, friction_j, peak_w, terminal_v_end,
-    encoder_ticks, direction, n_probe)``; ``ticks`` are the single-channel encoder's
-    counts, ``direction`` the command's it counts in.
+    encoder_ticks, direction, hit, n_probe)``; ``ticks`` are the single-channel
+    encoder's counts, ``direction`` the command's it counts in, ``hit`` 1 when the
+    carriage met an end stop.
     """
     driven = 1.0 if abs(volts) >= c[C_DEADZONE] else 0.0
     v_m = volts * driven
-    single = e[E_SINGLE_CHANNEL] > 0.0
-    if single and volts != 0.0:
+    if e[E_SINGLE_CHANNEL] > 0.0 and volts != 0.0:
         direction = _sign(volts)
-    if v == 0.0 and driven == 0.0:
+    if v == 0.0 and driven == 0.0 and c[C_SELF_LOCK] > 0.0:
         # At rest and not driven: the self-locking screw holds the carriage (no drive,
         # so no friction and no current either), exactly, whatever the effects: nothing
         # moves, no energy flows.
-        n_probe = _record(probe, n_probe, h, 0.0, 0.0, x, 0.0, 0.0)
-        return x, v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, direction, n_probe
+        n_probe = _record(probe, n_probe, h, 0.0, 0.0, x, 0.0, 0.0, 0.0)
+        return x, v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, direction, 0.0, n_probe
     if e[E_SUBSTEPS] > 0.0:
-        x, v, e_el, e_cu, e_fr, peak, v_term, ticks, n_probe = _substeps(
+        x, v, e_el, e_cu, e_fr, peak, v_term, ticks, hit, n_probe = _substeps(
             c, e, x, v, v_m, driven, h, direction, probe, n_probe
         )
-        return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, direction, n_probe
+        return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, direction, hit, n_probe
     x0, v0 = x, v
-    u = v_m - c[C_GRAVITY] * driven
-    kbk = c[C_KBK]
-    k1, tau = c[C_K1], c[C_TAU]
     open_motor = e[E_COAST] > 0.0 and driven == 0.0
-    if open_motor:
-        # Open circuit inside the deadzone: no current, no back-EMF braking.
-        k1 = k1 - kbk
-        tau = c[C_TAU] * c[C_K1] / k1
-    x, v, v2 = free_segment(x0, v0, u, h, math.exp(-h / tau), k1, tau)
-    e_el, e_cu, e_fr = segment_energy(c, v_m, driven, x0, x, v0, v, v2, h, 0.0)
-    v_term = v_m
-    if open_motor:
-        e_cu = 0.0
-        v_term = kbk * v
-    peak = max(abs(v_m * (v_m - kbk * v0)), abs(v_m * (v_m - kbk * v))) * c[C_INV_R]
-    moving = _sign(v0) if v0 != 0.0 else _sign(v)
-    n_probe = _record(probe, n_probe, h, v0, moving, x0, v_m, driven)
-    ticks = 0.0
-    if single:
-        xt = turning_position(c, x0, v0, u, h, x)
-        ticks = direction * _edges(x0, xt, x, c[C_RESOLUTION])
-    return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, direction, n_probe
+    src = 0.0 if open_motor else v_m
+    x, v, e_el, e_cu, e_fr, peak, edges, t_mov, first, hit, w_grav = _advance(
+        c, x0, v0, src, not open_motor, h, 0.0, 0.0, 0.0, False
+    )
+    v_term = c[C_KBK] * v if open_motor else v_m
+    n_probe = _record(probe, n_probe, h, v0, first * t_mov / h, x0, v_m, driven, w_grav / h)
+    ticks = direction * edges if e[E_SINGLE_CHANNEL] > 0.0 else 0.0
+    return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, direction, hit, n_probe
 
 
 @njit(cache=True)
@@ -523,7 +604,7 @@ def piece(
 ) -> tuple[float, float, float, float]:
     """One constant-command piece, outside any period (the homing run): ``(x, v,
     encoder_ticks, direction)``."""
-    out = _piece(c, e, x, v, volts, h, direction, np.empty((0, 6)), 0)
+    out = _piece(c, e, x, v, volts, h, direction, np.empty((0, 7)), 0)
     return out[0], out[1], out[7], out[8]
 
 
@@ -541,8 +622,8 @@ def _period(
     probe: np.ndarray,
     n_probe: int,
 ) -> tuple[float, float, float, float, float, float, float, float, float, float, int]:
-    """One control period: its constant-voltage pieces, the end stops (the carriage
-    stops dead at the travel limits) and the encoder.
+    """One control period: its constant-voltage pieces (the end stops inside them: see
+    :func:`_advance`) and the encoder.
 
     Returns ``(x, v, direction, count, electrical_j, copper_j, friction_j, peak_w,
     current_a, hit_stop, n_probe)``; energies over the period, ``peak_w`` the largest
@@ -550,11 +631,11 @@ def _period(
     current at its end.
     """
     x_start = x
-    e_el = e_cu = e_fr = peak = v_m = ticks = 0.0
+    e_el = e_cu = e_fr = peak = v_m = ticks = hit = 0.0
     for p in range(n_pieces):
         if hs[p] <= 0.0:
             continue
-        x, v, de_el, de_cu, de_fr, p_peak, v_m, dticks, direction, n_probe = _piece(
+        x, v, de_el, de_cu, de_fr, p_peak, v_m, dticks, direction, dhit, n_probe = _piece(
             c, e, x, v, volts[p], hs[p], direction, probe, n_probe
         )
         e_el += de_el
@@ -562,10 +643,7 @@ def _period(
         e_fr += de_fr
         peak = max(peak, p_peak)
         ticks += dticks
-    hit = x < c[C_TRAVEL_MIN] or x > c[C_TRAVEL_MAX]
-    if hit:
-        x = min(max(x, c[C_TRAVEL_MIN]), c[C_TRAVEL_MAX])
-        v = 0.0
+        hit = max(hit, dhit)
     # v_m is the terminal voltage at the end of the period (after any current limit).
     current = (v_m - c[C_KBK] * v) * c[C_INV_R]
     res = c[C_RESOLUTION]
@@ -575,7 +653,7 @@ def _period(
         count = _count(x, res)
     if e[E_AUTO_HOME] > 0.0 and (x_start - c[C_HOME]) * (x - c[C_HOME]) <= 0.0:
         count = _count(x, res)
-    return x, v, direction, count, e_el, e_cu, e_fr, peak, current, 1.0 if hit else 0.0, n_probe
+    return x, v, direction, count, e_el, e_cu, e_fr, peak, current, hit, n_probe
 
 
 @njit(cache=True)
@@ -628,7 +706,7 @@ def step_one(
 ) -> tuple[float, float, float, float, float, float, float, float, float, float, int]:
     """Period ``k`` of one axis (the single env's step): see :func:`_period`."""
     return _table_period(
-        c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, np.empty((0, 6)), 0
+        c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, np.empty((0, 7)), 0
     )
 
 
@@ -669,7 +747,7 @@ def step_many(
     """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
     the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
     copper_j, friction_j, peak_w, current_a, hit_stop)``."""
-    empty = np.empty((0, 6))
+    empty = np.empty((0, 7))
     for b in range(x.size):
         r = _table_period(
             c[b],
@@ -714,7 +792,7 @@ def step_many_fixed(
     n_ring = cmd_ring.shape[0]
     n_p = hs.size
     volts = np.empty(n_p)
-    empty = np.empty((0, 6))
+    empty = np.empty((0, 7))
     for b in range(x.size):
         cmd_ring[g % n_ring, b] = v_cmd[b]
         for p in range(n_p):
@@ -746,7 +824,7 @@ def replay(
     n = u.size
     cmd = np.zeros(n + 1)
     enc_hist = np.zeros(n + 1)
-    probe = np.empty((max_rows, 6))
+    probe = np.empty((max_rows, 7))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
     starts = np.empty(n + 1, dtype=np.int64)

@@ -75,8 +75,10 @@ class Replay:
     ``moving`` the direction times the fraction of it spent moving (for a model without
     friction, the sign of the velocity), ``x_m`` the position at its start,
     ``drive_v`` the armature's terminal voltage (after the deadzone; in a current
-    limit's constant-current mode, the back-EMF plus the limit's drop) and ``driven``
-    1 where the command was outside the deadzone.
+    limit's constant-current mode, the back-EMF plus the limit's drop), ``driven``
+    1 where the command was outside the deadzone, and ``weight`` the share of ``K3 g``
+    that acted (time-weighted: 1 while the motor raises the load, ``gamma_b / gamma``
+    while the load back-drives the screw, 0 at rest).
     """
 
     x: np.ndarray
@@ -88,6 +90,7 @@ class Replay:
     x_m: np.ndarray
     drive_v: np.ndarray
     driven: np.ndarray
+    weight: np.ndarray
 
     @cached_property
     def _period_s(self) -> np.ndarray:
@@ -443,6 +446,7 @@ class AxisSimulator:
             x_m=arr[:, 3],
             drive_v=arr[:, 4],
             driven=arr[:, 5],
+            weight=arr[:, 6],
         )
 
     def encoder_reading(self) -> Any:

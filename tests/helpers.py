@@ -1,7 +1,8 @@
 """Helpers shared by the test modules: analytic solutions and env factories.
 
-Everything here is independent of the library's integrator: the analytic formulas
-are written from the paper's state equation ``K2 xdd + K1 xd + K3 g = V``.
+Everything here is independent of the library's integrator: the reference motion is
+integrated numerically from the shaft's torque balance (the paper's model, with the
+screw's back-driven coefficient where the load drives it).
 """
 
 from __future__ import annotations
@@ -45,28 +46,101 @@ def fresh_rngs(seed: int = 0) -> dict[str, np.random.Generator]:
     return Streams(np.random.default_rng(seed)).fresh()
 
 
-def driven_net_voltage(p: AxisParams, volts: float) -> float:
-    """Net voltage of the paper's model after the deadzone and gravity (V)."""
-    if abs(volts) < p.deadzone_v:
-        return 0.0  # inside the deadzone: no drive and the self-locking screw holds
-    return volts - p.gravity_v
+def _acceleration(p: AxisParams, volts: float, v: float, gamma: float) -> float:
+    """Carriage acceleration from the shaft's torque balance ``J_l a / K = tau_m -
+    gamma (m a + m g + D v)``, with ``tau_m = K_a (V - K_b v / K) / R_a``."""
+    k = p.pitch_constant_m_rad
+    tau_m = p.torque_constant_n_m_a * (volts - p.back_emf_v_s_rad * v / k)
+    tau_m /= p.armature_resistance_ohm
+    m, g, d = p.carriage_mass_kg, p.gravity_m_s2, p.viscous_friction_n_s_m
+    return (tau_m - gamma * (m * g + d * v)) / (p.screw_inertia_kg_m2 / k + gamma * m)
+
+
+def _thread_force(p: AxisParams, volts: float, v: float, gamma: float) -> float:
+    a = _acceleration(p, volts, v, gamma)
+    return p.carriage_mass_kg * (a + p.gravity_m_s2) + p.viscous_friction_n_s_m * v
+
+
+def _mode(p: AxisParams, volts: float, v: float, direction: float) -> float | None:
+    """The screw's ``gamma`` for motion in ``direction``: raising (the motor does work on
+    the load, ``F_w v > 0``) or back-driven; None if neither is consistent (locked)."""
+    for gamma, sign in ((p.gamma_m, 1.0), (p.gamma_back_m, -1.0)):
+        if sign * _thread_force(p, volts, v, gamma) * direction >= 0.0:
+            if v != 0.0 or _acceleration(p, volts, 0.0, gamma) * direction > 0.0:
+                return gamma
+    return None
+
+
+def screw_response(
+    p: AxisParams, volts: float, t: float, v0: float = 0.0, *, until_stop: bool = False
+) -> tuple[float, float]:
+    """Position change and velocity ``t`` seconds after ``volts`` (after the deadzone:
+    0 inside it) is applied to a carriage moving at ``v0``, integrated numerically
+    (DOP853, rtol 1e-12) from the shaft's torque balance, with the screw's two modes
+    switched where the thread force or the velocity crosses zero and the lock holding a
+    carriage at rest that neither mode moves. Independent of the library's closed form.
+    ``until_stop``: end where the velocity first reaches zero (a turn point)."""
+    from scipy.integrate import solve_ivp
+
+    volts = volts if abs(volts) >= p.deadzone_v else 0.0
+    x, v, left = 0.0, v0, t
+    forced: float | None = None
+    for _ in range(50):
+        if left <= 1e-15:
+            break
+        if forced is not None:
+            direction, gamma = (1.0 if v > 0 else -1.0), forced
+        elif v == 0.0:
+            modes = [(g, s) for s in (1.0, -1.0) if (g := _mode(p, volts, 0.0, s)) is not None]
+            if not modes:
+                break  # locked for the rest
+            gamma, direction = modes[0]
+        else:
+            direction = 1.0 if v > 0 else -1.0
+            gamma = _mode(p, volts, v, direction)
+            assert gamma is not None
+
+        def rhs(_t: float, y: np.ndarray, gamma: float = gamma) -> list[float]:
+            return [y[1], _acceleration(p, volts, y[1], gamma)]
+
+        def stop(_t: float, y: np.ndarray) -> float:
+            return y[1]
+
+        def switch(_t: float, y: np.ndarray, gamma: float = gamma) -> float:
+            return _thread_force(p, volts, y[1], gamma)
+
+        stop.terminal = switch.terminal = True  # type: ignore[attr-defined]
+        stop.direction = -direction  # type: ignore[attr-defined]  # back towards 0
+        # Leaving the mode: F_w d falls through 0 raising, rises through 0 back-driven.
+        raising = gamma == p.gamma_m
+        switch.direction = -direction if raising else direction  # type: ignore[attr-defined]
+        events = [stop, switch]
+        sol = solve_ivp(
+            rhs, (0.0, left), [x, v], method="DOP853", rtol=1e-12, atol=1e-15, events=events
+        )
+        x, v = float(sol.y[0, -1]), float(sol.y[1, -1])
+        left -= float(sol.t[-1])
+        forced = None
+        if sol.status == 1 and sol.t_events[0].size:
+            v = 0.0
+            if until_stop:
+                break
+        elif sol.status == 1:
+            # The thread force crossed zero: the other mode from here.
+            forced = p.gamma_back_m if gamma == p.gamma_m else p.gamma_m
+    return x, v
 
 
 def steady_speed(p: AxisParams, volts: float) -> float:
-    """``(V - K3 g) / K1``: the steady speed for a constant voltage above the deadzone."""
-    return driven_net_voltage(p, volts) / p.k1_v_s_m
+    """``(V - K3 g) / K1``: the steady speed raising (or on a level axis) for a
+    constant voltage above the deadzone."""
+    return (volts - p.gravity_v) / p.k1_v_s_m
 
 
 def step_response(p: AxisParams, volts: float, t: float, v0: float = 0.0) -> tuple[float, float]:
-    """Analytic position change and velocity ``t`` seconds after a constant ``volts``
-    is applied to a carriage moving at ``v0``:
-    ``x = v_inf t + (v0 - v_inf) tau (1 - exp(-t/tau))``."""
-    tau = p.time_constant_s
-    v_inf = driven_net_voltage(p, volts) / p.k1_v_s_m
-    if t <= 0:
-        return 0.0, v0
-    decay = math.exp(-t / tau)
-    return v_inf * t + (v0 - v_inf) * tau * (1.0 - decay), v_inf + (v0 - v_inf) * decay
+    """Position change and velocity ``t`` seconds after a constant ``volts``: see
+    :func:`screw_response`."""
+    return screw_response(p, volts, t, v0)
 
 
 def quantise(x_m: float, res_m: float) -> float:

@@ -153,19 +153,26 @@ def test_gravity_cannot_back_drive_z_at_zero_volts() -> None:
     assert max(abs(i["true_position_m"]) for i in infos) == 0.0
 
 
-def test_zero_volts_brakes_a_moving_carriage_by_back_emf() -> None:
-    """Inside the deadzone the terminals are at 0 V and the lock holds the weight:
-    ``K2 xdd + K1 xd = 0`` so a carriage moving at v0 coasts exactly ``tau v0``."""
+@pytest.mark.parametrize("action", [1.0, -1.0])
+def test_zero_volts_brakes_a_moving_carriage_by_back_emf(action: float) -> None:
+    """Inside the deadzone the terminals are at 0 V: back-EMF braking, with the weight
+    (up: opposing; down: the load back-drives the screw, whose lock resists). The
+    carriage follows the reference integration through the modes to its stop, and then
+    stays: the lock holds it."""
     p = paper_axis("z")
     env = make_env(axis="z")
     env.reset(seed=0)
-    last = run_constant(env, 1.0, 10)[-1]
+    last = run_constant(env, action, 10)[-1]
     x0, v0 = last["true_position_m"], last["true_velocity_m_s"]
     dt = env.unwrapped.dt
     for k, info in enumerate(run_constant(env, 0.0, 40), start=1):
-        coast = v0 * p.time_constant_s * (1.0 - math.exp(-k * dt / p.time_constant_s))
+        coast, v = step_response(p, 0.0, k * dt, v0=v0)
         assert info["true_position_m"] == pytest.approx(x0 + coast, abs=EXACT_M)
-    assert info["true_position_m"] == pytest.approx(x0 + p.time_constant_s * v0, abs=EXACT_M)
+        assert info["true_velocity_m_s"] == pytest.approx(v, abs=EXACT_M / dt)
+    assert info["true_velocity_m_s"] == 0.0
+    # Shorter than the paper's linear model's tau v0 both ways: going up the weight
+    # brakes too, going down the thread's friction on the weight does.
+    assert abs(info["true_position_m"] - x0) < p.time_constant_s * abs(v0)
 
 
 # ---------------------------------------------------------------------- end stops
@@ -413,8 +420,10 @@ def test_scalar_and_array_backends_agree(
     params_list = [paper_axis(a) for a in axes]
     _, _, pairs = _drive_pair(params_list, {"dt": 0.01, **extra}, 150, rng)
     for b, s in pairs:
-        # x, v, E_el, E_cu, E_fr, peak power, current, hit
-        np.testing.assert_allclose(b, s, rtol=1e-12, atol=1e-12)
+        # x, v, E_el, E_cu, E_fr, peak power, current, hit. (The same kernel; the
+        # batched links' piece lengths differ from the single env's in the last bits,
+        # which the mode switches' event times carry to ~1e-11.)
+        np.testing.assert_allclose(b, s, rtol=1e-9, atol=1e-10)
 
 
 @pytest.mark.parametrize("axes", ["zzz", "xyz"])
@@ -448,15 +457,19 @@ def test_backends_agree_with_effects_and_jitter(rng: np.random.Generator) -> Non
         np.testing.assert_allclose(b[:, :2], s[:, :2], rtol=1e-9, atol=1e-9)
 
 
-def test_coasting_driver_coasts_on_mechanical_damping_alone() -> None:
-    """With the motor left open inside the deadzone there is no back-EMF braking: from
-    speed v0 the carriage coasts ``v0 tau_open`` with ``tau_open = K2 / (K1 - K_b/K)``
-    (0.26 s on z) instead of ``v0 tau`` (3.5 ms), draws no current and the energy
-    balance still closes."""
+def test_coasting_driver_coasts_up_against_the_weight() -> None:
+    """With the motor left open inside the deadzone there is no back-EMF braking. Going
+    up the weight still opposes the motion (the screw drives the load, ``F_w > 0``):
+    ``K2 v' + (K1 - K_b/K) v = -K3 g`` from the top speed stops at ``t* = tau_o ln(1 +
+    v0 / v_s)`` after ``tau_o v0 - v_s t*`` with ``tau_o = K2 / (K1 - K_b/K)`` and
+    ``v_s = K3 g / (K1 - K_b/K)``: 27.6 mm on z (67 mm if the weight is dropped), and
+    the lock then holds it. No current flows and the energy balance closes."""
     p = paper_axis("z")
     kbk = p.back_emf_v_s_rad / p.pitch_constant_m_rad
-    tau_open = p.k2_v_s2_m / (p.k1_v_s_m - kbk)
+    k1_open = p.k1_v_s_m - kbk
+    tau_open = p.k2_v_s2_m / k1_open
     assert tau_open == pytest.approx(0.256, abs=0.002)
+    v_s = p.gravity_v / k1_open
     env = gym.make(
         "TeleSurg/LeadScrew-v0",
         effects=["coasting_driver"],
@@ -469,16 +482,20 @@ def test_coasting_driver_coasts_on_mechanical_damping_alone() -> None:
         env.step(np.array([1.0], dtype=np.float32))
     x0, v0 = env.sim.x, env.sim.v
     assert v0 == pytest.approx(p.top_speed_m_s, rel=1e-6)
+    t_star = tau_open * math.log(1.0 + v0 / v_s)
     e_in = cu = fr = 0.0
-    for _ in range(300):  # 3 s off: > 10 tau_open
+    for _ in range(100):  # 1 s off: stopped after t* = 0.25 s
         _, _, _, _, info = env.step(np.array([0.0], dtype=np.float32))
         e_in += info["energy_j"]
         cu += info["copper_loss_j"]
         fr += info["friction_loss_j"]
         assert info["current_a"] == 0.0
     coast = env.sim.x - x0
-    assert coast == pytest.approx(v0 * tau_open * (1 - np.exp(-3.0 / tau_open)), rel=1e-9)
+    assert coast == pytest.approx(tau_open * v0 - v_s * t_star, rel=1e-9)
+    assert coast == pytest.approx(27.6e-3, abs=0.1e-3)
+    assert env.sim.v == 0.0
     ke = 0.5 * p.equivalent_mass_kg * (env.sim.v**2 - v0**2)
     pe = p.carriage_mass_kg * p.gravity_m_s2 * coast
     assert e_in == 0.0 and cu == 0.0
+    assert fr >= 0.0
     assert fr + ke + pe == pytest.approx(0.0, abs=1e-9)

@@ -11,7 +11,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-from helpers import RES_X_M, RES_YZ_M, fresh_rngs, make_env, quantise, steady_speed
+from helpers import (
+    RES_X_M,
+    RES_YZ_M,
+    fresh_rngs,
+    make_env,
+    quantise,
+    screw_response,
+    steady_speed,
+)
 
 from telesurg_env.params import IRCameraParams, paper_axis
 from telesurg_env.sensors import encoder_count, ir_frames
@@ -71,15 +79,9 @@ def test_encoder_count_edges_sit_at_half_counts() -> None:
 
 # -------------------------------------------------------------- single channel
 def _turn_point(p: Any, x0: float, v0: float, volts: float) -> float:
-    """Where a carriage at (x0, v0) turns round under a constant ``volts`` of the
-    opposite sign (analytic: t* = tau ln(1 - v0 / v_inf), x* = x0 + tau v0 + v_inf t*)."""
-    tau = p.time_constant_s
-    u = 0.0 if abs(volts) < p.deadzone_v else volts - p.gravity_v
-    v_inf = u / p.k1_v_s_m
-    if v_inf == 0.0:
-        return x0 + tau * v0  # back-EMF braking: it never turns, it stops at x0 + tau v0
-    t_star = tau * math.log(1.0 - v0 / v_inf)
-    return x0 + tau * v0 + v_inf * t_star
+    """Where a carriage at (x0, v0) turns round (or stops) under a constant ``volts`` of
+    the opposite sign (the reference integration of :func:`helpers.screw_response`)."""
+    return x0 + screw_response(p, volts, 1.0, v0, until_stop=True)[0]
 
 
 @pytest.mark.parametrize("n_forward", range(5, 15))
@@ -116,8 +118,9 @@ def test_single_channel_counts_the_coast_after_reversal_backwards(n_forward: int
 
 
 def test_single_channel_coast_inside_the_deadzone_is_tau_v() -> None:
-    """A small reverse command (inside the deadzone) brakes by back-EMF only: the
-    carriage coasts ``tau v0`` forward, all counted backwards."""
+    """A small reverse command (inside the deadzone) brakes by back-EMF only (and the
+    weight, the load back-driving the screw): the carriage coasts on to its stop point,
+    all counted backwards."""
     p = paper_axis("z")
     res = p.encoder_resolution_m
     env = make_env(encoder="single_channel")
@@ -131,9 +134,10 @@ def test_single_channel_coast_inside_the_deadzone_is_tau_v() -> None:
     for _ in range(20):  # 0.2 s = 57 tau: the coast is complete to 1e-24
         _, _, _, _, info = env.step(np.array([-0.1]))  # -1.38 V: inside the 5 V deadzone
     x_end = info["true_position_m"]
-    assert x_end == pytest.approx(x_s + p.time_constant_s * v_s, abs=1e-12)
+    assert x_end == pytest.approx(x_s + screw_response(p, 0.0, 0.2, v_s)[0], abs=1e-12)
+    assert info["true_velocity_m_s"] == 0.0  # stopped, and the lock holds
     n = math.floor(x_end / res + 0.5) - math.floor(x_s / res + 0.5)
-    assert n >= 2  # tau v0 = 0.92 mm ~ 3 counts
+    assert n >= 2  # a 0.85 mm coast ~ 3 counts
     assert reading_m(env) == pytest.approx(before - n * res, abs=COUNT_TOL * res)
 
 

@@ -183,6 +183,7 @@ class Diagnoser:
         return {
             "armature_resistance_ohm": p.armature_resistance_ohm,
             "back_emf_v_s_m": p.back_emf_v_s_rad / p.pitch_constant_m_rad,
+            "weight_back": p.gamma_back_m / p.gamma_m,
         }
 
     def fit(self, recording: Recording, validation: Recording | None = None) -> Diagnoser:

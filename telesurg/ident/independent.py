@@ -2,8 +2,9 @@
 
 The identification must hold on recordings that do not come from the code it is tested
 with. This module writes the paper's axis again from its state equation ([1], System
-Modeling: ``K2 xdd + K1 xd + K3 g = V_m`` behind the static-friction deadzone), on
-purpose with none of :mod:`telesurg_env.plant`'s choices:
+Modeling: ``K2 xdd + K1 xd + K3 g = V_m`` behind the static-friction deadzone, with
+the screw's back-driven coefficients where the load drives it), on purpose with none
+of :mod:`telesurg_env.plant`'s choices:
 
 * a fixed-step semi-implicit Euler integrator (0.1 ms steps, the damping implicit),
   not the exact zero-order-hold solution with exact stop points;
@@ -68,6 +69,39 @@ def _friction(effects: list[Effect], speed: float, direction: float, x: float) -
     return f
 
 
+class _Screw:
+    """The lead screw's thread in both directions of power flow, written from the
+    force on the carriage: the motor raises the load with ``gamma`` (paper's
+    coefficients), the load back-drives the screw with ``gamma_b`` (the power-screw
+    lowering relation); which holds is checked after the step from the thread force
+    ``F_w = m a + m g + D v`` it implies, and when neither does, the thread locks."""
+
+    def __init__(self, p: AxisParams, h: float) -> None:
+        self.h = h
+        self.m, self.d, self.g = p.carriage_mass_kg, p.viscous_friction_n_s_m, p.gravity_m_s2
+        self.raise_ = (p.k1_v_s_m, p.k2_v_s2_m, p.gravity_v)
+        self.lower = (p.k1_back_v_s_m, p.k2_back_v_s2_m, p.gravity_back_v)
+        self.g_raise, self.g_lower = p.gravity_v, p.gravity_back_v
+
+    def _try(self, v: float, vm: float, f: float, k: tuple[float, float, float]) -> float:
+        k1, k2, g = k
+        return (v + self.h * (vm - g - f) / k2) / (1.0 + self.h * k1 / k2)
+
+    def _thread_power(self, v: float, v_new: float) -> float:
+        a = (v_new - v) / self.h
+        return (self.m * a + self.m * self.g + self.d * v_new) * v_new
+
+    def step(self, v: float, vm: float, f: float) -> float:
+        """The velocity after one step at terminal voltage ``vm``, friction ``f`` (V)."""
+        v_new = self._try(v, vm, f, self.raise_)
+        if self._thread_power(v, v_new) >= 0.0:
+            return v_new
+        v_new = self._try(v, vm, f, self.lower)
+        if self._thread_power(v, v_new) <= 0.0:
+            return v_new
+        return 0.0
+
+
 def closed_loop_independent(
     params: AxisParams,
     effects: list[Effect],
@@ -97,7 +131,6 @@ def closed_loop_independent(
     """
     if friction_law not in FRICTION_LAWS:
         raise ValueError(f"friction_law must be one of {FRICTION_LAWS}, got {friction_law!r}")
-    k1, k2, g = params.k1_v_s_m, params.k2_v_s2_m, params.gravity_v
     dz, supply = params.deadzone_v, params.supply_v
     r_a = params.armature_resistance_ohm
     kb = params.back_emf_v_s_rad / params.pitch_constant_m_rad
@@ -109,6 +142,7 @@ def closed_loop_independent(
     fr = [e for e in effects if not isinstance(e, (CurrentLimit, TransportDelay))]
     n_inner = max(1, int(round(dt / inner_s)))
     h = dt / n_inner
+    screw = _Screw(params, h)
     lag = int(round(delay / h))
     buf = [0.0] * (lag + 1)  # the command the armature sees, lag steps late
     head = 0
@@ -137,24 +171,25 @@ def closed_loop_independent(
             over = vm - kb * v
             if abs(over) > span:
                 vm = kb * v + math.copysign(span, over)
-            drive = vm - (g if driven else 0.0)
             if volts != 0.0:
                 cmd_dir = 1.0 if volts > 0 else -1.0
             if smooth:
                 d = 1.0 if v >= 0 else -1.0
                 f = _friction(fr, abs(v), d, x) * math.tanh(v / SMOOTH_SCALE_M_S)
-                v_new = (v + h * (drive - f) / k2) / (1.0 + h * k1 / k2)
+                v_new = screw.step(v, vm, f)
             elif abs(v) < STICK_BAND_M_S:
-                d = 1.0 if drive >= 0 else -1.0
-                f0 = _friction(fr, 0.0, d, x)
-                if abs(drive) <= f0:
+                # Breakaway: raising against K3 g, lowering against the thread's lock.
+                up, down = vm - screw.g_raise, vm - screw.g_lower
+                d = 1.0 if up > 0 else (-1.0 if down < 0 else 0.0)
+                f0 = _friction(fr, 0.0, d, x) if d != 0.0 else 0.0
+                if d == 0.0 or (up if d > 0 else down) * d <= f0:
                     v_new = 0.0
                 else:
-                    v_new = (v + h * (drive - d * f0) / k2) / (1.0 + h * k1 / k2)
+                    v_new = screw.step(v, vm, d * f0)
             else:
                 d = 1.0 if v > 0 else -1.0
                 f = _friction(fr, abs(v), d, x)
-                v_new = (v + h * (drive - d * f) / k2) / (1.0 + h * k1 / k2)
+                v_new = screw.step(v, vm, d * f)
                 if fr and v_new * v < 0.0:
                     v_new = 0.0  # friction alone does not reverse the carriage
             x_new = x + h * v_new

@@ -305,7 +305,8 @@ def _design_increments(
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """The paper's model in position-increment form (output error over short windows).
 
-    ``tau v' + v = (V_m - K3g driven - friction) / K1`` with ``tau = K2 / K1`` is linear
+    ``tau v' + v = (V_m - K3g w - friction) / K1`` with ``tau = K2 / K1`` (``w`` the
+    weight's share: see below) is linear
     in its amplitudes once ``tau`` and the friction's state dependence are fixed, so the
     travel over each window is ``sum_j beta_j I_j`` where ``I_j`` is the window integral
     of column ``j`` passed through the lag (:func:`lag_increments`). The target is the
@@ -318,7 +319,7 @@ def _design_increments(
     """
     dz = theta["deadzone_v"]
     on = (np.abs(sig.u) >= dz) * 1.0
-    driven, v_m = delayed(on, d), delayed(sig.u * on, d)  # d: the dead time in samples
+    v_m = delayed(sig.u * on, d)  # d: the dead time in samples
     motion = sig.motion
     if any(EFFECTS[e].acts_on_terminal_voltage for e in spec.effects):
         # Constant-current mode: the voltage beyond R_a I_max + the back-EMF does not
@@ -332,6 +333,16 @@ def _design_increments(
             over = v_m - base["back_emf_v_s_m"] * sig.v
             v_m = v_m - np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
     v_state = sig.v if motion is None else 0.5 * (motion.v[:-1] + motion.v[1:])
+    # The weight acts while the carriage moves: fully raising, by ``gamma_b / gamma``
+    # (< 0 on a self-locking screw) while the load back-drives the screw. The model's
+    # own share per period; before there is a model, by the measured direction.
+    if "weight" not in sig.column_cache:
+        sig.column_cache["weight"] = [
+            motion.per_sample(motion.weight)
+            if motion is not None
+            else np.where(sig.v > 0.0, 1.0, np.where(sig.v < 0.0, base["weight_back"], 0.0))
+        ]
+    weight = sig.column_cache["weight"][0]
     fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, motion, cache=sig.column_cache)
     if fcols:
         # Static friction: while the carriage sticks, the friction cancels the drive
@@ -347,13 +358,13 @@ def _design_increments(
                 else np.abs(_sgn(sig.v))
             ]
         free = sig.column_cache["free"][0]
-        v_m, driven = v_m * free, driven * free
+        v_m = v_m * free
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
-        drive = [v_m - theta["gravity_v"] * driven]
+        drive = [v_m - theta["gravity_v"] * weight]
         dnames = ["inv_k1"]
     else:
-        drive = [v_m, driven]
+        drive = [v_m, weight]
         dnames = ["inv_k1", "gravity_over_k1"]
     cols = np.column_stack([*drive, *fcols])
     x_raw = sig.x_raw
