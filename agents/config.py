@@ -13,6 +13,8 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +29,8 @@ __all__ = [
     "load_config",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+#: The shipped ``configs/`` folder (package data: the same from a checkout and a wheel).
+CONFIG_DIR: Traversable = resources.files("configs")
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -202,29 +205,29 @@ def load_config(
     """
     if algo not in ALGOS:
         raise ConfigError(f"unknown algorithm {algo!r}; known: {list(ALGOS)}")
-    path = path if path is not None else CONFIG_DIR / f"{algo}.yml"
-    if not path.is_file():
-        raise ConfigError(f"config file {path} not found")
+    src: Path | Traversable = path if path is not None else CONFIG_DIR / f"{algo}.yml"
+    if not src.is_file():
+        raise ConfigError(f"config file {src} not found")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(src.read_text(encoding="utf-8"))
     except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+        raise ConfigError(f"{src}: not valid YAML: {err}") from None
     if not isinstance(doc, dict) or "default" not in doc:
-        raise ConfigError(f"{path}: needs a top-level 'default:' block")
+        raise ConfigError(f"{src}: needs a top-level 'default:' block")
     from gymnasium.envs.registration import registry
 
     import telesurg_env  # noqa: F401
 
     for key in doc:
         if key != "default" and key not in registry:
-            raise ConfigError(f"{path}: block {key!r} is not a registered env id")
+            raise ConfigError(f"{src}: block {key!r} is not a registered env id")
     if env_id not in registry:
         raise ConfigError(
             f"unknown env id {env_id!r}; registered TeleSurg ids: "
             f"{sorted(k for k in registry if k.startswith('TeleSurg/'))}"
         )
-    base = _check_block(doc["default"], f"{path.name}:default", algo)
-    over = _check_block(doc.get(env_id), f"{path.name}:{env_id}", algo)
+    base = _check_block(doc["default"], f"{src.name}:default", algo)
+    over = _check_block(doc.get(env_id), f"{src.name}:{env_id}", algo)
     merged = {**base, **over}
     merged["env_kwargs"] = {
         **base.get("env_kwargs", {}),
@@ -258,7 +261,7 @@ def load_config(
         residual=residual,
         residual_scale=float(merged.get("residual_scale", 0.3)),
         env_kwargs=merged["env_kwargs"],
-        policy_kwargs=_policy_kwargs(pk, f"{path.name}:{env_id}"),
+        policy_kwargs=_policy_kwargs(pk, f"{src.name}:{env_id}"),
         hyperparams=hyper,
         action_noise_sigma=merged.get("action_noise_sigma"),
     )

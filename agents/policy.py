@@ -43,6 +43,31 @@ class AgentController:
         return self.core.combine(a_base, a_agent), state
 
 
+def _why_corrupt(model_path: Path, err: Exception) -> str:
+    """One line on what is wrong with a stable-baselines3 ``model.zip`` that failed to
+    load: torch's own messages run to several lines of advice on ``weights_only``."""
+    import io
+    import zipfile
+
+    import torch
+
+    if not zipfile.is_zipfile(model_path):
+        return "not a zip archive"
+    with zipfile.ZipFile(model_path) as zf:
+        names = zf.namelist()
+        if "data" not in names:
+            return "no 'data' entry: not a stable-baselines3 save"
+        for name in names:
+            if not name.endswith(".pth"):
+                continue
+            try:
+                torch.load(io.BytesIO(zf.read(name)), map_location="cpu", weights_only=True)
+            except Exception as member_err:
+                return f"its {name} is not a readable PyTorch file ({type(member_err).__name__})"
+    first = next((line.strip() for line in str(err).splitlines() if line.strip()), "")
+    return f"{type(err).__name__}: {first[:200]}"
+
+
 def load_agent(agent_dir: Path, env: gym.Env) -> AgentController:
     """Load ``agent_dir/model.zip`` + ``agent.json`` for use on ``env``.
 
@@ -63,9 +88,8 @@ def load_agent(agent_dir: Path, env: gym.Env) -> AgentController:
     try:
         model = algo.load(model_path, device="cpu")
     except Exception as err:  # zip/pickle/torch errors all mean "corrupt"
-        raise AgentLoadError(
-            f"{model_path}: cannot be loaded ({type(err).__name__}: {err})"
-        ) from None
+        why = _why_corrupt(model_path, err)
+        raise AgentLoadError(f"{model_path}: cannot be loaded: {why}") from None
     core = None
     if meta.get("residual"):
         core = ResidualCore(base_for_env(meta["residual"], env), float(meta["residual_scale"]))

@@ -1,4 +1,11 @@
-"""The ``telesurg`` command line."""
+"""The ``telesurg`` command line.
+
+Every subcommand has one error path: bad input (a value out of range, an unreadable or
+unwritable file, a corrupt agent) ends in one line ``telesurg CMD: error: ...`` on stderr
+and exit status 2, before any work is done or any file written; ``telesurg --debug CMD``
+shows the traceback instead. Warnings (a request outside the arm's travel, say) are one
+line ``telesurg CMD: warning: ...`` each. Anything else is a bug and keeps its traceback.
+"""
 
 from __future__ import annotations
 
@@ -6,15 +13,68 @@ import argparse
 import os
 import sys
 import tempfile
+import traceback
+import warnings
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import NoReturn, TextIO
 
-__all__ = ["main"]
+__all__ = ["build_parser", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors on one line, like every other error of the CLI."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _int_at_least(low: int, what: str) -> Callable[[str], int]:
+    """An argparse ``type``: an integer >= ``low``, the message saying what it is for."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low} ({what}), got {value}")
+        return value
+
+    return parse
+
+
+_SEED = _int_at_least(0, "Gymnasium seeds are non-negative")
+
+
+def _version() -> str:
+    """The installed distribution's version (the source's when it is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("telesurg")
+    except PackageNotFoundError:
+        from telesurg_env import __version__
+
+        return f"{__version__} (not installed)"
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that mean bad input, not a bug: ValueError (ConfigError,
+    AgentLoadError, DataError derive from it), TypeError (an unknown env keyword),
+    OSError (a file), and Gymnasium's own errors when Gymnasium is loaded."""
+    errors: list[type[BaseException]] = [ValueError, TypeError, OSError]
+    gym_error = sys.modules.get("gymnasium.error")
+    if gym_error is not None:
+        errors.append(gym_error.Error)
+    return tuple(errors)
 
 
 def _demo(args: argparse.Namespace) -> int:
     from telesurg.demo import run_demo
 
+    _check_writable(Path(args.out), "--out", directory=True)
     res = run_demo(
         Path(args.out),
         axis=args.axis,
@@ -34,6 +94,7 @@ def _demo(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from telesurg.reproduce import reproduce
 
+    _check_writable(Path(args.out), "--out", directory=True)
     res = reproduce(Path(args.out), step_m=args.step_mm * 1e-3, seed=args.seed)
     print(res.markdown_path.read_text())
     print(f"wrote {res.csv_path}, {res.markdown_path} and {len(res.figures)} figures")
@@ -73,6 +134,9 @@ def _train(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     gym.make(cfg.env_id, **cfg.env_kwargs).close()
+    _check_writable(Path(args.out), "--out", directory=True)
+    if args.export:
+        _check_writable(Path(args.export), "--export", directory=True)
     model = train(
         cfg,
         seed=args.seed,
@@ -95,13 +159,18 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _leaderboard(args: argparse.Namespace) -> int:
-    from telesurg.leaderboard import available_controllers, run_leaderboard
+    from telesurg.leaderboard import AGENT_DIR, available_controllers, run_leaderboard
 
+    agent_dir = Path(args.agent_dir) if args.agent_dir else AGENT_DIR
+    if not agent_dir.is_dir():
+        raise ValueError(f"--agent-dir {agent_dir}: no such folder")
     if args.list:
-        print("\n".join(available_controllers()))
+        print("\n".join(available_controllers(agent_dir)))
         return 0
+    _check_writable(Path(args.out), "--out", directory=True)
     path = run_leaderboard(
         Path(args.out),
+        agent_dir=agent_dir,
         controllers=args.controller or None,
         full=args.full,
         n_seeds=args.seeds,
@@ -186,11 +255,14 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="telesurg",
         description="TeleSurg: a Gymnasium testbed of the low-cost telesurgery arm of "
-        "Dinger et al. (2012).",
+        "Dinger et al. (2012). Bad input ends in one line 'error: ...' and exit status 2.",
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    debug_help = "show the traceback of an error, not only its one-line message"
+    p.add_argument("--debug", action="store_true", help=debug_help)
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser(
         "demo",
@@ -208,7 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="step amplitude in mm; the paper does not state its own (default: 50)",
     )
     d.add_argument("--duration-s", type=float, default=5.0, help="simulated time (default: 5 s)")
-    d.add_argument("--seed", type=int, default=0, help="seed of the IR camera noise (default: 0)")
+    d.add_argument(
+        "--seed", type=_SEED, default=0, help="seed of the IR camera noise, >= 0 (default: 0)"
+    )
     d.add_argument(
         "--encoder",
         choices=("single_channel", "quadrature"),
@@ -233,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=50.0,
         help="step amplitude in mm; the paper does not state its own (default: 50)",
     )
-    r.add_argument("--seed", type=int, default=0, help="env seed (default: 0)")
+    r.add_argument("--seed", type=_SEED, default=0, help="env seed, >= 0 (default: 0)")
     r.set_defaults(func=_reproduce)
     t = sub.add_parser(
         "train",
@@ -253,10 +327,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="env keyword argument, VALUE parsed as YAML (repeatable), e.g. command_latency_s=0.25",
     )
-    t.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    t.add_argument("--seed", type=_SEED, default=0, help="training seed, >= 0 (default: 0)")
     t.add_argument(
         "--steps",
-        type=int,
+        type=_int_at_least(1, "env steps"),
         default=None,
         help="total env steps (default: the config's n_timesteps)",
     )
@@ -265,13 +339,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--export", default=None, help="folder to copy the trained agent to")
     t.add_argument(
         "--eval-freq",
-        type=int,
+        type=_int_at_least(1, "steps between evaluations"),
         default=5000,
         help="steps between held-out evaluations (default: 5000)",
     )
     t.add_argument(
         "--checkpoint-freq",
-        type=int,
+        type=_int_at_least(1, "steps between checkpoints"),
         default=10000,
         help="steps between checkpoints (default: 10000)",
     )
@@ -300,10 +374,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="only these controllers (repeatable; see --list); default: all",
     )
     lb.add_argument("--list", action="store_true", help="list the available controllers and exit")
+    lb.add_argument(
+        "--agent-dir",
+        default=None,
+        help="folder of trained agents, one sub-folder each (agent.json, model.zip); default: "
+        "the committed agents installed with the package",
+    )
     lb.add_argument("--seeds", type=int, default=5, help="evaluation seeds per cell (default: 5)")
     lb.add_argument("--duration-s", type=float, default=10.0, help="episode length (default: 10 s)")
     lb.add_argument(
-        "--workers", type=int, default=None, help="parallel processes (default: all cores)"
+        "--workers",
+        type=_int_at_least(1, "parallel processes"),
+        default=None,
+        help="parallel processes (default: all cores)",
     )
     lb.add_argument(
         "--ray-address",
@@ -373,18 +456,57 @@ def build_parser() -> argparse.ArgumentParser:
         "--report", default=None, help="write diagnosis.md and PNG plots to this folder"
     )
     dg.set_defaults(func=_diagnose)
+    for sp in (d, r, t, lb, dg):
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug_help)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``telesurg`` console command."""
+    """Entry point of the ``telesurg`` console command.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 2 for bad input (one line on stderr), 130 when
+        interrupted.
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
-    except (ValueError, TypeError) as err:
-        print(f"telesurg {args.command}: error: {err}", file=sys.stderr)
-        return 2
+        args = parser.parse_args(argv)
+    except SystemExit as done:  # --help, --version, or a usage error already printed
+        return done.code if isinstance(done.code, int) else 2
+    where = f"telesurg {args.command}"
+
+    def one_line(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
+        text = " ".join(str(message).split())
+        print(f"{where}: warning: {text}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = one_line
+        try:
+            return int(args.func(args))
+        except KeyboardInterrupt:
+            print(f"{where}: interrupted", file=sys.stderr)
+            return 130
+        except _user_errors() as err:
+            if args.debug:
+                traceback.print_exc()
+            else:
+                text = " ".join(str(err).split()) or type(err).__name__
+                print(f"{where}: error: {text}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

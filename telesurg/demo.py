@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,9 +48,16 @@ def run_demo(
     seed: int = 0,
     encoder: str = "single_channel",
 ) -> DemoResult:
-    """Simulate the paper's PI tracking a step on ``axis``; write CSV and plot."""
+    """Simulate the paper's PI tracking a step on ``axis``; write CSV and plot.
+
+    A step outside the axis's travel is run (the carriage stops at the end stop) with a
+    :class:`UserWarning`; a bad ``duration_s`` or ``seed`` raises :class:`ValueError`
+    before anything is written.
+    """
     if not duration_s > 0:
         raise ValueError(f"duration_s must be > 0, got {duration_s!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0 (a Gymnasium seed), got {seed!r}")
     n = int(round(duration_s / 0.01))
     env = gym.make(
         "TeleSurg/LeadScrew-v0",
@@ -58,6 +66,15 @@ def run_demo(
         encoder=encoder,
         max_episode_steps=n,
     )
+    p = env.unwrapped.params
+    if not p.travel_min_m < amplitude_m < p.travel_max_m:
+        warnings.warn(
+            f"a {amplitude_m * 1e3:g} mm step is outside the {axis} axis's travel "
+            f"({p.travel_min_m * 1e3:g} to {p.travel_max_m * 1e3:g} mm from the centre, "
+            "where the carriage starts): the carriage will stop at the end stop",
+            UserWarning,
+            stacklevel=2,
+        )
     obs, _ = env.reset(seed=seed)
     pi = PaperPI(dt=env.unwrapped.dt)
     rows = []

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from agents import trained_dir
+
 __all__ = [
     "COLUMNS",
     "Cell",
@@ -41,7 +43,8 @@ __all__ = [
     "run_leaderboard",
 ]
 
-AGENT_DIR = Path(__file__).resolve().parent.parent / "agents" / "trained"
+#: The committed agents (package data, found by ``importlib.resources``).
+AGENT_DIR = trained_dir()
 LATENCIES_MS = (0, 100, 250, 500)
 REFERENCES = ("step", "sine", "triangle", "surgeon")
 EVAL_SEED_BASE = 20_000
@@ -147,7 +150,11 @@ def code_version() -> str:
     """Package version and git commit (``+dirty`` when the tree has changes)."""
     from telesurg_env import __version__
 
-    root = Path(__file__).resolve().parent.parent
+    # The git commit only of a source checkout: an installed copy sits in
+    # site-packages, which may lie inside some other repository.
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "pyproject.toml").is_file():
+        return __version__
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],

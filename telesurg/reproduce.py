@@ -169,6 +169,8 @@ def reproduce(out_dir: Path, *, step_m: float = 0.05, seed: int = 0) -> Reproduc
     """Run the reproduction; write ``reproduction.csv``, ``reproduction.md`` and PNGs."""
     if not 0 < step_m <= 0.15:
         raise ValueError(f"step_m must be in (0, 0.15] m (inside the travel), got {step_m!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0 (a Gymnasium seed), got {seed!r}")
     factor = calibrate_gain_factor(step_m, seed)
     published = {a: _axis_figures(a, lambda: PaperPI(dt=0.01), step_m, seed) for a in AXIS_NAMES}
     calibrated = {a: _axis_figures(a, _scaled(factor), step_m, seed) for a in AXIS_NAMES}

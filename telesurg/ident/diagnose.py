@@ -29,8 +29,10 @@ single-channel encoder counts it backwards).
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
+import numbers
 import warnings
 from dataclasses import replace
 from typing import Any
@@ -72,11 +74,101 @@ from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.simulator import AxisSimulator, Replay
 
-__all__ = ["Diagnoser", "NotFittedError"]
+__all__ = ["MODELS", "Diagnoser", "NotFittedError"]
 
 
-class NotFittedError(RuntimeError):
-    """``predict``/``score`` called before ``fit``."""
+class NotFittedError(ValueError, AttributeError):
+    """``predict``/``score``/``report`` called before ``fit``.
+
+    A :class:`ValueError` and an :class:`AttributeError`, like scikit-learn's
+    ``sklearn.exceptions.NotFittedError``: ``except ValueError`` catches it, and
+    ``hasattr`` on a fitted-only result is ``False``.
+    """
+
+
+#: The models a fitted Diagnoser can predict with.
+MODELS = ("extended", "nominal")
+
+#: The valid range of each :class:`~telesurg.ident.select.Settings` field, from how it is
+#: used: (low, high, low included, high included, integer).
+_SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
+    # a share of the nominal's held-out error; 1 or more could never be gained
+    "min_gain": (0.0, 1.0, True, False, False),
+    # the bootstrap resamples segments: one segment has no spread
+    "n_segments": (2, math.inf, True, False, True),
+    # something must be fitted and something held out in every cycle
+    "heldout_fraction": (0.0, 1.0, False, False, False),
+    "n_bootstrap": (1, math.inf, True, False, True),
+    # a two-sided interval's confidence ("alpha" = 1 - confidence)
+    "confidence": (0.0, 1.0, False, False, False),
+    # within this share of either end: half the range or more would be all edge
+    "edge_fraction": (0.0, 0.5, True, False, False),
+    "min_level_v": (0.0, math.inf, True, False, False),
+    "nested_v": (0.0, math.inf, True, False, False),
+    "min_moving_fraction": (0.0, 1.0, True, True, False),
+    "min_reversals": (0, math.inf, True, False, True),
+    "min_reversals_level": (0, math.inf, True, False, True),
+    "min_starts": (0, math.inf, True, False, True),
+    "min_span_m": (0.0, math.inf, True, False, False),
+    "polish_evaluations": (1, math.inf, True, False, True),
+    "still_m_s": (0.0, math.inf, True, False, False),
+}
+
+
+def _check_range(
+    name: str, value: Any, low: float, high: float, low_in: bool, high_in: bool, integer: bool
+) -> None:
+    """Raise a ValueError naming ``name`` and its range unless ``value`` is in it."""
+    ok_type = isinstance(value, numbers.Integral if integer else numbers.Real) and not (
+        isinstance(value, bool | np.bool_)
+    )
+    inside = ok_type and (
+        (value >= low if low_in else value > low) and (value <= high if high_in else value < high)
+    )
+    if not inside:
+        kind = "an integer" if integer else "a number"
+        if math.isinf(high):
+            where = f"{'>=' if low_in else '>'} {low:g}"
+        else:
+            where = f"in {'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
+        raise ValueError(f"{name} must be {kind} {where}, got {value!r}")
+
+
+def _check_settings(settings: Settings) -> None:
+    """Every known field of ``settings`` within the range its use allows."""
+    if not isinstance(settings, Settings):
+        raise TypeError(
+            f"settings must be a telesurg.ident.select.Settings, got {type(settings).__name__}"
+        )
+    for name, bounds in _SETTINGS_RANGES.items():
+        if hasattr(settings, name):
+            _check_range(f"settings.{name}", getattr(settings, name), *bounds)
+
+
+def _check_recording(recording: Any, where: str) -> None:
+    """A clear error for what is not a :class:`~telesurg.ident.data.Recording`."""
+    if not isinstance(recording, Recording):
+        got = type(recording).__name__
+        if isinstance(recording, np.ndarray):
+            got = f"a bare numpy array of shape {recording.shape}"
+        raise TypeError(
+            f"Diagnoser.{where} expects a Recording (time t in s, input u in V, position x "
+            "in m, optional ref in m: Recording(t=..., u=..., x=...) or "
+            f"load_recording(path)), got {got}"
+        )
+
+
+def _same(a: Any, b: Any) -> bool:
+    """``a == b`` for a repr's purposes (False when they do not compare)."""
+    try:
+        return bool(a == b)
+    except Exception:
+        return False
+
+
+def _check_model(model: Any) -> None:
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
 
 
 def _nested_gap(row: dict[str, Any]) -> float:
@@ -149,33 +241,129 @@ class Diagnoser:
         input_model: str = "auto",
         settings: Settings | None = None,
     ) -> None:
+        # Every argument is checked here, before anything is stored (set_params goes
+        # through here too), and stored as given, so sklearn.base.clone's identity check
+        # holds; None becomes its default (base_params, settings, min_gain).
         if nominal not in ("paper", "linear"):
             raise ValueError(f"nominal must be 'paper' or 'linear', got {nominal!r}")
+        if isinstance(candidates, str) or not all(isinstance(c, str) for c in candidates):
+            raise TypeError(
+                f"candidates must be a sequence of effect names, got {candidates!r}; known: "
+                f"{list(CANDIDATES)}"
+            )
         unknown = set(candidates) - set(CANDIDATES)
         if unknown:
             raise ValueError(
                 f"unknown candidate effects {sorted(unknown)}; known: {list(CANDIDATES)}"
             )
-        self.nominal = nominal
-        self.candidates = tuple(candidates)
-        self.base_params = base_params or paper_axis("z")
-        self.settings = settings or Settings()
-        self.min_gain = float(self.settings.min_gain if min_gain is None else min_gain)
-        if not 0.0 <= self.min_gain < 1.0:
-            raise ValueError(f"min_gain must be in [0, 1), got {min_gain!r}")
-        self.cutoff_hz = cutoff_hz
-        if not window_s > 0:
-            raise ValueError(f"window_s must be > 0 s, got {window_s!r}")
-        self.window_s = float(window_s)
-        if not (isinstance(refine, int) and 0 <= refine <= 10):
-            raise ValueError(f"refine must be an integer in [0, 10], got {refine!r}")
-        self.refine = refine
-        self.resimulate_closed_loop = bool(resimulate_closed_loop)
+        if base_params is not None and not isinstance(base_params, AxisParams):
+            raise TypeError(
+                "base_params must be a telesurg_env.params.AxisParams (e.g. paper_axis('z')) "
+                f"or None, got {type(base_params).__name__}"
+            )
+        settings = Settings() if settings is None else settings
+        _check_settings(settings)
+        min_gain = settings.min_gain if min_gain is None else min_gain
+        _check_range("min_gain", min_gain, *_SETTINGS_RANGES["min_gain"])
+        if cutoff_hz is not None:
+            # The data's Nyquist frequency bounds it from above (the filter says so).
+            _check_range("cutoff_hz", cutoff_hz, 0.0, math.inf, False, False, False)
+        _check_range("window_s", window_s, 0.0, math.inf, False, False, False)
+        _check_range("refine", refine, 0, 10, True, True, True)
+        if not isinstance(resimulate_closed_loop, bool | np.bool_):
+            raise TypeError(
+                f"resimulate_closed_loop must be True or False, got {resimulate_closed_loop!r}"
+            )
         if input_model not in ("auto", "recorded", "loop_law"):
             raise ValueError(
                 f"input_model must be 'auto', 'recorded' or 'loop_law', got {input_model!r}"
             )
+        self.nominal = nominal
+        self.candidates = tuple(candidates)
+        self.base_params = paper_axis("z") if base_params is None else base_params
+        self.settings = settings
+        self.min_gain = min_gain
+        self.cutoff_hz = cutoff_hz
+        self.window_s = window_s
+        self.refine = refine
+        self.resimulate_closed_loop = resimulate_closed_loop
         self.input_model = input_model
+
+    # ------------------------------------------------- scikit-learn's parameters
+    @classmethod
+    def _get_param_names(cls) -> list[str]:
+        """The constructor's parameter names, sorted (as scikit-learn's BaseEstimator)."""
+        sig = inspect.signature(cls.__init__)
+        return sorted(
+            p.name
+            for p in sig.parameters.values()
+            if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        )
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """The constructor's parameters as stored (scikit-learn's estimator API).
+
+        Parameters
+        ----------
+        deep : bool
+            Accepted for scikit-learn's API; no parameter is itself an estimator.
+
+        Returns
+        -------
+        dict
+            Parameter name to value; ``Diagnoser(**d.get_params())`` is ``d`` unfitted.
+
+        Examples
+        --------
+        >>> from sklearn.base import clone  # doctest: +SKIP
+        >>> clone(Diagnoser(refine=3)).refine  # doctest: +SKIP
+        3
+        """
+        return {name: getattr(self, name) for name in self._get_param_names()}
+
+    def set_params(self, **params: Any) -> Diagnoser:
+        """Set constructor parameters, checked as the constructor checks them; no
+        parameter changes unless all are valid. A new ``settings`` without ``min_gain``
+        brings its own ``min_gain``, unless ``min_gain`` was set apart from the settings.
+
+        Returns
+        -------
+        Diagnoser
+            ``self``.
+        """
+        valid = self._get_param_names()
+        unknown = sorted(set(params) - set(valid))
+        if unknown:
+            raise ValueError(f"invalid parameter(s) {unknown} for Diagnoser; valid: {valid}")
+        merged = {**self.get_params(), **params}
+        if "settings" in params and "min_gain" not in params:
+            if self.min_gain == self.settings.min_gain:
+                merged["min_gain"] = None
+        checked = type(self)(**merged)
+        for name in valid:
+            setattr(self, name, getattr(checked, name))
+        return self
+
+    def __repr__(self) -> str:
+        """``Diagnoser(...)`` with the parameters that differ from their defaults."""
+        defaults = {
+            "nominal": "paper",
+            "candidates": CANDIDATES,
+            "base_params": paper_axis("z"),
+            "min_gain": self.settings.min_gain,
+            "cutoff_hz": None,
+            "window_s": 0.05,
+            "refine": 2,
+            "resimulate_closed_loop": True,
+            "input_model": "auto",
+            "settings": Settings(),
+        }
+        shown = [
+            f"{name}={value!r}"
+            for name, value in self.get_params().items()
+            if name not in defaults or not _same(value, defaults[name])
+        ]
+        return f"{type(self).__name__}({', '.join(shown)})"
 
     # ---------------------------------------------------------------- fitting
     def _base(self) -> dict[str, float]:
@@ -188,6 +376,9 @@ class Diagnoser:
     def fit(self, recording: Recording, validation: Recording | None = None) -> Diagnoser:
         """Fit on ``recording`` (its first 70 % if no ``validation`` is given) and
         judge on the held-out data."""
+        _check_recording(recording, "fit")
+        if validation is not None:
+            _check_recording(validation, "fit (validation)")
         self.warnings_: list[str] = []
         if self.nominal == "paper":
             # Unit errors stop here, before any fitting (the command line says so too).
@@ -450,6 +641,7 @@ class Diagnoser:
         with the fitted K1, K2, K3g and deadzone) and the found effects' plug-ins, ready
         for ``gym.make("TeleSurg/LeadScrew-v0", params=..., effects=...)``."""
         self._require()
+        _check_model(model)
         if self.nominal != "paper":
             raise ValueError("model_params needs the paper's nominal structure")
         fit = (self.extended_ if model == "extended" else self.nominal_)["fit"]
@@ -462,6 +654,8 @@ class Diagnoser:
     def resimulate(self, recording: Recording, *, model: str = "extended") -> np.ndarray:
         """The encoder reading the fitted model predicts for ``recording`` in closed loop
         under the recording's own PI (``recording.ref`` and ``.controller`` needed)."""
+        self._require()
+        _check_recording(recording, "resimulate")
         params, effects = self.model_params(model)
         return resimulate(recording, params, effects)
 
@@ -839,6 +1033,8 @@ class Diagnoser:
     def predict(self, recording: Recording, *, model: str = "extended") -> np.ndarray:
         """The channel (V or N) the fitted model predicts for ``recording``'s motion."""
         self._require()
+        _check_recording(recording, "predict")
+        _check_model(model)
         row = self.extended_ if model == "extended" else self.nominal_
         r, y = channel_residual(self._signals(recording, row["fit"]), row["fit"], self._base())
         return y - r
@@ -846,6 +1042,8 @@ class Diagnoser:
     def error_pct(self, recording: Recording, *, model: str = "extended") -> float:
         """Relative channel error ``100 ||y - y_hat|| / ||y||`` (the EMPS measure)."""
         self._require()
+        _check_recording(recording, "error_pct")
+        _check_model(model)
         row = self.extended_ if model == "extended" else self.nominal_
         return self._error_pct(self._signals(recording, row["fit"]), row["fit"])
 
@@ -859,6 +1057,7 @@ class Diagnoser:
     def score(self, recording: Recording) -> float:
         """Coefficient of determination R^2 of the extended model on the channel."""
         self._require()
+        _check_recording(recording, "score")
         fit = self.extended_["fit"]
         r, y = channel_residual(self._signals(recording, fit), fit, self._base())
         return float(1 - np.sum(r**2) / np.sum((y - np.mean(y)) ** 2))
