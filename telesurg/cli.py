@@ -458,6 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     dg.set_defaults(func=_diagnose)
     for sp in (d, r, t, lb, dg):
         sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug_help)
+        sp.set_defaults(command_parser=sp)  # its usage errors name the subcommand
     return p
 
 
@@ -477,7 +478,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:
+            args.command_parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as done:  # --help, --version, or a usage error already printed
         return done.code if isinstance(done.code, int) else 2
     where = f"telesurg {args.command}"

@@ -12,6 +12,7 @@ import numpy as np
 import telesurg_env  # noqa: F401  (registers the envs)
 from baselines import PaperPI
 from telesurg.io import atomic_write_csv
+from telesurg_env.params import AxisParams
 
 __all__ = ["DemoResult", "run_demo"]
 
@@ -47,9 +48,11 @@ def run_demo(
     duration_s: float = 5.0,
     seed: int = 0,
     encoder: str = "single_channel",
+    params: AxisParams | None = None,
 ) -> DemoResult:
     """Simulate the paper's PI tracking a step on ``axis``; write CSV and plot.
 
+    ``params`` replaces the paper's parameters of ``axis`` (an identified model, say).
     A step outside the axis's travel is run (the carriage stops at the end stop) with a
     :class:`UserWarning`; a bad ``duration_s`` or ``seed`` raises :class:`ValueError`
     before anything is written.
@@ -64,6 +67,7 @@ def run_demo(
         axis=axis,
         reference={"kind": "step", "amplitude_m": amplitude_m, "start_s": 0.1},
         encoder=encoder,
+        params=params,
         max_episode_steps=n,
     )
     p = env.unwrapped.params

@@ -210,10 +210,8 @@ def test_cli_reproduce_bad_step_returns_2_and_writes_nothing(
     assert not out.exists()
 
 
-def test_cli_unknown_option_exits_with_usage_error(tmp_path: Path) -> None:
-    with pytest.raises(SystemExit) as exc:
-        main(["reproduce", "--out", str(tmp_path), "--step-cm", "5"])
-    assert exc.value.code == 2
+def test_cli_unknown_option_is_a_usage_error(tmp_path: Path) -> None:
+    assert main(["reproduce", "--out", str(tmp_path), "--step-cm", "5"]) == 2
 
 
 def test_cli_demo_writes_the_csv_and_png(

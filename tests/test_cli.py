@@ -1,0 +1,242 @@
+"""The command line's one error path: bad input ends in one line ``telesurg CMD: error:
+...`` and exit status 2, before any work or any file written; ``--debug`` shows the
+traceback; warnings are one line; ``--version``."""
+
+from __future__ import annotations
+
+import shutil
+import tomllib
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from telesurg.cli import main
+from telesurg.leaderboard import AGENT_DIR
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def one_error_line(capsys: pytest.CaptureFixture[str], command: str) -> str:
+    """The single stderr line of a failed ``command`` (and nothing else on stderr)."""
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"telesurg {command}: error: "), err
+    return lines[0]
+
+
+def test_version_is_the_distribution_version(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--version"]) == 0
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert capsys.readouterr().out.strip().startswith(f"telesurg {version}")
+
+
+@pytest.mark.parametrize("command", ["demo", "reproduce"])
+def test_a_negative_seed_is_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str
+) -> None:
+    out = tmp_path / "out"
+    assert main([command, "--seed", "-1", "--out", str(out)]) == 2
+    line = one_error_line(capsys, command)
+    assert "--seed" in line and ">= 0" in line and "-1" in line
+    assert not out.exists()
+
+
+def test_the_library_rejects_a_negative_seed_too(tmp_path: Path) -> None:
+    from telesurg.demo import run_demo
+    from telesurg.reproduce import reproduce
+
+    with pytest.raises(ValueError, match=r"seed must be an integer >= 0"):
+        run_demo(tmp_path / "d", seed=-1)
+    with pytest.raises(ValueError, match=r"seed must be an integer >= 0"):
+        reproduce(tmp_path / "r", seed=-1)
+    assert not any(tmp_path.iterdir())
+
+
+def test_usage_errors_are_one_line_too(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "--step-cm", "5"]) == 2
+    line = one_error_line(capsys, "reproduce")
+    assert "--step-cm" in line and "--help" in line
+    assert main(["demo", "--seed", "zero"]) == 2
+    assert "'zero'" in one_error_line(capsys, "demo")
+    assert main(["leaderboard", "--workers", "0"]) == 2
+    assert ">= 1" in one_error_line(capsys, "leaderboard")
+
+
+def test_debug_shows_the_traceback_before_or_after_the_command(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = ["--duration-s", "-1", "--out", str(tmp_path / "d")]
+    for argv in (["--debug", "demo", *bad], ["demo", *bad, "--debug"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "Traceback (most recent call last)" in err and "duration_s must be > 0" in err
+    assert main(["demo", *bad]) == 2
+    assert "Traceback" not in one_error_line(capsys, "demo")
+
+
+def test_a_bug_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Only bad input is reduced to one line: an unexpected error is not hidden."""
+    import telesurg.demo
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(telesurg.demo, "run_demo", broken)
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(["demo", "--out", str(tmp_path / "d")])
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["demo", "--out", "{file}"],
+        ["reproduce", "--out", "/proc/x"],
+        ["train", "--algo", "ppo", "--out", "{file}"],
+        ["train", "--algo", "ppo", "--out", "{tmp}/run", "--export", "/proc/x"],
+        ["leaderboard", "--out", "{file}"],
+    ],
+)
+def test_output_paths_are_checked_before_any_work(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    argv: list[str],
+) -> None:
+    import agents.train
+    import telesurg.demo
+    import telesurg.leaderboard
+    import telesurg.reproduce
+
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the work started before the output path was checked")
+
+    for module, name in (
+        (telesurg.demo, "run_demo"),
+        (telesurg.reproduce, "reproduce"),
+        (agents.train, "train"),
+        (telesurg.leaderboard, "run_leaderboard"),
+    ):
+        monkeypatch.setattr(module, name, no_work)
+    existing = tmp_path / "a_file"
+    existing.write_text("keep me")
+    argv = [a.format(file=existing, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    line = one_error_line(capsys, argv[0])
+    assert "--out" in line or "--export" in line
+    assert existing.read_text() == "keep me"
+    assert not (tmp_path / "run").exists()
+
+
+def test_diagnose_outputs_and_binary_files_fail_before_the_fit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from telesurg.ident.diagnose import Diagnoser
+    from telesurg.ident.generator import make_case
+
+    def no_fit(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the fit started")
+
+    monkeypatch.setattr(Diagnoser, "fit", no_fit)
+    rec = make_case(12, effect=None, encoder="paper", duration_s=3.0).recording
+    csv_path = rec.to_csv(tmp_path / "r.csv")
+    report_onto = tmp_path / "existing.md"
+    report_onto.write_text("keep me")
+    for flags, named in (
+        (["--json", "/proc/x.json"], "--json /proc/x.json"),
+        (["--json", str(tmp_path)], "is a folder"),
+        (["--report", str(report_onto)], "--report"),
+    ):
+        assert main(["diagnose", str(csv_path), *flags]) == 2
+        assert named in one_error_line(capsys, "diagnose")
+    assert report_onto.read_text() == "keep me"
+    binary = tmp_path / "b.csv"
+    binary.write_bytes(bytes(range(256)) * 8)
+    assert main(["diagnose", str(binary)]) == 2
+    assert "b.csv: not a text CSV file" in one_error_line(capsys, "diagnose")
+    mat = tmp_path / "b.mat"
+    mat.write_bytes(bytes(range(256)) * 8)
+    assert main(["diagnose", str(mat)]) == 2
+    assert "b.mat: not a readable MATLAB file" in one_error_line(capsys, "diagnose")
+
+
+def garbage_policy_agent(root: Path) -> Path:
+    """A copy of a committed agent whose ``policy.pth`` inside ``model.zip`` is garbage."""
+    src = AGENT_DIR / "ppo_L250"
+    dest = root / "bad"
+    dest.mkdir(parents=True)
+    shutil.copy2(src / "agent.json", dest / "agent.json")
+    with zipfile.ZipFile(src / "model.zip") as zin, zipfile.ZipFile(dest / "model.zip", "w") as z:
+        for item in zin.infolist():
+            data = b"garbage " * 64 if item.filename == "policy.pth" else zin.read(item)
+            z.writestr(item, data)
+    return dest
+
+
+def test_a_garbage_policy_in_an_agent_zip_is_one_line_naming_the_zip(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = garbage_policy_agent(tmp_path / "agents")
+    out = tmp_path / "board"
+    argv = ["leaderboard", "--agent-dir", str(bad.parent), "--controller", "agent:bad"]
+    assert main([*argv, "--out", str(out)]) == 2
+    line = one_error_line(capsys, "leaderboard")
+    assert f"{bad / 'model.zip'}: cannot be loaded" in line and "policy.pth" in line
+    assert not out.exists()
+
+
+def test_leaderboard_lists_the_agents_of_agent_dir(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    garbage_policy_agent(tmp_path / "agents")
+    assert main(["leaderboard", "--list", "--agent-dir", str(tmp_path / "agents")]) == 0
+    listed = capsys.readouterr().out.split()
+    assert "agent:bad" in listed and "paper_pi" in listed
+    assert not any(n.startswith("agent:ppo") for n in listed)
+    assert main(["leaderboard", "--list", "--agent-dir", str(tmp_path / "none")]) == 2
+    assert "--agent-dir" in one_error_line(capsys, "leaderboard")
+
+
+def test_a_step_outside_the_travel_warns_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from telesurg_env.params import paper_axis
+
+    z = paper_axis("z")
+    out = tmp_path / "d"
+    argv = ["demo", "--duration-s", "0.3", "--out", str(out)]
+    assert main([*argv, "--amplitude-mm", "500"]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warned) == 1 and warned[0].startswith("telesurg demo: warning: a 500 mm step")
+    assert f"({z.travel_min_m * 1e3:g} to {z.travel_max_m * 1e3:g} mm" in warned[0]
+    assert (out / "demo_step_response.csv").is_file()  # a warning, not an error
+    assert main([*argv, "--amplitude-mm", "50"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_the_travel_limit_comes_from_the_axis_params(tmp_path: Path) -> None:
+    """Not a literal 200 mm: an axis with a shorter travel warns sooner."""
+    from dataclasses import replace
+
+    from telesurg.demo import run_demo
+    from telesurg_env.params import paper_axis
+
+    short = replace(paper_axis("z"), travel_min_m=-0.04, travel_max_m=0.04, home_switch_m=-0.03)
+    with pytest.warns(UserWarning, match=r"outside the z axis's travel \(-40 to 40 mm"):
+        run_demo(tmp_path, amplitude_m=0.05, duration_s=0.1, params=short)
+
+
+def test_a_garbage_policy_is_one_line_from_the_library_too(tmp_path: Path) -> None:
+    import gymnasium as gym
+
+    from agents.policy import AgentLoadError, load_agent
+    from telesurg.leaderboard import Scenario
+
+    bad = garbage_policy_agent(tmp_path)
+    env = gym.make("TeleSurg/LeadScrew-v0", **Scenario(0, True, "surgeon").env_kwargs())
+    with pytest.raises(AgentLoadError) as err:
+        load_agent(bad, env)
+    message = str(err.value)
+    assert "\n" not in message and "weights_only" not in message  # not torch's advice
+    assert message.startswith(f"{bad / 'model.zip'}: cannot be loaded: its policy.pth")

@@ -1,0 +1,126 @@
+"""The Diagnoser as a scikit-learn estimator: parameters, clone, repr, validation, the
+not-fitted error and the input it expects."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+
+from telesurg.ident.data import Recording
+from telesurg.ident.diagnose import Diagnoser, NotFittedError
+from telesurg.ident.generator import make_case
+from telesurg.ident.select import Settings
+from telesurg_env.params import paper_axis
+
+
+@pytest.fixture(scope="module")
+def fitted() -> tuple[Diagnoser, Recording]:
+    """A quick fit: a 3 s generated PI recording, the nominal model only."""
+    rec = make_case(12, effect=None, encoder="paper", duration_s=3.0).recording
+    return Diagnoser(candidates=(), resimulate_closed_loop=False).fit(rec), rec
+
+
+def test_get_params_are_the_constructor_arguments() -> None:
+    d = Diagnoser("linear", refine=3, min_gain=0.1, window_s=0.02)
+    params = d.get_params()
+    assert set(params) == {
+        "nominal",
+        "candidates",
+        "base_params",
+        "min_gain",
+        "cutoff_hz",
+        "window_s",
+        "refine",
+        "resimulate_closed_loop",
+        "input_model",
+        "settings",
+    }
+    assert params["nominal"] == "linear" and params["refine"] == 3
+    assert params["min_gain"] == 0.1 and params["window_s"] == 0.02
+    assert Diagnoser(**params).get_params() == params
+
+
+def test_clone_gives_an_unfitted_copy_with_the_same_parameters(
+    fitted: tuple[Diagnoser, Recording],
+) -> None:
+    d, _ = fitted
+    c = clone(d)
+    assert c is not d and c.get_params() == d.get_params()
+    with pytest.raises(NotFittedError, match="not fitted"):
+        c.report()
+    settings = Settings(n_bootstrap=500)
+    c = clone(Diagnoser(refine=4, settings=settings, base_params=paper_axis("x")))
+    assert c.refine == 4 and c.settings == settings and c.base_params == paper_axis("x")
+
+
+def test_set_params_checks_like_the_constructor_and_changes_nothing_on_error() -> None:
+    d = Diagnoser()
+    assert d.set_params(refine=5, nominal="linear") is d
+    assert (d.refine, d.nominal) == (5, "linear")
+    with pytest.raises(ValueError, match=r"refine must be an integer in \[0, 10\]"):
+        d.set_params(refine=-3, nominal="paper")
+    assert (d.refine, d.nominal) == (5, "linear")
+    with pytest.raises(ValueError, match=r"invalid parameter\(s\) \['alpha'\]"):
+        d.set_params(alpha=2)
+    # A new settings object brings its min_gain unless min_gain was set on its own.
+    assert d.set_params(settings=Settings(min_gain=0.2)).min_gain == 0.2
+    d = Diagnoser(min_gain=0.1).set_params(settings=Settings(min_gain=0.2))
+    assert d.min_gain == 0.1
+
+
+def test_repr_shows_the_parameters_that_differ_from_the_defaults() -> None:
+    assert repr(Diagnoser()) == "Diagnoser()"
+    assert repr(Diagnoser("linear", refine=3)) == "Diagnoser(nominal='linear', refine=3)"
+    assert repr(Diagnoser(min_gain=0.05)) == "Diagnoser()"  # the settings' own value
+
+
+def test_not_fitted_error_is_a_value_error_and_an_attribute_error() -> None:
+    assert issubclass(NotFittedError, ValueError)
+    assert issubclass(NotFittedError, AttributeError)
+    with pytest.raises(ValueError, match="not fitted"):
+        Diagnoser().predict(make_case(1, effect=None, duration_s=3.0).recording)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"refine": -3}, ValueError, r"refine must be an integer in \[0, 10\], got -3"),
+        ({"refine": 2.5}, ValueError, r"refine must be an integer"),
+        ({"refine": True}, ValueError, r"refine must be an integer"),
+        ({"min_gain": -1}, ValueError, r"min_gain must be a number in \[0, 1\), got -1"),
+        ({"min_gain": 1.0}, ValueError, r"min_gain must be a number in \[0, 1\)"),
+        ({"cutoff_hz": 0.0}, ValueError, r"cutoff_hz must be a number > 0"),
+        ({"window_s": math.nan}, ValueError, r"window_s must be a number > 0"),
+        ({"window_s": math.inf}, ValueError, r"window_s must be a number > 0"),
+        # "alpha" is one minus the interval's confidence
+        ({"settings": Settings(confidence=2)}, ValueError, r"settings.confidence .* \(0, 1\)"),
+        ({"settings": Settings(n_segments=1)}, ValueError, r"settings.n_segments .* >= 2"),
+        ({"settings": Settings(heldout_fraction=1.0)}, ValueError, r"heldout_fraction"),
+        ({"settings": Settings(edge_fraction=0.5)}, ValueError, r"edge_fraction .* \[0, 0.5\)"),
+        ({"settings": {"min_gain": 0.1}}, TypeError, r"settings must be a .*Settings"),
+        ({"candidates": "coulomb_friction"}, TypeError, r"sequence of effect names"),
+        ({"base_params": "z"}, TypeError, r"base_params must be a .*AxisParams"),
+        ({"resimulate_closed_loop": "no"}, TypeError, r"resimulate_closed_loop must be True"),
+    ],
+)
+def test_constructor_arguments_are_checked(kwargs: dict, error: type, match: str) -> None:
+    with pytest.raises(error, match=match):
+        Diagnoser(**kwargs)
+
+
+def test_predict_on_a_bare_array_says_what_it_expects(
+    fitted: tuple[Diagnoser, Recording],
+) -> None:
+    d, rec = fitted
+    arr = np.column_stack([rec.t, rec.u, rec.x])
+    for method in (d.predict, d.score, d.error_pct):
+        with pytest.raises(TypeError, match=r"expects a Recording .* bare numpy array of shape"):
+            method(arr)
+    with pytest.raises(TypeError, match=r"Diagnoser.fit expects a Recording"):
+        Diagnoser().fit(arr)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"model must be one of \('extended', 'nominal'\)"):
+        d.predict(rec, model="best")
+    assert d.predict(rec).shape == d.predict(rec, model="nominal").shape
