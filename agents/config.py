@@ -210,6 +210,8 @@ def load_config(
         raise ConfigError(f"config file {src} not found")
     try:
         doc = yaml.safe_load(src.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{src}: not a text (UTF-8) YAML file") from None
     except yaml.YAMLError as err:
         raise ConfigError(f"{src}: not valid YAML: {err}") from None
     if not isinstance(doc, dict) or "default" not in doc:

@@ -240,3 +240,12 @@ def test_a_garbage_policy_is_one_line_from_the_library_too(tmp_path: Path) -> No
     message = str(err.value)
     assert "\n" not in message and "weights_only" not in message  # not torch's advice
     assert message.startswith(f"{bad / 'model.zip'}: cannot be loaded: its policy.pth")
+
+
+def test_a_binary_config_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    binary = tmp_path / "ppo.yml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    argv = ["train", "--algo", "ppo", "--config", str(binary), "--out", str(tmp_path / "run")]
+    assert main(argv) == 2
+    assert f"{binary}: not a text (UTF-8) YAML file" in one_error_line(capsys, "train")
+    assert not (tmp_path / "run").exists()
