@@ -264,11 +264,14 @@ def _record(
     drive_v: float,
     driven: float,
     weight: float,
+    back_v: float,
 ) -> int:
     """One row of a replay's record (``h``, start speed, moving, start position,
     terminal voltage, driven, weight: the share of ``K3 g`` that acted, 1 raising and
-    ``gamma_b / gamma`` back-driven, time-weighted), if ``probe`` has room (the env's
-    steps pass none)."""
+    ``gamma_b / gamma`` back-driven, time-weighted; back_v: the mean of ``(K2 - K2_b)
+    a + (K1 - K1_b) v`` over the back-driven time, the voltage by which the raising
+    mode's equation misses the back-driven one), if ``probe`` has room (the env's steps
+    pass none)."""
     if n < probe.shape[0]:
         probe[n, 0] = h
         probe[n, 1] = v0
@@ -277,6 +280,7 @@ def _record(
         probe[n, 4] = drive_v
         probe[n, 5] = driven
         probe[n, 6] = weight
+        probe[n, 7] = back_v
         return n + 1
     return n
 
@@ -354,23 +358,25 @@ def _impact_time(
 @njit(cache=True)
 def _advance(
     c: np.ndarray,
+    e: np.ndarray,
     x: float,
     v: float,
     src: float,
     volt: bool,
     h: float,
     f_run: float,
-    f_pos: float,
-    f_neg: float,
-    stick: bool,
-) -> tuple[float, float, float, float, float, float, float, float, float, float, float]:
+    has_friction: bool,
+) -> tuple[float, float, float, float, float, float, float, float, float, float, float, float]:
     """Integrate ``h`` seconds at a constant drive, exactly, through the screw's modes.
 
     The drive is ``src`` volts: the terminal voltage when ``volt`` (the back-EMF then
     brakes), else ``R_a I`` at a constant current (a current limit; 0 for an open
-    motor). Friction effects are held at ``f_run`` while moving (``f_pos`` / ``f_neg``
-    from rest, the breakaway levels); with ``stick`` the carriage stays where its
-    velocity reaches zero (the next substep decides), without it it turns round there.
+    motor). Friction effects (``has_friction``) are held at ``f_run`` while moving; at
+    rest at the start, the breakaway test of :func:`_at_rest` with the friction's
+    breakaway levels there decides whether the carriage moves; where the velocity
+    reaches zero (the stop point is exact) it stays for the rest of ``h`` and the next
+    substep decides (so a substep moves one way only, which the identification's
+    friction columns rely on). Without friction the carriage turns round at once.
 
     The screw's two modes ([1]'s state equation, with ``gamma`` or ``gamma_b``: see
     :attr:`~telesurg_env.params.AxisParams.gamma_back_m`): the motor drives the load
@@ -384,16 +390,17 @@ def _advance(
     energy and a carriage driven into a stop stays there (stalled).
 
     Returns ``(x, v, electrical_j, copper_j, friction_j, peak_w, edges, moving_s,
-    first_direction, hit, weight_s)``: ``friction_j`` holds the viscous, thread, effect and
+    first_direction, hit, weight_s, back_vs)``: ``friction_j`` holds the viscous, thread, effect and
     impact losses, ``edges`` the encoder counts crossed (every stretch is monotonic),
     ``moving_s`` the time spent moving, ``first_direction`` that of the first motion,
     ``weight_s`` the time integral of the weight's share (1 raising, ``gamma_b /
-    gamma`` back-driven).
+    gamma`` back-driven), ``back_vs`` that of ``(K2 - K2_b) a + (K1 - K1_b) v`` over
+    the back-driven stretches (exact: ``(K2 - K2_b) dv + (K1 - K1_b) dx``).
     """
     kbk, inv_r, res = c[C_KBK], c[C_INV_R], c[C_RESOLUTION]
     lo, hi = c[C_TRAVEL_MIN], c[C_TRAVEL_MAX]
     n1 = c[C_N1] - (kbk if volt else 0.0)
-    e_el = e_cu = e_fr = peak = edges = moving = first = hit = w_grav = 0.0
+    e_el = e_cu = e_fr = peak = edges = moving = first = hit = w_grav = back = 0.0
     t_left = h
     f_mag = f_run
     force_mode = 0  # after a switch at n = 0: +1 forward, -1 back-driven (no re-test)
@@ -401,6 +408,8 @@ def _advance(
         if t_left <= 0.0:
             break
         if v == 0.0:
+            f_pos = friction_v(e, 0.0, 1.0, x) if has_friction else 0.0
+            f_neg = friction_v(e, 0.0, -1.0, x) if has_friction else 0.0
             d = _at_rest(c, src, f_pos, f_neg)
             if (d > 0.0 and x >= hi) or (d < 0.0 and x <= lo):
                 hit = 1.0  # driven into the stop: stalled
@@ -461,7 +470,11 @@ def _advance(
         e_fr += c[C_DAMPING] * v2 + loss * load + fs * c[C_TORQUE_FORCE] * dx
         edges += abs(_count(x1, res) - _count(x, res))
         moving += t_seg
-        w_grav += t_seg if forward else t_seg * c[C_RHO]
+        if forward:
+            w_grav += t_seg
+        else:
+            w_grav += t_seg * c[C_RHO]
+            back += (c[C_K2] - c[C_K2_B]) * (v1 - v) + (c[C_K1] - c[C_K1_B]) * dx
         if first == 0.0:
             first = d
         x, v = x1, v1
@@ -473,14 +486,14 @@ def _advance(
             hit = 1.0
         elif kind == 2:
             force_mode = -1 if forward else 1
-        elif kind == 1 and stick:
+        elif kind == 1 and has_friction:
             # Stuck until the next substep, which decides the breakaway; a driven motor
             # is stalled meanwhile.
             e_el += src * src * inv_r * t_left
             e_cu += src * src * inv_r * t_left
             peak = max(peak, src * src * inv_r)
             t_left = 0.0
-    return x, v, e_el, e_cu, e_fr, peak, edges, moving, first, hit, w_grav
+    return x, v, e_el, e_cu, e_fr, peak, edges, moving, first, hit, w_grav, back
 
 
 @njit(cache=True)
@@ -521,15 +534,20 @@ def _substeps(
             src, volt = 0.0, False
         else:
             src, volt = v_m, True
-        f_run = f_pos = f_neg = 0.0
-        if has_friction:
-            if v0 != 0.0:
-                f_run = friction_v(e, abs(v0), _sign(v0), x0)
-            else:
-                f_pos = friction_v(e, 0.0, 1.0, x0)
-                f_neg = friction_v(e, 0.0, -1.0, x0)
-        x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav = _advance(
-            c, x0, v0, src, volt, hs, f_run, f_pos, f_neg, has_friction
+        f_run = 0.0
+        s_f, x_f = abs(v0), x0
+        if has_friction and v0 != 0.0:
+            # The friction held at the substep's mid speed and position (a predictor
+            # step at the start's): second order in the substep, where the start's
+            # friction is first order (stick-slip under a PI moved a 50 mm step by 2
+            # counts per halving).
+            f_run = friction_v(e, s_f, _sign(v0), x0)
+            x_p, v_p = _advance(c, e, x0, v0, src, volt, hs, f_run, has_friction)[:2]
+            if v_p * v0 > 0.0:
+                s_f, x_f = 0.5 * (abs(v0) + abs(v_p)), 0.5 * (x0 + x_p)
+                f_run = friction_v(e, s_f, _sign(v0), x_f)
+        x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav, back = _advance(
+            c, e, x0, v0, src, volt, hs, f_run, has_friction
         )
         e_el += de_el
         e_cu += de_cu
@@ -546,7 +564,7 @@ def _substeps(
         elif open_motor:
             v_term = kbk * v
         n_probe = _record(
-            probe, n_probe, hs, v0, first * t_mov / hs, x0, vm_eff, driven, w_grav / hs
+            probe, n_probe, hs, s_f, first * t_mov / hs, x_f, vm_eff, driven, w_grav / hs, back / hs
         )
         ticks += direction * edges
     return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, hit, n_probe
@@ -579,7 +597,7 @@ def _piece(
         # At rest and not driven: the self-locking screw holds the carriage (no drive,
         # so no friction and no current either), exactly, whatever the effects: nothing
         # moves, no energy flows.
-        n_probe = _record(probe, n_probe, h, 0.0, 0.0, x, 0.0, 0.0, 0.0)
+        n_probe = _record(probe, n_probe, h, 0.0, 0.0, x, 0.0, 0.0, 0.0, 0.0)
         return x, v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, direction, 0.0, n_probe
     if e[E_SUBSTEPS] > 0.0:
         x, v, e_el, e_cu, e_fr, peak, v_term, ticks, hit, n_probe = _substeps(
@@ -589,11 +607,13 @@ def _piece(
     x0, v0 = x, v
     open_motor = e[E_COAST] > 0.0 and driven == 0.0
     src = 0.0 if open_motor else v_m
-    x, v, e_el, e_cu, e_fr, peak, edges, t_mov, first, hit, w_grav = _advance(
-        c, x0, v0, src, not open_motor, h, 0.0, 0.0, 0.0, False
+    x, v, e_el, e_cu, e_fr, peak, edges, t_mov, first, hit, w_grav, back = _advance(
+        c, e, x0, v0, src, not open_motor, h, 0.0, False
     )
     v_term = c[C_KBK] * v if open_motor else v_m
-    n_probe = _record(probe, n_probe, h, v0, first * t_mov / h, x0, v_m, driven, w_grav / h)
+    n_probe = _record(
+        probe, n_probe, h, v0, first * t_mov / h, x0, v_m, driven, w_grav / h, back / h
+    )
     ticks = direction * edges if e[E_SINGLE_CHANNEL] > 0.0 else 0.0
     return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, direction, hit, n_probe
 
@@ -604,7 +624,7 @@ def piece(
 ) -> tuple[float, float, float, float]:
     """One constant-command piece, outside any period (the homing run): ``(x, v,
     encoder_ticks, direction)``."""
-    out = _piece(c, e, x, v, volts, h, direction, np.empty((0, 7)), 0)
+    out = _piece(c, e, x, v, volts, h, direction, np.empty((0, 8)), 0)
     return out[0], out[1], out[7], out[8]
 
 
@@ -706,7 +726,7 @@ def step_one(
 ) -> tuple[float, float, float, float, float, float, float, float, float, float, int]:
     """Period ``k`` of one axis (the single env's step): see :func:`_period`."""
     return _table_period(
-        c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, np.empty((0, 7)), 0
+        c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, np.empty((0, 8)), 0
     )
 
 
@@ -747,7 +767,7 @@ def step_many(
     """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
     the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
     copper_j, friction_j, peak_w, current_a, hit_stop)``."""
-    empty = np.empty((0, 7))
+    empty = np.empty((0, 8))
     for b in range(x.size):
         r = _table_period(
             c[b],
@@ -792,7 +812,7 @@ def step_many_fixed(
     n_ring = cmd_ring.shape[0]
     n_p = hs.size
     volts = np.empty(n_p)
-    empty = np.empty((0, 7))
+    empty = np.empty((0, 8))
     for b in range(x.size):
         cmd_ring[g % n_ring, b] = v_cmd[b]
         for p in range(n_p):
@@ -824,7 +844,7 @@ def replay(
     n = u.size
     cmd = np.zeros(n + 1)
     enc_hist = np.zeros(n + 1)
-    probe = np.empty((max_rows, 7))
+    probe = np.empty((max_rows, 8))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
     starts = np.empty(n + 1, dtype=np.int64)

@@ -71,14 +71,17 @@ class Replay:
     ``x`` and ``v`` are the true position and velocity at each sample time (``n + 1``
     of them, the first the start). The other arrays hold one entry per constant-input
     piece or friction substep the integrator took, in time order: ``sample`` is the
-    period it belongs to, ``h_s`` its duration, ``speed_m_s`` the speed at its start,
+    period it belongs to, ``h_s`` its duration, ``speed_m_s`` the speed at which its
+    friction was held (mid-substep: see :func:`~telesurg_env.plant._substeps`),
     ``moving`` the direction times the fraction of it spent moving (for a model without
-    friction, the sign of the velocity), ``x_m`` the position at its start,
+    friction, the sign of the velocity), ``x_m`` the position of its friction,
     ``drive_v`` the armature's terminal voltage (after the deadzone; in a current
     limit's constant-current mode, the back-EMF plus the limit's drop), ``driven``
     1 where the command was outside the deadzone, and ``weight`` the share of ``K3 g``
     that acted (time-weighted: 1 while the motor raises the load, ``gamma_b / gamma``
-    while the load back-drives the screw, 0 at rest).
+    while the load back-drives the screw, 0 at rest), ``back_v`` the mean of
+    ``(K2 - K2_b) a + (K1 - K1_b) v`` over the back-driven time (the voltage by which
+    the raising mode's equation misses the back-driven one: zero while raising).
     """
 
     x: np.ndarray
@@ -91,6 +94,7 @@ class Replay:
     drive_v: np.ndarray
     driven: np.ndarray
     weight: np.ndarray
+    back_v: np.ndarray
 
     @cached_property
     def _period_s(self) -> np.ndarray:
@@ -447,6 +451,7 @@ class AxisSimulator:
             drive_v=arr[:, 4],
             driven=arr[:, 5],
             weight=arr[:, 6],
+            back_v=arr[:, 7],
         )
 
     def encoder_reading(self) -> Any:

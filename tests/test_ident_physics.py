@@ -131,12 +131,11 @@ def test_the_identifications_motion_is_the_envs_count_for_count(
 @pytest.mark.parametrize("effect", EFFECTS[1:], ids=lambda e: e.name)
 def test_the_regression_step_is_the_linearisation_of_that_motion(effect: Effect) -> None:
     """At the true parameters, with the friction switched where the simulator's carriage
-    moves and the weight's share taken from its mode, the regression's window travel
-    equals the simulator's to well under a count: the regression is the estimation step
-    of the same physics, linear in the raising mode's K1 and K2. Where the load
-    back-drives the screw (braking) the simulator's K2 is 6 % and K1 1.4 % lower on z
-    (``gamma_b`` for ``gamma``), which the regression leaves out: 0.07-0.11 mm per 50 ms
-    window here, a third of a count."""
+    moves, the regression's window travel equals the simulator's to well under a count:
+    the regression is only the estimation step of the same physics. That includes the
+    screw's modes: the weight's share and, where the load back-drives the screw, its
+    K1 and K2 (``gamma_b`` for ``gamma``: 1.4 % and 6 % lower on z), both from the
+    model's own motion; without them the windows miss by 0.07-0.11 mm here."""
     fit = true_fit(effect)
     d = Diagnoser()
     dt = 1e-3
@@ -150,7 +149,10 @@ def test_the_regression_step_is_the_linearisation_of_that_motion(effect: Effect)
     _, x_cols, names = design(sig, fit.spec, fit.theta, d._base())
     y_hat = x_cols @ np.array([fit.beta[n] for n in names])
     assert np.max(np.abs(y_hat - y_sim)) < 0.5 * paper_axis("z").encoder_resolution_m
-    assert np.max(np.abs(y_hat - y_sim)) < 0.12e-3
+    # Static friction: while the carriage sticks, driven below the breakaway (the 4 + 3
+    # sin stretch), the friction cancels the drive; the regression's drive acts only
+    # while the model moves (a drive left on there misses by 30-60 um).
+    assert np.max(np.abs(y_hat - y_sim)) < 2e-6
 
 
 # ------------------------------------------------------------------ inputs

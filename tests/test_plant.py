@@ -18,6 +18,7 @@ from helpers import (
     RES_YZ_M,
     energy_residual,
     fresh_rngs,
+    quantise,
     make_env,
     step_response,
 )
@@ -207,6 +208,71 @@ def test_end_stop_terminates_and_clamps(action: float) -> None:
     assert term and info["true_position_m"] == target
 
 
+def test_single_channel_encoder_stops_counting_at_the_end_stop() -> None:
+    """The carriage stops dead at the stop inside the period of impact, so the single-
+    channel encoder counts the travel up to the stop and no further (it counted the
+    unclipped path: +7 counts, 2.19 mm, driving z at 13.8 V from 0.19 m)."""
+    p = paper_axis("z")
+    res = p.encoder_resolution_m
+    sim = AxisSimulator(p, dt=0.01, encoder="single_channel")
+    sim.reset(50, fresh_rngs(0), x0_m=0.19)
+    for _ in range(20):
+        out = sim.advance(p.supply_v)
+        if out.hit_stop:
+            break
+    assert out.hit_stop and out.x == p.travel_max_m and out.v == 0.0
+    assert abs(sim.count * res - quantise(p.travel_max_m, res)) <= res * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("action", [1.0, -1.0])
+def test_energy_balance_through_an_impact(action: float) -> None:
+    """The impact destroys the kinetic energy (booked as a loss) and the stalled motor
+    then draws its stall current: the books close over the period of impact, and the
+    current and the power agree (V I against the period's mean power)."""
+    p = paper_axis("z")
+    env = make_env(axis="z")
+    env.reset(seed=0)
+    x0 = 0.0
+    infos = []
+    for _ in range(300):
+        _, _, term, _, info = env.step(np.array([action]))
+        infos.append(info)
+        if term:
+            break
+    assert term
+    last = infos[-1]
+    assert last["true_position_m"] == (p.travel_max_m if action > 0 else p.travel_min_m)
+    resid, scale = energy_residual(p, infos, x0=x0)
+    assert abs(resid) <= 1e-9 * scale
+    # At the stop, stalled: I = V / R_a at the period's end.
+    assert last["current_a"] == pytest.approx(
+        action * p.supply_v / p.armature_resistance_ohm, rel=1e-12
+    )
+
+
+@pytest.mark.parametrize("axis", ["x", "z"])
+@pytest.mark.parametrize(
+    "effects", [[], ["coulomb_friction"], [{"name": "current_limit", "limit_a": 8.0}]]
+)
+def test_friction_loss_is_never_negative(axis: str, effects: list[Any]) -> None:
+    """A self-locking screw dissipates in both directions of power flow: with the back-
+    driven efficiency where the load drives the screw, the friction loss of every period
+    is >= 0 (with the raising gamma both ways it went down to -118 mJ in 126 of 400
+    random periods on x)."""
+    env = make_env(axis=axis, effects=effects)
+    env.reset(seed=0)
+    rng = np.random.default_rng(7)
+    losses = []
+    for _ in range(400):
+        a = rng.choice([-1.0, -0.5, -0.3, 0.0, 0.3, 0.5, 1.0])
+        _, _, term, _, info = env.step(np.array([a]))
+        losses.append(info["friction_loss_j"])
+        if term:
+            env.reset(seed=1)
+    assert min(losses) >= -1e-12
+    assert max(losses) > 0.0
+
+
 # ---------------------------------------------------------------- substep accuracy
 def p_controlled_step(
     substep_s: float, effects: list[Any], gain_v_per_m: float = 400.0
@@ -221,6 +287,35 @@ def p_controlled_step(
         assert not term
         xs.append(info["true_position_m"])
     return np.array(xs)
+
+
+def pi_controlled_step(substep_s: float, effects: list[Any]) -> np.ndarray:
+    """True positions of a 5 s, 50 mm step under the paper's PI (Kp 55 V/m, Ki 150
+    V/(m s), integrator clamped at the supply), written out here on the encoder error."""
+    env = make_env(effects=effects, substep_s=substep_s)
+    obs, _ = env.reset(seed=0)
+    dt, integral, xs = env.unwrapped.dt, 0.0, []
+    for _ in range(500):
+        e = float(obs[2]) * 1e-3
+        integral = min(max(integral + e * dt, -13.8 / 150.0), 13.8 / 150.0)
+        u = min(max(55.0 * e + 150.0 * integral, -13.8), 13.8)
+        obs, _, term, _, info = env.step(np.array([u / 13.8]))
+        assert not term
+        xs.append(info["true_position_m"])
+    return np.array(xs)
+
+
+def test_closed_loop_stick_slip_converges_in_the_substep() -> None:
+    """Under the paper's PI with Stribeck friction the carriage creeps in stick-slip.
+    The friction is held at each substep's mid speed (a predictor step), so halving the
+    substep moves the whole trajectory by far under a count (0.03, 0.007, 0.001 counts:
+    second order); held at the start speed it moved by 1.7-2.3 counts per halving."""
+    xs = [pi_controlled_step(h, ["stribeck_friction"]) for h in (2.5e-4, 1.25e-4, 6.25e-5)]
+    d1 = np.max(np.abs(xs[0] - xs[1])) / RES_YZ_M
+    d2 = np.max(np.abs(xs[1] - xs[2])) / RES_YZ_M
+    assert d1 < 0.1 and d2 < 0.02
+    assert d2 < d1 / 3  # faster than first order
+    assert abs(xs[2][-1] - 0.05) < 1e-3  # it did reach the step
 
 
 @pytest.mark.parametrize(

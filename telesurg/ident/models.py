@@ -359,6 +359,10 @@ def _design_increments(
             ]
         free = sig.column_cache["free"][0]
         v_m = v_m * free
+    if motion is not None:
+        # Where the load back-drives the screw the model's K1 and K2 are its
+        # back-driven ones; in the raising mode's equation that is a known extra drive.
+        v_m = v_m + motion.per_sample(motion.back_v)
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
         drive = [v_m - theta["gravity_v"] * weight]
