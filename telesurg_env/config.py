@@ -125,7 +125,9 @@ class AxisConfig:
                 f"params must be an AxisParams or None, got {type(self.params).__name__}"
             )
         set_(self, "dt", _number("dt", self.dt, 0.0, 1.0, lo_open=True))
-        set_(self, "reference", make_reference(self.reference))
+        p = self.axis_params
+        ref = make_reference(self.reference).for_travel(p.travel_min_m, p.travel_max_m)
+        set_(self, "reference", ref)
         for name in (
             "command_latency_s",
             "command_jitter_s",

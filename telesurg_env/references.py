@@ -5,6 +5,11 @@ random (only the surgeon-like motion is) from the env's ``np_random`` and return
 function of time, evaluated vectorised on any time grid (IR frame times, control
 instants, plots).
 
+The default surgeon (:class:`Surgeon`, ``"surgeon"``) makes minimum-jerk reaches
+(Flash and Hogan 1985) with unpredictable onsets, corrective sub-movements and
+physiological tremor; the earlier sum-of-sinusoids model is ``"surgeon_sines"``
+(:class:`SurgeonSines`). See ``docs/references.md`` for the distributions.
+
 Includes the paper's drift waveforms ([1], Table 2): ``0.1 sin(2 pi 0.25 t)`` m for
 68 s and ``0.1 tri(2 pi 0.375 t)`` m for 41 s, where ``tri`` is the unit triangle wave
 in phase with ``sin`` (``tri(theta) = (2/pi) arcsin(sin theta)``).
@@ -13,20 +18,25 @@ in phase with ``sin`` (``tri(theta) = (2/pi) arcsin(sin theta)``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
 
 __all__ = [
     "REFERENCES",
+    "MinimumJerkMotion",
     "Ramp",
+    "Reaches",
     "Reference",
     "Sine",
     "Step",
     "Surgeon",
+    "SurgeonSines",
     "Triangle",
     "make_reference",
+    "min_jerk",
+    "min_jerk_speed",
     "paper_drift_sine",
     "paper_drift_triangle",
 ]
@@ -47,6 +57,11 @@ class Reference:
     def realize(self, rng: np.random.Generator) -> TimeFunction:
         """A function ``t -> position (m)`` for one episode."""
         raise NotImplementedError
+
+    def for_travel(self, travel_min_m: float, travel_max_m: float) -> Reference:
+        """This reference fitted to an axis's travel (m); the envs call it with their
+        axis's end stops. Most references are fixed waveforms and return themselves."""
+        return self
 
     def _positive(self, *names: str) -> None:
         for name in names:
@@ -149,8 +164,14 @@ class Triangle(Reference):
 
 
 @dataclass(frozen=True)
-class Surgeon(Reference):
-    """Surgeon-like forearm motion: smooth, band-limited, speed-limited, with tremor.
+class SurgeonSines(Reference):
+    """The first surgeon model (``"surgeon_sines"``): a sum of fixed sinusoids, with tremor.
+
+    Kept for comparison with earlier results; the default surgeon is now
+    :class:`Surgeon` (minimum-jerk reaches). A sum of fixed sinusoids is, in
+    principle, perfectly predictable from its history, and its worst-case speed
+    scaling keeps it well below its bound: over 300 seeds its peak speed has a
+    median of 0.058 m/s and a maximum of 0.093 m/s (``docs/references.md``).
 
     The voluntary part is a sum of ``n_components`` sinusoids with frequencies drawn
     log-uniformly in ``[0.05, bandwidth_hz]``, amplitudes falling as ``1/f`` and
@@ -164,7 +185,7 @@ class Surgeon(Reference):
     ``tremor_amplitude_m`` (sub-millimetre) and a slow amplitude modulation.
     """
 
-    kind: ClassVar[str] = "surgeon"
+    kind: ClassVar[str] = "surgeon_sines"
     rms_m: float = 0.04
     bandwidth_hz: float = 0.8
     n_components: int = 8
@@ -177,11 +198,15 @@ class Surgeon(Reference):
         self._positive("rms_m", "bandwidth_hz", "max_speed_m_s", "max_abs_m", "fade_in_s")
         self._within("max_abs_m", MAX_REFERENCE_M)
         if not 0 <= self.tremor_amplitude_m < 1e-3:
-            raise ValueError("Surgeon.tremor_amplitude_m must be in [0, 1e-3) m (sub-millimetre)")
+            raise ValueError(
+                "SurgeonSines.tremor_amplitude_m must be in [0, 1e-3) m (sub-millimetre)"
+            )
         if int(self.n_components) != self.n_components or self.n_components < 1:
-            raise ValueError("Surgeon.n_components must be an integer >= 1")
+            raise ValueError("SurgeonSines.n_components must be an integer >= 1")
         if self.max_speed_m_s > 0.25:
-            raise ValueError("Surgeon.max_speed_m_s must be <= 0.25 m/s (the paper's assumption)")
+            raise ValueError(
+                "SurgeonSines.max_speed_m_s must be <= 0.25 m/s (the paper's assumption)"
+            )
 
     def realize(self, rng: np.random.Generator) -> TimeFunction:
         n = int(self.n_components)
@@ -227,6 +252,340 @@ class Surgeon(Reference):
         return motion
 
 
+#: Peak of the minimum-jerk speed profile over its mean: ``max s'(tau) = 30/16`` at
+#: ``tau = 1/2``, so a reach of ``D`` in ``T`` peaks at ``1.875 D / T`` ([2]).
+MIN_JERK_PEAK_RATIO = 1.875
+#: Physiological tremor band (Hz) [3].
+TREMOR_BAND_HZ = (8.0, 12.0)
+#: Band of the tremor's slow amplitude modulation (Hz).
+TREMOR_MODULATION_HZ = (0.1, 0.5)
+#: Uniform draws per reach (fixed, so a motion's first reaches never depend on how
+#: many more are drawn: an episode can be extended with its past unchanged).
+_DRAWS_PER_REACH = 8
+
+
+def min_jerk(tau: np.ndarray) -> np.ndarray:
+    """The minimum-jerk position profile ``10 tau^3 - 15 tau^4 + 6 tau^5`` of [2],
+    clipped to 0 before the movement (``tau < 0``) and 1 after it (``tau > 1``).
+
+    Examples
+    --------
+    >>> float(min_jerk(np.array(0.5)))
+    0.5
+    """
+    u = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+def min_jerk_speed(tau: np.ndarray) -> np.ndarray:
+    """``d/dtau`` of :func:`min_jerk`: ``30 tau^2 (1 - tau)^2`` in [0, 1], 0 outside."""
+    u = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
+    return 30.0 * u * u * (1.0 - u) ** 2
+
+
+@dataclass(frozen=True)
+class Reaches:
+    """The voluntary motion of one episode as a table of minimum-jerk reaches.
+
+    Reach ``i`` starts at ``onset_s[i]`` from ``start_m[i]`` and moves ``primary_m[i]``
+    in ``primary_s[i]``; a corrective sub-movement of ``correction_m[i]`` (0 if none)
+    starts at ``correction_onset_s[i]`` and lasts ``correction_s[i]``. The two add
+    (superposition of sub-movements, as in [4]). The reach ends at ``end_s[i]``; the
+    arm dwells at ``start_m[i + 1]`` until ``onset_s[i + 1]``.
+    """
+
+    onset_s: np.ndarray
+    start_m: np.ndarray
+    primary_m: np.ndarray
+    primary_s: np.ndarray
+    correction_onset_s: np.ndarray
+    correction_m: np.ndarray
+    correction_s: np.ndarray
+    end_s: np.ndarray
+
+    @property
+    def target_m(self) -> np.ndarray:
+        """Where each reach ends."""
+        return self.start_m + self.primary_m + self.correction_m
+
+    @property
+    def dwell_s(self) -> np.ndarray:
+        """The rest after each reach, before the next onset (one fewer than reaches)."""
+        return self.onset_s[1:] - self.end_s[:-1]
+
+    @property
+    def peak_speed_bound_m_s(self) -> np.ndarray:
+        """The bound each reach's speed respects by construction (m/s): the primary's
+        ``1.875 |D| / T``, or with a correction of the same sign, its peak plus the
+        primary's speed at the correction's onset (the primary only slows after it)."""
+        p = MIN_JERK_PEAK_RATIO * np.abs(self.primary_m) / self.primary_s
+        tau = (self.correction_onset_s - self.onset_s) / self.primary_s
+        at_onset = np.abs(self.primary_m) / self.primary_s * min_jerk_speed(tau)
+        c = MIN_JERK_PEAK_RATIO * np.abs(self.correction_m) / self.correction_s
+        return np.maximum(p, at_onset + c)
+
+
+class MinimumJerkMotion:
+    """One episode of :class:`Surgeon`: ``motion(t)`` in metres, for any ``t >= 0``.
+
+    Reaches are drawn lazily from the episode's generator, in order, as far as the
+    latest time asked for; evaluation is analytic per reach (a function of time only,
+    the same on any grid). ``voluntary(t)`` and ``tremor(t)`` are its two parts.
+    """
+
+    def __init__(self, surgeon: Surgeon, rng: np.random.Generator) -> None:
+        self._s = surgeon
+        self._rng = rng
+        lo, hi = surgeon.target_range_m
+        self._lo, self._hi = lo, hi
+        # Tremor first (a fixed number of draws), then the reaches.
+        f_lo, f_hi = TREMOR_BAND_HZ
+        m_lo, m_hi = TREMOR_MODULATION_HZ
+        a_lo, a_hi = surgeon.tremor_min_m, surgeon.tremor_max_m
+        u = rng.random(5)
+        self.tremor_hz = f_lo + (f_hi - f_lo) * u[0]
+        centre = a_lo + (a_hi - a_lo) * (0.25 + 0.5 * u[1])
+        self.tremor_mean_m = centre
+        self.tremor_depth_m = min(centre - a_lo, a_hi - centre) * (0.5 + 0.5 * u[2])
+        self.modulation_hz = m_lo + (m_hi - m_lo) * u[3]
+        self._mod_phase = 2 * np.pi * u[4]
+        w, wm = 2 * np.pi * self.tremor_hz, 2 * np.pi * self.modulation_hz
+        #: |d/dt a(t) sin(w t)| <= a_max w + |a'|_max (m/s).
+        self.tremor_speed_bound_m_s = (centre + self.tremor_depth_m) * w + (
+            self.tremor_depth_m * wm
+        )
+        #: The voluntary motion's bound: the whole motion stays under max_speed_m_s.
+        self.voluntary_speed_bound_m_s = surgeon.max_speed_m_s - self.tremor_speed_bound_m_s
+        cols: dict[str, list[float]] = {f.name: [] for f in fields(Reaches)}
+        self._cols = cols
+        self._x = 0.0
+        self._t = self._dwell(float(rng.random()))
+        self._reaches: Reaches | None = None
+
+    # ------------------------------------------------------------- drawing
+    def _dwell(self, u: float) -> float:
+        s = self._s
+        d = s.dwell_min_s - (s.dwell_mean_s - s.dwell_min_s) * np.log1p(-u)
+        return float(min(d, s.dwell_max_s))
+
+    def _draw_reach(self, u: np.ndarray) -> None:
+        s, x0, t0 = self._s, self._x, self._t
+        lo, hi, m = self._lo, self._hi, s.min_reach_m
+        # Target uniform over the range, at least min_reach_m away from here.
+        left, right = max(0.0, x0 - m - lo), max(0.0, hi - x0 - m)
+        v = u[0] * (left + right)
+        target = lo + v if v < left else x0 + m + (v - left)
+        vmax = self.voluntary_speed_bound_m_s
+        corrected = u[3] < s.correction_prob
+        end = target
+        if corrected:
+            # The primary misses by up to correction_error of the reach; the corrective
+            # sub-movement brings it to the target.
+            miss = (2.0 * u[4] - 1.0) * s.correction_error * abs(target - x0)
+            end = min(max(target + miss, lo), hi)
+        d1 = end - x0
+        peak = s.min_peak_speed_m_s + u[1] * (vmax - s.min_peak_speed_m_s)
+        t1 = min(max(MIN_JERK_PEAK_RATIO * abs(d1) / peak, s.min_reach_s), s.max_reach_s)
+        t1 = max(t1, MIN_JERK_PEAK_RATIO * abs(d1) / vmax)  # the bound holds exactly
+        if corrected:
+            tau = 0.6 + 0.3 * u[5]
+            d2 = target - end
+            left_speed = abs(d1) / t1 * float(min_jerk_speed(np.array(tau)))
+            t2 = 0.15 + 0.25 * u[6]
+            t2 = max(t2, MIN_JERK_PEAK_RATIO * abs(d2) / (vmax - left_speed))
+            c_on = t0 + tau * t1
+        else:
+            d2, t2, c_on = 0.0, 1.0, t0
+        end_s = max(t0 + t1, c_on + t2)
+        row = (t0, x0, d1, t1, c_on, d2, t2, end_s)
+        for name, value in zip(self._cols, row, strict=True):
+            self._cols[name].append(float(value))
+        self._x = x0 + d1 + d2
+        self._t = end_s + self._dwell(float(u[7]))
+
+    def _cover(self, t_max: float) -> Reaches:
+        if self._reaches is None or self._t <= t_max:
+            while self._t <= t_max or not self._cols["onset_s"]:
+                block = self._rng.random((16, _DRAWS_PER_REACH))
+                for u in block:
+                    self._draw_reach(u)
+            self._reaches = Reaches(**{k: np.array(v) for k, v in self._cols.items()})
+        return self._reaches
+
+    def reaches(self, t_end_s: float) -> Reaches:
+        """The reaches that start before ``t_end_s`` (s)."""
+        r = self._cover(t_end_s)
+        n = int(np.searchsorted(r.onset_s, t_end_s, side="left"))
+        return Reaches(**{f.name: getattr(r, f.name)[:n] for f in fields(Reaches)})
+
+    # ---------------------------------------------------------- evaluation
+    def voluntary(self, t: np.ndarray) -> np.ndarray:
+        """The sequence of minimum-jerk reaches at times ``t`` (s), in metres."""
+        t = np.asarray(t, dtype=np.float64)
+        if t.size == 0:
+            return np.zeros_like(t)
+        r = self._cover(float(np.max(t)))
+        i = np.maximum(np.searchsorted(r.onset_s, t, side="right") - 1, 0)
+        first = t < r.onset_s[0]
+        x = (
+            r.start_m[i]
+            + r.primary_m[i] * min_jerk((t - r.onset_s[i]) / r.primary_s[i])
+            + r.correction_m[i] * min_jerk((t - r.correction_onset_s[i]) / r.correction_s[i])
+        )
+        return np.where(first, 0.0, x)
+
+    def tremor(self, t: np.ndarray) -> np.ndarray:
+        """Physiological tremor at ``t`` (s): ``a(t) sin(2 pi f t)``, ``a`` slowly
+        modulated within ``[tremor_min_m, tremor_max_m]``; 0 at ``t = 0``."""
+        t = np.asarray(t, dtype=np.float64)
+        a = self.tremor_mean_m + self.tremor_depth_m * np.sin(
+            2 * np.pi * self.modulation_hz * t + self._mod_phase
+        )
+        return a * np.sin(2 * np.pi * self.tremor_hz * t)
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        return self.voluntary(t) + self.tremor(t)
+
+
+@dataclass(frozen=True)
+class Surgeon(Reference):
+    """The surgeon's forearm (default reference): minimum-jerk reaches plus tremor.
+
+    Human reaching is a sequence of minimum-jerk movements [2]: from rest at ``x0`` to
+    ``x1`` in ``T``, ``x(t) = x0 + (x1 - x0)(10 tau^3 - 15 tau^4 + 6 tau^5)``,
+    ``tau = (t - t0) / T``, whose speed peaks at ``1.875 |x1 - x0| / T`` mid-way. Each
+    episode draws, from the env's ``np_random``:
+
+    * targets uniform in the middle ``travel_fraction`` of ``travel_m`` (the env
+      narrows ``travel_m`` to its axis's travel), at least ``min_reach_m`` from the
+      current position;
+    * a peak speed uniform in ``[min_peak_speed_m_s, v_vol]`` per reach, hence its
+      duration ``1.875 D / v``, kept within ``[min_reach_s, max_reach_s]`` and never
+      shorter than ``1.875 D / v_vol``;
+    * dwells of ``dwell_min_s`` plus an exponential (memoryless: the next onset
+      cannot be predicted from how long the arm has rested), mean ``dwell_mean_s``,
+      capped at ``dwell_max_s``, including the first one from ``t = 0``;
+    * with probability ``correction_prob``, a primary movement that misses by up to
+      ``correction_error`` of the reach, and a corrective minimum-jerk sub-movement
+      (0.15-0.4 s) to the target, starting at 60-90 % of the primary [4];
+    * physiological tremor [3]: ``a(t) sin(2 pi f t)``, ``f`` uniform in 8-12 Hz,
+      ``a(t)`` within ``[tremor_min_m, tremor_max_m]``, modulated at 0.1-0.5 Hz.
+
+    The speed bound holds exactly: the whole motion's speed never exceeds
+    ``max_speed_m_s`` (the paper's 0.25 m/s [1]). The voluntary part's bound is
+    ``v_vol = max_speed_m_s - `` the tremor's bound (``a_max 2 pi f + |a'|_max``, 12-24
+    mm/s), and each corrective sub-movement is slow enough that the two sub-movements'
+    speeds add to at most ``v_vol``. The motion starts at rest at 0 and stays within
+    the target range plus the tremor.
+
+    References
+    ----------
+    .. [2] T. Flash and N. Hogan, "The coordination of arm movements: an
+       experimentally confirmed mathematical model", J. Neurosci. 5(7), 1985.
+    .. [3] R. J. Elble and W. C. Koller, *Tremor*, Johns Hopkins, 1990 (physiological
+       tremor, 8-12 Hz, sub-millimetre at the hand).
+    .. [4] T. E. Milner, "A model for the generation of movements requiring endpoint
+       precision", Neuroscience 49(2), 1992 (overlapping corrective sub-movements).
+    """
+
+    kind: ClassVar[str] = "surgeon"
+    max_speed_m_s: float = 0.25
+    min_peak_speed_m_s: float = 0.03
+    travel_m: tuple[float, float] = (-0.2, 0.2)
+    travel_fraction: float = 0.75
+    min_reach_m: float = 0.01
+    min_reach_s: float = 0.3
+    max_reach_s: float = 3.0
+    dwell_min_s: float = 0.1
+    dwell_mean_s: float = 0.6
+    dwell_max_s: float = 4.0
+    correction_prob: float = 0.5
+    correction_error: float = 0.1
+    tremor_min_m: float = 1e-4
+    tremor_max_m: float = 3e-4
+
+    def __post_init__(self) -> None:
+        self._positive(
+            "max_speed_m_s",
+            "min_peak_speed_m_s",
+            "travel_fraction",
+            "min_reach_m",
+            "min_reach_s",
+            "max_reach_s",
+            "dwell_min_s",
+            "dwell_mean_s",
+            "dwell_max_s",
+        )
+        if self.max_speed_m_s > 0.25:
+            raise ValueError(
+                f"Surgeon.max_speed_m_s must be in (0, 0.25] m/s (the paper's bound), "
+                f"got {self.max_speed_m_s!r}"
+            )
+        tremor_bound = self.tremor_max_m * 2 * np.pi * (TREMOR_BAND_HZ[1] + TREMOR_MODULATION_HZ[1])
+        if not self.min_peak_speed_m_s < self.max_speed_m_s - tremor_bound:
+            raise ValueError(
+                f"Surgeon.min_peak_speed_m_s must be < max_speed_m_s - the tremor's speed "
+                f"({self.max_speed_m_s - tremor_bound:.4f} m/s), got {self.min_peak_speed_m_s!r}"
+            )
+        if not self.travel_fraction <= 1.0:
+            raise ValueError(
+                f"Surgeon.travel_fraction must be in (0, 1], got {self.travel_fraction!r}"
+            )
+        try:
+            lo, hi = (float(v) for v in self.travel_m)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"Surgeon.travel_m must be (lo, hi) in metres, got {self.travel_m!r}"
+            ) from None
+        object.__setattr__(self, "travel_m", (lo, hi))
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0.0 < hi):
+            raise ValueError(f"Surgeon.travel_m must be (lo, hi) with lo < 0 < hi, got {lo, hi}")
+        if max(-lo, hi) > MAX_REFERENCE_M:
+            raise ValueError(
+                f"Surgeon.travel_m must be within ±{MAX_REFERENCE_M} m, got {self.travel_m!r}"
+            )
+        if not self.min_reach_m < 0.5 * self.travel_fraction * (hi - lo):
+            raise ValueError(
+                "Surgeon.min_reach_m must be < half the target range "
+                f"({0.5 * self.travel_fraction * (hi - lo)} m), got {self.min_reach_m!r}"
+            )
+        if not self.min_reach_s <= self.max_reach_s:
+            raise ValueError(
+                f"Surgeon needs min_reach_s <= max_reach_s, got {self.min_reach_s!r}, "
+                f"{self.max_reach_s!r}"
+            )
+        if not self.dwell_min_s <= self.dwell_mean_s <= self.dwell_max_s:
+            raise ValueError(
+                "Surgeon needs dwell_min_s <= dwell_mean_s <= dwell_max_s, got "
+                f"{self.dwell_min_s!r}, {self.dwell_mean_s!r}, {self.dwell_max_s!r}"
+            )
+        for name in ("correction_prob", "correction_error"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"Surgeon.{name} must be in [0, 1], got {value!r}")
+        if not 0.0 <= self.tremor_min_m <= self.tremor_max_m < 1e-3:
+            raise ValueError(
+                "Surgeon needs 0 <= tremor_min_m <= tremor_max_m < 1e-3 m (sub-millimetre), "
+                f"got {self.tremor_min_m!r}, {self.tremor_max_m!r}"
+            )
+
+    @property
+    def target_range_m(self) -> tuple[float, float]:
+        """Where targets are drawn: the middle ``travel_fraction`` of ``travel_m``."""
+        lo, hi = self.travel_m
+        margin = 0.5 * (1.0 - self.travel_fraction) * (hi - lo)
+        return lo + margin, hi - margin
+
+    def for_travel(self, travel_min_m: float, travel_max_m: float) -> Surgeon:
+        """This surgeon with ``travel_m`` narrowed to an axis's travel."""
+        lo, hi = self.travel_m
+        narrowed = (max(lo, float(travel_min_m)), min(hi, float(travel_max_m)))
+        return self if narrowed == self.travel_m else replace(self, travel_m=narrowed)
+
+    def realize(self, rng: np.random.Generator) -> MinimumJerkMotion:
+        return MinimumJerkMotion(self, rng)
+
+
 def paper_drift_sine() -> tuple[Sine, float]:
     """[1] Table 2: ``0.1 sin(2 pi 0.25 t)`` m, applied for 68 s."""
     return Sine(0.1, 0.25), 68.0
@@ -238,7 +597,7 @@ def paper_drift_triangle() -> tuple[Triangle, float]:
 
 
 REFERENCES: dict[str, type[Reference]] = {
-    cls.kind: cls for cls in (Step, Ramp, Sine, Triangle, Surgeon)
+    cls.kind: cls for cls in (Step, Ramp, Sine, Triangle, Surgeon, SurgeonSines)
 }
 
 

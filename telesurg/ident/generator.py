@@ -32,7 +32,7 @@ from telesurg.ident.independent import closed_loop_independent
 from telesurg.ident.resim import closed_loop
 from telesurg_env.effects import EFFECTS, Effect
 from telesurg_env.params import AxisParams, paper_axis
-from telesurg_env.references import Surgeon
+from telesurg_env.references import SurgeonSines
 
 __all__ = ["HIDDEN_EFFECTS", "HiddenCase", "Nuisances", "draw_effect", "make_case"]
 
@@ -146,7 +146,7 @@ class Nuisances:
 
 def _reference(kind: str, rng: np.random.Generator, t: np.ndarray) -> np.ndarray:
     if kind == "surgeon":
-        return Surgeon(rms_m=0.05, max_speed_m_s=0.2).realize(rng)(t)
+        return SurgeonSines(rms_m=0.05, max_speed_m_s=0.2).realize(rng)(t)
     if kind == "point_to_point":
         # Moves between targets; about one in two is aborted mid-way for a target on
         # the far side (the surgeon changes their mind): the reference jumps against

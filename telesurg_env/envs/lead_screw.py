@@ -108,8 +108,9 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
 
     * `axis`: "x", "y" or "z" (default "z"); `params`: an `AxisParams` to override.
     * `dt`: control period in s (default 0.01; 0.001 works), as `env.unwrapped.dt`.
-    * `reference`: "step", "ramp", "sine", "triangle", "surgeon" (default), or a dict
-      `{"kind": ..., **params}` / a `Reference` object.
+    * `reference`: "step", "ramp", "sine", "triangle", "surgeon" (default: minimum-jerk
+      reaches with tremor, see `docs/references.md`), "surgeon_sines" (the earlier
+      sum of sinusoids), or a dict `{"kind": ..., **params}` / a `Reference` object.
     * `command_latency_s`, `command_jitter_s`, `command_loss_prob`: the surgeon -> arm
       link (0-10 s; the paper's requirement is < 0.5 s).
     * `actuation_latency_s`, `sensor_latency_s`, `loop_jitter_s`, `loop_loss_prob`: the
@@ -199,7 +200,10 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
                 raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
             check_unknown(options, _RESET_OPTIONS, "reset(options=...)")
             if "reference" in options:
-                reference = make_reference(options["reference"])
+                p = self.params
+                reference = make_reference(options["reference"]).for_travel(
+                    p.travel_min_m, p.travel_max_m
+                )
         super().reset(seed=seed)
         self._episode_reference = reference
         self._streams = Streams(self.np_random)
