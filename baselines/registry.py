@@ -9,6 +9,7 @@ from baselines.feedforward import DeadzoneCompensatedPI
 from baselines.pi import PaperPI
 from baselines.predictive import PredictiveController
 from baselines.reversal import BrakeBeforeReversal
+from baselines.ridge import RidgePredictiveController, load_predictor
 from baselines.smith import SmithPredictor
 from baselines.state_space import LQIController
 from baselines.tuned import tuned_pi
@@ -49,6 +50,16 @@ def _predictive_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Cont
     return BrakeBeforeReversal(_predictive(p, dt, cmd, loop))
 
 
+def _ridge_pi_ff_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    ridge = RidgePredictiveController(_pi_ff(p, dt, cmd, loop), load_predictor(cmd * 1e3), dt=dt)
+    return BrakeBeforeReversal(ridge)
+
+
+def _ridge_lqi_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    ridge = RidgePredictiveController(_lqi(p, dt, cmd, loop), load_predictor(cmd * 1e3), dt=dt)
+    return BrakeBeforeReversal(ridge)
+
+
 #: name -> (factory, one-line description)
 CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Controller], str]] = {
     "paper_pi": (_paper_pi, "the paper's PI as published (Kp=55 V/m, Ki=150 V/(m.s))"),
@@ -67,6 +78,15 @@ CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Control
     "predictive_brake": (
         _predictive_brake,
         "predictive braking one period at 0 V before each reversal",
+    ),
+    "ridge_pi_ff_brake": (
+        _ridge_pi_ff_brake,
+        "pi_ff_brake fed a ridge (Wiener) predictor of the surgeon across the latency, "
+        "fitted offline on training seeds (baselines/data)",
+    ),
+    "ridge_lqi_brake": (
+        _ridge_lqi_brake,
+        "LQI + brake fed the same ridge predictor (predictive_brake with ridge, not a line)",
     ),
 }
 

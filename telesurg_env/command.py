@@ -8,6 +8,7 @@ shared by the single-axis, batched and 4-DOF envs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,8 +16,12 @@ from telesurg_env.channels import LinkParams, draw_arrivals, newest_arrived
 from telesurg_env.params import IRCameraParams
 from telesurg_env.references import Reference
 from telesurg_env.sensors import ir_frames
+from telesurg_env.streams import Streams
 
-__all__ = ["CommandTrace", "command_trace"]
+if TYPE_CHECKING:
+    from telesurg_env.config import AxisConfig
+
+__all__ = ["CommandTrace", "command_trace", "episode_command_trace"]
 
 _TIME_TOL = 1e-9
 
@@ -75,3 +80,35 @@ def command_trace(
     initial = surgeon[0]
     received = np.where(idx >= 0, values[np.maximum(idx, 0)], initial)
     return CommandTrace(surgeon_m=surgeon, received_m=received)
+
+
+def episode_command_trace(config: AxisConfig, seed: int, n_steps: int) -> CommandTrace:
+    """The command channel of the episode that ``reset(seed=seed)`` starts.
+
+    The single-axis and batched envs draw the same trace from the same seed (their
+    ``np_random`` seeded with ``seed``, the episode's :class:`Streams` spawned from
+    it); this draws it without building an env or its plant, for offline work on the
+    reference alone (fitting predictors, the prediction floors).
+
+    Parameters
+    ----------
+    config : AxisConfig
+        The env's validated settings (reference, camera, command link, ``dt``).
+    seed : int
+        The episode's seed.
+    n_steps : int
+        Number of control periods (the trace has ``n_steps + 1`` instants).
+    """
+    from gymnasium.utils import seeding
+
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
+        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+    rng, _ = seeding.np_random(seed)
+    return command_trace(
+        config.reference,
+        n_steps=n_steps,
+        dt=config.dt,
+        camera=config.camera,
+        link=config.command_link,
+        rngs=Streams(rng).fresh(),
+    )
