@@ -517,7 +517,9 @@ def test_drift_quadrature_follows_the_true_position_single_channel_drifts() -> N
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_smith_predictor_beats_the_tuned_pi_with_actuation_latency(seed: int) -> None:
-    kw: dict[str, Any] = {"reference": "surgeon", "actuation_latency_s": 0.05}
+    # The smooth sum-of-sines surgeon: on minimum-jerk reaches at up to 0.25 m/s the
+    # arm (0.26 m/s top speed) saturates and both controllers' errors grow alike.
+    kw: dict[str, Any] = {"reference": "surgeon_sines", "actuation_latency_s": 0.05}
     tuned = rms_mm(closed_loop("tuned_pi", seed, 10.0, **kw))
     smith = rms_mm(closed_loop("smith_pi", seed, 10.0, **kw))
     # Measured: tuned 7.8-8.1 mm, smith 1.1-1.2 mm.
@@ -525,7 +527,7 @@ def test_smith_predictor_beats_the_tuned_pi_with_actuation_latency(seed: int) ->
 
 
 def test_prediction_beats_lqi_with_command_latency() -> None:
-    kw: dict[str, Any] = {"reference": "surgeon", "command_latency_s": 0.25}
+    kw: dict[str, Any] = {"reference": "surgeon_sines", "command_latency_s": 0.25}
     lqi = np.array([rms_mm(closed_loop("lqi", s, 10.0, **kw)) for s in (0, 1, 2)])
     pred = np.array([rms_mm(closed_loop("predictive", s, 10.0, **kw)) for s in (0, 1, 2)])
     # Measured: lqi 4.48 / 4.68 / 4.73 mm, predictive 2.43 / 3.85 / 3.57 mm.
