@@ -83,6 +83,18 @@ def test_the_wheel_works_without_the_source_tree(tmp_path: Path) -> None:
     shipped = _files(site / "agents" / "trained", "*/*")
     assert shipped == _files(ROOT / "agents" / "trained", "*/*")
     assert any(name.endswith("model.zip") for name in shipped)
+    ridge = _files(site / "baselines" / "data", "*.json")
+    assert ridge == _files(ROOT / "baselines" / "data", "*.json") and ridge
+    done = _run(
+        [
+            sys.executable,
+            "-c",
+            "from baselines.ridge import load_predictor as f; print(f(250).fit_.latency_ms)",
+        ],
+        elsewhere,
+        env,
+    )
+    assert (done.returncode, done.stdout.strip()) == (0, "250.0"), done.stderr
 
     # Imports come from the install (not the source tree, not an editable finder), and
     # the shipped configs load.
