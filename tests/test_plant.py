@@ -18,8 +18,8 @@ from helpers import (
     RES_YZ_M,
     energy_residual,
     fresh_rngs,
-    quantise,
     make_env,
+    quantise,
     step_response,
 )
 
