@@ -36,6 +36,7 @@ __all__ = [
     "CurrentLimit",
     "Effect",
     "EncoderDirectionError",
+    "FastDecayDriver",
     "PositionDependentFriction",
     "StribeckFriction",
     "TransportDelay",
@@ -54,6 +55,9 @@ class Effect:
     single_channel_encoder: ClassVar[bool] = False
     #: Whether the driver leaves the motor open (not shorted) while the PWM is off.
     open_circuit_when_off: ClassVar[bool] = False
+    #: The driver mode the effect sets in the plant (0: the paper's, the terminals at
+    #: V_m; 1: open inside the deadzone; 2: a fast-decay bridge). One driver per axis.
+    driver_mode: ClassVar[int] = 0
 
     @property
     def input_delay_s(self) -> float:
@@ -549,6 +553,27 @@ class CoastingDriver(Effect):
 
     name: ClassVar[str] = "coasting_driver"
     open_circuit_when_off: ClassVar[bool] = True
+    driver_mode: ClassVar[int] = 1
+
+
+@dataclass(frozen=True)
+class FastDecayDriver(Effect):
+    """A sign-magnitude H-bridge in fast-decay mode ([1]'s "logic and PWM channels").
+
+    In the PWM's off phase the current dies through the freewheel diodes, so the
+    current flows only in the commanded direction. While it does, the averaged model is
+    [1]'s (terminals at ``V_m``); wherever the back-EMF exceeds the terminal voltage
+    (a reversal, a drop of the command inside the deadzone while moving) the current
+    would reverse, and instead the motor floats: no back-EMF braking, the carriage
+    coasts on its mechanical damping and the weight until the speed falls back under
+    ``V_m / (K_b / K)``. An exact 0 V (the paper's power-save rule: PWM off) floats it
+    too. The paper's default, the brake (slow-decay) bridge, shorts the motor instead:
+    the plant without this effect. A competing candidate cause of the drift, beside
+    :class:`CoastingDriver` (open whenever the command is inside the deadzone).
+    """
+
+    name: ClassVar[str] = "fast_decay_driver"
+    driver_mode: ClassVar[int] = 2
 
 
 #: The effect library, by the names tools read.
@@ -572,7 +597,10 @@ CANDIDATES: tuple[str, ...] = tuple(n for n, c in EFFECTS.items() if c.identifia
 
 
 #: Further effects, outside the identification library (extensions of the model).
-EXTRA_EFFECTS: dict[str, type[Effect]] = {CoastingDriver.name: CoastingDriver}
+EXTRA_EFFECTS: dict[str, type[Effect]] = {
+    CoastingDriver.name: CoastingDriver,
+    FastDecayDriver.name: FastDecayDriver,
+}
 
 
 def make_effect(spec: Effect | str | dict[str, Any]) -> Effect:

@@ -101,7 +101,7 @@ N_CONSTANTS = 26
 E_SUBSTEP_S = 0  # largest substep (s)
 E_SUBSTEPS = 1  # 1: state-dependent effects, integrate in substeps
 E_SINGLE_CHANNEL = 2  # 1: the paper's single-channel encoder
-E_COAST = 3  # 1: the driver opens the motor inside the deadzone
+E_COAST = 3  # the driver: 0 brake ([1]), 1 open inside the deadzone, 2 fast decay
 E_AUTO_HOME = 4  # 1: re-zero the encoder when the home switch is crossed
 E_CURRENT_LIMIT_A = 5  # armature current limit (A), 0 for none
 E_FRICTION = 6  # 1: a friction effect is present
@@ -170,7 +170,7 @@ def effect_terms(
     substep_s: float,
     substeps: bool,
     single_channel: bool,
-    coast: bool,
+    coast: int,
     auto_home: bool,
     current_limit_a: float | None,
 ) -> np.ndarray:
@@ -180,7 +180,7 @@ def effect_terms(
     e[E_SUBSTEP_S] = substep_s
     e[E_SUBSTEPS] = float(substeps)
     e[E_SINGLE_CHANNEL] = float(single_channel)
-    e[E_COAST] = float(coast)
+    e[E_COAST] = float(coast)  # (an int mode: see ``_piece``)
     e[E_AUTO_HOME] = float(auto_home)
     e[E_CURRENT_LIMIT_A] = 0.0 if current_limit_a is None else float(current_limit_a)
     e[E_STRIBECK_VELOCITY] = _UNUSED
@@ -361,11 +361,12 @@ def _advance(
     e: np.ndarray,
     x: float,
     v: float,
-    src: float,
-    volt: bool,
+    src_in: float,
+    volt_in: bool,
     h: float,
     f_run: float,
     has_friction: bool,
+    clamp: float,
 ) -> tuple[float, float, float, float, float, float, float, float, float, float, float, float]:
     """Integrate ``h`` seconds at a constant drive, exactly, through the screw's modes.
 
@@ -377,6 +378,11 @@ def _advance(
     reaches zero (the stop point is exact) it stays for the rest of ``h`` and the next
     substep decides (so a substep moves one way only, which the identification's
     friction columns rely on). Without friction the carriage turns round at once.
+
+    ``clamp`` (+1 / -1, 0 for none) is a fast-decay bridge's commanded direction: the
+    current flows only that way, so wherever the back-EMF exceeds the terminal voltage
+    the motor floats (open, no current) until the speed falls back under ``src / (K_b /
+    K)``; the switch is an event like the others.
 
     The screw's two modes ([1]'s state equation, with ``gamma`` or ``gamma_b``: see
     :attr:`~telesurg_env.params.AxisParams.gamma_back_m`): the motor drives the load
@@ -399,14 +405,26 @@ def _advance(
     """
     kbk, inv_r, res = c[C_KBK], c[C_INV_R], c[C_RESOLUTION]
     lo, hi = c[C_TRAVEL_MIN], c[C_TRAVEL_MAX]
-    n1 = c[C_N1] - (kbk if volt else 0.0)
     e_el = e_cu = e_fr = peak = edges = moving = first = hit = w_grav = back = 0.0
     t_left = h
     f_mag = f_run
     force_mode = 0  # after a switch at n = 0: +1 forward, -1 back-driven (no re-test)
+    force_elec = 0  # after a switch of a fast-decay bridge: +1 conducting, -1 open
+    v_c = src_in / kbk  # where a fast-decay bridge's current changes sign
     for _ in range(64):
         if t_left <= 0.0:
             break
+        src, volt = src_in, volt_in
+        conducting = True
+        if clamp != 0.0 and volt_in:
+            if force_elec != 0:
+                conducting = force_elec > 0
+            else:
+                conducting = (src_in - kbk * v) * clamp >= 0.0
+            if not conducting:
+                src, volt = 0.0, False
+        force_elec = 0
+        n1 = c[C_N1] - (kbk if volt else 0.0)
         if v == 0.0:
             f_pos = friction_v(e, 0.0, 1.0, x) if has_friction else 0.0
             f_neg = friction_v(e, 0.0, -1.0, x) if has_friction else 0.0
@@ -445,6 +463,10 @@ def _advance(
             t_n = _time_to(v, u, k1, k2, v_n)
             if t_n < t_seg:
                 t_seg, kind = t_n, 2
+        if clamp != 0.0 and volt_in and v_c * d > 0.0:
+            t_c = _time_to(v, u, k1, k2, v_c)
+            if t_c < t_seg:
+                t_seg, kind = t_c, 4
         x1, v1, v2 = _motion(x, v, u, k1, k2, t_seg)
         wall = hi if d > 0.0 else lo
         if (x1 - wall) * d > 0.0:
@@ -456,6 +478,8 @@ def _advance(
             v1 = 0.0
         elif kind == 2:
             v1 = v_n
+        elif kind == 4:
+            v1 = v_c
         dx = x1 - x
         if volt:
             e_el += src * (src * t_seg - kbk * dx) * inv_r
@@ -486,6 +510,9 @@ def _advance(
             hit = 1.0
         elif kind == 2:
             force_mode = -1 if forward else 1
+        elif kind == 4:
+            force_elec = -1 if conducting else 1
+            force_mode = 1 if forward else -1  # the screw's mode carries on
         elif kind == 1 and has_friction:
             # Stuck until the next substep, which decides the breakaway; a driven motor
             # is stalled meanwhile.
@@ -506,6 +533,8 @@ def _substeps(
     driven: float,
     h: float,
     direction: float,
+    open_motor: bool,
+    clamp: float,
     probe: np.ndarray,
     n_probe: int,
 ) -> tuple[float, float, float, float, float, float, float, float, float, int]:
@@ -519,8 +548,6 @@ def _substeps(
     has_friction = e[E_FRICTION] > 0.0
     i_lim = e[E_CURRENT_LIMIT_A]
     span = i_lim / inv_r  # R_a * I_max
-    # Open circuit inside the deadzone: no current, no back-EMF braking.
-    open_motor = e[E_COAST] > 0.0 and driven == 0.0
     e_el = e_cu = e_fr = peak = ticks = hit = 0.0
     v_term = v_m
     for _ in range(n_sub):
@@ -528,7 +555,9 @@ def _substeps(
         over = v_m - kbk * v0
         active = i_lim > 0.0 and abs(over) > span and not open_motor
         sgn = _sign(over)
-        if active:
+        if active and sgn * clamp < 0.0:
+            src, volt = 0.0, False  # a fast-decay bridge: no current against the command
+        elif active:
             src, volt = sgn * span, False
         elif open_motor:
             src, volt = 0.0, False
@@ -542,12 +571,12 @@ def _substeps(
             # friction is first order (stick-slip under a PI moved a 50 mm step by 2
             # counts per halving).
             f_run = friction_v(e, s_f, _sign(v0), x0)
-            x_p, v_p = _advance(c, e, x0, v0, src, volt, hs, f_run, has_friction)[:2]
+            x_p, v_p = _advance(c, e, x0, v0, src, volt, hs, f_run, has_friction, clamp)[:2]
             if v_p * v0 > 0.0:
                 s_f, x_f = 0.5 * (abs(v0) + abs(v_p)), 0.5 * (x0 + x_p)
                 f_run = friction_v(e, s_f, _sign(v0), x_f)
         x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav, back = _advance(
-            c, e, x0, v0, src, volt, hs, f_run, has_friction
+            c, e, x0, v0, src, volt, hs, f_run, has_friction, clamp
         )
         e_el += de_el
         e_cu += de_cu
@@ -561,7 +590,7 @@ def _substeps(
             # terminal voltage follows the back-EMF, at the substep's mean speed.
             v_term = kbk * v + sgn * span
             vm_eff = kbk * 0.5 * (v0 + v) + sgn * span
-        elif open_motor:
+        elif open_motor or (volt and (v_m - kbk * v) * clamp < 0.0):
             v_term = kbk * v
         n_probe = _record(
             probe, n_probe, hs, s_f, first * t_mov / hs, x_f, vm_eff, driven, w_grav / hs, back / hs
@@ -599,18 +628,24 @@ def _piece(
         # moves, no energy flows.
         n_probe = _record(probe, n_probe, h, 0.0, 0.0, x, 0.0, 0.0, 0.0, 0.0)
         return x, v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, direction, 0.0, n_probe
+    # The driver (``E_COAST``): 0 drives the terminals at V_m (brake / slow decay, [1]'s
+    # model); 1 leaves the motor open inside the deadzone; 2 is a fast-decay bridge:
+    # open only at an exact 0 V (PWM off), and current only in the command's direction.
+    mode = e[E_COAST]
+    open_motor = (mode == 1.0 and driven == 0.0) or (mode == 2.0 and volts == 0.0)
+    clamp = _sign(volts) if mode == 2.0 else 0.0
     if e[E_SUBSTEPS] > 0.0:
         x, v, e_el, e_cu, e_fr, peak, v_term, ticks, hit, n_probe = _substeps(
-            c, e, x, v, v_m, driven, h, direction, probe, n_probe
+            c, e, x, v, v_m, driven, h, direction, open_motor, clamp, probe, n_probe
         )
         return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, direction, hit, n_probe
     x0, v0 = x, v
-    open_motor = e[E_COAST] > 0.0 and driven == 0.0
     src = 0.0 if open_motor else v_m
     x, v, e_el, e_cu, e_fr, peak, edges, t_mov, first, hit, w_grav, back = _advance(
-        c, e, x0, v0, src, not open_motor, h, 0.0, False
+        c, e, x0, v0, src, not open_motor, h, 0.0, False, clamp
     )
-    v_term = c[C_KBK] * v if open_motor else v_m
+    floating = open_motor or (v_m - c[C_KBK] * v) * clamp < 0.0
+    v_term = c[C_KBK] * v if floating else v_m
     n_probe = _record(
         probe, n_probe, h, v0, first * t_mov / h, x0, v_m, driven, w_grav / h, back / h
     )

@@ -176,7 +176,11 @@ class AxisSimulator:
         self.single_channel = encoder == "single_channel" or any(
             e.single_channel_encoder for e in self.effects
         )
-        self.coast_when_off = any(e.open_circuit_when_off for e in self.effects)
+        drivers = {e.driver_mode for e in self.effects if e.driver_mode}
+        if len(drivers) > 1:
+            names = [e.name for e in self.effects if e.driver_mode]
+            raise ValueError(f"effects: one driver per axis, got {names}")
+        self.driver_mode = drivers.pop() if drivers else 0
         self.auto_home = bool(auto_home)
         #: The effects and modes (:func:`telesurg_env.plant.effect_terms`).
         self._e = plant.effect_terms(
@@ -184,7 +188,7 @@ class AxisSimulator:
             substep_s=self.substep_s,
             substeps=self.use_substeps,
             single_channel=self.single_channel,
-            coast=self.coast_when_off,
+            coast=self.driver_mode,
             auto_home=self.auto_home,
             current_limit_a=self.current_limit_a,
         )

@@ -20,6 +20,7 @@ from helpers import (
     fresh_rngs,
     make_env,
     quantise,
+    steady_speed,
     step_response,
 )
 
@@ -594,3 +595,46 @@ def test_coasting_driver_coasts_up_against_the_weight() -> None:
     assert e_in == 0.0 and cu == 0.0
     assert fr >= 0.0
     assert fr + ke + pe == pytest.approx(0.0, abs=1e-9)
+
+
+def _after_top_speed(effects: list[Any], action: float, n: int) -> list[dict[str, Any]]:
+    env = make_env(axis="z", effects=effects)
+    env.reset(seed=0)
+    run_constant(env, 1.0, 20)  # at top speed, going up
+    return [run_constant(env, action, 1)[-1] for _ in range(n)]
+
+
+def test_fast_decay_bridge_floats_at_zero_and_against_the_back_emf() -> None:
+    """A fast-decay bridge passes current only in the commanded direction. At an exact
+    0 V (PWM off) and inside the deadzone in the direction of motion the motor floats:
+    the 27.6 mm coast of the open motor. Commanded against the motion (inside the
+    deadzone, or full reverse) the current flows as in the paper's model, which the
+    carriage then follows exactly."""
+    coast = _after_top_speed(["coasting_driver"], 0.0, 60)[-1]["true_position_m"]
+    brake = _after_top_speed([], -0.3, 60)[-1]["true_position_m"]
+    for action, expected in ((0.0, coast), (0.3, coast), (-0.3, brake)):
+        got = _after_top_speed(["fast_decay_driver"], action, 60)
+        assert got[-1]["true_position_m"] == pytest.approx(expected, abs=EXACT_M)
+    full = _after_top_speed([], -1.0, 10)
+    fast = _after_top_speed(["fast_decay_driver"], -1.0, 10)
+    assert [i["true_position_m"] for i in fast] == [i["true_position_m"] for i in full]
+
+
+def test_fast_decay_bridge_never_reverses_the_current_and_keeps_its_books() -> None:
+    """At partial duty above the deadzone (7 V) from the top speed the back-EMF (13.7 V)
+    exceeds the command: the motor floats, the speed falls to ``V_m / (K_b / K)``, then
+    the bridge conducts again. The current never flows against the command, the
+    carriage ends at the paper's steady speed for 7 V, and the energy books close."""
+    p = paper_axis("z")
+    env = make_env(axis="z", effects=["fast_decay_driver"])
+    env.reset(seed=0)
+    infos = run_constant(env, 1.0, 20)
+    action = 7.0 / p.supply_v
+    more = run_constant(env, action, 100)
+    assert min(i["current_a"] for i in more) >= -1e-12
+    assert more[0]["current_a"] == 0.0  # floating at first
+    assert more[-1]["true_velocity_m_s"] == pytest.approx(steady_speed(p, 7.0), rel=1e-6)
+    resid, scale = energy_residual(p, infos + more)
+    assert abs(resid) <= 1e-9 * scale
+    with pytest.raises(ValueError, match="one driver per axis"):
+        make_env(effects=["fast_decay_driver", "coasting_driver"])
