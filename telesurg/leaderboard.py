@@ -10,21 +10,36 @@ step, rise / overshoot / settling (relative to the surgeon's step, latency inclu
 
 ``DIR/leaderboard.csv`` is rewritten atomically after every finished cell: an
 interrupted run leaves the previous file whole, and a rerun skips the cells already in
-it (same controller, scenario, seeds and configuration hash). Cells run in parallel on
+it (same controller, scenario, seeds, configuration hash and code version; an agent's
+configuration hash covers the bytes of its ``model.zip``, its training seed and its
+config hash, a plug-in controller's the bytes of its module). Cells run in parallel on
 the local cores, or on a Ray cluster (``ray_address``; Ray is an optional extra).
+
+Besides the registry's classic controllers and the committed agents, the board takes
+plug-in controllers (``"MODULE:FACTORY"``: ``FACTORY(env)`` returns an object with
+SB3's ``predict``) and agent files (``agents=[PATH]``: a plain SB3 ``.zip``, with an
+optional ``agent.json`` beside it); see docs/leaderboard.md. A plug-in or agent that
+fails to load, or a cell that fails to run, is skipped with a one-line warning.
+
+An episode that ends at an end stop is scored over the full intended duration with its
+error held at the last value (:meth:`telesurg.evaluate.Trajectory.held_error_m`), and
+counted in the row's ``hit_end_stop`` column.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
+import importlib
 import json
 import math
 import os
 import subprocess
+import sys
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,10 +50,15 @@ from agents import trained_dir
 __all__ = [
     "COLUMNS",
     "Cell",
+    "Entry",
     "Scenario",
     "available_controllers",
+    "check_controllers",
     "code_version",
+    "file_sha256",
     "grid",
+    "is_plugin",
+    "load_plugin",
     "run_cell",
     "run_leaderboard",
 ]
@@ -71,6 +91,7 @@ COLUMNS = (
     "ir_noise",
     "reference",
     "n_seeds",
+    "hit_end_stop",
     "tracking_rms_mm_mean",
     "tracking_rms_mm_ci95",
     "received_rms_mm_mean",
@@ -112,15 +133,41 @@ class Scenario:
 
 @dataclass(frozen=True)
 class Cell:
-    """One controller in one scenario, over ``seeds``."""
+    """One controller in one scenario, over ``seeds``.
+
+    ``source`` is the agent's folder or zip for an agent (``None``: the committed agent
+    ``agent_dir/<name>``, or a classic / plug-in controller); ``env_overrides`` the
+    agent's env kwargs the board applies (``ref_history``, ``dt``); ``fingerprint`` what
+    identifies the controller's content beyond its name (model bytes, training seed,
+    config hash; a plug-in module's bytes), so a changed agent is recomputed.
+    """
 
     controller: str
     scenario: Scenario
     seeds: tuple[int, ...]
     duration_s: float
+    source: str | None = None
+    env_overrides: tuple[tuple[str, Any], ...] = field(default=())
+    fingerprint: str = ""
 
-    def row_key(self, agent_dir: Path) -> tuple[str, str, str, str, str, str]:
-        """The identity of this cell's CSV row (see :func:`_row_key`)."""
+    def env_kwargs(self) -> dict[str, Any]:
+        """``gym.make`` keyword arguments of this cell (scenario + agent overrides)."""
+        return {**self.scenario.env_kwargs(), **dict(self.env_overrides)}
+
+    def config_hash(self) -> str:
+        """A short hash of everything that defines the cell's numbers but the seeds."""
+        blob = {
+            "scenario": self.env_kwargs(),
+            "controller": self.controller,
+            "duration": self.duration_s,
+            "fingerprint": self.fingerprint,
+        }
+        return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[
+            :12
+        ]
+
+    def row_key(self, version: str) -> tuple[str, ...]:
+        """The identity of this cell's CSV row under code version ``version``."""
         s = self.scenario
         return (
             self.controller,
@@ -128,7 +175,8 @@ class Cell:
             str(s.ir_noise),
             s.reference,
             " ".join(map(str, self.seeds)),
-            _config_hash(self, agent_dir),
+            self.config_hash(),
+            version,
         )
 
 
@@ -175,16 +223,50 @@ def code_version() -> str:
         return __version__
 
 
-def _config_hash(cell: Cell, agent_dir: Path) -> str:
-    blob: dict[str, Any] = {
-        "scenario": cell.scenario.env_kwargs(),
-        "controller": cell.controller,
-        "duration": cell.duration_s,
-    }
-    if cell.controller.startswith("agent:"):
-        meta = json.loads((agent_dir / cell.controller[6:] / "agent.json").read_text())
-        blob["agent"] = meta.get("config_hash")
-    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:12]
+@functools.lru_cache(maxsize=256)
+def _file_sha256(path: str, mtime_ns: int, size: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (cached on path, modification time and size)."""
+    st = path.stat()
+    return _file_sha256(str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+def _warn(message: str) -> None:
+    """A one-line warning on stderr (the reason's own newlines folded)."""
+    text = " ".join(str(message).split())
+    print(f"telesurg leaderboard: warning: {text[:400]}", file=sys.stderr)
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` names a plug-in controller ``MODULE:FACTORY``."""
+    return ":" in name and not name.startswith("agent:")
+
+
+def load_plugin(spec: str) -> tuple[Any, Path | None]:
+    """The factory ``FACTORY`` of module ``MODULE`` (``spec = "MODULE:FACTORY"``) and the
+    module's file. The current folder is put on ``sys.path`` first (as ``python -m``
+    does), so a module beside the user's shell is found."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"--controller {spec!r}: a plug-in is MODULE:FACTORY")
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)
+    module = importlib.import_module(module_name)
+    obj: Any = module
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise TypeError(f"{spec}: {attr} is not callable")
+    src = getattr(module, "__file__", None)
+    return obj, (Path(src) if src else None)
 
 
 def _ci95(values: Sequence[float]) -> float:
@@ -197,13 +279,20 @@ def _ci95(values: Sequence[float]) -> float:
     return float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
 
 
-def _make_controller(name: str, env: Any, agent_dir: Path) -> Any:
+def _make_controller(cell: Cell, env: Any, agent_dir: Path) -> Any:
     from baselines.registry import make_controller
 
-    if name.startswith("agent:"):
+    name = cell.controller
+    if cell.source is not None or name.startswith("agent:"):
         from agents.policy import load_agent
 
-        return load_agent(agent_dir / name[6:], env)
+        return load_agent(Path(cell.source) if cell.source else agent_dir / name[6:], env)
+    if is_plugin(name):
+        factory, _ = load_plugin(name)
+        ctrl = factory(env)
+        if not callable(getattr(ctrl, "predict", None)):
+            raise TypeError(f"{name} returned {type(ctrl).__name__}, which has no predict()")
+        return ctrl
     u = env.unwrapped
     cfg = u.config
     return make_controller(
@@ -216,29 +305,36 @@ def _make_controller(name: str, env: Any, agent_dir: Path) -> Any:
 
 
 def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
-    """Run one cell on all its seeds; return its CSV row (without ``code_version``)."""
-    import gymnasium as gym
+    """Run one cell on all its seeds; return its CSV row (without ``code_version``).
+
+    The time limit is the cell's duration in the env's own periods (its ``dt``). An
+    episode that hits an end stop is scored over the full duration with its error held
+    at the last value, and counted in ``hit_end_stop``.
+    """
     import torch
 
-    import telesurg_env  # noqa: F401
-    from telesurg.evaluate import rollout
+    from telesurg.evaluate import make_episode_env, rollout
     from telesurg.metrics import drift_metrics, step_metrics, tracking_metrics
 
     torch.set_num_threads(1)
-    n = int(round(cell.duration_s / 0.01))
     per: dict[str, list[float]] = {
         k: [] for k in ("rms", "recv", "max", "drift", "energy", "peak", "rise", "os", "settle")
     }
+    stopped = 0
     for seed in cell.seeds:
-        env = gym.make("TeleSurg/LeadScrew-v0", max_episode_steps=n, **cell.scenario.env_kwargs())
-        ctrl = _make_controller(cell.controller, env, agent_dir)
+        env = make_episode_env(duration_s=cell.duration_s, **cell.env_kwargs())
+        ctrl = _make_controller(cell, env, agent_dir)
         tr = rollout(ctrl, seed=seed, duration_s=cell.duration_s, env=env)
         env.close()
-        x, s, r = tr["true_position_m"], tr["surgeon_position_m"], tr["received_reference_m"]
-        tm = tracking_metrics(s, x)
+        x = tr["true_position_m"]
+        stopped += tr.hit_end_stop
+        # The metrics of an error signal e: RMS and max of e - 0.
+        e = tr.held_error_m("surgeon_position_m")
+        tm = tracking_metrics(e, np.zeros_like(e))
         per["rms"].append(tm.rms_m * 1e3)
         per["max"].append(tm.max_m * 1e3)
-        per["recv"].append(tracking_metrics(r, x).rms_m * 1e3)
+        e_recv = tr.held_error_m("received_reference_m")
+        per["recv"].append(tracking_metrics(e_recv, np.zeros_like(e_recv)).rms_m * 1e3)
         per["drift"].append(abs(drift_metrics(x, tr.encoder_m).offset_m) * 1e3)
         per["energy"].append(float(np.sum(tr["energy_j"])))
         per["peak"].append(float(np.max(tr["peak_power_w"])))
@@ -263,6 +359,7 @@ def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
         "ir_noise": s.ir_noise,
         "reference": s.reference,
         "n_seeds": len(cell.seeds),
+        "hit_end_stop": int(stopped),
         "tracking_rms_mm_mean": mean("rms"),
         "tracking_rms_mm_ci95": _ci95(per["rms"]),
         "received_rms_mm_mean": mean("recv"),
@@ -276,7 +373,7 @@ def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
         "settling_time_s_mean": mean("settle"),
         "duration_s": cell.duration_s,
         "seeds": " ".join(map(str, cell.seeds)),
-        "config_hash": _config_hash(cell, agent_dir),
+        "config_hash": cell.config_hash(),
     }
 
 
@@ -292,7 +389,7 @@ def _read_rows(path: Path) -> list[dict[str, str]]:
         return list(reader)
 
 
-def _row_key(row: dict[str, Any]) -> tuple[str, str, str, str, str, str]:
+def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
     return (
         str(row["controller"]),
         str(row["latency_ms"]),
@@ -300,6 +397,7 @@ def _row_key(row: dict[str, Any]) -> tuple[str, str, str, str, str, str]:
         str(row["reference"]),
         str(row["seeds"]),
         str(row["config_hash"]),
+        str(row["code_version"]),
     )
 
 
@@ -324,6 +422,7 @@ def run_leaderboard(
     out_dir: Path,
     *,
     controllers: Sequence[str] | None = None,
+    agents: Sequence[Path | str] = (),
     full: bool = False,
     n_seeds: int = 5,
     duration_s: float = 10.0,
@@ -335,60 +434,192 @@ def run_leaderboard(
 ) -> Path:
     """Run the grid; write ``leaderboard.csv``, ``leaderboard.md`` and ``leaderboard.png``.
 
-    Validates every controller name (and loads every agent) before anything is written.
+    Parameters
+    ----------
+    out_dir : Path
+        Output folder; a ``leaderboard.csv`` already there is resumed.
+    controllers : sequence of str, optional
+        Registry names, committed agents (``agent:<folder>``) and plug-ins
+        (``MODULE:FACTORY``). Default: every classic controller and committed agent
+        (none when only ``agents`` are given).
+    agents : sequence of path
+        Agent files (a plain SB3 ``.zip`` or a folder with ``model.zip``), with an
+        optional ``agent.json`` beside; each becomes a row ``agent:<name>``.
+    n_seeds : int
+        Evaluation seeds per cell, in [2, 1000] (default 5).
+    duration_s : float
+        Episode length in s, > 1 (default 10).
+
+    Unknown registry names and bad numbers raise ``ValueError`` before anything is
+    written. A plug-in or agent that cannot be loaded, and a cell that fails, are
+    skipped with a one-line warning on stderr.
     """
-    known = available_controllers(agent_dir)
-    names = list(known if controllers is None else controllers)
-    for name in names:
-        if name not in known:
-            raise ValueError(f"unknown controller {name!r}; available: {known}")
     if not 2 <= n_seeds <= 1000:
         raise ValueError(f"n_seeds must be in [2, 1000] (a 95 % interval needs two), got {n_seeds}")
     if not duration_s > 1.0:
         raise ValueError(f"duration_s must be > 1 s, got {duration_s!r}")
-    _check_agents(names, agent_dir)
+    known = available_controllers(agent_dir)
+    if controllers is None:
+        names = [] if agents else list(known)
+    else:
+        names = list(controllers)
+    for name in names:
+        if name not in known and not is_plugin(name):
+            raise ValueError(f"unknown controller {name!r}; available: {known} or MODULE:FACTORY")
+    scen = list(scenarios or grid(full))
+    entries = check_controllers(names, agents, agent_dir=agent_dir, scenario=scen[0])
+    if not entries:
+        raise ValueError("no controller left to run (every one was skipped, see the warnings)")
     seeds = tuple(EVAL_SEED_BASE + i for i in range(n_seeds))
-    cells = [Cell(c, s, seeds, float(duration_s)) for s in (scenarios or grid(full)) for c in names]
+    cells = [
+        Cell(e.name, s, seeds, float(duration_s), e.source, e.env_overrides, e.fingerprint)
+        for s in scen
+        for e in entries
+    ]
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "leaderboard.csv"
     rows = _read_rows(csv_path)
-    done = {_row_key(r) for r in rows}
-    todo = [c for c in cells if c.row_key(agent_dir) not in done]
     version = code_version()
+    done = {_row_key(r) for r in rows}
+    todo = [c for c in cells if c.row_key(version) not in done]
     for row in _execute(todo, agent_dir, workers, ray_address, progress):
         row["code_version"] = version
         rows.append(row)
         _write(csv_path, rows)
     if not csv_path.exists():
         _write(csv_path, rows)
-    wanted = {c.row_key(agent_dir) for c in cells}
+    wanted = {c.row_key(version) for c in cells}
     current = [r for r in _read_rows(csv_path) if _row_key(r) in wanted]
     _summaries(out_dir, current)
     return csv_path
 
 
-def _check_agents(names: Sequence[str], agent_dir: Path) -> None:
-    import gymnasium as gym
+@dataclass(frozen=True)
+class Entry:
+    """A controller on the board, checked: its row name and what a cell needs."""
 
-    import telesurg_env  # noqa: F401
-    from agents.policy import load_agent
+    name: str
+    source: str | None = None
+    env_overrides: tuple[tuple[str, Any], ...] = ()
+    fingerprint: str = ""
 
+
+def _agent_label(path: Path) -> str:
+    model = path / "model.zip" if path.is_dir() else path
+    return model.parent.name if model.name == "model.zip" else model.stem
+
+
+def _agent_entry(name: str, path: Path, scenario: Scenario) -> Entry:
+    """Load the agent at ``path`` on ``scenario``'s env (with its overrides)."""
+    from agents.policy import infer_ref_history, load_agent, read_agent
+    from telesurg.evaluate import make_episode_env
+
+    files = read_agent(path)
+    over = tuple(sorted(infer_ref_history(files).items()))
+    env = make_episode_env(duration_s=1.0, **{**scenario.env_kwargs(), **dict(over)})
+    try:
+        load_agent(path, env)
+    finally:
+        env.close()
+    meta = files.meta
+    fingerprint = json.dumps(
+        {
+            "model_sha256": file_sha256(files.model_path),
+            "seed": meta.get("seed"),
+            "config_hash": meta.get("config_hash"),
+            "algo": files.algo,
+            "residual": meta.get("residual"),
+            "residual_scale": meta.get("residual_scale"),
+        },
+        sort_keys=True,
+    )
+    return Entry(name, str(Path(path).resolve()), over, fingerprint)
+
+
+def _plugin_entry(name: str, scenario: Scenario) -> Entry:
+    """Import plug-in ``name``, build it on ``scenario``'s env and try one action."""
+    from telesurg.evaluate import make_episode_env
+
+    factory, source = load_plugin(name)
+    env = make_episode_env(duration_s=1.0, **scenario.env_kwargs())
+    try:
+        ctrl = factory(env)
+        if not callable(getattr(ctrl, "predict", None)):
+            raise TypeError(f"the factory returned {type(ctrl).__name__}, which has no predict()")
+        obs, _ = env.reset(seed=EVAL_SEED_BASE)
+        action, _ = ctrl.predict(
+            obs, state=None, episode_start=np.array([True]), deterministic=True
+        )
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != env.action_space.shape or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"predict returned {a!r}; expected a finite action of shape "
+                f"{env.action_space.shape}"
+            )
+    finally:
+        env.close()
+    fingerprint = file_sha256(source) if source is not None and source.is_file() else ""
+    return Entry(name, None, (), fingerprint)
+
+
+def check_controllers(
+    names: Sequence[str],
+    agents: Sequence[Path | str] = (),
+    *,
+    agent_dir: Path = AGENT_DIR,
+    scenario: Scenario | None = None,
+) -> list[Entry]:
+    """Resolve and check every controller before the grid runs.
+
+    Classic names pass as they are. Committed agents, agent files and plug-ins are
+    loaded on ``scenario``'s env (a plug-in also acts once); one that fails is skipped
+    with a one-line warning, so one bad entry never aborts the grid.
+    """
+    scenario = scenario or Scenario(0, True, "surgeon")
+    out: list[Entry] = []
     for name in names:
-        if name.startswith("agent:"):
-            env = gym.make("TeleSurg/LeadScrew-v0", **Scenario(0, True, "surgeon").env_kwargs())
-            load_agent(agent_dir / name[6:], env)
-            env.close()
+        try:
+            if name.startswith("agent:"):
+                out.append(_agent_entry(name, agent_dir / name[6:], scenario))
+            elif is_plugin(name):
+                out.append(_plugin_entry(name, scenario))
+            else:
+                out.append(Entry(name))
+        except Exception as err:
+            _warn(f"skipping controller {name}: {type(err).__name__}: {err}")
+    for raw in agents:
+        path = Path(raw)
+        name = f"agent:{_agent_label(path)}"
+        if any(e.name == name for e in out):
+            _warn(f"skipping agent {path}: another agent is already named {name}")
+            continue
+        try:
+            out.append(_agent_entry(name, path, scenario))
+        except Exception as err:
+            _warn(f"skipping agent {path}: {type(err).__name__}: {err}")
+    return out
+
+
+def _describe(cell: Cell) -> str:
+    s = cell.scenario
+    return f"{cell.controller} at {s.latency_ms} ms, IR noise {s.ir_noise}, {s.reference}"
 
 
 def _execute(
     cells: list[Cell], agent_dir: Path, workers: int | None, ray_address: str | None, progress: bool
 ) -> Iterable[dict[str, Any]]:
+    """Rows of the finished cells, as they finish; a failed cell is warned about and
+    skipped (no row, so a rerun tries it again)."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(cells), desc="leaderboard cells", disable=not progress)
     if not cells:
         bar.close()
         return
+
+    def failed(cell: Cell, err: BaseException) -> None:
+        _warn(f"cell {_describe(cell)} failed, skipped: {type(err).__name__}: {err}")
+
     if ray_address is not None:
         import ray
 
@@ -399,27 +630,44 @@ def _execute(
             num_cpus=workers if ray_address == "local" else None,
         )
         remote = ray.remote(num_cpus=1)(run_cell)
-        pending = [remote.remote(c, agent_dir) for c in cells]
+        pending = {remote.remote(c, agent_dir): c for c in cells}
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            cell = pending.pop(ready[0])
             bar.update(1)
-            yield ray.get(ready[0])
+            try:
+                row = ray.get(ready[0])
+            except Exception as err:
+                failed(cell, err)
+                continue
+            yield row
         bar.close()
         return
     n = workers or os.cpu_count() or 1
     if n == 1:
         for c in cells:
-            yield run_cell(c, agent_dir)
+            try:
+                row = run_cell(c, agent_dir)
+            except Exception as err:
+                failed(c, err)
+                row = None
             bar.update(1)
+            if row is not None:
+                yield row
         bar.close()
         return
-    with ProcessPoolExecutor(max_workers=n) as pool:
-        futures = [pool.submit(run_cell, c, agent_dir) for c in cells]
-        from concurrent.futures import as_completed
+    from concurrent.futures import as_completed
 
+    with ProcessPoolExecutor(max_workers=n) as pool:
+        futures = {pool.submit(run_cell, c, agent_dir): c for c in cells}
         for fut in as_completed(futures):
             bar.update(1)
-            yield fut.result()
+            try:
+                row = fut.result()
+            except Exception as err:
+                failed(futures[fut], err)
+                continue
+            yield row
     bar.close()
 
 
@@ -431,7 +679,9 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
         "",
         "Tracking RMS (mm) of the carriage's true position against the surgeon's true "
         "motion at the same instant, mean ± 95 % CI over the evaluation seeds; z axis, "
-        "paper's single-channel encoder, deadzone on.",
+        "paper's single-channel encoder, deadzone on. An episode that hit an end stop "
+        "is scored over the full duration with its error held at the last value; "
+        "'(k/n end stop)' counts such seeds.",
         "",
     ]
     refs = sorted({r["reference"] for r in rows})
@@ -447,11 +697,15 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
                 cells = []
                 for lat in lats:
                     hit = [r for r in sub if r["controller"] == c and int(r["latency_ms"]) == lat]
+                    if not hit:
+                        cells.append("-")
+                        continue
+                    r0 = hit[0]
+                    stops = int(r0["hit_end_stop"])
                     cells.append(
-                        f"{float(hit[0]['tracking_rms_mm_mean']):.2f} "
-                        f"± {float(hit[0]['tracking_rms_mm_ci95']):.2f}"
-                        if hit
-                        else "-"
+                        f"{float(r0['tracking_rms_mm_mean']):.2f} "
+                        f"± {float(r0['tracking_rms_mm_ci95']):.2f}"
+                        + (f" ({stops}/{r0['n_seeds']} end stop)" if stops else "")
                     )
                 lines.append(f"| {c} | " + " | ".join(cells) + " |")
             lines.append("")
