@@ -172,6 +172,7 @@ def _leaderboard(args: argparse.Namespace) -> int:
         Path(args.out),
         agent_dir=agent_dir,
         controllers=args.controller or None,
+        agents=[Path(a) for a in args.agent],
         full=args.full,
         n_seeds=args.seeds,
         duration_s=args.duration_s,
@@ -359,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
         "seeds, in parallel. Writes DIR/leaderboard.csv atomically after each cell (a rerun "
         "skips finished cells), DIR/leaderboard.md and DIR/leaderboard.png. The quick default "
         "grid uses IR noise on and the step and surgeon references; --full adds IR noise off "
-        "and the sine and triangle references.",
+        "and the sine and triangle references. Add your own with --controller "
+        "MODULE:FACTORY or --agent PATH; one that fails to load is skipped with a warning.",
     )
     lb.add_argument(
         "--out", default="results/leaderboard", help="output folder (default: %(default)s)"
@@ -371,7 +373,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         action="append",
         default=[],
-        help="only these controllers (repeatable; see --list); default: all",
+        metavar="NAME|MODULE:FACTORY",
+        help="only these controllers (repeatable; see --list), or your own: MODULE:FACTORY, "
+        "where FACTORY(env) returns an object with SB3's predict(obs, state, episode_start, "
+        "deterministic) and MODULE is importable from the current folder or PYTHONPATH; "
+        "default: all classic controllers and committed agents",
+    )
+    lb.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="an agent to add (repeatable): a stable-baselines3 .zip, or a folder with "
+        "model.zip, with an optional agent.json beside it (see docs/leaderboard.md); it runs "
+        "beside the --controller ones (default: all)",
     )
     lb.add_argument("--list", action="store_true", help="list the available controllers and exit")
     lb.add_argument(

@@ -440,8 +440,7 @@ def run_leaderboard(
         Output folder; a ``leaderboard.csv`` already there is resumed.
     controllers : sequence of str, optional
         Registry names, committed agents (``agent:<folder>``) and plug-ins
-        (``MODULE:FACTORY``). Default: every classic controller and committed agent
-        (none when only ``agents`` are given).
+        (``MODULE:FACTORY``). Default: every classic controller and committed agent.
     agents : sequence of path
         Agent files (a plain SB3 ``.zip`` or a folder with ``model.zip``), with an
         optional ``agent.json`` beside; each becomes a row ``agent:<name>``.
@@ -459,10 +458,7 @@ def run_leaderboard(
     if not duration_s > 1.0:
         raise ValueError(f"duration_s must be > 1 s, got {duration_s!r}")
     known = available_controllers(agent_dir)
-    if controllers is None:
-        names = [] if agents else list(known)
-    else:
-        names = list(controllers)
+    names = list(known if controllers is None else controllers)
     for name in names:
         if name not in known and not is_plugin(name):
             raise ValueError(f"unknown controller {name!r}; available: {known} or MODULE:FACTORY")

@@ -99,7 +99,10 @@ def test_step_cells_have_step_metrics_and_noise_free_cells_no_spread(board: Path
 def test_rerun_skips_finished_cells(board: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     before = (board / "leaderboard.csv").read_bytes()
 
+    ran: list[object] = []
+
     def boom(*args: object, **kwargs: object) -> dict:
+        ran.append(args)  # a failing cell is only warned about: record the call
         raise AssertionError("a finished cell was run again")
 
     monkeypatch.setattr(lb, "run_cell", boom)
@@ -113,6 +116,7 @@ def test_rerun_skips_finished_cells(board: Path, monkeypatch: pytest.MonkeyPatch
         progress=False,
     )
     assert (board / "leaderboard.csv").read_bytes() == before
+    assert ran == []
 
 
 def test_an_interrupted_run_keeps_a_whole_csv(
