@@ -27,6 +27,7 @@ __all__ = [
     "infer_ref_history",
     "load_agent",
     "read_agent",
+    "zip_algorithm",
 ]
 
 #: The ``env_kwargs`` of an agent that the leaderboard applies: what shapes its
@@ -67,7 +68,7 @@ def algorithm_class(name: str) -> Any:
     raise AgentLoadError(f"unknown algorithm {name!r}; known: {sorted({*_SB3, *_CONTRIB})}")
 
 
-def _zip_algorithm(model_path: Path) -> str:
+def zip_algorithm(model_path: Path) -> str:
     """The algorithm of an SB3 zip, from its saved data (policy class and keys).
 
     PPO and A2C share their policy class: ``clip_range`` tells them apart (either
@@ -132,7 +133,7 @@ def read_agent(path: Path) -> AgentFiles:
     elif path.is_dir():
         raise AgentLoadError(f"trained agent file missing: {meta_path}")
     try:
-        algo = str(meta["algo"]) if "algo" in meta else _zip_algorithm(model_path)
+        algo = str(meta["algo"]) if "algo" in meta else zip_algorithm(model_path)
     except Exception as err:  # zip/pickle errors all mean "corrupt"
         raise AgentLoadError(
             f"{model_path}: cannot be loaded ({type(err).__name__}: {err})"

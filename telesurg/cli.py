@@ -333,7 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--steps",
         type=_int_at_least(1, "env steps"),
         default=None,
-        help="total env steps (default: the config's n_timesteps)",
+        help="total env steps (default: the config's n_timesteps), rounded up to whole "
+        "rollouts with a warning; agent.json records the steps really trained",
     )
     t.add_argument("--config", default=None, help="YAML file instead of configs/<algo>.yml")
     t.add_argument("--out", required=True, help="run folder (checkpoints, logs, evaluations)")
@@ -342,13 +343,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-freq",
         type=_int_at_least(1, "steps between evaluations"),
         default=5000,
-        help="steps between held-out evaluations (default: 5000)",
+        help="steps between held-out evaluations, rounded up to whole rollouts (PPO: "
+        "n_steps x n_envs) so each one follows an update; every evaluation uses the same "
+        "held-out seeds, and the final policy is always evaluated (default: 5000)",
     )
     t.add_argument(
         "--checkpoint-freq",
         type=_int_at_least(1, "steps between checkpoints"),
         default=10000,
-        help="steps between checkpoints (default: 10000)",
+        help="steps between checkpoints, rounded up to whole rollouts (default: 10000)",
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
