@@ -4,12 +4,27 @@ A file ``configs/<algo>.yml`` has a ``default:`` block and per-env-id blocks tha
 override it (``env_kwargs`` and ``policy_kwargs`` are merged key by key). Every key is
 checked against the algorithm's allowed keys and their types; unknown keys and values of
 the wrong type raise :class:`ConfigError` naming the file, the block and the key. YAML is
-read with ``yaml.safe_load``; nothing is ever ``eval``'ed (activation functions are
-looked up by name in a fixed table).
+read with ``yaml.safe_load``; nothing is ever ``eval``'ed.
+
+The committed files are also valid RL Zoo configs (``python -m rl_zoo3.train --algo ppo
+--env TeleSurg/LeadScrew-v0 --gym-packages telesurg_env --conf-file configs/ppo.yml``):
+
+* the Zoo reads only the env-id block, so it repeats ``default`` with the YAML merge key
+  (``<<: *default``);
+* ``policy_kwargs`` may be the Zoo's string, ``"dict(net_arch=[64, 64],
+  activation_fn=nn.Tanh)"``: it is *parsed* here (literals, and ``nn.<Activation>`` from
+  a fixed table), never evaluated; a mapping ``{net_arch: ..., activation_fn: tanh}``
+  works too (project only);
+* the residual policy is the Zoo's ``env_wrapper: [{agents.residual.ResidualWrapper:
+  {base: NAME, scale: S}}]`` (the only wrapper this loader accepts); the older
+  ``residual`` / ``residual_scale`` keys still load but are not Zoo keys;
+* TD3's exploration noise is the Zoo's ``noise_type: normal`` and ``noise_std``
+  (``action_noise_sigma`` still loads, project only).
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
@@ -44,7 +59,8 @@ _COMMON: dict[str, type | tuple[type, ...]] = {
     "residual": (str, type(None)),
     "residual_scale": (int, float),
     "env_kwargs": dict,
-    "policy_kwargs": dict,
+    "policy_kwargs": (dict, str),
+    "env_wrapper": (str, dict, list, type(None)),
 }
 _ALGO_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
     "ppo": {
@@ -74,6 +90,8 @@ _ALGO_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
         "target_policy_noise": (int, float),
         "target_noise_clip": (int, float),
         "action_noise_sigma": (int, float),
+        "noise_type": str,
+        "noise_std": (int, float),
     },
 }
 ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
@@ -86,7 +104,14 @@ _NOT_ALGO_KWARGS = (
     "env_kwargs",
     "policy_kwargs",
     "action_noise_sigma",
+    "env_wrapper",
+    "noise_type",
+    "noise_std",
 )
+#: The Zoo's ``nn.<Class>`` names of the activations (``torch.nn``).
+_NN_ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh", "ELU": "elu", "LeakyReLU": "leaky_relu"}
+#: The one env wrapper a config may name (the residual policy).
+RESIDUAL_WRAPPER = "agents.residual.ResidualWrapper"
 
 
 class ConfigError(ValueError):
@@ -170,6 +195,70 @@ def _names(types: type | tuple[type, ...]) -> str:
     return " or ".join("null" if t is type(None) else t.__name__ for t in ts)
 
 
+def _parse_policy_kwargs(text: str, where: str) -> dict[str, Any]:
+    """The Zoo's ``policy_kwargs`` string (``"dict(net_arch=[64], activation_fn=nn.Tanh)"``
+    or a dict literal) as a mapping, by parsing it: literals and ``nn.<Activation>`` only."""
+
+    def value(node: ast.expr) -> Any:
+        if (
+            isinstance(node, ast.Attribute)
+            and node.attr in _NN_ACTIVATIONS
+            and ast.unparse(node.value) in ("nn", "th.nn", "torch.nn")
+        ):
+            return _NN_ACTIVATIONS[node.attr]
+        try:
+            return ast.literal_eval(node)
+        except ValueError:
+            raise ConfigError(
+                f"{where}: policy_kwargs: cannot use {ast.unparse(node)!r} (literals and "
+                f"nn.{'/'.join(_NN_ACTIVATIONS)} only)"
+            ) from None
+
+    try:
+        tree = ast.parse(text.strip(), mode="eval").body
+    except SyntaxError as err:
+        raise ConfigError(f"{where}: policy_kwargs {text!r} is not valid: {err.msg}") from None
+    if (
+        isinstance(tree, ast.Call)
+        and isinstance(tree.func, ast.Name)
+        and tree.func.id == "dict"
+        and not tree.args
+        and all(k.arg is not None for k in tree.keywords)
+    ):
+        return {str(k.arg): value(k.value) for k in tree.keywords}
+    if isinstance(tree, ast.Dict) and all(isinstance(k, ast.Constant) for k in tree.keys):
+        return {str(k.value): value(v) for k, v in zip(tree.keys, tree.values, strict=True)}  # type: ignore[union-attr]
+    raise ConfigError(f"{where}: policy_kwargs must be dict(...) or a mapping, got {text!r}")
+
+
+def _residual_from_wrapper(spec: Any, where: str) -> tuple[str | None, float | None]:
+    """``(base, scale)`` of an ``env_wrapper`` entry naming the residual wrapper."""
+    if spec is None:
+        return None, None
+    items = spec if isinstance(spec, list) else [spec]
+    if len(items) != 1:
+        raise ConfigError(f"{where}: env_wrapper: one wrapper ({RESIDUAL_WRAPPER}) at most")
+    item = items[0]
+    name, kwargs = (item, {}) if isinstance(item, str) else (next(iter(item), None), None)
+    if isinstance(item, dict):
+        if len(item) != 1:
+            raise ConfigError(f"{where}: env_wrapper: one {{name: kwargs}} mapping per wrapper")
+        kwargs = item[name] or {}
+    if name != RESIDUAL_WRAPPER:
+        raise ConfigError(
+            f"{where}: env_wrapper {name!r} is not supported; the only one is {RESIDUAL_WRAPPER}"
+        )
+    if not isinstance(kwargs, dict) or set(kwargs) - {"base", "scale"} or "base" not in kwargs:
+        raise ConfigError(
+            f"{where}: env_wrapper {RESIDUAL_WRAPPER} takes base (a controller name) and "
+            f"scale, got {kwargs!r}"
+        )
+    scale = kwargs.get("scale", 0.3)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)):
+        raise ConfigError(f"{where}: env_wrapper scale must be a number, got {scale!r}")
+    return str(kwargs["base"]), float(scale)
+
+
 def _policy_kwargs(raw: dict[str, Any], where: str) -> PolicyKwargs:
     unknown = set(raw) - {"net_arch", "activation_fn"}
     if unknown:
@@ -236,7 +325,28 @@ def load_config(
         **over.get("env_kwargs", {}),
         **(env_kwargs or {}),
     }
-    pk = {**base.get("policy_kwargs", {}), **over.get("policy_kwargs", {})}
+    where = f"{src.name}:{env_id}"
+
+    def pk_of(block: dict[str, Any]) -> dict[str, Any]:
+        raw = block.get("policy_kwargs", {})
+        return _parse_policy_kwargs(raw, where) if isinstance(raw, str) else raw
+
+    pk = {**pk_of(base), **pk_of(over)}
+    if "env_wrapper" in merged:
+        if "residual" in merged or "residual_scale" in merged:
+            raise ConfigError(f"{where}: give the residual as env_wrapper or residual, not both")
+        w_base, w_scale = _residual_from_wrapper(merged["env_wrapper"], where)
+        merged["residual"] = w_base
+        if w_scale is not None:
+            merged["residual_scale"] = w_scale
+    noise = merged.get("action_noise_sigma")
+    if "noise_type" in merged or "noise_std" in merged:
+        if merged.get("noise_type") != "normal" or "noise_std" not in merged:
+            raise ConfigError(
+                f"{where}: noise_type must be 'normal' with a noise_std, got "
+                f"{merged.get('noise_type')!r}"
+            )
+        noise = merged["noise_std"]
     hyper = {
         k: v
         for k, v in merged.items()
@@ -263,7 +373,7 @@ def load_config(
         residual=residual,
         residual_scale=float(merged.get("residual_scale", 0.3)),
         env_kwargs=merged["env_kwargs"],
-        policy_kwargs=_policy_kwargs(pk, f"{src.name}:{env_id}"),
+        policy_kwargs=_policy_kwargs(pk, where),
         hyperparams=hyper,
-        action_noise_sigma=merged.get("action_noise_sigma"),
+        action_noise_sigma=None if noise is None else float(noise),
     )

@@ -1,7 +1,8 @@
-# SAC hyperparameters, RL Baselines3 Zoo layout: a `default` block, then per-env-id blocks
-# that override it. Floats as 1.0e5 / !!float. Loaded by agents.config (unknown keys are
-# rejected; nothing is eval'ed).
-default:
+# SAC hyperparameters in the RL Baselines3 Zoo layout (see ppo.yml): a `default` block,
+# then per-env-id blocks that repeat it (`<<: *default`) and override it. Floats as
+# 1.0e5 / !!float. The residual policy is the Zoo's env_wrapper (the arm's classic
+# controller plus a learned correction, agents/residual.py).
+default: &default
   policy: MlpPolicy
   n_timesteps: !!float 1e5
   n_envs: 1
@@ -14,14 +15,15 @@ default:
   train_freq: 2
   gradient_steps: 1
   ent_coef: auto
-  policy_kwargs:
-    net_arch: [64, 64]
-    activation_fn: relu
+  policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU)"
 
 TeleSurg/LeadScrew-v0:
+  <<: *default
   n_timesteps: !!float 4e4
-  residual: predictive
-  residual_scale: 0.15
+  env_wrapper:
+    - agents.residual.ResidualWrapper:
+        base: predictive
+        scale: 0.15
   env_kwargs:
     axis: z
     reference: surgeon

@@ -1,5 +1,5 @@
-# TD3 hyperparameters, RL Baselines3 Zoo layout (see sac.yml).
-default:
+# TD3 hyperparameters in the RL Baselines3 Zoo layout (see ppo.yml and sac.yml).
+default: &default
   policy: MlpPolicy
   n_timesteps: !!float 1e5
   n_envs: 1
@@ -14,15 +14,17 @@ default:
   policy_delay: 2
   target_policy_noise: 0.2
   target_noise_clip: 0.5
-  action_noise_sigma: 0.1
-  policy_kwargs:
-    net_arch: [64, 64]
-    activation_fn: relu
+  noise_type: normal
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU)"
 
 TeleSurg/LeadScrew-v0:
+  <<: *default
   n_timesteps: !!float 4e4
-  residual: predictive
-  residual_scale: 0.15
+  env_wrapper:
+    - agents.residual.ResidualWrapper:
+        base: predictive
+        scale: 0.15
   env_kwargs:
     axis: z
     reference: surgeon
