@@ -344,7 +344,9 @@ def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
                 per["rise"].append(m.rise_time_s)
                 per["os"].append(m.overshoot_pct)
                 per["settle"].append(m.settling_time_s)
-            except ValueError:
+            except (ValueError, IndexError):
+                # No step response to measure (python-control's step_info raises
+                # IndexError on a response that never reaches the rise band): NaN.
                 pass
 
     def mean(k: str) -> float:
@@ -500,9 +502,27 @@ class Entry:
     fingerprint: str = ""
 
 
-def _agent_label(path: Path) -> str:
-    model = path / "model.zip" if path.is_dir() else path
-    return model.parent.name if model.name == "model.zip" else model.stem
+def _agent_labels(paths: Sequence[Path]) -> list[str]:
+    """Row names of agent files: the folder of a ``model.zip``, else the zip's stem,
+    with as many parent folders as it takes to tell them apart (the RL Zoo names every
+    model ``<env>.zip``)."""
+
+    def parts(path: Path) -> tuple[str, ...]:
+        model = path / "model.zip" if path.is_dir() else path
+        p = model.resolve().with_suffix("").parts
+        return p[:-1] if model.name == "model.zip" else p
+
+    all_parts = [parts(Path(p)) for p in paths]
+    labels = [p[-1] for p in all_parts]
+    for k in range(2, max((len(p) for p in all_parts), default=1) + 1):
+        dup = {lab for lab in labels if labels.count(lab) > 1}
+        if not dup:
+            break
+        labels = [
+            "/".join(p[-k:]) if lab in dup else lab
+            for p, lab in zip(all_parts, labels, strict=True)
+        ]
+    return labels
 
 
 def _agent_entry(name: str, path: Path, scenario: Scenario) -> Entry:
@@ -583,9 +603,9 @@ def check_controllers(
                 out.append(Entry(name))
         except Exception as err:
             _warn(f"skipping controller {name}: {type(err).__name__}: {err}")
-    for raw in agents:
+    for raw, label in zip(agents, _agent_labels([Path(a) for a in agents]), strict=True):
         path = Path(raw)
-        name = f"agent:{_agent_label(path)}"
+        name = f"agent:{label}"
         if any(e.name == name for e in out):
             _warn(f"skipping agent {path}: another agent is already named {name}")
             continue

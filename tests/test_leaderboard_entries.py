@@ -335,3 +335,26 @@ def test_a_changed_agent_is_recomputed_not_served_from_the_csv(
     assert calls["n"] == 4
     md = (out / "leaderboard.md").read_text()
     assert md.count("| agent:mine |") == 1  # the summary shows only the current row
+
+
+def test_a_controller_that_never_moves_gets_nan_step_metrics_not_a_failed_cell(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    write_module(tmp_path, "my_ctrl_d", P_CONTROLLER.replace("return P(0.2)", "return P(0.0)"))
+    monkeypatch.chdir(tmp_path)
+    row = run_cell(Cell("my_ctrl_d:make", Scenario(0, False, "step"), (20000, 20001), 1.5))
+    assert math.isnan(row["rise_time_s_mean"])
+    assert row["tracking_rms_mm_mean"] == pytest.approx(50.0, rel=0.05)  # never left 0
+
+
+def test_agent_files_of_the_same_name_get_their_folders_in_the_name(tmp_path: Path) -> None:
+    """The RL Zoo saves every model as <env>.zip: the rows are told apart by folder."""
+    a = tmp_path / "ppo" / "TeleSurg-LeadScrew-v0_1" / "TeleSurg-LeadScrew-v0.zip"
+    b = tmp_path / "td3" / "TeleSurg-LeadScrew-v0_1" / "TeleSurg-LeadScrew-v0.zip"
+    c = tmp_path / "mine" / "model.zip"
+    assert lb._agent_labels([a, b, c, tmp_path / "x.zip"]) == [
+        "ppo/TeleSurg-LeadScrew-v0_1/TeleSurg-LeadScrew-v0",
+        "td3/TeleSurg-LeadScrew-v0_1/TeleSurg-LeadScrew-v0",
+        "mine",
+        "x",
+    ]
