@@ -136,7 +136,7 @@ def read_agent(path: Path) -> AgentFiles:
         algo = str(meta["algo"]) if "algo" in meta else zip_algorithm(model_path)
     except Exception as err:  # zip/pickle errors all mean "corrupt"
         raise AgentLoadError(
-            f"{model_path}: cannot be loaded ({type(err).__name__}: {err})"
+            f"{model_path}: cannot be loaded: {_why_corrupt(model_path, err)}"
         ) from None
     algorithm_class(algo)  # a known algorithm, or AgentLoadError
     return AgentFiles(model_path, meta_path if meta_path.is_file() else None, meta, algo.lower())
@@ -154,9 +154,8 @@ def infer_ref_history(files: AgentFiles) -> dict[str, Any]:
         data, _, _ = load_from_zip_file(files.model_path, load_data=True, device="cpu")
         n_obs = int(data["observation_space"].shape[0])
     except Exception as err:
-        raise AgentLoadError(
-            f"{files.model_path}: cannot be loaded ({type(err).__name__}: {err})"
-        ) from None
+        why = _why_corrupt(files.model_path, err)
+        raise AgentLoadError(f"{files.model_path}: cannot be loaded: {why}") from None
     n_hist = n_obs - _LEAD_SCREW_FIXED_OBS - (1 if files.meta.get("residual") else 0)
     if n_hist < 1:
         raise AgentLoadError(

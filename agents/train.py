@@ -35,6 +35,7 @@ import shlex
 import shutil
 import sys
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -69,7 +70,8 @@ def _algo_class(algo: str) -> Any:
 
 
 def _warn(message: str) -> None:
-    print(f"train: warning: {message}", file=sys.stderr)
+    # A UserWarning: `telesurg train` prints it as one line, a library caller can filter it.
+    warnings.warn(message, UserWarning, stacklevel=3)
 
 
 def chunk_steps(cfg: TrainConfig) -> int:

@@ -238,10 +238,14 @@ def file_sha256(path: Path) -> str:
     return _file_sha256(str(path.resolve()), st.st_mtime_ns, st.st_size)
 
 
+def _one_line(message: str) -> str:
+    """``message`` with its own newlines folded, at most 400 characters."""
+    return " ".join(str(message).split())[:400]
+
+
 def _warn(message: str) -> None:
-    """A one-line warning on stderr (the reason's own newlines folded)."""
-    text = " ".join(str(message).split())
-    print(f"telesurg leaderboard: warning: {text[:400]}", file=sys.stderr)
+    """A one-line warning on stderr."""
+    print(f"telesurg leaderboard: warning: {_one_line(message)}", file=sys.stderr)
 
 
 def is_plugin(name: str) -> bool:
@@ -465,9 +469,11 @@ def run_leaderboard(
         if name not in known and not is_plugin(name):
             raise ValueError(f"unknown controller {name!r}; available: {known} or MODULE:FACTORY")
     scen = list(scenarios or grid(full))
-    entries = check_controllers(names, agents, agent_dir=agent_dir, scenario=scen[0])
+    entries, skipped = check_controllers(names, agents, agent_dir=agent_dir, scenario=scen[0])
     if not entries:
-        raise ValueError("no controller left to run (every one was skipped, see the warnings)")
+        raise ValueError(f"no controller left to run: {'; '.join(skipped)}")
+    for message in skipped:
+        _warn(message)
     seeds = tuple(EVAL_SEED_BASE + i for i in range(n_seeds))
     cells = [
         Cell(e.name, s, seeds, float(duration_s), e.source, e.env_overrides, e.fingerprint)
@@ -584,15 +590,17 @@ def check_controllers(
     *,
     agent_dir: Path = AGENT_DIR,
     scenario: Scenario | None = None,
-) -> list[Entry]:
+) -> tuple[list[Entry], list[str]]:
     """Resolve and check every controller before the grid runs.
 
     Classic names pass as they are. Committed agents, agent files and plug-ins are
-    loaded on ``scenario``'s env (a plug-in also acts once); one that fails is skipped
-    with a one-line warning, so one bad entry never aborts the grid.
+    loaded on ``scenario``'s env (a plug-in also acts once). Returns the entries that
+    passed and one line per entry that did not (:func:`run_leaderboard` warns with
+    them and runs the rest, so one bad entry never aborts the grid).
     """
     scenario = scenario or Scenario(0, True, "surgeon")
     out: list[Entry] = []
+    skipped: list[str] = []
     for name in names:
         try:
             if name.startswith("agent:"):
@@ -602,18 +610,18 @@ def check_controllers(
             else:
                 out.append(Entry(name))
         except Exception as err:
-            _warn(f"skipping controller {name}: {type(err).__name__}: {err}")
+            skipped.append(_one_line(f"skipping controller {name}: {type(err).__name__}: {err}"))
     for raw, label in zip(agents, _agent_labels([Path(a) for a in agents]), strict=True):
         path = Path(raw)
         name = f"agent:{label}"
         if any(e.name == name for e in out):
-            _warn(f"skipping agent {path}: another agent is already named {name}")
+            skipped.append(f"skipping agent {path}: another agent is already named {name}")
             continue
         try:
             out.append(_agent_entry(name, path, scenario))
         except Exception as err:
-            _warn(f"skipping agent {path}: {type(err).__name__}: {err}")
-    return out
+            skipped.append(_one_line(f"skipping agent {path}: {type(err).__name__}: {err}"))
+    return out, skipped
 
 
 def _describe(cell: Cell) -> str:

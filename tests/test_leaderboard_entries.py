@@ -180,7 +180,7 @@ def test_only_bad_controllers_is_an_error_and_writes_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ValueError, match="no controller left"):
+    with pytest.raises(ValueError, match="no controller left to run: skipping controller no_such"):
         run_leaderboard(tmp_path / "lb", controllers=["no_such_module_xyz:make"], **QUICK)
     assert not (tmp_path / "lb").exists()
 
@@ -262,11 +262,13 @@ def test_a_minimal_agent_json_names_the_algorithm_and_env_kwargs(
     (folder / "agent.json").write_text(
         json.dumps({"algo": "ppo", "env_kwargs": {"ref_history": 20}})
     )
-    entries = lb.check_controllers([], [folder])
+    entries, skipped = lb.check_controllers([], [folder])
+    assert skipped == []
     assert [e.name for e in entries] == ["agent:a2"]
     assert dict(entries[0].env_overrides) == {"ref_history": 20}
     (folder / "agent.json").write_text(json.dumps({"algo": "dqn_nope"}))
-    assert lb.check_controllers([], [folder]) == []
+    entries, skipped = lb.check_controllers([], [folder])
+    assert entries == [] and "unknown algorithm 'dqn_nope'" in skipped[0]
 
 
 def test_a_garbage_zip_is_skipped_with_a_warning(
