@@ -172,6 +172,7 @@ def _leaderboard(args: argparse.Namespace) -> int:
         Path(args.out),
         agent_dir=agent_dir,
         controllers=args.controller or None,
+        agents=[Path(a) for a in args.agent],
         full=args.full,
         n_seeds=args.seeds,
         duration_s=args.duration_s,
@@ -332,7 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--steps",
         type=_int_at_least(1, "env steps"),
         default=None,
-        help="total env steps (default: the config's n_timesteps)",
+        help="total env steps (default: the config's n_timesteps), rounded up to whole "
+        "rollouts with a warning; agent.json records the steps really trained",
     )
     t.add_argument("--config", default=None, help="YAML file instead of configs/<algo>.yml")
     t.add_argument("--out", required=True, help="run folder (checkpoints, logs, evaluations)")
@@ -341,13 +343,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-freq",
         type=_int_at_least(1, "steps between evaluations"),
         default=5000,
-        help="steps between held-out evaluations (default: 5000)",
+        help="steps between held-out evaluations, rounded up to whole rollouts (PPO: "
+        "n_steps x n_envs) so each one follows an update; every evaluation uses the same "
+        "held-out seeds, and the final policy is always evaluated (default: 5000)",
     )
     t.add_argument(
         "--checkpoint-freq",
         type=_int_at_least(1, "steps between checkpoints"),
         default=10000,
-        help="steps between checkpoints (default: 10000)",
+        help="steps between checkpoints, rounded up to whole rollouts (default: 10000)",
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
@@ -359,7 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
         "seeds, in parallel. Writes DIR/leaderboard.csv atomically after each cell (a rerun "
         "skips finished cells), DIR/leaderboard.md and DIR/leaderboard.png. The quick default "
         "grid uses IR noise on and the step and surgeon references; --full adds IR noise off "
-        "and the sine and triangle references.",
+        "and the sine and triangle references. Add your own with --controller "
+        "MODULE:FACTORY or --agent PATH; one that fails to load is skipped with a warning.",
     )
     lb.add_argument(
         "--out", default="results/leaderboard", help="output folder (default: %(default)s)"
@@ -371,7 +376,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         action="append",
         default=[],
-        help="only these controllers (repeatable; see --list); default: all",
+        metavar="NAME|MODULE:FACTORY",
+        help="only these controllers (repeatable; see --list), or your own: MODULE:FACTORY, "
+        "where FACTORY(env) returns an object with SB3's predict(obs, state, episode_start, "
+        "deterministic) and MODULE is importable from the current folder or PYTHONPATH; "
+        "default: all classic controllers and committed agents",
+    )
+    lb.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="an agent to add (repeatable): a stable-baselines3 .zip, or a folder with "
+        "model.zip, with an optional agent.json beside it (see docs/leaderboard.md); it runs "
+        "beside the --controller ones (default: all)",
     )
     lb.add_argument("--list", action="store_true", help="list the available controllers and exit")
     lb.add_argument(
