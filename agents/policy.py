@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.residual import ResidualCore, base_for_env
+from baselines.base import episode_starts
 
 __all__ = ["AgentController", "AgentLoadError", "load_agent"]
 
@@ -37,7 +38,7 @@ class AgentController:
         if self.core is None:
             action, _ = self.model.predict(obs, deterministic=deterministic)
             return np.asarray(action, np.float32), state
-        start = np.array([False]) if episode_start is None else np.asarray(episode_start)
+        start = episode_starts(episode_start, 1 if obs.ndim == 1 else obs.shape[0])
         aug, a_base = self.core.augment(obs, start)
         a_agent, _ = self.model.predict(aug, deterministic=deterministic)
         return self.core.combine(a_base, a_agent), state

@@ -16,6 +16,7 @@ from gymnasium import spaces
 
 from baselines.base import Controller
 from baselines.registry import make_controller
+from baselines.reversal import ReversalBrake
 
 __all__ = ["ResidualCore", "ResidualWrapper", "base_for_env"]
 
@@ -37,8 +38,9 @@ class ResidualCore:
     """Shared by the training wrapper and the deployed agent: one base call per step.
 
     With ``brake=True`` the combined action goes through the same one-period 0 V
-    brake before every reversal as :class:`~baselines.reversal.BrakeBeforeReversal`,
-    so a learned correction cannot make the paper's single-channel encoder miscount.
+    brake before every reversal (:class:`~baselines.reversal.ReversalBrake`) as
+    :class:`~baselines.reversal.BrakeBeforeReversal`, so a learned correction cannot
+    make the paper's single-channel encoder miscount.
     """
 
     def __init__(self, base: Controller, scale: float, *, brake: bool = True) -> None:
@@ -46,25 +48,23 @@ class ResidualCore:
             raise ValueError(f"residual_scale must be in (0, 2], got {scale!r}")
         self.base = base
         self.scale = float(scale)
-        self.brake = bool(brake)
-        self._last: np.ndarray | None = None
+        self.brake = ReversalBrake() if brake else None
+        self._starts: np.ndarray | None = None
 
     def augment(self, obs: np.ndarray, episode_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Base action for ``obs`` and the agent's observation (obs + base action)."""
         a_base, _ = self.base.predict(obs, episode_start=episode_start, deterministic=True)
         a_base = np.asarray(a_base, dtype=np.float32)
-        if self._last is None or self._last.shape != a_base.shape or bool(np.any(episode_start)):
-            self._last = np.zeros_like(a_base)
+        self._starts = np.asarray(episode_start, dtype=bool)  # for the brake, in combine
         return np.concatenate([obs, a_base.reshape(*obs.shape[:-1], -1)], axis=-1), a_base
 
     def combine(self, a_base: np.ndarray, a_agent: np.ndarray) -> np.ndarray:
         """The action sent to the arm."""
         a = np.clip(a_base + self.scale * np.asarray(a_agent, np.float32), -1.0, 1.0)
         a = a.astype(np.float32).reshape(np.shape(a_base))
-        if self.brake:
-            assert self._last is not None
-            a = np.where(np.sign(a) * np.sign(self._last) < 0, np.float32(0.0), a)
-            self._last = a.copy()
+        if self.brake is not None:
+            a = self.brake(a, self._starts)
+            self._starts = None
         return a
 
 

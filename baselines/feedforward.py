@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from baselines.pi import ERROR_INDEX, PIController
-from telesurg_env.params import AxisParams
+from telesurg_env.params import PAPER_PI, AxisParams
 
 __all__ = ["DeadzoneCompensatedPI"]
 
@@ -42,8 +42,8 @@ class DeadzoneCompensatedPI(PIController):
         self,
         params: AxisParams,
         *,
-        kp_v_m: float = 55.0,
-        ki_v_m_s: float = 150.0,
+        kp_v_m: float = PAPER_PI.kp_v_m,
+        ki_v_m_s: float = PAPER_PI.ki_v_m_s,
         band_m: float | None = None,
         **kwargs: Any,
     ) -> None:
@@ -54,21 +54,25 @@ class DeadzoneCompensatedPI(PIController):
             raise ValueError(f"band_m must be > 0 m, got {band_m!r}")
         self.deadzone_v = params.deadzone_v
         self.gravity_v = params.gravity_v
+        self._prev_err: np.ndarray | None = None
+
+    def _allocate(self, n_envs: int) -> None:
+        super()._allocate(n_envs)
+        self._prev_err = np.zeros((n_envs, self.n_axes))
+
+    def _restart(self, starts: np.ndarray) -> None:
+        super()._restart(starts)
+        assert self._prev_err is not None
+        self._prev_err[starts] = 0.0
 
     def _volts(self, err_m: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        assert self._integral is not None
-        prev = getattr(self, "_prev_err", None)
-        if prev is not None and prev.shape == err_m.shape:
-            crossed = np.sign(err_m) * np.sign(prev) < 0
-            self._integral = np.where(crossed, err_m * self.dt, self._integral)
+        assert self._integral is not None and self._prev_err is not None
+        crossed = np.sign(err_m) * np.sign(self._prev_err) < 0
+        self._integral = np.where(crossed, err_m * self.dt, self._integral)
         self._prev_err = err_m.copy()
         pi = super()._volts(err_m, obs)
         ramp = np.clip(err_m / self.band_m, -1.0, 1.0)
         return pi + self.deadzone_v * ramp + self.gravity_v * np.abs(ramp)
-
-    def reset(self, n_envs: int = 1) -> None:
-        super().reset(n_envs)
-        self._prev_err = np.zeros((n_envs, self.n_axes))
 
 
 # The index is re-exported for controllers that build on this one.

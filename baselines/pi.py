@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from baselines.base import as_batch, episode_starts
+from baselines.base import BatchController
+from telesurg_env.params import PAPER_PI
 
 __all__ = ["PIController", "PaperPI"]
 
@@ -22,7 +23,7 @@ __all__ = ["PIController", "PaperPI"]
 ERROR_INDEX = 2
 
 
-class PIController:
+class PIController(BatchController):
     """A discrete PI controller on the observed tracking error, with anti-windup and
     the paper's PWM power-saving rule. Reads only the observation.
 
@@ -63,8 +64,8 @@ class PIController:
         dt: float,
         supply_v: float = 13.8,
         integrator_limit_v: float | None = None,
-        power_save_band_m: float = 1e-3,
-        power_save_after_s: float = 5.0,
+        power_save_band_m: float = PAPER_PI.power_save_band_m,
+        power_save_after_s: float = PAPER_PI.power_save_after_s,
         n_axes: int = 1,
         block_size: int = 8,
     ) -> None:
@@ -95,28 +96,18 @@ class PIController:
         self._integral: np.ndarray | None = None
         self._in_band_periods: np.ndarray | None = None
 
-    def reset(self, n_envs: int = 1) -> None:
-        """Clear the integrator and the power-saving timer."""
+    def _allocate(self, n_envs: int) -> None:
         self._integral = np.zeros((n_envs, self.n_axes))
         self._in_band_periods = np.zeros((n_envs, self.n_axes), dtype=np.int64)  # periods in band
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        """One control period: the action for ``observation`` (single or batched)."""
-        obs2, single = as_batch(observation)
-        n = obs2.shape[0]
-        if self._integral is None or self._integral.shape[0] != n:
-            self.reset(n)
+    def _restart(self, starts: np.ndarray) -> None:
         assert self._integral is not None and self._in_band_periods is not None
-        starts = episode_starts(episode_start, n)
         self._integral[starts] = 0.0
         self._in_band_periods[starts] = 0
-        err_m = self._error_m(obs2)
+
+    def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
+        assert self._integral is not None and self._in_band_periods is not None
+        err_m = self._error_m(obs)
         # Power saving: PWM off after power_save_after_s inside the band.
         inside = np.abs(err_m) <= self.power_save_band_m
         self._in_band_periods = np.where(inside, self._in_band_periods + 1, 0)
@@ -124,10 +115,9 @@ class PIController:
         lim = self.integrator_limit_v / self.ki_v_m_s if self.ki_v_m_s > 0 else 0.0
         self._integral = np.clip(self._integral + err_m * self.dt, -lim, lim)
         self._integral = np.where(sleeping, 0.0, self._integral)
-        volts = self._volts(err_m, obs2)
+        volts = self._volts(err_m, obs)
         volts = np.where(sleeping, 0.0, np.clip(volts, -self.supply_v, self.supply_v))
-        action = (volts / self.supply_v).astype(np.float32)
-        return (action[0] if single else action), state
+        return (volts / self.supply_v).astype(np.float32)
 
     def _error_m(self, obs: np.ndarray) -> np.ndarray:
         """The tracking error the controller acts on, per env and axis (m)."""
@@ -142,10 +132,11 @@ class PIController:
 
 class PaperPI(PIController):
     """The paper's PI exactly as published: Kp = 55 V/m, Ki = 150 V/(m.s), no
-    derivative term, a limited integrator, PWM off after 5 s inside a 1 mm band [1]."""
+    derivative term, a limited integrator, PWM off after 5 s inside a 1 mm band [1]
+    (the numbers live in :data:`telesurg_env.params.PAPER_PI`)."""
 
-    KP_V_M = 55.0
-    KI_V_M_S = 150.0
+    KP_V_M = PAPER_PI.kp_v_m
+    KI_V_M_S = PAPER_PI.ki_v_m_s
 
     def __init__(self, *, dt: float, **kwargs: Any) -> None:
         super().__init__(self.KP_V_M, self.KI_V_M_S, dt=dt, **kwargs)

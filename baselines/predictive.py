@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
 
 import numpy as np
 
-from baselines.base import Controller, as_batch, episode_starts
+from baselines.base import BatchController, Controller
 
 __all__ = ["PredictiveController"]
 
 
-class PredictiveController:
+class PredictiveController(BatchController):
     """Predict the surgeon's position ``latency_s`` ahead and let ``inner`` track it.
 
     The arm only receives the reference ``latency_s`` late. This controller keeps its
@@ -36,6 +35,8 @@ class PredictiveController:
     max_speed_m_s : float
         The prediction's slope is clipped to the surgeon's plausible speed.
     """
+
+    _writes_observation = True
 
     def __init__(
         self,
@@ -62,23 +63,16 @@ class PredictiveController:
         self._tt = tt - tt.mean()
         self._den = float(np.sum(self._tt**2))
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        obs2, single = as_batch(observation, copy=True)
-        n_envs = obs2.shape[0]
-        if len(self._hist) != n_envs:
-            self._hist = [deque(maxlen=self.n) for _ in range(n_envs)]
-        starts = episode_starts(episode_start, n_envs)
-        for i in range(n_envs):
-            h = self._hist[i]
-            if starts[i]:
-                h.clear()
-            h.append(float(obs2[i, 1]) * 1e-3)
+    def _allocate(self, n_envs: int) -> None:
+        self._hist = [deque(maxlen=self.n) for _ in range(n_envs)]
+
+    def _restart(self, starts: np.ndarray) -> None:
+        for i in np.flatnonzero(starts):
+            self._hist[i].clear()
+
+    def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
+        for i, h in enumerate(self._hist):
+            h.append(float(obs[i, 1]) * 1e-3)
             ahead = 0.0
             if len(h) == self.n and self.latency_s > 0:
                 y = np.fromiter(h, float, self.n)
@@ -87,9 +81,7 @@ class PredictiveController:
                 # The line's value now is mean + slope * (t_now - t_mean).
                 now = y.mean() + slope * self._tt[-1]
                 ahead = now + slope * self.latency_s - y[-1]
-            obs2[i, 1] += ahead * 1e3
-            obs2[i, 2] += ahead * 1e3
-        action, state = self.inner.predict(
-            obs2[0] if single else obs2, state, episode_start, deterministic
-        )
-        return action, state
+            obs[i, 1] += ahead * 1e3
+            obs[i, 2] += ahead * 1e3
+        action = self._inner_predict(self.inner, obs, starts, deterministic)
+        return action

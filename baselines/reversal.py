@@ -1,4 +1,9 @@
-"""Brake before reversing: a wrapper that keeps the single-channel encoder honest."""
+"""Brake before reversing: keeps the paper's single-channel encoder honest.
+
+:class:`ReversalBrake` is the rule, once; :class:`BrakeBeforeReversal` wraps a
+controller with it, and the residual agents (:class:`agents.residual.ResidualCore`)
+put their combined action through the same rule.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +13,11 @@ import numpy as np
 
 from baselines.base import Controller
 
-__all__ = ["BrakeBeforeReversal"]
+__all__ = ["BrakeBeforeReversal", "ReversalBrake"]
 
 
-class BrakeBeforeReversal:
-    """Insert one period at 0 V wherever ``inner`` reverses the motor's direction.
+class ReversalBrake:
+    """Replace an action by 0 V for one period wherever it reverses the last one.
 
     The paper's single-channel encoder counts in the direction of the commanded
     voltage; reversing while the carriage still moves makes it count the coasting the
@@ -20,20 +25,30 @@ class BrakeBeforeReversal:
     z, shorter than one 10 ms period) while the count direction stays the old one, so
     after one braking period the reversal is counted right. The price is one period
     of delay at each reversal.
+
+    The brake remembers the last action it let through, per env; an env's memory is
+    cleared at its episode start (and whenever the action's shape changes), so the
+    first action of an episode is never braked.
     """
 
-    def __init__(self, inner: Controller) -> None:
-        self.inner = inner
+    def __init__(self) -> None:
         self._last: np.ndarray | None = None
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        action, state = self.inner.predict(observation, state, episode_start, deterministic)
+    def __call__(self, action: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
+        """The action to send: ``action`` (float32), with 0 wherever it reverses.
+
+        Parameters
+        ----------
+        action : np.ndarray
+            The action, ``(act_dim,)`` or ``(n_envs, act_dim)``.
+        episode_start : np.ndarray, optional
+            One bool per env: forget that env's last action first.
+
+        Returns
+        -------
+        np.ndarray
+            The braked action, float32, shaped like ``action``.
+        """
         a = np.asarray(action, dtype=np.float32)
         if self._last is None or self._last.shape != a.shape:
             self._last = np.zeros_like(a)
@@ -43,4 +58,30 @@ class BrakeBeforeReversal:
         reverse = np.sign(a) * np.sign(self._last) < 0
         out = np.where(reverse, np.float32(0.0), a)
         self._last = out.copy()
-        return out, state
+        return out
+
+
+class BrakeBeforeReversal:
+    """Controller ``inner`` behind a :class:`ReversalBrake`: one period at 0 V wherever
+    it reverses the motor's direction.
+
+    Parameters
+    ----------
+    inner : Controller
+        The controller whose actions are braked.
+    """
+
+    def __init__(self, inner: Controller) -> None:
+        self.inner = inner
+        self.brake = ReversalBrake()
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """The inner controller's action, braked before each reversal."""
+        action, state = self.inner.predict(observation, state, episode_start, deterministic)
+        return self.brake(action, episode_start), state

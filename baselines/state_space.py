@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import control
 import numpy as np
 
-from baselines.base import as_batch, episode_starts
+from baselines.base import BatchController
 from baselines.models import discrete_axis
 from telesurg_env.params import AxisParams
 
 __all__ = ["LQIController"]
 
 
-class LQIController:
+class LQIController(BatchController):
     """Discrete LQI on the linear model, a Kalman observer, and deadzone compensation.
 
     Design (python-control): the ZOH model ``x_{k+1} = A x_k + B u_k`` (states
@@ -66,27 +64,19 @@ class LQIController:
         self._xhat: np.ndarray | None = None
         self._z: np.ndarray | None = None
 
-    def _reset(self, n: int) -> None:
-        self._xhat = np.zeros((n, 2))
-        self._z = np.zeros(n)
+    def _allocate(self, n_envs: int) -> None:
+        self._xhat = np.zeros((n_envs, 2))
+        self._z = np.zeros(n_envs)
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        obs2, single = as_batch(observation)
-        n = obs2.shape[0]
-        if self._xhat is None or self._xhat.shape[0] != n:
-            self._reset(n)
+    def _restart(self, starts: np.ndarray) -> None:
         assert self._xhat is not None and self._z is not None
-        starts = episode_starts(episode_start, n)
         self._xhat[starts] = 0.0
         self._z[starts] = 0.0
-        y = obs2[:, 0] * 1e-3
-        r = obs2[:, 1] * 1e-3
+
+    def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
+        assert self._xhat is not None and self._z is not None
+        y = obs[:, 0] * 1e-3
+        r = obs[:, 1] * 1e-3
         # The observer's estimate (predictor form of control.dlqe:
         # x_next = A x + B u + L (y - C x)), used for the control now.
         xhat = self._xhat
@@ -104,5 +94,4 @@ class LQIController:
         # Time update with the voltage that moves the carriage (after the deadzone).
         u_eff = np.where(np.abs(volts) >= p.deadzone_v, volts - p.gravity_v, 0.0)
         self._xhat = xhat @ self._a.T + np.outer(u_eff, self._b) + np.outer(innov, self._l)
-        action = (volts / p.supply_v).astype(np.float32)[:, None]
-        return (action[0] if single else action), state
+        return (volts / p.supply_v).astype(np.float32)[:, None]

@@ -9,7 +9,7 @@ from scipy.optimize import brentq
 
 from baselines.feedforward import DeadzoneCompensatedPI
 from baselines.models import axis_tf
-from telesurg_env.params import AxisParams
+from telesurg_env.params import PAPER_PI, AxisParams
 
 __all__ = ["TunedDesign", "design_tuned_pi", "paper_pi_margins"]
 
@@ -34,7 +34,7 @@ def _loop(p: AxisParams, kp: float, ki: float, dt: float) -> control.TransferFun
 
 def paper_pi_margins(p: AxisParams, dt: float) -> tuple[float, float]:
     """Phase margin (deg) and crossover (rad/s) of the paper's PI on the linear model."""
-    _, pm, _, wc = control.margin(_loop(p, 55.0, 150.0, dt))
+    _, pm, _, wc = control.margin(_loop(p, PAPER_PI.kp_v_m, PAPER_PI.ki_v_m_s, dt))
     return float(pm), float(wc)
 
 

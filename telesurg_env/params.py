@@ -42,9 +42,11 @@ from typing import Any
 
 __all__ = [
     "AXIS_NAMES",
+    "PAPER_PI",
     "ArmParams",
     "AxisParams",
     "IRCameraParams",
+    "PaperPIGains",
     "StepperParams",
     "paper_axis",
     "torque_constant_for_top_speed",
@@ -494,3 +496,35 @@ class ArmParams:
     def axes(self) -> tuple[AxisParams, AxisParams, AxisParams]:
         """The translational axes in :data:`AXIS_NAMES` order."""
         return (self.x, self.y, self.z)
+
+
+@dataclass(frozen=True)
+class PaperPIGains:
+    """The paper's controller, as published ([1], "Controller design").
+
+    [1]: "a proportional gain and integrator, with gain constants of Ki = 150 V/m/s
+    and Kp = 55 V/m ... All of the axes are controlled with identical controllers ...
+    switching the PWM off when the position error is within a 1 mm error band for a
+    duration of 5 s." Every controller, design and generator that means "the paper's
+    PI" reads these fields (:data:`PAPER_PI`), never a pasted number.
+
+    Parameters
+    ----------
+    kp_v_m : float
+        Proportional gain, 55 V/m [1].
+    ki_v_m_s : float
+        Integral gain, 150 V/(m.s) [1].
+    power_save_band_m : float
+        PWM-off error band, ±1 mm [1].
+    power_save_after_s : float
+        Time inside the band before the PWM goes off, 5 s [1].
+    """
+
+    kp_v_m: float = 55.0
+    ki_v_m_s: float = 150.0
+    power_save_band_m: float = 1e-3
+    power_save_after_s: float = 5.0
+
+
+#: The paper's PI gains and power-saving rule [1].
+PAPER_PI = PaperPIGains()
