@@ -8,20 +8,22 @@ import numpy as np
 
 from baselines.pi import ERROR_INDEX, PIController
 from telesurg_env.params import PAPER_PI, AxisParams
+from telesurg_env.plant import inverse_deadzone_v
 
 __all__ = ["DeadzoneCompensatedPI"]
 
 
 class DeadzoneCompensatedPI(PIController):
-    """The PI plus the inverse of the deadzone (and, on z, the weight).
+    """The PI plus the inverse of the deadzone.
 
-    ``u = u_PI + r V_dz + |r| K3 g`` with ``r = clip(e / band, -1, 1)``: the inverse of
-    the deadzone is added in the direction of the error, so that any error beyond the
-    band moves the carriage, and the voltage that holds the carriage's weight (``K3 g``,
-    zero on x and y; the paper's model has the weight term in both directions). Near
-    zero error the compensation is smoothed linearly over ``±band_m``
-    (default one encoder count): a full jump of 2 V_dz between neighbouring counts
-    would chatter; inside the band the output falls below the threshold and the screw's
+    ``u = u_PI + V_ff(r)`` with ``r = clip(e / band, -1, 1)`` and ``V_ff`` the plant's
+    :func:`~telesurg_env.plant.inverse_deadzone_v`: ``r`` times the smallest voltage
+    that moves the carriage at rest in ``r``'s direction (``±deadzone_v`` in both
+    directions, the weight included: the threshold is on the armature voltage), so
+    that any error beyond the band moves the carriage, up and down alike. Near zero
+    error the compensation is smoothed linearly over ``±band_m`` (default one encoder
+    count): a full jump of twice the threshold between neighbouring counts would
+    chatter; inside the band the output falls below the threshold and the screw's
     self-locking holds the carriage. The integrator restarts whenever the error changes
     sign: an integral of the old sign would otherwise cancel the compensation and stall
     the carriage inside the deadzone (the published gains make the integral dominate).
@@ -52,8 +54,6 @@ class DeadzoneCompensatedPI(PIController):
         self.band_m = float(params.encoder_resolution_m if band_m is None else band_m)
         if not self.band_m > 0:
             raise ValueError(f"band_m must be > 0 m, got {band_m!r}")
-        self.deadzone_v = params.deadzone_v
-        self.gravity_v = params.gravity_v
         self._prev_err: np.ndarray | None = None
 
     def _allocate(self, n_envs: int) -> None:
@@ -72,7 +72,7 @@ class DeadzoneCompensatedPI(PIController):
         self._prev_err = err_m.copy()
         pi = super()._volts(err_m, obs)
         ramp = np.clip(err_m / self.band_m, -1.0, 1.0)
-        return pi + self.deadzone_v * ramp + self.gravity_v * np.abs(ramp)
+        return pi + inverse_deadzone_v(self.params, ramp)
 
 
 # The index is re-exported for controllers that build on this one.

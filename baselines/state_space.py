@@ -8,6 +8,7 @@ import numpy as np
 from baselines.base import BatchController
 from baselines.models import discrete_axis
 from telesurg_env.params import AxisParams
+from telesurg_env.plant import inverse_deadzone_v
 
 __all__ = ["LQIController"]
 
@@ -21,8 +22,10 @@ class LQIController(BatchController):
     ``r - x``); weights: ``Q = diag(1/e^2,
     1/v^2, q_i)`` with ``e`` = 1 mm, ``v`` = 0.25 m/s, ``R = 1/V_max^2``. The velocity
     is estimated by the steady-state Kalman filter of :func:`control.dlqe` (encoder
-    quantisation as measurement noise). The known deadzone (and weight on z) is added
-    in the direction of the command, smoothed over one encoder count of error.
+    quantisation as measurement noise). The deadzone's inverse
+    (:func:`~telesurg_env.plant.inverse_deadzone_v`, the smallest voltage that moves the
+    carriage at rest) is added in the direction of the error, smoothed over one
+    encoder count of error.
 
     Parameters
     ----------
@@ -87,7 +90,7 @@ class LQIController(BatchController):
         u = -(k[0] * (xhat[:, 0] - r) + k[1] * xhat[:, 1] + k[2] * self._z)
         p = self.params
         ramp = np.clip(err / p.encoder_resolution_m, -1.0, 1.0)
-        volts = np.clip(u + (p.deadzone_v + p.gravity_v) * ramp, -p.supply_v, p.supply_v)
+        volts = np.clip(u + inverse_deadzone_v(p, ramp), -p.supply_v, p.supply_v)
         # Anti-windup: undo the integration while saturated in the error's direction.
         sat = (np.abs(u) > p.supply_v) & (np.sign(u) == np.sign(err))
         self._z = np.where(sat, self._z - self.dt * err, self._z)

@@ -863,3 +863,72 @@ def replay(
     xs[n], vs[n] = x, v
     starts[n] = n_probe
     return xs, vs, starts, probe[:n_probe]
+
+
+# ------------------------------------------------------ the deadzone's inverse
+#: Relative margin of :func:`inverse_deadzone_v` above the threshold: twice float32's
+#: largest relative rounding (2**-24), so the env's float32 action (the voltage over the
+#: supply) still lands on the moving side of the threshold.
+_INVERSE_MARGIN = 2.0**-22
+
+
+def inverse_deadzone_v(
+    p: AxisParams,
+    ramp: np.ndarray | float,
+    *,
+    terms: np.ndarray | None = None,
+    x_m: float = 0.0,
+) -> np.ndarray:
+    """The deadzone's inverse: the smallest voltage that moves a carriage at rest.
+
+    In this plant a carriage at rest moves in direction ``d`` (+1 up / -1 down) exactly
+    when the armature voltage ``V`` passes the deadzone, ``|V| >= deadzone_v`` (the
+    threshold is on ``V`` itself, see :func:`_piece`), and the drive ``V - K3 g`` then
+    points in ``d`` beyond the breakaway friction ``f_d = friction_v(terms, 0, d, x)``
+    of the friction effects (:func:`friction_substep`; 0 without them). The smallest
+    such voltage is::
+
+        up:    V = +max(deadzone_v, K3 g + f_up)     (the weight opposes)
+        down:  V = -max(deadzone_v, f_down - K3 g)   (the weight helps)
+
+    so on the nominal axis it is ``±deadzone_v`` in both directions: the weight only
+    changes how fast the carriage then moves. ``ramp`` in [-1, 1] scales it, in its own
+    direction (the controllers smooth the jump over a band of error); the result
+    exceeds the threshold by a relative ``2**-22``, so that an env's float32 action
+    (``V / supply_v``) still moves the carriage.
+
+    Parameters
+    ----------
+    p : AxisParams
+        The axis (``deadzone_v``, ``gravity_v`` = K3 g).
+    ramp : array_like of float
+        Direction and fraction of the compensation, each in [-1, 1].
+    terms : np.ndarray, optional
+        The axis's effect row (:func:`effect_terms`), for its friction; default none
+        (the nominal axis, what a controller's design model knows).
+    x_m : float
+        Carriage position (m), for a position-dependent friction (default 0).
+
+    Returns
+    -------
+    np.ndarray
+        The voltage (V), shaped like ``ramp``: ``ramp * threshold(sign(ramp))``.
+
+    References
+    ----------
+    .. [1] Dinger, Dickens, Pantanowitz, "Robotic Arm for Remote Surgery", 2012,
+       System Modeling (the deadzone as static friction on the armature voltage).
+    """
+    r = np.asarray(ramp, dtype=np.float64)
+    if not np.all(np.abs(r) <= 1.0):
+        raise ValueError(f"ramp must be in [-1, 1], got {ramp!r}")
+    f_up = f_down = 0.0
+    if terms is not None and terms[E_FRICTION] > 0.0:
+        f_up = friction_v(terms, 0.0, 1.0, x_m)
+        f_down = friction_v(terms, 0.0, -1.0, x_m)
+    up = max(p.deadzone_v, p.gravity_v + f_up) * (1.0 + _INVERSE_MARGIN)
+    down = max(p.deadzone_v, f_down - p.gravity_v) * (1.0 + _INVERSE_MARGIN)
+    return np.where(r > 0.0, up, down) * r
+
+
+__all__ += ["inverse_deadzone_v"]

@@ -132,6 +132,39 @@ def test_residual_core_brakes_before_a_reversal() -> None:
         ResidualCore(base, 0.0)
 
 
+def test_residual_core_brakes_each_env_of_a_batch_on_its_own() -> None:
+    """The residual agents use the same brake as ``BrakeBeforeReversal``, per env: an
+    episode starting in env 0 does not clear env 1's memory, so env 1's reversal in
+    that same period is still braked (the old copy forgot every env's last action
+    whenever any episode started)."""
+    from baselines.reversal import BrakeBeforeReversal, ReversalBrake
+
+    class Table:
+        def __init__(self) -> None:
+            self.value = np.array([[0.5], [0.5]], np.float32)
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):  # type: ignore[no-untyped-def]
+            return self.value.copy(), state
+
+    base = Table()
+    core = ResidualCore(base, 1.0)
+    assert isinstance(core.brake, ReversalBrake)
+    wrapped = BrakeBeforeReversal(base)  # the classic wrapper, for the same sequence
+    obs = np.zeros((2, 8), np.float32)
+    zero = np.zeros((2, 1), np.float32)
+    steps = [
+        (np.array([True, True]), [[0.5], [0.5]], [[0.5], [0.5]]),
+        (np.array([True, False]), [[-0.5], [-0.5]], [[-0.5], [0.0]]),  # env 1 brakes
+        (np.array([False, False]), [[-0.5], [-0.5]], [[-0.5], [-0.5]]),
+    ]
+    for starts, value, expected in steps:
+        base.value = np.array(value, np.float32)
+        _, a_base = core.augment(obs, starts)
+        np.testing.assert_array_equal(core.combine(a_base, zero), expected)
+        np.testing.assert_array_equal(wrapped.predict(obs, episode_start=starts)[0], expected)
+    assert ResidualCore(base, 1.0, brake=False).brake is None
+
+
 # ------------------------------------------------------------------ training
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:

@@ -8,11 +8,12 @@ The controllers act on the error (m = mm * 1e-3) and return volts / 13.8 V.
 Closed-loop figures measured when these tests were written (z axis, ideal camera,
 quadrature encoder unless stated; deterministic, so identical for every seed):
 
-* 10 s paper sine: tracking RMS paper_pi 92.1 mm, pi_ff 22.1 mm; deadzone time
-  paper_pi 0.395 s, pi_ff 0.0 s.
+* 10 s paper sine: tracking RMS paper_pi 92.1 mm, pi_ff 11.3 mm; deadzone time
+  paper_pi 0.395 s, pi_ff 0.018 s (pi_ff was 22.1 mm before its feedforward left the
+  deadzone going down on z, issue 12).
 * 41 s paper triangle, tuned_pi: quadrature count error 0 (|offset| 0.14 mm < half a
   count, 0.156 mm); single-channel count error 10 counts, offset 3.19 mm.
-* surgeon reference, 10 s, actuation_latency 0.05 s: RMS tuned_pi 7.8-8.1 mm,
+* surgeon reference, 10 s, actuation_latency 0.05 s: RMS tuned_pi 5.25-5.27 mm,
   smith_pi 1.1-1.2 mm (seeds 0-2).
 * surgeon reference, 10 s, command_latency 0.25 s: RMS lqi 4.5-4.7 mm,
   predictive 2.4-3.9 mm (seeds 0-2).
@@ -248,8 +249,9 @@ def test_deadzone_compensated_pi_adds_the_threshold_in_the_error_direction(
     e = error_mm * 1e-3
     acts = run_constant(ctrl, error_mm, 10)
     ramp = min(max(e / band, -1.0), 1.0)
-    # Deadzone in the error's direction; the weight term (z only) in both directions.
-    offset = p.deadzone_v * ramp + p.gravity_v * abs(ramp)
+    # The deadzone in the error's direction: the threshold is on the armature voltage,
+    # the same both ways on every axis (the weight on z changes the speed, not it).
+    offset = p.deadzone_v * ramp
     expected = [(KP * e + KI * e * DT * k + offset) / SUPPLY_V for k in range(1, 11)]
     np.testing.assert_allclose(acts, expected, rtol=1e-6)
     if axis == "z":
@@ -265,7 +267,7 @@ def test_deadzone_compensated_pi_custom_band_and_bad_band() -> None:
     p = paper_axis("z")
     ctrl = DeadzoneCompensatedPI(p, dt=DT, band_m=2e-3, ki_v_m_s=0.0)
     acts = run_constant(ctrl, 1.0, 3)  # half the band: half the compensation
-    expected = (KP * 1e-3 + (p.deadzone_v + p.gravity_v) * 0.5) / SUPPLY_V  # ramp > 0
+    expected = (KP * 1e-3 + p.deadzone_v * 0.5) / SUPPLY_V  # ramp > 0
     np.testing.assert_allclose(acts, expected, rtol=1e-6)
     with pytest.raises(ValueError, match="band_m"):
         DeadzoneCompensatedPI(p, dt=DT, band_m=0.0)
@@ -282,9 +284,56 @@ def test_deadzone_compensation_restarts_the_integral_when_the_error_changes_sign
     a, _ = ctrl.predict(obs_with_error(e * 1e3))
     pi_v = KP * e + KI * e * DT  # the integral restarted at e * dt
     ramp = e / p.encoder_resolution_m
-    expected = pi_v + p.deadzone_v * ramp + p.gravity_v * abs(ramp)
+    expected = pi_v + p.deadzone_v * ramp
     assert float(a[0]) == pytest.approx(expected / 13.8, rel=1e-6)
     assert float(a[0]) < 0  # it pushes back, against the old integral
+
+
+def feedforward_alone(name: str, p: AxisParams, error_m: float) -> np.ndarray:
+    """The action of controller ``name``'s deadzone feedforward alone (its feedback
+    gains zeroed) for a first observation with error ``error_m``."""
+    if name == "pi_ff":
+        ctrl: Any = DeadzoneCompensatedPI(p, kp_v_m=0.0, ki_v_m_s=0.0, dt=DT)
+    else:
+        ctrl = make_controller(name, p, dt=DT)
+        ctrl.gain = np.zeros_like(ctrl.gain)  # LQI: no state feedback, no integral
+    action, _ = ctrl.predict(obs_with_error(error_m * 1e3), episode_start=np.array([True]))
+    return np.asarray(action, dtype=np.float32)
+
+
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+@pytest.mark.parametrize("name", ["pi_ff", "lqi"])
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_the_feedforward_alone_leaves_the_deadzone_in_both_directions(
+    axis: str, direction: float, name: str
+) -> None:
+    """Issue 12: from rest, one encoder count of error in either direction must move
+    the carriage that way, on every axis, by the feedforward alone, through the env's
+    float32 action. (The old ``+K3 g`` in both directions gave -4.89 V going down on
+    z, inside the 5 V deadzone; an exact ``±deadzone_v`` rounded to float32 gave
+    2.9999999 V on x.)"""
+    p = paper_axis(axis)
+    action = feedforward_alone(name, p, direction * p.encoder_resolution_m)
+    assert np.sign(action[0]) == direction
+    env = gym.make(ENV_ID, axis=axis, ir_noise=False, encoder="quadrature")
+    _, info0 = env.reset(seed=0)
+    _, _, _, _, info = env.step(action)
+    assert abs(info["voltage_v"]) >= p.deadzone_v
+    moved_m = info["true_position_m"] - info0["true_position_m"]
+    assert np.sign(moved_m) == direction
+    # It moves as fast as the plant's drive V - K3 g allows: at least a few counts.
+    assert abs(moved_m) > p.encoder_resolution_m
+
+
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_the_feedforward_is_the_exact_threshold_of_the_plant(axis: str) -> None:
+    """Every feedforward uses the plant's one inverse: ``±deadzone_v`` on the nominal
+    axis, within the 2**-22 margin that survives the float32 action."""
+    p = paper_axis(axis)
+    for name in ("pi_ff", "lqi"):
+        for d in (1.0, -1.0):
+            volts = float(feedforward_alone(name, p, d * p.encoder_resolution_m)[0]) * SUPPLY_V
+            assert volts == pytest.approx(d * p.deadzone_v, rel=1e-6)
 
 
 def test_deadzone_compensated_pi_zero_error_gives_pure_pi() -> None:
@@ -484,7 +533,7 @@ def test_deadzone_compensation_beats_the_paper_pi_on_the_sine(seed: int) -> None
     rms_paper, rms_ff = rms_mm(paper), rms_mm(ff)
     dz_paper = deadzone_time(paper.t_s, paper["surgeon_position_m"], paper["true_position_m"])
     dz_ff = deadzone_time(ff.t_s, ff["surgeon_position_m"], ff["true_position_m"])
-    # Measured: RMS 92.1 vs 22.1 mm; deadzone 0.395 vs 0.0 s.
+    # Measured: RMS 92.1 vs 11.3 mm; deadzone 0.395 vs 0.018 s.
     assert rms_ff < 0.5 * rms_paper
     assert dz_ff < dz_paper - 0.1
     assert dz_paper > 0.2  # the paper PI really sticks at the reversals
@@ -522,7 +571,7 @@ def test_smith_predictor_beats_the_tuned_pi_with_actuation_latency(seed: int) ->
     kw: dict[str, Any] = {"reference": "surgeon_sines", "actuation_latency_s": 0.05}
     tuned = rms_mm(closed_loop("tuned_pi", seed, 10.0, **kw))
     smith = rms_mm(closed_loop("smith_pi", seed, 10.0, **kw))
-    # Measured: tuned 7.8-8.1 mm, smith 1.1-1.2 mm.
+    # Measured: tuned 5.25-5.27 mm, smith 1.14-1.20 mm.
     assert smith < 0.5 * tuned
 
 
@@ -530,6 +579,48 @@ def test_prediction_beats_lqi_with_command_latency() -> None:
     kw: dict[str, Any] = {"reference": "surgeon_sines", "command_latency_s": 0.25}
     lqi = np.array([rms_mm(closed_loop("lqi", s, 10.0, **kw)) for s in (0, 1, 2)])
     pred = np.array([rms_mm(closed_loop("predictive", s, 10.0, **kw)) for s in (0, 1, 2)])
-    # Measured: lqi 4.48 / 4.68 / 4.73 mm, predictive 2.43 / 3.85 / 3.57 mm.
+    # Measured: lqi 4.48 / 4.68 / 4.72 mm, predictive 2.43 / 3.85 / 3.57 mm.
     assert np.all(pred < lqi)
     assert pred.mean() < 0.9 * lqi.mean()
+
+
+# ------------------------------------------------- the shared batch bookkeeping
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_a_batch_is_one_controller_per_env_with_its_own_episode_starts(name: str) -> None:
+    """Every classic controller, batched over 3 envs, gives exactly what 3 copies give
+    on single observations; an episode start resets only its own env (the base class
+    ``BatchController`` and the brake hold this bookkeeping once)."""
+    p = paper_axis("z")
+    rng = np.random.default_rng(7)
+
+    def make() -> Any:
+        return make_controller(name, p, dt=DT, command_latency_s=0.1, loop_latency_s=0.03)
+
+    batched, singles = make(), [make() for _ in range(3)]
+    for k in range(120):
+        obs = rng.normal(0.0, 4.0, size=(3, OBS_DIM)).astype(np.float32)
+        starts = np.array([k == 0, k in (0, 50), k in (0, 90)])
+        a_batch, _ = batched.predict(obs, episode_start=starts)
+        assert a_batch.shape == (3, 1) and a_batch.dtype == np.float32
+        for i, ctrl in enumerate(singles):
+            a_one, _ = ctrl.predict(obs[i], episode_start=starts[i : i + 1])
+            assert a_one.shape == (1,)
+            assert a_one[0] == a_batch[i, 0]
+
+
+def test_batch_controller_reset_rejects_an_empty_batch() -> None:
+    with pytest.raises(ValueError, match="n_envs must be >= 1"):
+        PaperPI(dt=DT).reset(0)
+
+
+def test_the_paper_gains_live_in_the_parameters() -> None:
+    """[1]'s Kp = 55 V/m and Ki = 150 V/(m.s), the 1 mm band and 5 s: one place,
+    read by the paper's PI, the compensated PI's defaults and the tuned design."""
+    from telesurg_env.params import PAPER_PI
+
+    assert (PAPER_PI.kp_v_m, PAPER_PI.ki_v_m_s) == (KP, KI)
+    assert (PAPER_PI.power_save_band_m, PAPER_PI.power_save_after_s) == (1e-3, 5.0)
+    pi = PaperPI(dt=DT)
+    assert (pi.kp_v_m, pi.ki_v_m_s, pi.power_save_band_m) == (KP, KI, 1e-3)
+    ff = DeadzoneCompensatedPI(paper_axis("z"), dt=DT)
+    assert (ff.kp_v_m, ff.ki_v_m_s) == (KP, KI)

@@ -594,3 +594,58 @@ def test_coasting_driver_coasts_up_against_the_weight() -> None:
     assert e_in == 0.0 and cu == 0.0
     assert fr >= 0.0
     assert fr + ke + pe == pytest.approx(0.0, abs=1e-9)
+
+
+# ------------------------------------------------------- the deadzone's inverse
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+@pytest.mark.parametrize(
+    ("effects", "breakaway_v"),
+    [
+        ([], 0.0),
+        ([CoulombFriction(level_v=6.0)], 6.0),  # beyond the deadzone: friction and weight
+        ([StribeckFriction(running_v=2.0, breakaway_excess_v=4.5)], 6.5),  # at rest
+    ],
+    ids=["nominal", "coulomb", "stribeck"],
+)
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_inverse_deadzone_is_the_exact_threshold_from_rest(
+    axis: str, effects: list[Any], breakaway_v: float, direction: float
+) -> None:
+    """``plant.inverse_deadzone_v`` is the smallest voltage that moves a carriage at
+    rest, in each direction, on every axis: at it the carriage moves that way within
+    one period; 1 ppm below it the carriage stays exactly where it is. Analytic
+    thresholds: nominal ``deadzone_v``; with a breakaway friction ``f`` beyond the
+    deadzone, ``f + K3 g`` up and ``f - K3 g`` down (the weight helps going down)."""
+    from telesurg_env import plant
+
+    p = paper_axis(axis)
+    env = gym.make(
+        "TeleSurg/LeadScrew-v0", axis=axis, ir_noise=False, encoder="quadrature", effects=effects
+    )
+    terms = env.unwrapped.sim._e  # type: ignore[attr-defined]
+    volts = float(plant.inverse_deadzone_v(p, direction, terms=terms))
+    analytic = max(p.deadzone_v, breakaway_v + direction * p.gravity_v)
+    assert abs(volts) == pytest.approx(analytic, rel=1e-6)
+    assert np.sign(volts) == direction
+    for scale, moves in ((1.0, True), (1.0 - 1e-6, False)):
+        _, info0 = env.reset(seed=0)
+        _, _, _, _, info = env.step(np.array([volts * scale / p.supply_v], dtype=np.float32))
+        moved_m = info["true_position_m"] - info0["true_position_m"]
+        if moves:
+            assert np.sign(moved_m) == direction
+        else:
+            assert moved_m == 0.0
+
+
+def test_inverse_deadzone_scales_with_the_ramp_and_rejects_a_bad_one() -> None:
+    from telesurg_env import plant
+
+    p = paper_axis("z")
+    ramp = np.array([-1.0, -0.5, 0.0, 0.25, 1.0])
+    got = plant.inverse_deadzone_v(p, ramp)
+    np.testing.assert_allclose(got, ramp * p.deadzone_v, rtol=1e-6)
+    assert got.shape == ramp.shape
+    with pytest.raises(ValueError, match=r"ramp must be in \[-1, 1\]"):
+        plant.inverse_deadzone_v(p, 1.5)
+    with pytest.raises(ValueError, match="ramp"):
+        plant.inverse_deadzone_v(p, np.nan)
