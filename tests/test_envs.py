@@ -154,11 +154,13 @@ def compare_vector_with_singles(
         "time_s",
     ),
     action_fn: Any = None,
-) -> dict[str, int]:
+) -> dict[str, Any]:
     """Step ``gym.make_vec`` and N ``gym.make`` envs (seeds ``seed + i``) with the same
     actions, through Gymnasium's next-step autoreset; everything must agree to
     round-off (1e-9 in SI units; observations are float32 mm, compared exactly up to
-    one float32 ulp of 1e3 mm). Returns counts of autoresets seen."""
+    one float32 ulp of 1e3 mm). Returns counts of autoresets seen (``"terminated"``,
+    ``"truncated"``) and, under ``"seen"``, each compared info key's values (all envs,
+    all compared steps), so that a caller can check the comparison was not vacuous."""
     venv = gym.make_vec(ENV_ID, num_envs=n_envs, max_episode_steps=60, **kwargs)
     envs = [gym.make(ENV_ID, max_episode_steps=60, **kwargs) for _ in range(n_envs)]
     obs_v, _ = venv.reset(seed=seed)
@@ -167,7 +169,8 @@ def compare_vector_with_singles(
         np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4)
     rng = np.random.default_rng(1)
     done = np.zeros(n_envs, dtype=bool)
-    stats = {"terminated": 0, "truncated": 0}
+    stats: dict[str, Any] = {"terminated": 0, "truncated": 0}
+    seen: dict[str, list[float]] = {k: [] for k in info_keys}
     for t in range(n_steps):
         a = (
             rng.uniform(-1, 1, (n_envs, 1)).astype(np.float32)
@@ -187,10 +190,12 @@ def compare_vector_with_singles(
             assert r_v[i] == pytest.approx(r, rel=1e-9, abs=1e-9), f"t={t} i={i}"
             for k in info_keys:
                 assert info_v[k][i] == pytest.approx(info[k], rel=1e-9, abs=1e-9), (k, t, i)
+                seen[k].append(float(info[k]))
             stats["terminated"] += te
             stats["truncated"] += tr
         done = te_v | tr_v
     venv.close()
+    stats["seen"] = {k: np.asarray(v) for k, v in seen.items()}
     return stats
 
 
@@ -261,8 +266,8 @@ def test_vector_env_equals_single_envs(label: str, kwargs: dict[str, Any], actio
 
 
 def test_vector_env_equals_single_envs_with_loop_jitter_and_loss() -> None:
-    """Jittery, lossy loop links (the cmp.py case) on the quantities that do not
-    depend on the batch's padding (see the xfail below for current and peak power)."""
+    """Jittery, lossy loop links (the cmp.py case): every info entry, current and peak
+    power included, agrees with the single envs."""
     kwargs = {
         "reference": "sine",
         "command_latency_s": 0.25,
@@ -272,24 +277,39 @@ def test_vector_env_equals_single_envs_with_loop_jitter_and_loss() -> None:
         "command_jitter_s": 0.02,
         "ir_camera": {"outlier_prob": 0.01},
     }
-    keys = ("true_position_m", "true_velocity_m_s", "power_w", "energy_j", "copper_loss_j")
-    stats = compare_vector_with_singles(kwargs, info_keys=keys)
+    stats = compare_vector_with_singles(kwargs)
     assert stats["truncated"] > 0
 
 
 def test_vector_env_current_and_peak_power_with_loop_jitter() -> None:
-    kwargs = {"actuation_latency_s": 0.015, "loop_jitter_s": 0.01, "loop_loss_prob": 0.1}
-    compare_vector_with_singles(kwargs, info_keys=("current_a", "peak_power_w"))
+    """Regression (the batched back-end once ran the zero-length padding pieces of a
+    jittered period with the period's first command: current and peak power off by up
+    to ~130 A / ~740 W). The comparison must see the jitter at work: the currents
+    differ from the same run without jitter and loss, and they are not trivially 0."""
+    keys = ("current_a", "peak_power_w")
+    link = {"actuation_latency_s": 0.015}
+    jittered = compare_vector_with_singles(
+        {**link, "loop_jitter_s": 0.01, "loop_loss_prob": 0.1}, info_keys=keys
+    )["seen"]
+    steady = compare_vector_with_singles(link, info_keys=keys)["seen"]
+    assert np.mean(np.abs(jittered["current_a"]) > 1.0) > 0.5  # driven most of the time
+    assert np.all(jittered["peak_power_w"] >= 0.0) and np.max(jittered["peak_power_w"]) > 10.0
+    assert np.max(np.abs(jittered["current_a"] - steady["current_a"])) > 1.0
 
 
 def test_vector_env_with_effects_and_loop_jitter() -> None:
-    kwargs = {
-        "effects": ["coulomb_friction"],
-        "actuation_latency_s": 0.015,
-        "loop_jitter_s": 0.01,
-        "loop_loss_prob": 0.1,
-    }
-    compare_vector_with_singles(kwargs, info_keys=("true_position_m", "true_velocity_m_s"))
+    """Regression (the batched back-end once took the substep count from the longest
+    piece over all copies: with effects and loop jitter a copy integrated differently
+    from its single env, 0.1 mm in position). The friction effect must be at work:
+    friction loss beyond the viscous one, and positions that differ from the same run
+    without the effect."""
+    keys = ("true_position_m", "true_velocity_m_s", "friction_loss_j")
+    link = {"actuation_latency_s": 0.015, "loop_jitter_s": 0.01, "loop_loss_prob": 0.1}
+    coulomb = compare_vector_with_singles({**link, "effects": ["coulomb_friction"]}, info_keys=keys)
+    nominal = compare_vector_with_singles(link, info_keys=keys)
+    with_effect, without = coulomb["seen"], nominal["seen"]
+    assert np.sum(with_effect["friction_loss_j"]) > 2.0 * np.sum(without["friction_loss_j"])
+    assert np.max(np.abs(with_effect["true_position_m"] - without["true_position_m"])) > 1e-3
 
 
 def test_vector_env_info_of_a_terminal_step_is_not_mutated_later() -> None:

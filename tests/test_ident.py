@@ -17,7 +17,10 @@ from telesurg.ident.generator import HiddenCase, Nuisances, make_case
 
 EMPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
 needs_emps = pytest.mark.skipif(
-    not (EMPS / "DATA_EMPS.mat").is_file(), reason="EMPS data not found at ../shared/data/emps"
+    not (EMPS / "DATA_EMPS.mat").is_file(),
+    reason=f"EMPS benchmark data not found: expected {EMPS / 'DATA_EMPS.mat'} "
+    "(../shared/data/emps beside the repository: see the EMPS section of "
+    "docs/identification.md)",
 )
 
 

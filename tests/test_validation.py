@@ -223,17 +223,18 @@ def test_latency_of_exactly_ten_seconds_is_accepted() -> None:
     env.reset(seed=0)
 
 
-def test_combined_actuation_delay_above_ten_seconds_is_not_silently_capped() -> None:
-    kw = {"actuation_latency_s": 6.0, "effects": [{"name": "transport_delay", "delay_s": 6.0}]}
-    try:
-        env = make_env(dt=0.5, **kw)
-    except ValueError as err:  # rejecting it, naming the delay, would be fine too
-        assert "delay" in str(err) or "latency" in str(err)
-        return
+def test_combined_actuation_delay_above_ten_seconds_is_rejected_not_capped() -> None:
+    """A 6 s actuation latency plus a 6 s transport delay (12 s) is refused, naming
+    both; the cap is 10 s of combined dead time, and 10 s itself really holds the
+    carriage for 10 s (no silent shortening)."""
+    delay = {"name": "transport_delay", "delay_s": 6.0}
+    with pytest.raises(ValueError, match=r"actuation latency \+ transport_delay must be <= 10 s"):
+        make_env(dt=0.5, actuation_latency_s=6.0, effects=[delay])
+    env = make_env(dt=0.5, actuation_latency_s=4.0, effects=[delay])  # exactly 10 s
     env.reset(seed=0)
-    for _ in range(23):  # 11.5 s: a 12 s dead time must still hold the carriage
-        _, _, _, _, info = env.step(np.array([1.0]))
-    assert info["true_position_m"] == 0.0
+    positions = [env.step(np.array([1.0]))[4]["true_position_m"] for _ in range(22)]
+    assert positions[:20] == [0.0] * 20  # t = 0.5 .. 10 s: the command is still in flight
+    assert positions[20] > 0.0  # t = 10.5 s: it has arrived
 
 
 @pytest.mark.parametrize("value", [0, 0.0, -0.01, float("nan"), float("inf"), 1.5])
