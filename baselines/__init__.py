@@ -5,7 +5,15 @@ stable-baselines3's ``predict``, so one evaluation loop scores PI controllers an
 learned policies alike.
 """
 
-from baselines.base import Controller
+from baselines.base import BatchController, Controller
 from baselines.pi import PaperPI, PIController
+from baselines.reversal import BrakeBeforeReversal, ReversalBrake
 
-__all__ = ["Controller", "PIController", "PaperPI"]
+__all__ = [
+    "BatchController",
+    "BrakeBeforeReversal",
+    "Controller",
+    "PIController",
+    "PaperPI",
+    "ReversalBrake",
+]

@@ -13,7 +13,7 @@ from baselines.ridge import RidgePredictiveController, load_predictor
 from baselines.smith import SmithPredictor
 from baselines.state_space import LQIController
 from baselines.tuned import tuned_pi
-from telesurg_env.params import AxisParams
+from telesurg_env.params import PAPER_PI, AxisParams
 
 __all__ = ["CONTROLLERS", "make_controller"]
 
@@ -62,8 +62,12 @@ def _ridge_lqi_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Contr
 
 #: name -> (factory, one-line description)
 CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Controller], str]] = {
-    "paper_pi": (_paper_pi, "the paper's PI as published (Kp=55 V/m, Ki=150 V/(m.s))"),
-    "pi_ff": (_pi_ff, "paper PI + feedforward deadzone (and gravity) compensation"),
+    "paper_pi": (
+        _paper_pi,
+        f"the paper's PI as published (Kp={PAPER_PI.kp_v_m:g} V/m, "
+        f"Ki={PAPER_PI.ki_v_m_s:g} V/(m.s))",
+    ),
+    "pi_ff": (_pi_ff, "paper PI + the plant's inverse deadzone as feedforward"),
     "tuned_pi": (
         _tuned,
         "PI designed on the model (paper's phase margin, Kp at the voltage limit) + FF",
