@@ -870,6 +870,44 @@ def replay(
 #: largest relative rounding (2**-24), so the env's float32 action (the voltage over the
 #: supply) still lands on the moving side of the threshold.
 _INVERSE_MARGIN = 2.0**-22
+#: Thresholds already found, by (axis, breakaway levels, current limit).
+_THRESHOLDS: dict[tuple[AxisParams, float, float, float], tuple[float, float]] = {}
+
+
+def _rest_thresholds(
+    p: AxisParams, f_pos: float, f_neg: float, span_v: float
+) -> tuple[float, float]:
+    """The smallest ``|V|`` that moves a carriage at rest up, and down: the deadzone
+    (``|V| >= deadzone_v`` drives the motor, :func:`_piece`), then the plant's own rest
+    rule :func:`_at_rest` on the drive (``V``, or ``R_a I_max`` at a current limit
+    ``span_v``), bisected to the last bit above the deadzone."""
+    key = (p, f_pos, f_neg, span_v)
+    if key not in _THRESHOLDS:
+        c = constants(p)
+        out = []
+        for d in (1.0, -1.0):
+
+            def moves(mag: float, d: float = d) -> bool:
+                return _at_rest(c, d * min(mag, span_v), f_pos, f_neg) == d
+
+            lo = hi = p.deadzone_v
+            if not moves(hi):
+                while not moves(hi):
+                    if hi > 1e6:
+                        raise ValueError(
+                            f"no voltage moves the carriage from rest {'up' if d > 0 else 'down'}"
+                            f" (breakaway {f_pos if d > 0 else f_neg} V, current limit's "
+                            f"R_a I_max {span_v} V)"
+                        )
+                    lo, hi = hi, 2.0 * hi
+                while np.nextafter(lo, hi) < hi:
+                    mid = 0.5 * (lo + hi)
+                    if mid in (lo, hi):
+                        break
+                    lo, hi = (lo, mid) if moves(mid) else (mid, hi)
+            out.append(hi)
+        _THRESHOLDS[key] = (out[0], out[1])
+    return _THRESHOLDS[key]
 
 
 def inverse_deadzone_v(
@@ -881,31 +919,32 @@ def inverse_deadzone_v(
 ) -> np.ndarray:
     """The deadzone's inverse: the smallest voltage that moves a carriage at rest.
 
-    In this plant a carriage at rest moves in direction ``d`` (+1 up / -1 down) exactly
-    when the armature voltage ``V`` passes the deadzone, ``|V| >= deadzone_v`` (the
-    threshold is on ``V`` itself, see :func:`_piece`), and the drive ``V - K3 g`` then
-    points in ``d`` beyond the breakaway friction ``f_d = friction_v(terms, 0, d, x)``
-    of the friction effects (:func:`friction_substep`; 0 without them). The smallest
-    such voltage is::
+    A carriage at rest moves in direction ``d`` (+1 up / -1 down) when the armature
+    voltage passes the deadzone, ``|V| >= deadzone_v`` (the threshold is on ``V``
+    itself, :func:`_piece`), and the plant's rest rule :func:`_at_rest` breaks it away
+    in ``d``: the drive beats the breakaway friction ``f_d`` of the friction effects
+    (``friction_v(terms, 0, d, x)``; 0 without them) and the weight's term of the mode
+    that motion would be in (``K3 g`` raising, ``K3 g_b < 0`` lowering a self-locking
+    screw, where even the weight's way down takes torque). The voltage is found from
+    that rule itself (one physics), to the last bit. On the nominal axes it is
+    ``±deadzone_v`` in both directions: the weight changes how fast the carriage then
+    moves, not whether; with a breakaway beyond the deadzone it is ``f + K3 g`` up and
+    ``f - K3 g_b`` down on z.
 
-        up:    V = +max(deadzone_v, K3 g + f_up)     (the weight opposes)
-        down:  V = -max(deadzone_v, f_down - K3 g)   (the weight helps)
-
-    so on the nominal axis it is ``±deadzone_v`` in both directions: the weight only
-    changes how fast the carriage then moves. ``ramp`` in [-1, 1] scales it, in its own
-    direction (the controllers smooth the jump over a band of error); the result
-    exceeds the threshold by a relative ``2**-22``, so that an env's float32 action
-    (``V / supply_v``) still moves the carriage.
+    ``ramp`` in [-1, 1] scales it, in its own direction (the controllers smooth the
+    jump over a band of error); the result exceeds the threshold by a relative
+    ``2**-22``, so that an env's float32 action (``V / supply_v``) still moves the
+    carriage.
 
     Parameters
     ----------
     p : AxisParams
-        The axis (``deadzone_v``, ``gravity_v`` = K3 g).
+        The axis.
     ramp : array_like of float
         Direction and fraction of the compensation, each in [-1, 1].
     terms : np.ndarray, optional
-        The axis's effect row (:func:`effect_terms`), for its friction; default none
-        (the nominal axis, what a controller's design model knows).
+        The axis's effect row (:func:`effect_terms`), for its friction and current
+        limit; default none (the nominal axis, what a controller's design model knows).
     x_m : float
         Carriage position (m), for a position-dependent friction (default 0).
 
@@ -922,13 +961,17 @@ def inverse_deadzone_v(
     r = np.asarray(ramp, dtype=np.float64)
     if not np.all(np.abs(r) <= 1.0):
         raise ValueError(f"ramp must be in [-1, 1], got {ramp!r}")
-    f_up = f_down = 0.0
-    if terms is not None and terms[E_FRICTION] > 0.0:
-        f_up = friction_v(terms, 0.0, 1.0, x_m)
-        f_down = friction_v(terms, 0.0, -1.0, x_m)
-    up = max(p.deadzone_v, p.gravity_v + f_up) * (1.0 + _INVERSE_MARGIN)
-    down = max(p.deadzone_v, f_down - p.gravity_v) * (1.0 + _INVERSE_MARGIN)
-    return np.where(r > 0.0, up, down) * r
+    f_pos = f_neg = 0.0
+    span_v = math.inf
+    if terms is not None:
+        if terms[E_FRICTION] > 0.0:
+            f_pos = float(friction_v(terms, 0.0, 1.0, x_m))
+            f_neg = float(friction_v(terms, 0.0, -1.0, x_m))
+        if terms[E_CURRENT_LIMIT_A] > 0.0:
+            span_v = float(terms[E_CURRENT_LIMIT_A] * p.armature_resistance_ohm)
+    up, down = _rest_thresholds(p, f_pos, f_neg, span_v)
+    scale = 1.0 + _INVERSE_MARGIN
+    return np.where(r > 0.0, up * scale, down * scale) * r
 
 
 __all__ += ["inverse_deadzone_v"]

@@ -36,7 +36,7 @@ from telesurg.ident.models import (
     simulated_travel,
 )
 from telesurg_env.effects import EFFECTS, CoulombFriction
-from telesurg_env.params import paper_axis
+from telesurg_env.params import AxisParams, paper_axis
 
 
 # -------------------------------------------------------------------- delayed
@@ -136,7 +136,25 @@ def test_lag_increments_of_a_constant_drive_are_the_analytic_travel(tau_s: float
 
 
 # ------------------------------------------------- the regression, on the plant
-def plant_recording(axis: str, seed: int = 0, n: int = 3000, dt: float = 2e-3) -> Recording:
+def one_mode(axis: str) -> AxisParams:
+    """Axis ``axis`` with a frictionless thread (``mu = 0``): the screw's two modes
+    (driving and back-driven, ``gamma`` and ``gamma_b``) coincide, so the plant is
+    exactly the paper's single-mode state equation."""
+    return paper_axis(axis).with_(thread_friction_coefficient=0.0)
+
+
+def base_of(p: AxisParams) -> dict[str, float]:
+    """What the identification knows of the axis beyond the data (as the Diagnoser's)."""
+    return {
+        "armature_resistance_ohm": p.armature_resistance_ohm,
+        "back_emf_v_s_m": p.back_emf_v_s_rad / p.pitch_constant_m_rad,
+        "weight_back": p.gamma_back_m / p.gamma_m,
+    }
+
+
+def plant_recording(
+    p: AxisParams, axis: str, seed: int = 0, n: int = 3000, dt: float = 2e-3
+) -> Recording:
     """The env's true motion (no sensor) under an open-loop multisine that crosses the
     deadzone both ways: ``u[k]`` is held over ``[t_k, t_k+1)``."""
     rng = np.random.default_rng(seed)
@@ -147,6 +165,7 @@ def plant_recording(axis: str, seed: int = 0, n: int = 3000, dt: float = 2e-3) -
     env = gym.make(
         "TeleSurg/LeadScrew-v0",
         axis=axis,
+        params=p,
         dt=dt,
         encoder="quadrature",
         ir_noise=False,
@@ -162,45 +181,59 @@ def plant_recording(axis: str, seed: int = 0, n: int = 3000, dt: float = 2e-3) -
     return Recording(t=t, u=u, x=np.asarray(x), name=f"{axis}-multisine")
 
 
-@pytest.mark.parametrize("axis", ["x", "z"])
-def test_the_paper_model_at_the_true_structure_recovers_the_plant_to_round_off(
-    axis: str,
-) -> None:
-    """The paper's structure in position-increment form is the plant's exact solution
-    (zero-order hold, deadzone, weight while driven): at the true threshold and time
-    constant the least squares give K1, K2 = tau K1 and K3 g of the axis to
-    round-off, with a zero residual; on another record (held out) too."""
-    p = paper_axis(axis)
-    rec = plant_recording(axis)
+def test_the_paper_model_at_the_true_structure_recovers_the_plant_to_round_off() -> None:
+    """Where the screw has one mode (``mu = 0``: see :func:`one_mode`) the paper's
+    structure in position-increment form is the plant's exact solution (zero-order
+    hold, deadzone): at the true threshold and time constant the least squares give K1
+    and K2 = tau K1 of the axis to round-off, K3 g = 0 on the horizontal axis, with a
+    zero residual; on another record (held out) too."""
+    p = one_mode("x")
+    rec = plant_recording(p, "x")
     assert np.abs(rec.u).max() > p.deadzone_v and np.mean(np.abs(rec.u) < p.deadzone_v) > 0.05
     sig = signals(rec, window_s=0.02)
-    spec = ModelSpec("paper")
     truth = {"deadzone_v": p.deadzone_v, "tau_s": p.time_constant_s}
-    fit = fit_model(sig, spec, {}, fixed=truth)
+    fit = fit_model(sig, ModelSpec("paper"), base_of(p), fixed=truth)
     assert fit.theta == truth
     phys = physical(fit.beta, "paper", fit.theta)
     assert phys["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=1e-9)
     assert phys["K2_v_s2_m"] == pytest.approx(p.k2_v_s2_m, rel=1e-9)
-    assert phys["K3g_v"] == pytest.approx(p.gravity_v, abs=1e-9 * p.deadzone_v)
+    assert phys["K3g_v"] == pytest.approx(0.0, abs=1e-9 * p.deadzone_v)
     travel = np.abs(np.diff(rec.x)).sum()
     assert fit.rms() < 1e-9 * travel
     assert fit.n == sig.bounds.size - 1 and fit.n_params == 2 + 2  # 2 amplitudes, 2 theta
-    sse, y, y_hat = evaluate(signals(plant_recording(axis, seed=1), window_s=0.02), fit, {})
+    held_out = signals(plant_recording(p, "x", seed=1), window_s=0.02)
+    sse, y, y_hat = evaluate(held_out, fit, base_of(p))
     assert math.sqrt(sse / y.size) < 1e-9 * np.abs(y).sum()
     np.testing.assert_allclose(y_hat, y, atol=1e-9 * np.abs(y).max())
 
 
+@pytest.mark.parametrize(("axis", "rel"), [("x", 1e-3), ("z", 1e-2)])
+def test_the_paper_model_approximates_the_self_locking_screw(axis: str, rel: float) -> None:
+    """The paper's axes are self-locking (``gamma_b < 0``): braking and lowering run in
+    the back-driven mode, whose K1 and K2 the single-mode structure does not have, so
+    its K1 is an approximation (measured: 1e-4 low on x, 5e-3 low on z), still the
+    plant's to ``rel``."""
+    p = paper_axis(axis)
+    assert p.self_locking
+    sig = signals(plant_recording(p, axis), window_s=0.02)
+    truth = {"deadzone_v": p.deadzone_v, "tau_s": p.time_constant_s}
+    fit = fit_model(sig, ModelSpec("paper"), base_of(p), fixed=truth)
+    assert physical(fit.beta, "paper", fit.theta)["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=rel)
+
+
 def test_the_time_constant_and_threshold_are_refined_beyond_the_grid() -> None:
-    """Free threshold and time constant (grid, then the refinements): x's 3.927 ms is
-    not a grid value (1.5-8 ms by 0.5 ms) and comes out within 1e-4; the threshold
-    comes out equivalent to the true 3 V, i.e. no recorded ``|u|`` lies between the
-    two (the data cannot tell such thresholds apart: the deadzone acts through
-    ``|u| >= dz`` only)."""
-    p = paper_axis("x")
-    rec = plant_recording("x")
-    sig = signals(rec, window_s=0.02)
-    fit = fit_model(sig, ModelSpec("paper"), {})
-    assert fit.theta["tau_s"] == pytest.approx(p.time_constant_s, rel=1e-4)
+    """Free threshold and time constant (grid, then the refinements): x's time constant
+    (3.627 ms with a frictionless thread) is not a grid value (1.5-8 ms by 0.5 ms) and
+    comes out within the bounded search's 1e-5 s tolerance (measured: 1.7e-6 s); the
+    threshold comes out equivalent to the true 3 V, i.e. no recorded ``|u|`` lies
+    between the two (the data cannot tell such thresholds apart: the deadzone acts
+    through ``|u| >= dz`` only)."""
+    p = one_mode("x")
+    grid = np.arange(1.5e-3, 8.01e-3, 5e-4)
+    assert np.min(np.abs(grid - p.time_constant_s)) > 0.1 * 5e-4
+    sig = signals(plant_recording(p, "x"), window_s=0.02)
+    fit = fit_model(sig, ModelSpec("paper"), base_of(p))
+    assert fit.theta["tau_s"] == pytest.approx(p.time_constant_s, abs=1e-5)
     lo, hi = sorted((fit.theta["deadzone_v"], p.deadzone_v))
     assert not np.any((np.abs(sig.u) >= lo) & (np.abs(sig.u) < hi))
     assert physical(fit.beta, "paper", fit.theta)["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=1e-4)

@@ -615,7 +615,8 @@ def test_inverse_deadzone_is_the_exact_threshold_from_rest(
     rest, in each direction, on every axis: at it the carriage moves that way within
     one period; 1 ppm below it the carriage stays exactly where it is. Analytic
     thresholds: nominal ``deadzone_v``; with a breakaway friction ``f`` beyond the
-    deadzone, ``f + K3 g`` up and ``f - K3 g`` down (the weight helps going down)."""
+    deadzone, ``f + K3 g`` up and ``f - K3 g_b`` down (lowering back-drives the
+    self-locking screw, whose weight term ``K3 g_b`` is negative: it takes torque)."""
     from telesurg_env import plant
 
     p = paper_axis(axis)
@@ -624,7 +625,8 @@ def test_inverse_deadzone_is_the_exact_threshold_from_rest(
     )
     terms = env.unwrapped.sim._e  # type: ignore[attr-defined]
     volts = float(plant.inverse_deadzone_v(p, direction, terms=terms))
-    analytic = max(p.deadzone_v, breakaway_v + direction * p.gravity_v)
+    weight_v = p.gravity_v if direction > 0 else p.gravity_back_v
+    analytic = max(p.deadzone_v, breakaway_v + direction * weight_v)
     assert abs(volts) == pytest.approx(analytic, rel=1e-6)
     assert np.sign(volts) == direction
     for scale, moves in ((1.0, True), (1.0 - 1e-6, False)):
@@ -649,3 +651,30 @@ def test_inverse_deadzone_scales_with_the_ramp_and_rejects_a_bad_one() -> None:
         plant.inverse_deadzone_v(p, 1.5)
     with pytest.raises(ValueError, match="ramp"):
         plant.inverse_deadzone_v(p, np.nan)
+
+
+def test_inverse_deadzone_with_a_current_limit() -> None:
+    """At rest the motor draws ``V / R_a``: a current limit caps the drive at ``R_a
+    I_max``. Above the breakaway it changes nothing; below it no voltage can move the
+    carriage, and the inverse says so instead of returning a number."""
+    from telesurg_env import plant
+
+    p = paper_axis("z")
+    friction = [CoulombFriction(level_v=6.0).kernel_terms()]
+
+    def terms(limit_a: float) -> np.ndarray:
+        return plant.effect_terms(
+            friction,
+            substep_s=2.5e-4,
+            substeps=True,
+            single_channel=False,
+            coast=False,
+            auto_home=False,
+            current_limit_a=limit_a,
+        )
+
+    free = plant.inverse_deadzone_v(p, np.array([1.0, -1.0]), terms=terms(0.0))
+    capped = plant.inverse_deadzone_v(p, np.array([1.0, -1.0]), terms=terms(100.0))  # 20.5 V
+    np.testing.assert_array_equal(capped, free)
+    with pytest.raises(ValueError, match="no voltage moves the carriage from rest up"):
+        plant.inverse_deadzone_v(p, 1.0, terms=terms(20.0))  # R_a I_max = 4.1 V < 6.1 V
