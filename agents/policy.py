@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.residual import ResidualCore, base_for_env
+from baselines.base import episode_starts
 
 __all__ = [
     "AGENT_ENV_KEYS",
@@ -185,7 +186,7 @@ class AgentController:
                 obs, state=state, episode_start=episode_start, deterministic=deterministic
             )
             return np.asarray(action, np.float32), state
-        start = np.array([False]) if episode_start is None else np.asarray(episode_start)
+        start = episode_starts(episode_start, 1 if obs.ndim == 1 else obs.shape[0])
         aug, a_base = self.core.augment(obs, start)
         a_agent, state = self.model.predict(
             aug, state=state, episode_start=start, deterministic=deterministic

@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import control
 import numpy as np
 
-from baselines.base import as_batch, episode_starts
+from baselines.base import BatchController
 from baselines.models import discrete_axis
 from telesurg_env.params import AxisParams
+from telesurg_env.plant import inverse_deadzone_v
 
 __all__ = ["LQIController"]
 
 
-class LQIController:
+class LQIController(BatchController):
     """Discrete LQI on the linear model, a Kalman observer, and deadzone compensation.
 
     Design (python-control): the ZOH model ``x_{k+1} = A x_k + B u_k`` (states
@@ -23,8 +22,10 @@ class LQIController:
     ``r - x``); weights: ``Q = diag(1/e^2,
     1/v^2, q_i)`` with ``e`` = 1 mm, ``v`` = 0.25 m/s, ``R = 1/V_max^2``. The velocity
     is estimated by the steady-state Kalman filter of :func:`control.dlqe` (encoder
-    quantisation as measurement noise). The known deadzone (and weight on z) is added
-    in the direction of the command, smoothed over one encoder count of error.
+    quantisation as measurement noise). The deadzone's inverse
+    (:func:`~telesurg_env.plant.inverse_deadzone_v`, the smallest voltage that moves the
+    carriage at rest) is added in the direction of the error, smoothed over one
+    encoder count of error.
 
     Parameters
     ----------
@@ -66,27 +67,19 @@ class LQIController:
         self._xhat: np.ndarray | None = None
         self._z: np.ndarray | None = None
 
-    def _reset(self, n: int) -> None:
-        self._xhat = np.zeros((n, 2))
-        self._z = np.zeros(n)
+    def _allocate(self, n_envs: int) -> None:
+        self._xhat = np.zeros((n_envs, 2))
+        self._z = np.zeros(n_envs)
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        obs2, single = as_batch(observation)
-        n = obs2.shape[0]
-        if self._xhat is None or self._xhat.shape[0] != n:
-            self._reset(n)
+    def _restart(self, starts: np.ndarray) -> None:
         assert self._xhat is not None and self._z is not None
-        starts = episode_starts(episode_start, n)
         self._xhat[starts] = 0.0
         self._z[starts] = 0.0
-        y = obs2[:, 0] * 1e-3
-        r = obs2[:, 1] * 1e-3
+
+    def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
+        assert self._xhat is not None and self._z is not None
+        y = obs[:, 0] * 1e-3
+        r = obs[:, 1] * 1e-3
         # The observer's estimate (predictor form of control.dlqe:
         # x_next = A x + B u + L (y - C x)), used for the control now.
         xhat = self._xhat
@@ -97,12 +90,11 @@ class LQIController:
         u = -(k[0] * (xhat[:, 0] - r) + k[1] * xhat[:, 1] + k[2] * self._z)
         p = self.params
         ramp = np.clip(err / p.encoder_resolution_m, -1.0, 1.0)
-        volts = np.clip(u + (p.deadzone_v + p.gravity_v) * ramp, -p.supply_v, p.supply_v)
+        volts = np.clip(u + inverse_deadzone_v(p, ramp), -p.supply_v, p.supply_v)
         # Anti-windup: undo the integration while saturated in the error's direction.
         sat = (np.abs(u) > p.supply_v) & (np.sign(u) == np.sign(err))
         self._z = np.where(sat, self._z - self.dt * err, self._z)
         # Time update with the voltage that moves the carriage (after the deadzone).
         u_eff = np.where(np.abs(volts) >= p.deadzone_v, volts - p.gravity_v, 0.0)
         self._xhat = xhat @ self._a.T + np.outer(u_eff, self._b) + np.outer(innov, self._l)
-        action = (volts / p.supply_v).astype(np.float32)[:, None]
-        return (action[0] if single else action), state
+        return (volts / p.supply_v).astype(np.float32)[:, None]

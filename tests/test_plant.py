@@ -638,3 +638,87 @@ def test_fast_decay_bridge_never_reverses_the_current_and_keeps_its_books() -> N
     assert abs(resid) <= 1e-9 * scale
     with pytest.raises(ValueError, match="one driver per axis"):
         make_env(effects=["fast_decay_driver", "coasting_driver"])
+
+
+# ------------------------------------------------------- the deadzone's inverse
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+@pytest.mark.parametrize(
+    ("effects", "breakaway_v"),
+    [
+        ([], 0.0),
+        ([CoulombFriction(level_v=6.0)], 6.0),  # beyond the deadzone: friction and weight
+        ([StribeckFriction(running_v=2.0, breakaway_excess_v=4.5)], 6.5),  # at rest
+    ],
+    ids=["nominal", "coulomb", "stribeck"],
+)
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_inverse_deadzone_is_the_exact_threshold_from_rest(
+    axis: str, effects: list[Any], breakaway_v: float, direction: float
+) -> None:
+    """``plant.inverse_deadzone_v`` is the smallest voltage that moves a carriage at
+    rest, in each direction, on every axis: at it the carriage moves that way within
+    one period; 1 ppm below it the carriage stays exactly where it is. Analytic
+    thresholds: nominal ``deadzone_v``; with a breakaway friction ``f`` beyond the
+    deadzone, ``f + K3 g`` up and ``f - K3 g_b`` down (lowering back-drives the
+    self-locking screw, whose weight term ``K3 g_b`` is negative: it takes torque)."""
+    from telesurg_env import plant
+
+    p = paper_axis(axis)
+    env = gym.make(
+        "TeleSurg/LeadScrew-v0", axis=axis, ir_noise=False, encoder="quadrature", effects=effects
+    )
+    terms = env.unwrapped.sim._e  # type: ignore[attr-defined]
+    volts = float(plant.inverse_deadzone_v(p, direction, terms=terms))
+    weight_v = p.gravity_v if direction > 0 else p.gravity_back_v
+    analytic = max(p.deadzone_v, breakaway_v + direction * weight_v)
+    assert abs(volts) == pytest.approx(analytic, rel=1e-6)
+    assert np.sign(volts) == direction
+    for scale, moves in ((1.0, True), (1.0 - 1e-6, False)):
+        _, info0 = env.reset(seed=0)
+        _, _, _, _, info = env.step(np.array([volts * scale / p.supply_v], dtype=np.float32))
+        moved_m = info["true_position_m"] - info0["true_position_m"]
+        if moves:
+            assert np.sign(moved_m) == direction
+        else:
+            assert moved_m == 0.0
+
+
+def test_inverse_deadzone_scales_with_the_ramp_and_rejects_a_bad_one() -> None:
+    from telesurg_env import plant
+
+    p = paper_axis("z")
+    ramp = np.array([-1.0, -0.5, 0.0, 0.25, 1.0])
+    got = plant.inverse_deadzone_v(p, ramp)
+    np.testing.assert_allclose(got, ramp * p.deadzone_v, rtol=1e-6)
+    assert got.shape == ramp.shape
+    with pytest.raises(ValueError, match=r"ramp must be in \[-1, 1\]"):
+        plant.inverse_deadzone_v(p, 1.5)
+    with pytest.raises(ValueError, match="ramp"):
+        plant.inverse_deadzone_v(p, np.nan)
+
+
+def test_inverse_deadzone_with_a_current_limit() -> None:
+    """At rest the motor draws ``V / R_a``: a current limit caps the drive at ``R_a
+    I_max``. Above the breakaway it changes nothing; below it no voltage can move the
+    carriage, and the inverse says so instead of returning a number."""
+    from telesurg_env import plant
+
+    p = paper_axis("z")
+    friction = [CoulombFriction(level_v=6.0).kernel_terms()]
+
+    def terms(limit_a: float) -> np.ndarray:
+        return plant.effect_terms(
+            friction,
+            substep_s=2.5e-4,
+            substeps=True,
+            single_channel=False,
+            coast=False,
+            auto_home=False,
+            current_limit_a=limit_a,
+        )
+
+    free = plant.inverse_deadzone_v(p, np.array([1.0, -1.0]), terms=terms(0.0))
+    capped = plant.inverse_deadzone_v(p, np.array([1.0, -1.0]), terms=terms(100.0))  # 20.5 V
+    np.testing.assert_array_equal(capped, free)
+    with pytest.raises(ValueError, match="no voltage moves the carriage from rest up"):
+        plant.inverse_deadzone_v(p, 1.0, terms=terms(20.0))  # R_a I_max = 4.1 V < 6.1 V
