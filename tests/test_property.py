@@ -85,8 +85,15 @@ def test_random_rollouts_are_finite_bounded_and_conserve_energy(
         assert p.travel_min_m <= x <= p.travel_max_m
         assert abs(info["true_velocity_m_s"]) <= 1.01 * (p.supply_v + p.gravity_v) / p.k1_v_s_m
         if term:
-            assert x in (p.travel_min_m, p.travel_max_m)
-            assert info["true_velocity_m_s"] == 0.0
+            # The carriage met a stop inside this period (it stops dead there; a later
+            # piece of the same period may drive it back off): it is within one
+            # period's travel of the stop, and at it if it ended there.
+            dt = env.unwrapped.dt
+            reach = 1.01 * (p.supply_v + p.gravity_v) / p.k1_v_s_m * dt
+            gap = min(x - p.travel_min_m, p.travel_max_m - x)
+            assert gap <= reach
+            if gap == 0.0:
+                assert info["true_velocity_m_s"] == 0.0 or x * info["true_velocity_m_s"] < 0
             terminated = True
             break
         infos.append(info)
