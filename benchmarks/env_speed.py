@@ -60,7 +60,11 @@ def main() -> None:
     )
     p.add_argument("--num-envs", type=int, default=1024, help="batched env copies (default: 1024)")
     p.add_argument(
-        "--batched-steps", type=int, default=300, help="steps of the batched run (default: 300)"
+        "--batched-steps",
+        type=int,
+        default=1200,
+        help="steps of the batched run: one 1000-step episode and its wave of resets "
+        "included (default: 1200)",
     )
     p.add_argument(
         "--repeats", type=int, default=3, help="runs per figure; the best counts (default: 3)"
