@@ -1,7 +1,7 @@
 """How often the diagnosis finds the effect hidden in recordings it has never seen.
 
 Each case ``i`` (seed ``2000 + i``) draws every nuisance a real recording has
-(:class:`telesurg.ident.generator.Nuisances`: the independent plant or the project's
+(:class:`telesurg_ident.generator.Nuisances`: the independent plant or the project's
 simulator, a hard or smooth Coulomb law, the axis, 100 Hz-1 kHz, 20-120 s, 0-0.1 V of
 noise on the recorded input, 1 um-0.375 mm encoders and position noise, PI gains Kp
 30-300 and Ki 0-500 stated or not, ±30 % mismatch of D, mass and deadzone), then one
@@ -34,13 +34,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from telesurg.ident.data import Undecidable
-from telesurg.ident.diagnose import Diagnoser
-from telesurg.ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
-from telesurg.ident.models import CANDIDATES, simulated_travel
 from telesurg_env.effects import CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
 from telesurg_env.simulator import AxisSimulator
+from telesurg_ident.data import Undecidable
+from telesurg_ident.diagnose import Diagnoser
+from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
+from telesurg_ident.models import CANDIDATES, simulated_travel
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0

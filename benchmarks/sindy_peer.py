@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from telesurg.ident.generator import HIDDEN_EFFECTS, Nuisances, make_case
 from telesurg_env.params import paper_axis
+from telesurg_ident.generator import HIDDEN_EFFECTS, Nuisances, make_case
 
 #: The smallest share of the acceleration a group of terms must carry to be named.
 MIN_SHARE = 0.05

@@ -211,10 +211,10 @@ def _check_writable(path: Path, flag: str, *, directory: bool) -> None:
 
 
 def _diagnose(args: argparse.Namespace) -> int:
-    from telesurg.ident.data import check_plausible, load_recording
-    from telesurg.ident.diagnose import Diagnoser
-    from telesurg.ident.report import summary, write_json, write_report
     from telesurg_env.params import paper_axis
+    from telesurg_ident.data import check_plausible, load_recording
+    from telesurg_ident.diagnose import Diagnoser
+    from telesurg_ident.report import summary, write_json, write_report
 
     # Every output is checked before any work: a fit of a minute must not end on an
     # unwritable path.

@@ -11,7 +11,7 @@ import numpy as np
 
 import telesurg_env  # noqa: F401  (registers the envs)
 from baselines import PaperPI
-from telesurg.io import atomic_write_csv
+from telesurg_env.io import atomic_write_csv
 from telesurg_env.params import AxisParams
 
 __all__ = ["DemoResult", "run_demo"]

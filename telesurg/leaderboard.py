@@ -414,7 +414,7 @@ def _fmt(v: Any) -> str:
 
 
 def _write(path: Path, rows: Iterable[dict[str, Any]]) -> None:
-    from telesurg.io import atomic_write_csv
+    from telesurg_env.io import atomic_write_csv
 
     def order(r: dict[str, Any]) -> tuple[str, str, int, str]:
         return (str(r["reference"]), str(r["ir_noise"]), int(r["latency_ms"]), str(r["controller"]))
@@ -696,7 +696,7 @@ def _execute(
 
 
 def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
-    from telesurg.io import atomic_write_text
+    from telesurg_env.io import atomic_write_text
 
     lines = [
         "# Leaderboard",

@@ -34,8 +34,8 @@ from scipy.optimize import brentq
 from baselines.base import Controller
 from baselines.pi import PaperPI, PIController
 from telesurg.evaluate import Trajectory, rollout
-from telesurg.io import atomic_write_csv, atomic_write_text
 from telesurg.metrics import deadzone_time, drift_metrics, step_metrics
+from telesurg_env.io import atomic_write_csv, atomic_write_text
 from telesurg_env.params import AXIS_NAMES, IRCameraParams, paper_axis
 
 __all__ = ["PAPER", "ReproductionResult", "reproduce"]

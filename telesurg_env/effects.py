@@ -144,7 +144,7 @@ class Effect:
     def cannot_decide(cls, excitation: Any, settings: Any) -> str:
         """Why a record cannot decide this effect ("" when it can). ``excitation`` has
         ``reversals``, ``starts``, ``span_m`` and ``peak_current_a``; ``settings`` the
-        matching ``min_*`` thresholds (:mod:`telesurg.ident.select`)."""
+        matching ``min_*`` thresholds (:mod:`telesurg_ident.select`)."""
         # Friction that differs by direction needs both directions, several times; a
         # level that does not, both directions once (one way only, it trades with the
         # weight term and the deadzone).

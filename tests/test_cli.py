@@ -132,8 +132,8 @@ def test_output_paths_are_checked_before_any_work(
 def test_diagnose_outputs_and_binary_files_fail_before_the_fit(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from telesurg.ident.diagnose import Diagnoser
-    from telesurg.ident.generator import make_case
+    from telesurg_ident.diagnose import Diagnoser
+    from telesurg_ident.generator import make_case
 
     def no_fit(*args: object, **kwargs: object) -> None:
         raise AssertionError("the fit started")

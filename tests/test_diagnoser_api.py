@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from sklearn.base import clone
 
-from telesurg.ident.data import Recording
-from telesurg.ident.diagnose import Diagnoser, NotFittedError
-from telesurg.ident.generator import make_case
-from telesurg.ident.select import Settings
 from telesurg_env.params import paper_axis
+from telesurg_ident.data import Recording
+from telesurg_ident.diagnose import Diagnoser, NotFittedError
+from telesurg_ident.generator import make_case
+from telesurg_ident.select import Settings
 
 
 @pytest.fixture(scope="module")

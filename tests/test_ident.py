@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from telesurg.cli import main
-from telesurg.ident.data import DataError, Recording, load_recording
-from telesurg.ident.diagnose import Diagnoser, NotFittedError
-from telesurg.ident.generator import HiddenCase, Nuisances, make_case
+from telesurg_ident.data import DataError, Recording, load_recording
+from telesurg_ident.diagnose import Diagnoser, NotFittedError
+from telesurg_ident.generator import HiddenCase, Nuisances, make_case
 
 EMPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
 needs_emps = pytest.mark.skipif(
@@ -221,8 +221,8 @@ def test_the_encoder_error_leaves_a_smooth_tracking_record_unchanged() -> None:
 def test_fitted_constants_go_back_into_the_simulator_exactly() -> None:
     """``axis_params`` inverts the paper's K1, K2, K3g formulas: the constants of a
     mismatched axis come back out of its own K1, K2, K3g."""
-    from telesurg.ident.resim import axis_params
     from telesurg_env.params import paper_axis
+    from telesurg_ident.resim import axis_params
 
     base = paper_axis("z")
     true = base.with_(viscous_friction_n_s_m=61.0, carriage_mass_kg=1.7, deadzone_v=4.2)
@@ -237,8 +237,8 @@ def test_fitted_constants_go_back_into_the_simulator_exactly() -> None:
 def test_closed_loop_resimulation_with_the_true_model_reproduces_the_record() -> None:
     """The re-simulation is the generator's own loop: with the true plant it gives the
     recorded encoder reading back, count for count."""
-    from telesurg.ident.resim import resimulate
     from telesurg_env.params import paper_axis
+    from telesurg_ident.resim import resimulate
 
     case = make_case(11, effect="coulomb_friction", encoder="paper", duration_s=10.0)
     base = paper_axis("z")

@@ -1,4 +1,4 @@
-"""Unit tests of :mod:`telesurg.ident.models` against analytic answers: the dead-time
+"""Unit tests of :mod:`telesurg_ident.models` against analytic answers: the dead-time
 shift, the filtered and differentiated signals, the windows, the lag's exact increments,
 the regression at the true structure (an exact model of the plant recovers its
 constants to round-off), the conversion to physical parameters and back to the
@@ -15,8 +15,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from telesurg.ident.data import DataError, Recording
-from telesurg.ident.models import (
+from telesurg_env.effects import EFFECTS, CoulombFriction
+from telesurg_env.params import AxisParams, paper_axis
+from telesurg_ident.data import DataError, Recording
+from telesurg_ident.models import (
     FRICTION_KEYS,
     Fit,
     ModelSpec,
@@ -35,8 +37,6 @@ from telesurg.ident.models import (
     signals,
     simulated_travel,
 )
-from telesurg_env.effects import EFFECTS, CoulombFriction
-from telesurg_env.params import AxisParams, paper_axis
 
 
 # -------------------------------------------------------------------- delayed

@@ -13,21 +13,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from telesurg.ident.data import Recording
-from telesurg.ident.diagnose import Diagnoser
-from telesurg.ident.generator import Nuisances, make_case
-from telesurg.ident.independent import closed_loop_independent
-from telesurg.ident.inputs import input_noise_v, reconstruct_input
-from telesurg.ident.models import (
-    Fit,
-    ModelSpec,
-    design,
-    effects_of,
-    signals,
-    simulated_travel,
-)
-from telesurg.ident.resim import axis_params, closed_loop
-from telesurg.ident.select import Settings, at_edge, segment_gain
 from telesurg_env.effects import (
     CoulombFriction,
     CurrentLimit,
@@ -38,6 +23,21 @@ from telesurg_env.effects import (
     make_effect,
 )
 from telesurg_env.params import paper_axis
+from telesurg_ident.data import Recording
+from telesurg_ident.diagnose import Diagnoser
+from telesurg_ident.generator import Nuisances, make_case
+from telesurg_ident.independent import closed_loop_independent
+from telesurg_ident.inputs import input_noise_v, reconstruct_input
+from telesurg_ident.models import (
+    Fit,
+    ModelSpec,
+    design,
+    effects_of,
+    signals,
+    simulated_travel,
+)
+from telesurg_ident.resim import axis_params, closed_loop
+from telesurg_ident.select import Settings, at_edge, segment_gain
 
 EFFECTS = [
     None,
@@ -309,7 +309,7 @@ def test_window_increments_equal_the_lag_integrated_sample_by_sample(
     zero-order-hold solution, summed), not an approximation of it."""
     from scipy.signal import lfilter
 
-    from telesurg.ident.models import lag_increments
+    from telesurg_ident.models import lag_increments
 
     rng = np.random.default_rng(3)
     n = first + 40 * window + window // 2
@@ -328,7 +328,7 @@ def test_window_increments_equal_the_lag_integrated_sample_by_sample(
 def test_a_record_that_never_leaves_the_deadzone_is_undecidable() -> None:
     """A P-only loop too weak to leave the deadzone: the carriage never moves, nothing
     can be fitted, and the answer is "the data cannot decide any effect", not a number."""
-    from telesurg.ident.data import Undecidable
+    from telesurg_ident.data import Undecidable
 
     case = make_case(
         9,

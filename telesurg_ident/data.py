@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from telesurg.io import atomic_write_csv
+from telesurg_env.io import atomic_write_csv
 
 __all__ = ["DataError", "Recording", "Undecidable", "check_plausible", "load_recording"]
 

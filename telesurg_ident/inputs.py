@@ -24,7 +24,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from telesurg.ident.data import Recording
+from telesurg_ident.data import Recording
 
 __all__ = ["InputEstimate", "input_noise_v", "reconstruct_input"]
 

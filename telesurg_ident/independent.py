@@ -15,7 +15,7 @@ of :mod:`telesurg_env.plant`'s choices:
   terminal voltage per step, its own encoder quantisation and single-channel counting;
 * its own PI: forward-Euler integrator clamped at the supply, no power-save rule.
 
-Nothing in the project simulates with it: :mod:`telesurg.ident.generator` uses it to
+Nothing in the project simulates with it: :mod:`telesurg_ident.generator` uses it to
 make recordings for the benchmark and the tests, beside those of the project's own
 simulator, and the results are reported per implementation. (Effects are read by their
 parameters only; their physics here is written out independently.)

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from telesurg.ident.diagnose import Diagnoser
-from telesurg.ident.models import channel_residual
-from telesurg.io import atomic_write_text
+from telesurg_env.io import atomic_write_text
+from telesurg_ident.diagnose import Diagnoser
+from telesurg_ident.models import channel_residual
 
 __all__ = ["summary", "write_json", "write_report"]
 

@@ -7,7 +7,7 @@ into an :class:`~telesurg_env.params.AxisParams` by inverting the paper's formul
 K_b / K`` gives the viscous friction ``D``, ``K2 = R_a J_l / (K_a K) + R_a m gamma /
 K_a`` the carriage mass ``m``, and ``K3 g`` the gravity that the mass then implies; the
 found effects are the simulator's own plug-ins. The same closed loop makes the
-generator's "measured" recordings (:mod:`telesurg.ident.generator`).
+generator's "measured" recordings (:mod:`telesurg_ident.generator`).
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from baselines.pi import PIController
-from telesurg.ident.data import Recording
 from telesurg_env.effects import Effect
 from telesurg_env.params import AxisParams
 from telesurg_env.simulator import AxisSimulator
 from telesurg_env.streams import Streams
+from telesurg_ident.data import Recording
 
 __all__ = ["axis_params", "closed_loop", "encoder_resolution"]
 

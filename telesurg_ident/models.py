@@ -35,9 +35,9 @@ import numpy as np
 from scipy.optimize import lsq_linear, minimize, minimize_scalar
 from scipy.signal import butter, lfilter, sosfiltfilt
 
-from telesurg.ident.data import DataError, Recording
 from telesurg_env.effects import CANDIDATES, EFFECTS, Effect, TransportDelay, make_effect
 from telesurg_env.simulator import Replay
+from telesurg_ident.data import DataError, Recording
 
 __all__ = [
     "CANDIDATES",

@@ -22,8 +22,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from telesurg.ident.models import Fit, Signals, search_ranges
 from telesurg_env.effects import EFFECTS
+from telesurg_ident.models import Fit, Signals, search_ranges
 
 __all__ = [
     "Excitation",

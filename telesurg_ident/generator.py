@@ -13,7 +13,7 @@ integrating PI spends much of its time).
 
 With :class:`Nuisances` (drawn by :meth:`Nuisances.draw`) every departure a real
 recording has is drawn instead: the independent implementation of the plant
-(:mod:`telesurg.ident.independent`) or the project's simulator, a smooth or hard
+(:mod:`telesurg_ident.independent`) or the project's simulator, a smooth or hard
 Coulomb law, the axis, the sample rate, the duration, noise on the recorded input and
 position, the encoder's resolution, the PI's gains (stated or not), and mismatches of
 D, mass and deadzone. The effects' parameters come from their plug-ins' samplers.
@@ -27,12 +27,12 @@ from typing import Any, ClassVar
 import numpy as np
 
 from baselines.pi import PaperPI
-from telesurg.ident.data import Recording
-from telesurg.ident.independent import closed_loop_independent
-from telesurg.ident.resim import closed_loop
 from telesurg_env.effects import EFFECTS, Effect
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.references import SurgeonSines
+from telesurg_ident.data import Recording
+from telesurg_ident.independent import closed_loop_independent
+from telesurg_ident.resim import closed_loop
 
 __all__ = ["HIDDEN_EFFECTS", "HiddenCase", "Nuisances", "draw_effect", "make_case"]
 
@@ -67,7 +67,7 @@ class Nuisances:
     ----------
     plant : {"telesurg", "independent"}
         Which implementation makes the recording: the project's simulator, or the
-        independent one (:mod:`telesurg.ident.independent`: another integrator, another
+        independent one (:mod:`telesurg_ident.independent`: another integrator, another
         stick law, another PI).
     friction_law : {"hard", "smooth"}
         The independent plant's Coulomb law (Karnopp stick or tanh); the project's

@@ -5,11 +5,11 @@ attributes end in ``_``):
 
 1. fits the nominal structure by least squares with standard errors: the paper's model
    as an output error on the travel over short windows of the encoder's own counts
-   (:mod:`telesurg.ident.models`), or a linear inertia + viscous + offset model on the
+   (:mod:`telesurg_ident.models`), or a linear inertia + viscous + offset model on the
    force channel;
 2. keeps its residuals for the analysis (against velocity, its sign, position, time
    since the last reversal, lagged input) and the plots;
-3. fits every candidate effect the data can decide (:mod:`telesurg.ident.select`)
+3. fits every candidate effect the data can decide (:mod:`telesurg_ident.select`)
    on top of the re-fitted nominal, one by one and in pairs of the best three; a
    state-dependent candidate of the paper's model is refined on its own motion, which
    the simulator computes (:meth:`Diagnoser._refine`); every model is judged by the
@@ -19,7 +19,7 @@ attributes end in ``_``):
    and lowers the held-out error by at least ``min_gain`` with the lower end of a
    block-bootstrap interval over held-out segments above zero;
 5. reports the held-out gain on the force channel and, when the recording says which
-   PI produced it, in closed-loop re-simulation (:mod:`telesurg.ident.resim`).
+   PI produced it, in closed-loop re-simulation (:mod:`telesurg_ident.resim`).
 
 The paper's encoder direction error is not a force-channel effect: it is decided by
 whether the measured position keeps moving the old way after the command reverses
@@ -41,9 +41,12 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import minimize
 
-from telesurg.ident.data import DataError, Recording, Undecidable, check_plausible
-from telesurg.ident.inputs import InputEstimate, input_noise_v, reconstruct_input
-from telesurg.ident.models import (
+from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
+from telesurg_env.params import AxisParams, paper_axis
+from telesurg_env.simulator import AxisSimulator, Replay
+from telesurg_ident.data import DataError, Recording, Undecidable, check_plausible
+from telesurg_ident.inputs import InputEstimate, input_noise_v, reconstruct_input
+from telesurg_ident.models import (
     CANDIDATES,
     DEADZONE_RANGE_V,
     Fit,
@@ -61,8 +64,8 @@ from telesurg.ident.models import (
     signals,
     simulated_travel,
 )
-from telesurg.ident.resim import axis_params, encoder_resolution, resimulate
-from telesurg.ident.select import (
+from telesurg_ident.resim import axis_params, encoder_resolution, resimulate
+from telesurg_ident.select import (
     Settings,
     at_edge,
     cannot_decide,
@@ -70,9 +73,6 @@ from telesurg.ident.select import (
     heldout_windows,
     segment_gain,
 )
-from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
-from telesurg_env.params import AxisParams, paper_axis
-from telesurg_env.simulator import AxisSimulator, Replay
 
 __all__ = ["MODELS", "Diagnoser", "NotFittedError"]
 
@@ -89,7 +89,7 @@ class NotFittedError(ValueError, AttributeError):
 #: The models a fitted Diagnoser can predict with.
 MODELS = ("extended", "nominal")
 
-#: The valid range of each :class:`~telesurg.ident.select.Settings` field, from how it is
+#: The valid range of each :class:`~telesurg_ident.select.Settings` field, from how it is
 #: used: (low, high, low included, high included, integer).
 _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     # a share of the nominal's held-out error; 1 or more could never be gained
@@ -138,7 +138,7 @@ def _check_settings(settings: Settings) -> None:
     """Every known field of ``settings`` within the range its use allows."""
     if not isinstance(settings, Settings):
         raise TypeError(
-            f"settings must be a telesurg.ident.select.Settings, got {type(settings).__name__}"
+            f"settings must be a telesurg_ident.select.Settings, got {type(settings).__name__}"
         )
     for name, bounds in _SETTINGS_RANGES.items():
         if hasattr(settings, name):
@@ -146,7 +146,7 @@ def _check_settings(settings: Settings) -> None:
 
 
 def _check_recording(recording: Any, where: str) -> None:
-    """A clear error for what is not a :class:`~telesurg.ident.data.Recording`."""
+    """A clear error for what is not a :class:`~telesurg_ident.data.Recording`."""
     if not isinstance(recording, Recording):
         got = type(recording).__name__
         if isinstance(recording, np.ndarray):
@@ -218,12 +218,12 @@ class Diagnoser:
         Also judge nominal and extended models by re-simulating the held-out data in
         closed loop (paper nominal, when the recording has ``ref`` and its PI gains).
     input_model : {"auto", "recorded", "loop_law"}
-        How the recorded input is treated (:mod:`telesurg.ident.inputs`): ``"auto"``
+        How the recorded input is treated (:mod:`telesurg_ident.inputs`): ``"auto"``
         (default) replaces it by the output of the PI law that explains it down to
         white noise, when the recording has ``ref``; ``"recorded"`` uses it as
         recorded; ``"loop_law"`` requires the law.
     settings : Settings, optional
-        Every other threshold, each with its reason (:class:`~telesurg.ident.select.
+        Every other threshold, each with its reason (:class:`~telesurg_ident.select.
         Settings`).
     """
 
@@ -393,7 +393,7 @@ class Diagnoser:
                     self.warnings_.append(f"{rec.name}: {w}")
                     warnings.warn(f"{rec.name}: {w}", UserWarning, stacklevel=2)
             # The recorded input is a measurement: denoise it through the loop law that
-            # made it, when there is one (telesurg.ident.inputs).
+            # made it, when there is one (telesurg_ident.inputs).
             self.input_ = self._input(recording)
             recording = replace(recording, u=self.input_.u)
             if validation is not None:
@@ -681,7 +681,7 @@ class Diagnoser:
         self, chosen: dict[str, Any] | None, singles: list[dict[str, Any]]
     ) -> dict[str, Any] | None:
         """A direction-independent friction that needs an implausible weight is an
-        asymmetric friction (see :func:`~telesurg.ident.models.pins_gravity`): the
+        asymmetric friction (see :func:`~telesurg_ident.models.pins_gravity`): the
         weight term ``K3 g`` may be off the carriage's by half (at least 0.05 V) before
         the difference counts as friction that depends on direction."""
         if chosen is None or self.nominal != "paper":
