@@ -179,7 +179,7 @@ def _nested_gap(row: dict[str, Any]) -> float:
     if cls.family is None:
         return math.inf
     phys = physical(fit.beta, fit.spec.nominal, fit.theta)
-    levels = {col: phys[col] for col, _ in cls.amplitudes}
+    levels = {col: phys.friction[col] for col, _ in cls.amplitudes}
     nested = cls.nested_levels(levels[cls.amplitudes[0][0]])
     return max(abs(levels[c] - nested[c]) for c in levels)
 
@@ -517,7 +517,7 @@ class Diagnoser:
                         )
                     raise DataError(
                         f"{recording.name}: the paper's model cannot be fitted to this record "
-                        f"(K1 = {physical(fit.beta, 'paper', fit.theta)['K1_v_s_m']:.3g} V.s/m): "
+                        f"(K1 = {physical(fit.beta, 'paper', fit.theta).k1_v_s_m:.3g} V.s/m): "
                         "is the carriage driven at all?"
                     )
                 # Not what it claims to be: nothing to simulate, never chosen.
@@ -692,7 +692,7 @@ class Diagnoser:
         if cls.family is None or cls.direction_dependent:
             return chosen
         f = chosen["fit"]
-        g_fit = physical(f.beta, "paper", f.theta)["K3g_v"]
+        g_fit = physical(f.beta, "paper", f.theta).k3g_v
         g0 = self.base_params.gravity_v
         asym = next(
             (
@@ -1079,7 +1079,7 @@ class Diagnoser:
             )
             return {
                 "structure": f.spec.name,
-                "params": {**physical(f.beta, f.spec.nominal, f.theta), **f.theta},
+                "params": {**physical(f.beta, f.spec.nominal, f.theta).as_dict(), **f.theta},
                 "std": f.beta_std,
                 "error": {
                     "heldout_rms": math.sqrt(row["sse_heldout"] / row["n_heldout"]),

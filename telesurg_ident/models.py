@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -412,9 +412,38 @@ def pins_gravity(spec: ModelSpec) -> bool:
 FRICTION_KEYS = tuple(dict.fromkeys(col for c in EFFECTS.values() for col, _ in c.amplitudes))
 
 
+@dataclass(frozen=True)
+class Physical:
+    """A fitted model in physical units (what :func:`physical` returns).
+
+    The paper's structure has ``k1_v_s_m``, ``k2_v_s2_m`` and ``k3g_v`` (its K1, K2 and
+    K3 g); the linear (EMPS) one ``mass_kg``, ``viscous_n_s_m`` and ``offset_n``; the
+    other three are NaN. ``friction`` holds the friction levels by their regression
+    name (V for the paper's structure, N for the linear one).
+    """
+
+    nominal: str
+    k1_v_s_m: float = math.nan
+    k2_v_s2_m: float = math.nan
+    k3g_v: float = math.nan
+    mass_kg: float = math.nan
+    viscous_n_s_m: float = math.nan
+    offset_n: float = math.nan
+    friction: Mapping[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, float]:
+        """The report's and the JSON's keys (``K1_v_s_m``, ``M_kg``, ... and the friction
+        levels), documented in ``docs/identification.md``."""
+        if self.nominal == "paper":
+            out = {"K1_v_s_m": self.k1_v_s_m, "K2_v_s2_m": self.k2_v_s2_m, "K3g_v": self.k3g_v}
+        else:
+            out = {"M_kg": self.mass_kg, "Fv_n_s_m": self.viscous_n_s_m, "offset_n": self.offset_n}
+        return out | dict(self.friction)
+
+
 def physical(
     fit_beta: dict[str, float], nominal: str, theta: dict[str, float] | None = None
-) -> dict[str, float]:
+) -> Physical:
     """Regression amplitudes (and ``theta``'s time constant) -> physical parameters
     (volts / N, positive friction)."""
     b = dict(fit_beta)
@@ -426,16 +455,16 @@ def physical(
             if theta is not None and "gravity_v" in theta
             else -b["gravity_over_k1"] * k1
         )
-        out = {"K1_v_s_m": k1, "K2_v_s2_m": k2, "K3g_v": g}
-        for key in FRICTION_KEYS:
-            if key in b:
-                out[key] = -b[key] * k1
-        return out
-    out = {"M_kg": b["inertia"], "Fv_n_s_m": b["damping"], "offset_n": b["offset"]}
-    for key in FRICTION_KEYS:
-        if key in b:
-            out[key] = b[key]
-    return out
+        levels = {key: -b[key] * k1 for key in FRICTION_KEYS if key in b}
+        return Physical(nominal, k1_v_s_m=k1, k2_v_s2_m=k2, k3g_v=g, friction=levels)
+    levels = {key: b[key] for key in FRICTION_KEYS if key in b}
+    return Physical(
+        nominal,
+        mass_kg=b["inertia"],
+        viscous_n_s_m=b["damping"],
+        offset_n=b["offset"],
+        friction=levels,
+    )
 
 
 #: Search range of the deadzone threshold (V), and the steps of its fine search below
@@ -716,7 +745,7 @@ def effect_params(name: str, f: Fit) -> dict[str, float]:
     (its own :meth:`~telesurg_env.effects.Effect.from_fit`)."""
     phys = physical(f.beta, f.spec.nominal, f.theta)
     cls = EFFECTS[name]
-    levels = {col: phys[col] for col, _ in cls.amplitudes}
+    levels = {col: phys.friction[col] for col, _ in cls.amplitudes}
     return {fld: levels[col] for col, fld in cls.amplitudes} | {
         k: f.theta[k] for k in cls.nonlinear_fields()
     }
@@ -742,7 +771,7 @@ def physically_valid(fit: Fit) -> bool:
     claims to be), inertia and K2 > 0."""
     phys = physical(fit.beta, fit.spec.nominal, fit.theta)
     if fit.spec.nominal == "paper" and not (
-        0 < phys["K1_v_s_m"] < math.inf and 0 < phys["K2_v_s2_m"] < math.inf
+        0 < phys.k1_v_s_m < math.inf and 0 < phys.k2_v_s2_m < math.inf
     ):
         return False
-    return all(phys[k] >= 0 for k in FRICTION_KEYS if k in phys)
+    return all(v >= 0 for v in phys.friction.values())

@@ -22,18 +22,19 @@ from telesurg_env.params import AxisParams
 from telesurg_env.simulator import AxisSimulator
 from telesurg_env.streams import Streams
 from telesurg_ident.data import Recording
+from telesurg_ident.models import Physical
 
 __all__ = ["axis_params", "closed_loop", "encoder_resolution"]
 
 
-def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> AxisParams:
+def axis_params(base: AxisParams, phys: Physical, deadzone_v: float) -> AxisParams:
     """``base`` with ``D``, the mass, gravity and the deadzone set so that its K1, K2,
     K3g and threshold are the fitted ones; where one of them is beyond what ``D`` or the
     mass can give, the motor constant or the screw's inertia takes up the rest (the
     gravity and the deadzone clipped to their physical ranges)."""
     ra, ka = base.armature_resistance_ohm, base.torque_constant_n_m_a
     gamma, k = base.gamma_m, base.pitch_constant_m_rad
-    k1 = phys["K1_v_s_m"]
+    k1 = phys.k1_v_s_m
     d = (k1 - base.back_emf_v_s_rad / k) * ka / (ra * gamma)
     # D >= 1 % of the base's: at D = 0 a current-limited motor would not be damped.
     d_floor = 0.01 * base.viscous_friction_n_s_m
@@ -43,14 +44,14 @@ def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> 
         d = d_floor
         c = d * ra * gamma
         ka = k * (k1 + np.sqrt(max(k1 * k1 - 4.0 * c / k, 0.0))) / 2.0
-    m = (phys["K2_v_s2_m"] - ra * base.screw_inertia_kg_m2 / (ka * k)) * ka / (ra * gamma)
+    m = (phys.k2_v_s2_m - ra * base.screw_inertia_kg_m2 / (ka * k)) * ka / (ra * gamma)
     density = base.steel_density_kg_m3
     m_floor = 0.05 * base.carriage_mass_kg
     if m < m_floor:
         # A time constant below what the screw's own inertia allows: a lighter screw
         # (its density scaled; J_l is M r^2 / 2), so that K2 is still the fitted one.
         m = m_floor
-        j_needed = (phys["K2_v_s2_m"] - ra * m * gamma / ka) * ka * k / ra
+        j_needed = (phys.k2_v_s2_m - ra * m * gamma / ka) * ka * k / ra
         density *= max(j_needed, 1e-3 * base.screw_inertia_kg_m2) / base.screw_inertia_kg_m2
     k3 = ra * gamma * m / ka
     return base.with_(
@@ -58,7 +59,7 @@ def axis_params(base: AxisParams, phys: dict[str, float], deadzone_v: float) -> 
         steel_density_kg_m3=density,
         viscous_friction_n_s_m=d,
         carriage_mass_kg=m,
-        gravity_m_s2=max(phys["K3g_v"], 0.0) / k3,
+        gravity_m_s2=max(phys.k3g_v, 0.0) / k3,
         deadzone_v=float(np.clip(deadzone_v, 0.0, 0.99 * base.supply_v)),
     )
 

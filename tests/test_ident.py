@@ -222,11 +222,12 @@ def test_fitted_constants_go_back_into_the_simulator_exactly() -> None:
     """``axis_params`` inverts the paper's K1, K2, K3g formulas: the constants of a
     mismatched axis come back out of its own K1, K2, K3g."""
     from telesurg_env.params import paper_axis
+    from telesurg_ident.models import Physical
     from telesurg_ident.resim import axis_params
 
     base = paper_axis("z")
     true = base.with_(viscous_friction_n_s_m=61.0, carriage_mass_kg=1.7, deadzone_v=4.2)
-    phys = {"K1_v_s_m": true.k1_v_s_m, "K2_v_s2_m": true.k2_v_s2_m, "K3g_v": true.gravity_v}
+    phys = Physical("paper", true.k1_v_s_m, true.k2_v_s2_m, true.gravity_v)
     got = axis_params(base, phys, 4.2)
     assert got.viscous_friction_n_s_m == pytest.approx(61.0, rel=1e-9)
     assert got.carriage_mass_kg == pytest.approx(1.7, rel=1e-9)

@@ -195,9 +195,9 @@ def test_the_paper_model_at_the_true_structure_recovers_the_plant_to_round_off()
     fit = fit_model(sig, ModelSpec("paper"), base_of(p), fixed=truth)
     assert fit.theta == truth
     phys = physical(fit.beta, "paper", fit.theta)
-    assert phys["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=1e-9)
-    assert phys["K2_v_s2_m"] == pytest.approx(p.k2_v_s2_m, rel=1e-9)
-    assert phys["K3g_v"] == pytest.approx(0.0, abs=1e-9 * p.deadzone_v)
+    assert phys.k1_v_s_m == pytest.approx(p.k1_v_s_m, rel=1e-9)
+    assert phys.k2_v_s2_m == pytest.approx(p.k2_v_s2_m, rel=1e-9)
+    assert phys.k3g_v == pytest.approx(0.0, abs=1e-9 * p.deadzone_v)
     travel = np.abs(np.diff(rec.x)).sum()
     assert fit.rms() < 1e-9 * travel
     assert fit.n == sig.bounds.size - 1 and fit.n_params == 2 + 2  # 2 amplitudes, 2 theta
@@ -218,7 +218,7 @@ def test_the_paper_model_approximates_the_self_locking_screw(axis: str, rel: flo
     sig = signals(plant_recording(p, axis), window_s=0.02)
     truth = {"deadzone_v": p.deadzone_v, "tau_s": p.time_constant_s}
     fit = fit_model(sig, ModelSpec("paper"), base_of(p), fixed=truth)
-    assert physical(fit.beta, "paper", fit.theta)["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=rel)
+    assert physical(fit.beta, "paper", fit.theta).k1_v_s_m == pytest.approx(p.k1_v_s_m, rel=rel)
 
 
 def test_the_time_constant_and_threshold_are_refined_beyond_the_grid() -> None:
@@ -236,7 +236,7 @@ def test_the_time_constant_and_threshold_are_refined_beyond_the_grid() -> None:
     assert fit.theta["tau_s"] == pytest.approx(p.time_constant_s, abs=1e-5)
     lo, hi = sorted((fit.theta["deadzone_v"], p.deadzone_v))
     assert not np.any((np.abs(sig.u) >= lo) & (np.abs(sig.u) < hi))
-    assert physical(fit.beta, "paper", fit.theta)["K1_v_s_m"] == pytest.approx(p.k1_v_s_m, rel=1e-4)
+    assert physical(fit.beta, "paper", fit.theta).k1_v_s_m == pytest.approx(p.k1_v_s_m, rel=1e-4)
 
 
 def test_the_paper_model_needs_windows_and_the_motion_for_simulated_travel() -> None:
@@ -274,9 +274,9 @@ def test_the_linear_model_recovers_mass_damping_and_offset() -> None:
     np.testing.assert_allclose(beta, [m_kg, fv, off], rtol=1e-4)
     fit = fit_model(sig, ModelSpec("linear"), {})
     phys = physical(fit.beta, "linear")
-    assert phys["M_kg"] == pytest.approx(m_kg, rel=1e-2)
-    assert phys["Fv_n_s_m"] == pytest.approx(fv, rel=1e-2)
-    assert phys["offset_n"] == pytest.approx(off, rel=1e-2)
+    assert phys.mass_kg == pytest.approx(m_kg, rel=1e-2)
+    assert phys.viscous_n_s_m == pytest.approx(fv, rel=1e-2)
+    assert phys.offset_n == pytest.approx(off, rel=1e-2)
 
 
 # --------------------------------------------------- physical parameters, back
@@ -286,16 +286,17 @@ def test_physical_converts_the_paper_amplitudes() -> None:
     k1, tau, g, level = 250.0, 3.5e-3, 0.11, 1.5
     beta = {"inv_k1": 1 / k1, "gravity_over_k1": -g / k1, "level": -level / k1}
     out = physical(beta, "paper", {"tau_s": tau})
-    assert out["K1_v_s_m"] == pytest.approx(k1, rel=1e-14)
-    assert out["K2_v_s2_m"] == pytest.approx(tau * k1, rel=1e-14)
-    assert out["K3g_v"] == pytest.approx(g, rel=1e-14)
-    assert out["level"] == pytest.approx(level, rel=1e-14)
+    assert out.k1_v_s_m == pytest.approx(k1, rel=1e-14)
+    assert out.k2_v_s2_m == pytest.approx(tau * k1, rel=1e-14)
+    assert out.k3g_v == pytest.approx(g, rel=1e-14)
+    assert out.friction["level"] == pytest.approx(level, rel=1e-14)
     pinned = physical({"inv_k1": 1 / k1}, "paper", {"tau_s": tau, "gravity_v": 0.2})
-    assert pinned["K3g_v"] == 0.2
-    assert math.isnan(physical({"inv_k1": 1 / k1, "gravity_over_k1": 0.0}, "paper")["K2_v_s2_m"])
-    assert physical({"inv_k1": 0.0, "gravity_over_k1": 0.0}, "paper")["K1_v_s_m"] == math.inf
+    assert pinned.k3g_v == 0.2
+    assert math.isnan(physical({"inv_k1": 1 / k1, "gravity_over_k1": 0.0}, "paper").k2_v_s2_m)
+    assert physical({"inv_k1": 0.0, "gravity_over_k1": 0.0}, "paper").k1_v_s_m == math.inf
     lin = physical({"inertia": 2.0, "damping": 30.0, "offset": 1.0, "level": 0.7}, "linear")
-    assert lin == {"M_kg": 2.0, "Fv_n_s_m": 30.0, "offset_n": 1.0, "level": 0.7}
+    assert lin.as_dict() == {"M_kg": 2.0, "Fv_n_s_m": 30.0, "offset_n": 1.0, "level": 0.7}
+    assert (lin.mass_kg, lin.viscous_n_s_m, lin.offset_n) == (2.0, 30.0, 1.0)
 
 
 def coulomb_fit(level_v: float, k1: float = 250.0, tau: float = 3.5e-3) -> Fit:

@@ -31,8 +31,10 @@ from telesurg_ident.inputs import input_noise_v, reconstruct_input
 from telesurg_ident.models import (
     Fit,
     ModelSpec,
+    Physical,
     design,
     effects_of,
+    physical,
     signals,
     simulated_travel,
 )
@@ -100,10 +102,9 @@ def test_the_identifications_motion_is_the_envs_count_for_count(
     built from the fitted object) equals the motion of ``gym.make`` with that model's
     parameters and plug-ins, through starts, stops, reversals and saturation."""
     fit = true_fit(effect)
-    params = axis_params(paper_axis("z"), {"K1_v_s_m": 1 / fit.beta["inv_k1"],
-                         "K2_v_s2_m": fit.theta["tau_s"] / fit.beta["inv_k1"],
-                         "K3g_v": -fit.beta["gravity_over_k1"] / fit.beta["inv_k1"]},
-                         fit.theta["deadzone_v"])  # fmt: skip
+    params = axis_params(
+        paper_axis("z"), physical(fit.beta, "paper", fit.theta), fit.theta["deadzone_v"]
+    )
     u = voltages(dt)
     env = gym.make(
         "TeleSurg/LeadScrew-v0",
@@ -290,7 +291,7 @@ def test_a_time_constant_below_the_screws_own_goes_back_into_the_simulator() -> 
     lighter carriage, nor a K1 under the back-EMF term a smaller D: the screw is made
     lighter and the motor weaker instead, and K1, K2, K3g come back exactly."""
     base = paper_axis("z")
-    phys = {"K1_v_s_m": 40.0, "K2_v_s2_m": 0.12, "K3g_v": 0.1}
+    phys = Physical("paper", k1_v_s_m=40.0, k2_v_s2_m=0.12, k3g_v=0.1)
     got = axis_params(base, phys, 5.0)
     assert got.k1_v_s_m == pytest.approx(40.0, rel=1e-9)
     assert got.k2_v_s2_m == pytest.approx(0.12, rel=1e-9)
