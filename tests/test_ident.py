@@ -362,12 +362,15 @@ def benchmark_case(seed: int, effect: str | None) -> tuple[Nuisances, HiddenCase
     ("seed", "effect", "check"),
     [
         # Short cases of the benchmark, across the nuisances (the plant, the friction law,
-        # the axis, the rate, noise on u, the encoder, gains stated or not).
-        (2008, "coulomb_friction", ("level_v", 0.15)),
-        (2010, "asymmetric_friction", ("positive_v", 0.15)),
-        (2012, "position_dependent_friction", ("center_m", 0.005)),
+        # the axis, the rate, noise on u, the encoder, gains stated or not). Two in the
+        # default run (one effect, one without); the full fits behind -m slow.
+        pytest.param(2008, "coulomb_friction", ("level_v", 0.15), marks=pytest.mark.slow),
+        pytest.param(2010, "asymmetric_friction", ("positive_v", 0.15), marks=pytest.mark.slow),
+        pytest.param(
+            2012, "position_dependent_friction", ("center_m", 0.005), marks=pytest.mark.slow
+        ),
         (2003, "transport_delay", ("delay_s", 0.002)),
-        (2014, "encoder_direction_error", None),
+        pytest.param(2014, "encoder_direction_error", None, marks=pytest.mark.slow),
         (2015, None, None),
     ],
 )
