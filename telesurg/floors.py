@@ -190,6 +190,8 @@ def floor_oracle(
 ) -> Floor:
     """The best of ``controllers`` (lowest mean RMS) given the true motion at the arm:
     the scenario with no command latency and ideal sensing (``ir_camera="ideal"``).
+    Latencies inside the loop (``actuation_latency_s``, ``sensor_latency_s``) stay, and
+    the controllers are told them, as on the board.
 
     The tracking RMS is against the surgeon's true position at the end of each
     control period, as on the board.
@@ -207,7 +209,12 @@ def floor_oracle(
     for name in controllers:
         rms, hit = [], False
         for seed in s:
-            ctrl = make_controller(name, cfg.axis_params, dt=cfg.dt)
+            ctrl = make_controller(
+                name,
+                cfg.axis_params,
+                dt=cfg.dt,
+                loop_latency_s=cfg.actuation_latency_s + cfg.sensor_latency_s,
+            )
             tr = rollout(ctrl, seed=seed, duration_s=duration_s, **kw)
             rms.append(
                 tracking_metrics(tr["surgeon_position_m"], tr["true_position_m"]).rms_m * 1e3

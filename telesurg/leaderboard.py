@@ -56,6 +56,7 @@ __all__ = [
     "check_controllers",
     "code_version",
     "file_sha256",
+    "floor_cells",
     "grid",
     "is_plugin",
     "load_plugin",
@@ -66,7 +67,9 @@ __all__ = [
 #: The committed agents (package data, found by ``importlib.resources``).
 AGENT_DIR = trained_dir()
 LATENCIES_MS = (0, 100, 250, 500)
-REFERENCES = ("step", "sine", "triangle", "surgeon")
+REFERENCES = ("step", "sine", "triangle", "surgeon", "surgeon_sines")
+#: The references with floor rows (surgeon-type: a committed ridge predictor each).
+FLOOR_REFERENCES = ("surgeon", "surgeon_sines")
 EVAL_SEED_BASE = 20_000
 #: The classic controllers on the board (registry names).
 CLASSIC = (
@@ -78,7 +81,25 @@ CLASSIC = (
     "lqi",
     "predictive",
     "predictive_brake",
+    "ridge_pi_ff_brake",
+    "ridge_lqi_brake",
 )
+#: Tracks: what else a scenario changes besides the command latency, IR noise and
+#: reference (env kwargs; ``random_plant`` also wraps the env). ``command`` is the
+#: default, latency on the command channel only.
+TRACKS: dict[str, dict[str, Any]] = {
+    "command": {},
+    # 30 ms from controller to armature and 20 ms from encoder to controller (whole
+    # periods at the default dt = 10 ms): a delay inside the loop, not only on the command.
+    "loop_latency": {"actuation_latency_s": 0.03, "sensor_latency_s": 0.02},
+    # An unknown plant per episode (telesurg_env.wrappers.RandomPlant).
+    "random_plant": {},
+    # The IR camera locks onto a stray source in 2 % of its frames.
+    "ir_outliers": {"ir_camera": {"outlier_prob": 0.02}},
+}
+#: Tracks whose floors are computed (the command channel and the plant are the env's:
+#: the floors' received traces equal the cell's). ``random_plant`` has none.
+FLOOR_TRACKS = ("command", "loop_latency", "ir_outliers")
 STEP_AMPLITUDE_M = 0.05
 STEP_START_S = 0.1
 #: Scenario env settings shared by every cell: the paper's z axis and encoder, the IR
@@ -87,6 +108,8 @@ BASE_ENV: dict[str, Any] = {"axis": "z", "encoder": "single_channel", "ref_histo
 
 COLUMNS = (
     "controller",
+    "kind",
+    "track",
     "latency_ms",
     "ir_noise",
     "reference",
@@ -107,6 +130,7 @@ COLUMNS = (
     "seeds",
     "config_hash",
     "code_version",
+    "detail",
 )
 
 
@@ -117,9 +141,16 @@ class Scenario:
     latency_ms: int
     ir_noise: bool
     reference: str
+    track: str = "command"
+
+    def __post_init__(self) -> None:
+        if self.track not in TRACKS:
+            raise ValueError(f"track must be one of {list(TRACKS)}, got {self.track!r}")
+        if self.reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {list(REFERENCES)}, got {self.reference!r}")
 
     def env_kwargs(self) -> dict[str, Any]:
-        """``gym.make`` keyword arguments of this scenario."""
+        """``gym.make`` keyword arguments of this scenario (its track's included)."""
         ref: Any = self.reference
         if self.reference == "step":
             ref = {"kind": "step", "amplitude_m": STEP_AMPLITUDE_M, "start_s": STEP_START_S}
@@ -128,7 +159,21 @@ class Scenario:
             "reference": ref,
             "command_latency_s": self.latency_ms / 1000.0,
             "ir_noise": self.ir_noise,
+            **TRACKS[self.track],
         }
+
+    def make_env(self, duration_s: float, overrides: dict[str, Any] | None = None) -> Any:
+        """The scenario's episode env (``overrides``: an agent's ``ref_history``, ``dt``),
+        wrapped in :class:`~telesurg_env.wrappers.RandomPlant` on the ``random_plant``
+        track."""
+        from telesurg.evaluate import make_episode_env
+
+        env = make_episode_env(duration_s=duration_s, **{**self.env_kwargs(), **(overrides or {})})
+        if self.track == "random_plant":
+            from telesurg_env.wrappers import RandomPlant
+
+            env = RandomPlant(env)
+        return env
 
 
 @dataclass(frozen=True)
@@ -154,10 +199,25 @@ class Cell:
         """``gym.make`` keyword arguments of this cell (scenario + agent overrides)."""
         return {**self.scenario.env_kwargs(), **dict(self.env_overrides)}
 
+    @property
+    def kind(self) -> str:
+        """``"floor"``, ``"agent"`` or ``"controller"`` (classic or plug-in)."""
+        if self.controller.startswith("floor:"):
+            return "floor"
+        if self.source is not None or self.controller.startswith("agent:"):
+            return "agent"
+        return "controller"
+
     def config_hash(self) -> str:
-        """A short hash of everything that defines the cell's numbers but the seeds."""
+        """A short hash of everything that defines the cell's numbers but the seeds
+        (for ``floor:oracle``, which runs without latency, the command latency is left
+        out: one oracle row serves every latency)."""
+        scen = self.env_kwargs()
+        if self.controller == "floor:oracle":
+            scen["command_latency_s"] = None
         blob = {
-            "scenario": self.env_kwargs(),
+            "scenario": scen,
+            "track": self.scenario.track,
             "controller": self.controller,
             "duration": self.duration_s,
             "fingerprint": self.fingerprint,
@@ -171,6 +231,7 @@ class Cell:
         s = self.scenario
         return (
             self.controller,
+            s.track,
             str(s.latency_ms),
             str(s.ir_noise),
             s.reference,
@@ -180,12 +241,55 @@ class Cell:
         )
 
 
-def grid(full: bool = False) -> list[Scenario]:
+def grid(
+    full: bool = False,
+    *,
+    tracks: Sequence[str] = ("command",),
+    references: Sequence[str] | None = None,
+) -> list[Scenario]:
     """The quick grid (latencies x IR noise on x step and surgeon references) or the
-    full grid (latencies x IR noise off/on x all four references)."""
+    full grid (latencies x IR noise off/on x all five references), on each of ``tracks``
+    (default: the command track only); ``references`` replaces the grid's references."""
+    for t in tracks:
+        if t not in TRACKS:
+            raise ValueError(f"tracks must be among {list(TRACKS)}, got {t!r}")
+    if not tracks:
+        raise ValueError(f"tracks must name at least one of {list(TRACKS)}")
     noises = (False, True) if full else (True,)
-    refs = REFERENCES if full else ("step", "surgeon")
-    return [Scenario(lat, noise, ref) for lat in LATENCIES_MS for noise in noises for ref in refs]
+    refs = tuple(references) if references else (REFERENCES if full else ("step", "surgeon"))
+    for r in refs:
+        if r not in REFERENCES:
+            raise ValueError(f"references must be among {list(REFERENCES)}, got {r!r}")
+    return [
+        Scenario(lat, noise, ref, track)
+        for track in dict.fromkeys(tracks)
+        for lat in LATENCIES_MS
+        for noise in noises
+        for ref in dict.fromkeys(refs)
+    ]
+
+
+def floor_cells(
+    scenarios: Iterable[Scenario], seeds: tuple[int, ...], duration_s: float
+) -> list[Cell]:
+    """The floor cells (``floor:oracle``, ``floor:prediction``, ``floor:hold``) of the
+    surgeon-type scenarios (:data:`FLOOR_REFERENCES`) on the tracks with floors
+    (:data:`FLOOR_TRACKS`). ``floor:prediction``'s fingerprint is the SHA-256 of the
+    committed predictor it uses, so a refitted predictor is rescored."""
+    from baselines.ridge import predictor_path
+    from telesurg.floors import FLOOR_NAMES
+
+    out = []
+    for s in scenarios:
+        if s.reference not in FLOOR_REFERENCES or s.track not in FLOOR_TRACKS:
+            continue
+        for name in FLOOR_NAMES:
+            fp = ""
+            if name == "floor:prediction":
+                path = predictor_path(s.reference, s.latency_ms)
+                fp = file_sha256(path) if path.is_file() else ""
+            out.append(Cell(name, s, seeds, duration_s, fingerprint=fp))
+    return out
 
 
 def available_controllers(agent_dir: Path = AGENT_DIR) -> list[str]:
@@ -317,16 +421,18 @@ def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
     """
     import torch
 
-    from telesurg.evaluate import make_episode_env, rollout
+    from telesurg.evaluate import rollout
     from telesurg.metrics import drift_metrics, step_metrics, tracking_metrics
 
+    if cell.kind == "floor":
+        return _run_floor(cell)
     torch.set_num_threads(1)
     per: dict[str, list[float]] = {
         k: [] for k in ("rms", "recv", "max", "drift", "energy", "peak", "rise", "os", "settle")
     }
     stopped = 0
     for seed in cell.seeds:
-        env = make_episode_env(duration_s=cell.duration_s, **cell.env_kwargs())
+        env = cell.scenario.make_env(cell.duration_s, dict(cell.env_overrides))
         ctrl = _make_controller(cell, env, agent_dir)
         tr = rollout(ctrl, seed=seed, duration_s=cell.duration_s, env=env)
         env.close()
@@ -361,6 +467,8 @@ def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
     s = cell.scenario
     return {
         "controller": cell.controller,
+        "kind": cell.kind,
+        "track": s.track,
         "latency_ms": s.latency_ms,
         "ir_noise": s.ir_noise,
         "reference": s.reference,
@@ -380,6 +488,51 @@ def run_cell(cell: Cell, agent_dir: Path = AGENT_DIR) -> dict[str, Any]:
         "duration_s": cell.duration_s,
         "seeds": " ".join(map(str, cell.seeds)),
         "config_hash": cell.config_hash(),
+        "detail": "",
+    }
+
+
+def _run_floor(cell: Cell) -> dict[str, Any]:
+    """A floor cell's row, through :mod:`telesurg.floors` on the cell's seeds; the
+    columns a floor has no value for (energy, drift, step metrics...) are NaN, and
+    ``hit_end_stop`` counts the oracle's stopped seeds as all or none (1 flag)."""
+    from telesurg.floors import floor_hold, floor_oracle, floor_prediction
+
+    s = cell.scenario
+    fn = {"floor:oracle": floor_oracle, "floor:prediction": floor_prediction}.get(
+        cell.controller, floor_hold
+    )
+    extra = TRACKS[s.track]
+    f = fn(
+        cell.seeds,
+        duration_s=cell.duration_s,
+        reference=s.reference,
+        latency_ms=s.latency_ms,
+        ir_noise=s.ir_noise,
+        axis=BASE_ENV["axis"],
+        **extra,
+    )
+    nan = math.nan
+    return {
+        "controller": cell.controller,
+        "kind": "floor",
+        "track": s.track,
+        "latency_ms": s.latency_ms,
+        "ir_noise": s.ir_noise,
+        "reference": s.reference,
+        "n_seeds": len(cell.seeds),
+        "hit_end_stop": int(f.terminated),
+        "tracking_rms_mm_mean": f.mean_mm,
+        "tracking_rms_mm_ci95": f.ci95_mm,
+        **{
+            k: nan
+            for k in COLUMNS
+            if (k.endswith("_mean") and k != "tracking_rms_mm_mean") or k == "received_rms_mm_ci95"
+        },
+        "duration_s": cell.duration_s,
+        "seeds": " ".join(map(str, cell.seeds)),
+        "config_hash": cell.config_hash(),
+        "detail": f.detail,
     }
 
 
@@ -398,6 +551,7 @@ def _read_rows(path: Path) -> list[dict[str, str]]:
 def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
     return (
         str(row["controller"]),
+        str(row["track"]),
         str(row["latency_ms"]),
         str(row["ir_noise"]),
         str(row["reference"]),
@@ -416,8 +570,14 @@ def _fmt(v: Any) -> str:
 def _write(path: Path, rows: Iterable[dict[str, Any]]) -> None:
     from telesurg_env.io import atomic_write_csv
 
-    def order(r: dict[str, Any]) -> tuple[str, str, int, str]:
-        return (str(r["reference"]), str(r["ir_noise"]), int(r["latency_ms"]), str(r["controller"]))
+    def order(r: dict[str, Any]) -> tuple[str, str, str, int, str]:
+        return (
+            str(r["track"]),
+            str(r["reference"]),
+            str(r["ir_noise"]),
+            int(r["latency_ms"]),
+            str(r["controller"]),
+        )
 
     atomic_write_csv(
         path, COLUMNS, [[_fmt(r[c]) for c in COLUMNS] for r in sorted(rows, key=order)]
@@ -437,6 +597,9 @@ def run_leaderboard(
     agent_dir: Path = AGENT_DIR,
     progress: bool = True,
     scenarios: Sequence[Scenario] | None = None,
+    floors: bool = True,
+    tracks: Sequence[str] = ("command",),
+    references: Sequence[str] | None = None,
 ) -> Path:
     """Run the grid; write ``leaderboard.csv``, ``leaderboard.md`` and ``leaderboard.png``.
 
@@ -454,6 +617,16 @@ def run_leaderboard(
         Evaluation seeds per cell, in [2, 1000] (default 5).
     duration_s : float
         Episode length in s, > 1 (default 10).
+    scenarios : sequence of Scenario, optional
+        The grid; default :func:`grid` of ``full``, ``tracks`` and ``references``.
+    floors : bool
+        Add the floor rows (``floor:oracle``, ``floor:prediction``, ``floor:hold``) of
+        the surgeon-type scenarios (default True). The oracle runs without latency, so
+        one oracle run per reference, noise and track serves every latency.
+    tracks : sequence of str
+        Tracks of the default grid, among :data:`TRACKS` (default ``("command",)``).
+    references : sequence of str, optional
+        References of the default grid, among :data:`REFERENCES`.
 
     Unknown registry names and bad numbers raise ``ValueError`` before anything is
     written. A plug-in or agent that cannot be loaded, and a cell that fails, are
@@ -468,7 +641,7 @@ def run_leaderboard(
     for name in names:
         if name not in known and not is_plugin(name):
             raise ValueError(f"unknown controller {name!r}; available: {known} or MODULE:FACTORY")
-    scen = list(scenarios or grid(full))
+    scen = list(scenarios or grid(full, tracks=tracks, references=references))
     entries, skipped = check_controllers(names, agents, agent_dir=agent_dir, scenario=scen[0])
     if not entries:
         raise ValueError(f"no controller left to run: {'; '.join(skipped)}")
@@ -480,15 +653,31 @@ def run_leaderboard(
         for s in scen
         for e in entries
     ]
+    if floors:
+        cells += floor_cells(scen, seeds, float(duration_s))
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "leaderboard.csv"
     rows = _read_rows(csv_path)
     version = code_version()
     done = {_row_key(r) for r in rows}
     todo = [c for c in cells if c.row_key(version) not in done]
-    for row in _execute(todo, agent_dir, workers, ray_address, progress):
+    # One oracle run per configuration hash (it has no latency): the others copy its row.
+    copies: dict[str, list[Cell]] = {}
+    run: list[Cell] = []
+    for c in todo:
+        if c.controller == "floor:oracle":
+            group = copies.setdefault(c.config_hash(), [])
+            if not group:
+                run.append(c)
+            group.append(c)
+        else:
+            run.append(c)
+    for row in _execute(run, agent_dir, workers, ray_address, progress):
         row["code_version"] = version
-        rows.append(row)
+        same = copies.get(str(row["config_hash"])) if row["controller"] == "floor:oracle" else None
+        for c in same or [None]:
+            r = dict(row) if c is None else {**row, "latency_ms": c.scenario.latency_ms}
+            rows.append(r)
         _write(csv_path, rows)
     if not csv_path.exists():
         _write(csv_path, rows)
@@ -534,11 +723,10 @@ def _agent_labels(paths: Sequence[Path]) -> list[str]:
 def _agent_entry(name: str, path: Path, scenario: Scenario) -> Entry:
     """Load the agent at ``path`` on ``scenario``'s env (with its overrides)."""
     from agents.policy import infer_ref_history, load_agent, read_agent
-    from telesurg.evaluate import make_episode_env
 
     files = read_agent(path)
     over = tuple(sorted(infer_ref_history(files).items()))
-    env = make_episode_env(duration_s=1.0, **{**scenario.env_kwargs(), **dict(over)})
+    env = scenario.make_env(1.0, dict(over))
     try:
         load_agent(path, env)
     finally:
@@ -560,10 +748,8 @@ def _agent_entry(name: str, path: Path, scenario: Scenario) -> Entry:
 
 def _plugin_entry(name: str, scenario: Scenario) -> Entry:
     """Import plug-in ``name``, build it on ``scenario``'s env and try one action."""
-    from telesurg.evaluate import make_episode_env
-
     factory, source = load_plugin(name)
-    env = make_episode_env(duration_s=1.0, **scenario.env_kwargs())
+    env = scenario.make_env(1.0)
     try:
         ctrl = factory(env)
         if not callable(getattr(ctrl, "predict", None)):
@@ -626,7 +812,10 @@ def check_controllers(
 
 def _describe(cell: Cell) -> str:
     s = cell.scenario
-    return f"{cell.controller} at {s.latency_ms} ms, IR noise {s.ir_noise}, {s.reference}"
+    return (
+        f"{cell.controller} at {s.latency_ms} ms, IR noise {s.ir_noise}, {s.reference}, "
+        f"track {s.track}"
+    )
 
 
 def _execute(
@@ -695,6 +884,14 @@ def _execute(
     bar.close()
 
 
+def _kind_order(r: dict[str, str]) -> tuple[int, int]:
+    """Controllers, then agents, then the floors (oracle, prediction, hold)."""
+    floors = ("floor:oracle", "floor:prediction", "floor:hold")
+    c = r["controller"]
+    kind = {"controller": 0, "agent": 1, "floor": 2}.get(r.get("kind", ""), 0)
+    return kind, floors.index(c) if c in floors else 0
+
+
 def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
     from telesurg_env.io import atomic_write_text
 
@@ -705,53 +902,127 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
         "motion at the same instant, mean ± 95 % CI over the evaluation seeds; z axis, "
         "paper's single-channel encoder, deadzone on. An episode that hit an end stop "
         "is scored over the full duration with its error held at the last value; "
-        "'(k/n end stop)' counts such seeds.",
+        "'(k/n end stop)' counts such seeds. Rows `floor:*` are not controllers but the "
+        "limits of the task (docs/leaderboard.md): `floor:oracle` the best classic "
+        "controller given the true motion with no latency, `floor:prediction` the ridge "
+        "predictor's own error, `floor:hold` no prediction.",
         "",
     ]
-    refs = sorted({r["reference"] for r in rows})
-    for ref in refs:
-        for noise in sorted({r["ir_noise"] for r in rows if r["reference"] == ref}):
-            sub = [r for r in rows if r["reference"] == ref and r["ir_noise"] == noise]
-            lats = sorted({int(r["latency_ms"]) for r in sub})
-            ctrls = list(dict.fromkeys(r["controller"] for r in sub))
-            lines += [f"## reference = {ref}, IR noise = {noise}", ""]
-            lines.append("| controller | " + " | ".join(f"{lat} ms" for lat in lats) + " |")
-            lines.append("|---|" + "---|" * len(lats))
-            for c in ctrls:
-                cells = []
-                for lat in lats:
-                    hit = [r for r in sub if r["controller"] == c and int(r["latency_ms"]) == lat]
-                    if not hit:
-                        cells.append("-")
-                        continue
-                    r0 = hit[0]
-                    stops = int(r0["hit_end_stop"])
-                    cells.append(
-                        f"{float(r0['tracking_rms_mm_mean']):.2f} "
-                        f"± {float(r0['tracking_rms_mm_ci95']):.2f}"
-                        + (f" ({stops}/{r0['n_seeds']} end stop)" if stops else "")
+    groups = sorted({(r["track"], r["reference"], r["ir_noise"]) for r in rows})
+    for track, ref, noise in groups:
+        sub = [
+            r
+            for r in rows
+            if r["track"] == track and r["reference"] == ref and r["ir_noise"] == noise
+        ]
+        lats = sorted({int(r["latency_ms"]) for r in sub})
+        ctrls = list(dict.fromkeys(r["controller"] for r in sorted(sub, key=_kind_order)))
+        lines += [f"## track = {track}, reference = {ref}, IR noise = {noise}", ""]
+        lines.append("| controller | " + " | ".join(f"{lat} ms" for lat in lats) + " |")
+        lines.append("|---|" + "---|" * len(lats))
+        for c in ctrls:
+            cells = []
+            for lat in lats:
+                hit = [r for r in sub if r["controller"] == c and int(r["latency_ms"]) == lat]
+                if not hit:
+                    cells.append("-")
+                    continue
+                r0 = hit[0]
+                stops = int(r0["hit_end_stop"])
+                cells.append(
+                    f"{float(r0['tracking_rms_mm_mean']):.2f} "
+                    f"± {float(r0['tracking_rms_mm_ci95']):.2f}"
+                    + (
+                        f" ({stops}/{r0['n_seeds']} end stop)"
+                        if stops and r0["kind"] != "floor"
+                        else ""
                     )
-                lines.append(f"| {c} | " + " | ".join(cells) + " |")
-            lines.append("")
+                )
+            name = f"*{c}*" if c.startswith("floor:") else c
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("")
     atomic_write_text(out_dir / "leaderboard.md", "\n".join(lines) + "\n")
     _plot(out_dir / "leaderboard.png", rows)
 
 
-def _plot(path: Path, rows: list[dict[str, str]]) -> None:
+#: 12 distinct colours (matplotlib's tab10 plus black and gold), cycled with 4 line
+#: styles: entry i gets colour i mod 12 and style (i // 12) mod 4, so up to 48
+#: entries never share both; markers cycle too, as a third cue.
+PLOT_COLOURS = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+    "#000000",
+    "#e6ab02",
+)
+PLOT_LINESTYLES = ("-", "--", "-.", ":")
+PLOT_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h")
+#: The floors' bands: colour and hatch each.
+FLOOR_STYLES = {
+    "floor:oracle": ("#2ca02c", "//"),
+    "floor:prediction": ("#1f77b4", "\\\\"),
+    "floor:hold": ("#7f7f7f", ".."),
+}
+#: The lower end of an error bar is clipped at this fraction of the mean, so that on a
+#: log axis an interval reaching zero or below stays drawable (and visibly long).
+CI_CLIP_FRACTION = 0.01
+
+
+def plot_style(index: int) -> tuple[str, str, str]:
+    """(colour, line style, marker) of the ``index``-th plotted entry."""
+    n = len(PLOT_COLOURS)
+    return (
+        PLOT_COLOURS[index % n],
+        PLOT_LINESTYLES[(index // n) % len(PLOT_LINESTYLES)],
+        PLOT_MARKERS[index % len(PLOT_MARKERS)],
+    )
+
+
+def error_bars(mean: np.ndarray, ci: np.ndarray) -> np.ndarray:
+    """Asymmetric ``yerr`` (2 x n) for a log axis: up ``ci``, down ``ci`` but never
+    below ``CI_CLIP_FRACTION x mean`` (a NaN interval draws no bar)."""
+    m = np.asarray(mean, dtype=np.float64)
+    c = np.nan_to_num(np.asarray(ci, dtype=np.float64))
+    low = np.maximum(m - c, CI_CLIP_FRACTION * m)
+    return np.vstack([m - low, c])
+
+
+def _plot(path: Path, rows: list[dict[str, str]]) -> list[dict[str, Any]]:
+    """Draw one panel per (track, reference), IR noise on where there is a choice; the
+    controllers as lines with error bars, the floors as bands (their 95 % interval,
+    hatched). Returns what was drawn, per entry: name, colour, style, and the error
+    bars' lower ends (for the tests)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    refs = sorted({r["reference"] for r in rows})
-    if not refs:
-        return
-    fig, axes = plt.subplots(1, len(refs), figsize=(5 * len(refs), 4), squeeze=False)
-    for ax, ref in zip(axes[0], refs, strict=True):
-        sub = [r for r in rows if r["reference"] == ref and r["ir_noise"] == "True"] or [
-            r for r in rows if r["reference"] == ref
-        ]
-        for c in dict.fromkeys(r["controller"] for r in sub):
+    panels = sorted({(r["track"], r["reference"]) for r in rows})
+    if not panels:
+        return []
+    names = [
+        c
+        for c in dict.fromkeys(r["controller"] for r in sorted(rows, key=_kind_order))
+        if not c.startswith("floor:")
+    ]
+    style = {c: plot_style(i) for i, c in enumerate(names)}
+    drawn: list[dict[str, Any]] = []
+    ncol = min(len(panels), 3)
+    nrow = math.ceil(len(panels) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.5 * ncol, 4.2 * nrow), squeeze=False)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_visible(False)
+    for ax, (track, ref) in zip(axes.flat, panels, strict=False):
+        here = [r for r in rows if r["track"] == track and r["reference"] == ref]
+        sub = [r for r in here if r["ir_noise"] == "True"] or here
+        for c in dict.fromkeys(r["controller"] for r in sorted(sub, key=_kind_order)):
             pts = sorted(
                 (
                     int(r["latency_ms"]),
@@ -761,22 +1032,39 @@ def _plot(path: Path, rows: list[dict[str, str]]) -> None:
                 for r in sub
                 if r["controller"] == c
             )
-            lat, m, ci = (np.array(v) for v in zip(*pts, strict=True))
+            lat, m, ci = (np.array(v, dtype=np.float64) for v in zip(*pts, strict=True))
+            if c in FLOOR_STYLES:
+                colour, hatch = FLOOR_STYLES[c]
+                lo, hi = m - error_bars(m, ci)[0], m + np.nan_to_num(ci)
+                ax.fill_between(lat, lo, hi, color=colour, alpha=0.18, hatch=hatch, lw=0, label=c)
+                ax.plot(lat, m, color=colour, lw=0.8, alpha=0.8)
+                drawn.append({"name": c, "kind": "floor", "colour": colour, "low": lo})
+                continue
+            colour, ls, marker = style[c]
+            yerr = error_bars(m, ci)
             ax.errorbar(
-                lat,
-                m,
-                yerr=np.nan_to_num(ci),
-                marker="o",
-                capsize=3,
-                label=c,
-                ls="--" if c.startswith("agent:") else "-",
+                lat, m, yerr=yerr, color=colour, ls=ls, marker=marker, capsize=3, label=c, ms=4
+            )
+            drawn.append(
+                {"name": c, "kind": "line", "colour": colour, "style": ls, "low": m - yerr[0]}
             )
         ax.set_xlabel("command latency (ms)")
         ax.set_ylabel("tracking RMS vs. surgeon (mm)")
         ax.set_yscale("log")
-        ax.set_title(f"reference: {ref}")
+        ax.set_title(f"{ref}, track {track}")
         ax.grid(alpha=0.3, which="both")
-    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1))
+    handles: dict[str, Any] = {}
+    for ax in axes.flat[: len(panels)]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    fig.legend(
+        list(handles.values()),
+        list(handles),
+        fontsize=7,
+        loc="center left",
+        bbox_to_anchor=(1.0, 0.5),
+    )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
+    return drawn
