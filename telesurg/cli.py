@@ -179,6 +179,9 @@ def _leaderboard(args: argparse.Namespace) -> int:
         workers=args.workers,
         ray_address=args.ray_address,
         progress=not args.no_progress,
+        floors=not args.no_floors,
+        tracks=args.tracks or ("command",),
+        references=args.references or None,
     )
     print((path.parent / "leaderboard.md").read_text())
     print(f"wrote {path}, {path.parent / 'leaderboard.md'} and {path.parent / 'leaderboard.png'}")
@@ -256,6 +259,7 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
+    from telesurg.leaderboard import REFERENCES, TRACKS
     p = _Parser(
         prog="telesurg",
         description="TeleSurg: a Gymnasium testbed of the low-cost telesurgery arm of "
@@ -411,6 +415,32 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="run the cells on a Ray cluster at this address ('local' starts one here); "
         "needs the 'ray' extra",
+    )
+    lb.add_argument(
+        "--tracks",
+        nargs="+",
+        choices=tuple(TRACKS),
+        default=None,
+        metavar="TRACK",
+        help="tracks to run: command (default: latency on the command channel only), "
+        "loop_latency (30 ms actuation + 20 ms sensor latency inside the loop), "
+        "random_plant (a plant drawn per episode: D/mass/deadzone mismatch and a library "
+        "effect), ir_outliers (2 %% of IR frames on a stray source)",
+    )
+    lb.add_argument(
+        "--references",
+        nargs="+",
+        choices=REFERENCES,
+        default=None,
+        metavar="REF",
+        help=f"references of the grid, among {', '.join(REFERENCES)} (default: step and "
+        "surgeon; --full: all)",
+    )
+    lb.add_argument(
+        "--no-floors",
+        action="store_true",
+        help="leave out the floor rows (floor:oracle, floor:prediction, floor:hold) of the "
+        "surgeon-type scenarios",
     )
     lb.add_argument("--no-progress", action="store_true", help="no progress bar")
     lb.set_defaults(func=_leaderboard)

@@ -1035,6 +1035,8 @@ def _plot(path: Path, rows: list[dict[str, str]]) -> list[dict[str, Any]]:
             lat, m, ci = (np.array(v, dtype=np.float64) for v in zip(*pts, strict=True))
             if c in FLOOR_STYLES:
                 colour, hatch = FLOOR_STYLES[c]
+                if lat.size == 1:  # one latency: a band across its neighbourhood
+                    lat, m, ci = np.array([lat[0] - 20.0, lat[0] + 20.0]), m.repeat(2), ci.repeat(2)
                 lo, hi = m - error_bars(m, ci)[0], m + np.nan_to_num(ci)
                 ax.fill_between(lat, lo, hi, color=colour, alpha=0.18, hatch=hatch, lw=0, label=c)
                 ax.plot(lat, m, color=colour, lw=0.8, alpha=0.8)

@@ -34,6 +34,7 @@ def board(tmp_path_factory: pytest.TempPathFactory) -> Path:
         duration_s=2.0,
         workers=1,
         progress=False,
+        floors=False,
     )
     return out
 
@@ -42,8 +43,8 @@ def test_grids_have_the_documented_scenarios() -> None:
     quick, full = grid(), grid(full=True)
     assert {s.latency_ms for s in full} == {0, 100, 250, 500}
     assert {s.ir_noise for s in full} == {False, True}
-    assert {s.reference for s in full} == {"step", "sine", "triangle", "surgeon"}
-    assert len(full) == 32 and set(quick) < set(full)
+    assert {s.reference for s in full} == {"step", "sine", "triangle", "surgeon", "surgeon_sines"}
+    assert len(full) == 40 and set(quick) < set(full)
     assert Scenario(250, True, "surgeon").env_kwargs()["command_latency_s"] == 0.25
 
 
@@ -114,6 +115,7 @@ def test_rerun_skips_finished_cells(board: Path, monkeypatch: pytest.MonkeyPatch
         duration_s=2.0,
         workers=1,
         progress=False,
+        floors=False,
     )
     assert (board / "leaderboard.csv").read_bytes() == before
     assert ran == []
@@ -144,6 +146,7 @@ def test_an_interrupted_run_keeps_a_whole_csv(
             duration_s=2.0,
             workers=1,
             progress=False,
+            floors=False,
         )
     rows = read(out / "leaderboard.csv")
     assert len(rows) == 2 and all(len(r) == len(COLUMNS) for r in rows)
@@ -157,6 +160,7 @@ def test_an_interrupted_run_keeps_a_whole_csv(
         duration_s=2.0,
         workers=1,
         progress=False,
+        floors=False,
     )
     assert len(read(out / "leaderboard.csv")) == 4
     # Same numbers as the uninterrupted board, cell by cell.
@@ -192,6 +196,7 @@ def test_a_foreign_csv_is_not_overwritten(tmp_path: Path) -> None:
             duration_s=2.0,
             workers=1,
             progress=False,
+            floors=False,
         )
     assert (tmp_path / "leaderboard.csv").read_text() == "a,b\n1,2\n"
 

@@ -23,7 +23,14 @@ from telesurg.leaderboard import Cell, Scenario, run_cell, run_leaderboard
 
 ENV_ID = "TeleSurg/LeadScrew-v0"
 SCEN = [Scenario(0, True, "surgeon")]
-QUICK = {"scenarios": SCEN, "n_seeds": 2, "duration_s": 1.5, "workers": 1, "progress": False}
+QUICK = {
+    "scenarios": SCEN,
+    "n_seeds": 2,
+    "duration_s": 1.5,
+    "workers": 1,
+    "progress": False,
+    "floors": False,
+}
 
 
 def read(path: Path) -> list[dict[str, str]]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -11,6 +12,8 @@ from gymnasium import spaces
 
 from telesurg_env.command import command_trace
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
+from telesurg_env.effects import make_effect
+from telesurg_env.params import AxisParams
 from telesurg_env.references import make_reference
 from telesurg_env.rendering import FramePresenter, HumanWindow, draw_bands
 from telesurg_env.simulator import AxisSimulator
@@ -140,16 +143,7 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.params = cfg.axis_params
         self.dt = cfg.dt
-        self.sim = AxisSimulator(
-            self.params,
-            dt=cfg.dt,
-            effects=cfg.effects,
-            encoder=cfg.encoder,
-            actuation=cfg.actuation_link,
-            sensor=cfg.sensor_link,
-            substep_s=cfg.substep_s,
-            auto_home=cfg.auto_home,
-        )
+        self.set_plant()
         self._camera = cfg.camera
         self._reference = cfg.reference
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -163,6 +157,36 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self._hist = cfg.ref_history
         self._window: HumanWindow | None = None
         self._k = 0
+        self._horizon = 0
+
+    def set_plant(
+        self, params: AxisParams | None = None, effects: Sequence[Any] | None = None
+    ) -> None:
+        """Simulate another plant from the next ``reset`` on (domain randomisation:
+        :class:`telesurg_env.wrappers.RandomPlant`).
+
+        ``params`` (default: the config's) and ``effects`` (default: the config's) make
+        the simulated axis; everything else (dt, encoder, loop links, substep) stays
+        the config's. ``self.params`` stays the nominal axis, the one a controller is
+        designed on; the plant in use is ``self.plant_params``.
+        """
+        cfg = self.config
+        p = cfg.axis_params if params is None else params
+        if not isinstance(p, AxisParams):
+            raise TypeError(f"params must be an AxisParams or None, got {type(p).__name__}")
+        eff = cfg.effects if effects is None else tuple(make_effect(e) for e in effects)
+        self.plant_params = p
+        self.plant_effects = tuple(eff)
+        self.sim = AxisSimulator(
+            p,
+            dt=cfg.dt,
+            effects=eff,
+            encoder=cfg.encoder,
+            actuation=cfg.actuation_link,
+            sensor=cfg.sensor_link,
+            substep_s=cfg.substep_s,
+            auto_home=cfg.auto_home,
+        )
         self._horizon = 0
 
     # ------------------------------------------------------------------ reset
