@@ -47,7 +47,10 @@ __all__ = [
 #: The shipped ``configs/`` folder (package data: the same from a checkout and a wheel).
 CONFIG_DIR: Traversable = resources.files("configs")
 
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "recurrentppo")
+#: The RL Zoo's names of the algorithms whose names differ (sb3-contrib's RecurrentPPO
+#: is the Zoo's ``ppo_lstm``).
+ZOO_ALGO_NAMES = {"recurrentppo": "ppo_lstm"}
 
 _COMMON: dict[str, type | tuple[type, ...]] = {
     "policy": str,
@@ -64,6 +67,15 @@ _COMMON: dict[str, type | tuple[type, ...]] = {
 }
 _ALGO_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
     "ppo": {
+        "n_steps": int,
+        "n_epochs": int,
+        "gae_lambda": (int, float),
+        "clip_range": (int, float),
+        "ent_coef": (int, float),
+        "vf_coef": (int, float),
+        "max_grad_norm": (int, float),
+    },
+    "recurrentppo": {
         "n_steps": int,
         "n_epochs": int,
         "gae_lambda": (int, float),
@@ -95,6 +107,8 @@ _ALGO_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
     },
 }
 ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
+#: The policy_kwargs only a recurrent policy takes.
+LSTM_POLICY_KWARGS = ("lstm_hidden_size", "n_lstm_layers")
 _NOT_ALGO_KWARGS = (
     "policy",
     "n_timesteps",
@@ -124,13 +138,32 @@ class PolicyKwargs:
 
     net_arch: tuple[int, ...] = (64, 64)
     activation_fn: str = "relu"
+    #: RecurrentPPO only (sb3-contrib's ``MlpLstmPolicy``): the LSTM's size and depth.
+    lstm_hidden_size: int | None = None
+    n_lstm_layers: int | None = None
 
     def to_sb3(self) -> dict[str, Any]:
         """``policy_kwargs`` for stable-baselines3 (activation name -> torch class)."""
         import torch.nn as nn
 
         table = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
-        return {"net_arch": list(self.net_arch), "activation_fn": table[self.activation_fn]}
+        out: dict[str, Any] = {
+            "net_arch": list(self.net_arch),
+            "activation_fn": table[self.activation_fn],
+        }
+        for key in LSTM_POLICY_KWARGS:
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (the LSTM keys only when set)."""
+        out: dict[str, Any] = {
+            "net_arch": list(self.net_arch),
+            "activation_fn": self.activation_fn,
+        }
+        out.update({k: getattr(self, k) for k in LSTM_POLICY_KWARGS if getattr(self, k)})
+        return out
 
 
 @dataclass(frozen=True)
@@ -152,10 +185,7 @@ class TrainConfig:
     def as_dict(self) -> dict[str, Any]:
         """Plain-data form (for saving beside a trained agent)."""
         d = asdict(self)
-        d["policy_kwargs"] = {
-            "net_arch": list(self.policy_kwargs.net_arch),
-            "activation_fn": self.policy_kwargs.activation_fn,
-        }
+        d["policy_kwargs"] = self.policy_kwargs.as_dict()
         return d
 
 
@@ -259,12 +289,22 @@ def _residual_from_wrapper(spec: Any, where: str) -> tuple[str | None, float | N
     return str(kwargs["base"]), float(scale)
 
 
-def _policy_kwargs(raw: dict[str, Any], where: str) -> PolicyKwargs:
-    unknown = set(raw) - {"net_arch", "activation_fn"}
+def _policy_kwargs(raw: dict[str, Any], where: str, algo: str = "ppo") -> PolicyKwargs:
+    allowed = ["activation_fn", "net_arch"]
+    if algo == "recurrentppo":
+        allowed += LSTM_POLICY_KWARGS
+    unknown = set(raw) - set(allowed)
     if unknown:
         raise ConfigError(
-            f"{where}: unknown policy_kwargs {sorted(unknown)}; allowed: activation_fn, net_arch"
+            f"{where}: unknown policy_kwargs {sorted(unknown)}; allowed: {', '.join(allowed)}"
         )
+    lstm: dict[str, int] = {}
+    for key in LSTM_POLICY_KWARGS:
+        if key in raw:
+            v = raw[key]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{where}: policy_kwargs.{key} must be an int >= 1, got {v!r}")
+            lstm[key] = v
     arch = raw.get("net_arch", [64, 64])
     if not isinstance(arch, list) or not all(
         isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in arch
@@ -277,7 +317,7 @@ def _policy_kwargs(raw: dict[str, Any], where: str) -> PolicyKwargs:
         raise ConfigError(
             f"{where}: policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {act!r}"
         )
-    return PolicyKwargs(tuple(arch), act)
+    return PolicyKwargs(tuple(arch), act, **lstm)
 
 
 def load_config(
@@ -373,7 +413,7 @@ def load_config(
         residual=residual,
         residual_scale=float(merged.get("residual_scale", 0.3)),
         env_kwargs=merged["env_kwargs"],
-        policy_kwargs=_policy_kwargs(pk, where),
+        policy_kwargs=_policy_kwargs(pk, where, algo),
         hyperparams=hyper,
         action_noise_sigma=None if noise is None else float(noise),
     )

@@ -60,12 +60,21 @@ __all__ = [
 
 #: Evaluation (held-out) seeds start here; training envs use seed .. seed + n_envs - 1.
 EVAL_SEED_OFFSET = 10_000
-_ON_POLICY = ("ppo",)
+_ON_POLICY = ("ppo", "recurrentppo")
 
 
 def _algo_class(algo: str) -> Any:
+    """The SB3 class of ``algo`` (RecurrentPPO from sb3-contrib)."""
     from stable_baselines3 import PPO, SAC, TD3
 
+    if algo == "recurrentppo":
+        try:
+            from sb3_contrib import RecurrentPPO
+        except ImportError:
+            raise ValueError(
+                "--algo recurrentppo needs sb3-contrib: pip install -e '.[zoo]'"
+            ) from None
+        return RecurrentPPO
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
 
 

@@ -158,6 +158,42 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tune(args: argparse.Namespace) -> int:
+    from telesurg.tune import TuneSettings, check_storage, run_tune, summary
+
+    env_kwargs = _parse_env_kwargs(args.env_kwarg)
+    settings = TuneSettings(
+        algo=args.algo,
+        env_id=args.env,
+        steps=args.steps,
+        n_evaluations=args.n_evaluations,
+        n_eval_episodes=args.n_eval_episodes,
+        n_envs=args.n_envs,
+        seed=args.seed,
+        n_startup_trials=args.n_startup_trials,
+        env_kwargs=tuple(sorted(env_kwargs.items())),
+    )
+    check_storage(args.storage)
+    if env_kwargs:
+        import gymnasium as gym
+
+        from agents.config import load_config
+
+        cfg = load_config(args.algo, args.env, env_kwargs=env_kwargs)
+        gym.make(cfg.env_id, **cfg.env_kwargs).close()
+    study = run_tune(
+        settings,
+        n_trials=args.trials,
+        study_name=args.study_name,
+        storage=args.storage,
+        ray_address=args.ray_address,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    print(summary(study))
+    return 0
+
+
 def _leaderboard(args: argparse.Namespace) -> int:
     from telesurg.leaderboard import AGENT_DIR, available_controllers, run_leaderboard
 
@@ -259,7 +295,9 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
+    from agents.config import ALGOS
     from telesurg.leaderboard import REFERENCES, TRACKS
+
     p = _Parser(
         prog="telesurg",
         description="TeleSurg: a Gymnasium testbed of the low-cost telesurgery arm of "
@@ -323,7 +361,12 @@ def build_parser() -> argparse.ArgumentParser:
         "checkpoint. --export copies the final model, its agent.json (with this command) and "
         "its config to a folder (e.g. agents/trained/NAME) for the leaderboard.",
     )
-    t.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
+    t.add_argument(
+        "--algo",
+        required=True,
+        choices=ALGOS,
+        help="algorithm (recurrentppo: sb3-contrib's RecurrentPPO, an LSTM policy)",
+    )
     t.add_argument("--env", default="TeleSurg/LeadScrew-v0", help="env id (default: %(default)s)")
     t.add_argument(
         "--env-kwarg",
@@ -359,6 +402,79 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
+    tu = sub.add_parser(
+        "tune",
+        help="tune an algorithm's hyperparameters with Optuna (resumable study in a database)",
+        description="Hyperparameter search the RL Zoo way: each trial draws the usual "
+        "hyperparameters of --algo, trains --steps env steps of configs/<algo>.yml and is "
+        "scored by its best evaluation on the fixed held-out seeds (10000 + --seed); a "
+        "median pruner stops trials below the median. The study is stored in --storage: "
+        "re-running the same command continues it until it holds --trials finished "
+        "trials. --ray-address runs the trials as Ray tasks. See docs/training.md.",
+    )
+    tu.add_argument("--algo", required=True, choices=ALGOS, help="algorithm")
+    tu.add_argument(
+        "--trials",
+        type=_int_at_least(1, "finished trials the study should hold"),
+        required=True,
+        help="finished (complete or pruned) trials the study should hold",
+    )
+    tu.add_argument("--study-name", required=True, help="the study's name in --storage")
+    tu.add_argument(
+        "--storage",
+        required=True,
+        help="Optuna storage URL, e.g. sqlite:///runs/tune.db (created if missing)",
+    )
+    tu.add_argument("--env", default="TeleSurg/LeadScrew-v0", help="env id (default: %(default)s)")
+    tu.add_argument(
+        "--steps",
+        type=_int_at_least(1, "env steps per trial"),
+        default=20_000,
+        help="env steps per trial, rounded up to whole rollouts (default: %(default)s)",
+    )
+    tu.add_argument(
+        "--n-evaluations",
+        type=_int_at_least(1, "evaluations per trial"),
+        default=4,
+        help="evaluations per trial, the pruner's steps (default: %(default)s)",
+    )
+    tu.add_argument(
+        "--n-eval-episodes",
+        type=_int_at_least(1, "episodes per evaluation"),
+        default=3,
+        help="episodes per evaluation (default: %(default)s)",
+    )
+    tu.add_argument(
+        "--n-envs",
+        type=_int_at_least(1, "parallel training envs"),
+        default=None,
+        help="parallel training envs per trial (default: the config's)",
+    )
+    tu.add_argument("--seed", type=_SEED, default=0, help="training seed of every trial")
+    tu.add_argument(
+        "--n-startup-trials",
+        type=_int_at_least(0, "random trials before TPE and pruning"),
+        default=5,
+        help="trials drawn at random and never pruned before TPE and the pruner start "
+        "(default: %(default)s)",
+    )
+    tu.add_argument(
+        "--env-kwarg", action="append", default=[], metavar="KEY=VALUE", help="env kwarg"
+    )
+    tu.add_argument(
+        "--ray-address",
+        default=None,
+        help="run the trials as Ray tasks on this cluster ('local' starts one here); needs "
+        "the 'ray' extra, and a storage every worker reaches",
+    )
+    tu.add_argument(
+        "--workers",
+        type=_int_at_least(1, "CPUs of a local Ray instance"),
+        default=None,
+        help="with --ray-address local: CPUs of the local instance (default: all)",
+    )
+    tu.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tu.set_defaults(func=_tune)
     lb = sub.add_parser(
         "leaderboard",
         help="score every controller and trained agent over the scenario grid",

@@ -85,6 +85,12 @@ def make_camera(
     return cam
 
 
+#: The longest reference history an observation may carry: 600 periods (6 s at the
+#: default dt), the window of the ridge predictor (baselines.ridge), so a learned
+#: policy can see as much of the past as the strongest linear predictor uses.
+MAX_REF_HISTORY = 600
+
+
 @dataclass(frozen=True)
 class AxisConfig:
     """Validated settings shared by the single-axis, batched and 4-DOF envs.
@@ -159,10 +165,11 @@ class AxisConfig:
             "power_scale_w",
             _number("power_scale_w", self.power_scale_w, 0, 1e5, lo_open=True),
         )
+        hi = MAX_REF_HISTORY
         if isinstance(self.ref_history, bool) or not isinstance(self.ref_history, int):
-            raise TypeError(f"ref_history must be an int in [0, 100], got {self.ref_history!r}")
-        if not 0 <= self.ref_history <= 100:
-            raise ValueError(f"ref_history must be in [0, 100], got {self.ref_history!r}")
+            raise TypeError(f"ref_history must be an int in [0, {hi}], got {self.ref_history!r}")
+        if not 0 <= self.ref_history <= hi:
+            raise ValueError(f"ref_history must be in [0, {hi}], got {self.ref_history!r}")
         set_(self, "episode_s", _number("episode_s", self.episode_s, 0, 1e5, lo_open=True))
         set_(self, "substep_s", _number("substep_s", self.substep_s, 0, 1e-2, lo_open=True))
 

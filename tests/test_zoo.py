@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import telesurg_env  # noqa: F401
-from agents.config import ALGOS, CONFIG_DIR, ConfigError, load_config
+from agents.config import ALGOS, CONFIG_DIR, ZOO_ALGO_NAMES, ConfigError, load_config
 
 ENV_ID = "TeleSurg/LeadScrew-v0"
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,7 +31,7 @@ def test_the_zoo_builds_the_model_from_the_committed_config(
     monkeypatch.chdir(ROOT)  # the Zoo imports agents.residual from the current folder
     exp = ExperimentManager(
         argparse.Namespace(),
-        algo,
+        ZOO_ALGO_NAMES.get(algo, algo),
         ENV_ID,
         str(tmp_path),
         config=str(CONFIG_DIR / f"{algo}.yml"),

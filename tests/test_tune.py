@@ -1,0 +1,97 @@
+"""``telesurg tune``: an Optuna study in SQLite, resumed to more trials; the sampler's
+spaces; the pruner's callback; the Ray flag's error path without Ray."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+optuna = pytest.importorskip("optuna")
+
+from telesurg.cli import main  # noqa: E402
+from telesurg.tune import TuneSettings, sample_hyperparams  # noqa: E402
+
+BASE = ["tune", "--algo", "ppo", "--trials", "1", "--study-name", "s"]
+TINY = [
+    "--steps",
+    "64",
+    "--n-envs",
+    "1",
+    "--n-evaluations",
+    "1",
+    "--n-eval-episodes",
+    "1",
+    "--n-startup-trials",
+    "1",
+    "--env-kwarg",
+    "episode_s=0.3",
+    "--env-kwarg",
+    "ref_history=2",
+    "--no-progress",
+]
+
+
+def test_a_study_is_stored_and_resumed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    db = tmp_path / "tune.db"
+    args = ["tune", "--algo", "ppo", "--study-name", "s", "--storage", f"sqlite:///{db}", *TINY]
+    assert main([*args, "--trials", "2"]) == 0
+    study = optuna.load_study(study_name="s", storage=f"sqlite:///{db}")
+    assert len(study.trials) == 2
+    first = [t.params for t in study.trials]
+    assert all(t.state.name in ("COMPLETE", "PRUNED") for t in study.trials)
+    assert all(t.user_attrs["n_timesteps"] == 64 for t in study.trials)
+    assert "best: trial" in capsys.readouterr().out
+    # Re-running continues the study: the same two trials, plus one.
+    assert main([*args, "--trials", "3"]) == 0
+    study = optuna.load_study(study_name="s", storage=f"sqlite:///{db}")
+    assert len(study.trials) == 3 and [t.params for t in study.trials[:2]] == first
+    # A study that holds its trials already runs none.
+    assert main([*args, "--trials", "3"]) == 0
+    assert len(optuna.load_study(study_name="s", storage=f"sqlite:///{db}").trials) == 3
+
+
+def test_the_help_names_the_flags(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["tune", "--help"]) == 0
+    out = capsys.readouterr().out
+    for flag in ("--algo", "--trials", "--study-name", "--storage", "--ray-address"):
+        assert flag in out
+
+
+def test_ray_address_without_ray_is_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    db = tmp_path / "t.db"
+    code = main([*BASE, "--storage", f"sqlite:///{db}", "--ray-address", "local", *TINY])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert "--ray-address needs Ray" in err[0] and not db.exists()
+
+
+def test_bad_storage_is_refused_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main([*BASE, "--storage", f"sqlite:///{tmp_path}/no/such/dir/t.db", *TINY])
+    assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "recurrentppo"])
+def test_the_sampler_draws_valid_configs(algo: str) -> None:
+    from agents.config import _ALGO_KEYS, _COMMON
+
+    study = optuna.create_study()
+    trial = study.ask()
+    hp = sample_hyperparams(trial, algo, budget_per_env=100)
+    pk = hp.pop("policy_kwargs")
+    hp.pop("action_noise_sigma", None)
+    assert set(hp) <= {**_COMMON, **_ALGO_KEYS[algo]}.keys()
+    assert pk.net_arch in ((64, 64), (256, 256))
+    if algo in ("ppo", "recurrentppo"):
+        assert hp["n_steps"] <= 64 and hp["batch_size"] <= hp["n_steps"]
+    else:
+        assert hp["learning_starts"] <= 50
+    assert (pk.lstm_hidden_size is not None) == (algo == "recurrentppo")
+    with pytest.raises(ValueError, match="algo must be one of"):
+        TuneSettings(algo="dqn")
