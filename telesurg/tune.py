@@ -237,6 +237,10 @@ def objective(trial: Any, settings: TuneSettings) -> float:
         env.close()
         eval_env.close()
     trial.set_user_attr("n_timesteps", int(model.num_timesteps))
+    # What was trained (the params as drawn, n_steps capped): for the record.
+    trial.set_user_attr(
+        "hyperparams", {**hp, "policy_kwargs": pk.as_dict(), "action_noise_sigma": noise}
+    )
     if evaluator.pruned:
         raise optuna.TrialPruned()
     if evaluator.n_reports == 0:

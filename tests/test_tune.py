@@ -42,6 +42,7 @@ def test_a_study_is_stored_and_resumed(tmp_path: Path, capsys: pytest.CaptureFix
     first = [t.params for t in study.trials]
     assert all(t.state.name in ("COMPLETE", "PRUNED") for t in study.trials)
     assert all(t.user_attrs["n_timesteps"] == 64 for t in study.trials)
+    assert all(t.user_attrs["hyperparams"]["n_steps"] == 64 for t in study.trials)
     assert "best: trial" in capsys.readouterr().out
     # Re-running continues the study: the same two trials, plus one.
     assert main([*args, "--trials", "3"]) == 0
@@ -95,3 +96,30 @@ def test_the_sampler_draws_valid_configs(algo: str) -> None:
     assert (pk.lstm_hidden_size is not None) == (algo == "recurrentppo")
     with pytest.raises(ValueError, match="algo must be one of"):
         TuneSettings(algo="dqn")
+
+
+@pytest.mark.slow
+def test_trials_run_as_ray_tasks(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    import ray
+
+    db = tmp_path / "r.db"
+    args = ["tune", "--algo", "ppo", "--trials", "2", "--study-name", "r"]
+    try:
+        code = main(
+            [
+                *args,
+                "--storage",
+                f"sqlite:///{db}",
+                "--ray-address",
+                "local",
+                "--workers",
+                "2",
+                *TINY,
+            ]
+        )
+    finally:
+        ray.shutdown()
+    assert code == 0
+    study = optuna.load_study(study_name="r", storage=f"sqlite:///{db}")
+    assert len(study.trials) == 2

@@ -76,7 +76,7 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     | 3 .. 2+H    | received reference 1 .. H control periods ago     | -1000 | 1000 | mm   |
     | 3+H         | previous action                                   | -1    | 1    | 1    |
 
-    (H = `ref_history`, default 4.) Positions are from the centre of travel.
+    (H = `ref_history`, 0 to 600, default 4.) Positions are from the centre of travel.
 
     ## Rewards
 
@@ -123,7 +123,10 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     * `effects`: list of effects (see `telesurg_env.effects.EFFECTS`).
     * `auto_home`: re-zero the encoder when the carriage crosses the home switch.
     * `reward_target`, `error_scale_m`, `power_penalty`, `power_scale_w`: the reward.
-    * `ref_history`, `episode_s`, `substep_s`, `render_mode`.
+    * `ref_history` (0-600 samples), `episode_s`, `substep_s`, `render_mode`.
+
+    Domain randomisation: `telesurg_env.wrappers.RandomPlant(env)` draws another plant
+    (parameter mismatches, a library effect) at every reset, through `set_plant`.
 
     ## Version History
 
