@@ -95,9 +95,19 @@ def _reproduce(args: argparse.Namespace) -> int:
     from telesurg.reproduce import reproduce
 
     _check_writable(Path(args.out), "--out", directory=True)
-    res = reproduce(Path(args.out), step_m=args.step_mm * 1e-3, seed=args.seed)
+    variants = args.variants.split(",") if args.variants else None
+    res = reproduce(
+        Path(args.out),
+        step_m=args.step_mm * 1e-3,
+        seed=args.seed,
+        quick=args.quick,
+        variants=variants,
+    )
     print(res.markdown_path.read_text())
-    print(f"wrote {res.csv_path}, {res.markdown_path} and {len(res.figures)} figures")
+    print(
+        f"wrote {res.csv_path}, {res.scores_path}, {res.markdown_path} and "
+        f"{len(res.figures)} figures"
+    )
     return 0
 
 
@@ -294,10 +304,13 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser(
         "reproduce",
         help="reproduce the paper's Tables 1 and 2 with its PI on the simulated arm",
-        description="Run the paper's PI (published gains, and a calibrated variant) through "
-        "the paper's step, sine and drift protocols on each simulated axis; write "
-        "DIR/reproduction.csv and .md (figure, axis, paper, simulation, difference_pct, ...) "
-        "and the z-axis step, ramp and sine figures as PNG.",
+        description="Treat the paper's Tables 1 and 2 as data: run the paper's PI under "
+        "model variants (nominal, calibrated gain, coasting driver, Coulomb friction, "
+        "encoder chatter, combinations) through the paper's step, sine and drift protocols "
+        "on each simulated axis; fit each variant on one table and score it on the other. "
+        "Writes DIR/reproduction.csv (figure, axis, paper, simulation, difference_pct, "
+        "hit_end_stop, one column per variant), DIR/scores.csv, DIR/reproduction.md and "
+        "the plots (docs/reproduction.md explains them).",
     )
     r.add_argument(
         "--out", default="results/reproduce", help="output folder (default: %(default)s)"
@@ -306,9 +319,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--step-mm",
         type=float,
         default=50.0,
-        help="step amplitude in mm; the paper does not state its own (default: 50)",
+        help="step amplitude in mm of the uncalibrated rows; the paper does not state its "
+        "own, the calibrations fit it (default: 50)",
     )
-    r.add_argument("--seed", type=_SEED, default=0, help="env seed, >= 0 (default: 0)")
+    r.add_argument("--seed", type=_SEED, default=0, help="first env seed, >= 0 (default: 0)")
+    r.add_argument(
+        "--quick",
+        action="store_true",
+        help="fewer seeds and a coarser calibration (a smoke test, not the results)",
+    )
+    r.add_argument(
+        "--variants",
+        default=None,
+        metavar="NAMES",
+        help="comma-separated model variants (default: all; nominal is always run)",
+    )
     r.set_defaults(func=_reproduce)
     t = sub.add_parser(
         "train",

@@ -35,6 +35,7 @@ __all__ = [
     "CoulombFriction",
     "CurrentLimit",
     "Effect",
+    "EncoderChatter",
     "EncoderDirectionError",
     "FastDecayDriver",
     "PositionDependentFriction",
@@ -58,6 +59,11 @@ class Effect:
     #: The driver mode the effect sets in the plant (0: the paper's, the terminals at
     #: V_m; 1: open inside the deadzone; 2: a fast-decay bridge). One driver per axis.
     driver_mode: ClassVar[int] = 0
+
+    @property
+    def chatter_rate_hz(self) -> float:
+        """Rate of spurious encoder-edge bounces this effect adds (1/s; 0: none)."""
+        return 0.0
 
     @property
     def input_delay_s(self) -> float:
@@ -576,6 +582,50 @@ class FastDecayDriver(Effect):
     driver_mode: ClassVar[int] = 2
 
 
+@dataclass(frozen=True)
+class EncoderChatter(Effect):
+    """Encoder-edge chatter from vibration, counted in the direction of the command.
+
+    [1] reports "mechanical vibrations and resonance" (the screw spins at up to
+    17000 rpm) and PWM "logic" channels that keep switching inside the deadzone. A
+    vibrating carriage that sits on a sector edge makes the edge bounce: the light
+    path closes and opens again. A quadrature encoder counts such a bounce +1 then
+    -1 (nothing); the paper's single-channel encoder counts both edges in the
+    direction of the command, so the reading moves by two counts while the carriage
+    does not move (with ``encoder="quadrature"`` the effect is therefore a no-op).
+    Bounces arrive as a Poisson process of rate ``rate_hz`` while the
+    PWM is on (command not 0 V) and the carriage is stationary (speed below
+    ``still_speed_m_s`` at the period's end); the count is drawn from the episode's
+    own ``encoder_chatter`` stream, so a seed replays it exactly. A competing
+    explanation of the paper's accumulated drift (Table 2) to
+    :class:`CoastingDriver`.
+
+    Encoder-side only (the carriage's motion is unchanged): implemented in
+    :class:`telesurg_env.simulator.AxisSimulator` for one axis; the batched
+    simulators and :meth:`~telesurg_env.simulator.AxisSimulator.replay` refuse it.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Bounces per second while the carriage rests with the PWM on (0-1000).
+    still_speed_m_s : float
+        Speed below which the carriage counts as stationary (default 1 mm/s, the
+        deadzone-time threshold of :func:`telesurg.metrics.deadzone_time`).
+    """
+
+    name: ClassVar[str] = "encoder_chatter"
+    rate_hz: float = 5.0
+    still_speed_m_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        self._check_range("rate_hz", 0.0, 1000.0)
+        self._check_range("still_speed_m_s", 0.0, 1.0)
+
+    @property
+    def chatter_rate_hz(self) -> float:
+        return float(self.rate_hz)
+
+
 #: The effect library, by the names tools read.
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls
@@ -598,8 +648,7 @@ CANDIDATES: tuple[str, ...] = tuple(n for n, c in EFFECTS.items() if c.identifia
 
 #: Further effects, outside the identification library (extensions of the model).
 EXTRA_EFFECTS: dict[str, type[Effect]] = {
-    CoastingDriver.name: CoastingDriver,
-    FastDecayDriver.name: FastDecayDriver,
+    cls.name: cls for cls in (CoastingDriver, FastDecayDriver, EncoderChatter)
 }
 
 

@@ -181,6 +181,19 @@ class AxisSimulator:
             names = [e.name for e in self.effects if e.driver_mode]
             raise ValueError(f"effects: one driver per axis, got {names}")
         self.driver_mode = drivers.pop() if drivers else 0
+        chatter = [e for e in self.effects if e.chatter_rate_hz > 0]
+        if chatter and self.batched:
+            raise ValueError(
+                "effect 'encoder_chatter' is supported only by the single-axis simulator "
+                "(TeleSurg/LeadScrew-v0 and TeleSurg/Arm4DOF-v0), not by the batched env"
+            )
+        # Encoder-edge chatter (EncoderChatter): bounces per period while the carriage
+        # rests with the PWM on, each two counts in the command's direction; only the
+        # single-channel encoder sees them (quadrature counts a bounce +1 -1).
+        self._chatter_per_period = sum(e.chatter_rate_hz for e in chatter) * float(dt)
+        self._chatter_still_m_s = min((e.still_speed_m_s for e in chatter), default=0.0)
+        self._chatter_on = bool(chatter) and self.single_channel
+        self._chatter_rng: np.random.Generator | None = None
         self.auto_home = bool(auto_home)
         #: The effects and modes (:func:`telesurg_env.plant.effect_terms`).
         self._e = plant.effect_terms(
@@ -262,6 +275,8 @@ class AxisSimulator:
             self.direction = 1.0
             self.count = float(math.floor(x0 / self.resolution_m + 0.5))
             self._enc_hist[0] = self.count * self.resolution_m
+            if self._chatter_on:
+                self._chatter_rng = rngs["encoder_chatter"]  # type: ignore[index]
             return
         rng_list = list(rngs)  # type: ignore[arg-type]
         if len(rng_list) != self.n:
@@ -354,6 +369,8 @@ class AxisSimulator:
             )
             self.x, self.v, self.direction, self.count = x, v, direction, count
             self.k += 1
+            if self._chatter_on and v_cmd != 0.0 and abs(v) < self._chatter_still_m_s:
+                self._chatter(direction)
             return StepResult(x, v, e_el, e_cu, e_fr, peak, current, hit > 0.0)
         volts = np.ascontiguousarray(
             np.broadcast_to(np.asarray(v_cmd, dtype=np.float64), (self.n,))
@@ -396,6 +413,14 @@ class AxisSimulator:
         o = out.T.copy()
         return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
 
+    def _chatter(self, direction: float) -> None:
+        """Add this period's chatter bounces to the single-channel count (one axis)."""
+        assert self._chatter_rng is not None
+        bounces = int(self._chatter_rng.poisson(self._chatter_per_period))
+        if bounces:
+            self.count += 2.0 * bounces * direction
+            self._enc_hist[self.k] = self.count * self.resolution_m
+
     def replay(
         self,
         u_v: np.ndarray,
@@ -415,6 +440,11 @@ class AxisSimulator:
         """
         if self.batched:
             raise RuntimeError("replay() is for one axis")
+        if self._chatter_on:
+            raise ValueError(
+                "effect 'encoder_chatter' is random and encoder-side: replay() (the "
+                "identification's deterministic motion) does not support it"
+            )
         u = np.clip(np.asarray(u_v, dtype=np.float64), -self.supply_v, self.supply_v)
         n = int(u.size)
         if self.actuation.is_fixed:

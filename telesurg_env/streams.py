@@ -25,6 +25,7 @@ STREAM_NAMES = (
     "sensor_jitter",
     "sensor_loss",
     "stepper",
+    "encoder_chatter",  # appended last: the other streams' keys stay as they were
 )
 
 
