@@ -175,6 +175,8 @@ UNKNOWNS: dict[str, Unknown] = {
         Unknown("coulomb_v", 0.05, 4.0, log=True, default=0.0),
         # Encoder-edge chatter, bounces per second at rest with the PWM on.
         Unknown("chatter_hz", 0.1, 200.0, log=True, default=0.0),
+        # The driver's current limit (A; the unlimited motor draws up to 67 A at stall).
+        Unknown("current_limit_a", 2.0, 60.0, log=True, default=0.0),
         # The unstated step amplitude (mm).
         Unknown("step_mm", 10.0, 150.0, log=True, default=50.0, table1_only=True),
     )
@@ -216,6 +218,8 @@ class Variant:
             out.append({"name": "coasting_driver"})
         if p.get("coulomb_v", 0.0) > 0:
             out.append({"name": "coulomb_friction", "level_v": float(p["coulomb_v"])})
+        if p.get("current_limit_a", 0.0) > 0:
+            out.append({"name": "current_limit", "limit_a": float(p["current_limit_a"])})
         if p.get("chatter_hz", 0.0) > 0:
             out.append({"name": "encoder_chatter", "rate_hz": float(p["chatter_hz"])})
         return out
@@ -249,6 +253,16 @@ VARIANTS: tuple[Variant, ...] = (
         ("gain_factor", "chatter_hz"),
         True,
         "gain, coasting driver, chatter",
+    ),
+    Variant(
+        "gain+current_limit",
+        ("gain_factor", "current_limit_a"),
+        description="gain, the driver's current limit (the paper's 360 W)",
+    ),
+    Variant(
+        "gain+current_limit+chatter",
+        ("gain_factor", "current_limit_a", "chatter_hz"),
+        description="gain, current limit, chatter",
     ),
 )
 
