@@ -308,33 +308,54 @@ def _at_rest(c: np.ndarray, src: float, f_pos: float, f_neg: float) -> float:
 def _motion(
     x0: float, v0: float, u_v: float, k1: float, k2: float, t: float
 ) -> tuple[float, float, float]:
-    """:func:`free_segment` for ``K2 v' + k1 v = u`` with any sign of ``k1``: a mode's
-    damping can be negative (back-driven at a constant current, the carriage's share of
-    the damping passes the thread with ``gamma_b < 0``) and is then short-lived (the
-    mode ends where the thread force does); nearly undamped over ``t``, the constant-
-    acceleration limit. Returns ``(x1, v1, integral of v^2 dt)``."""
-    lam_t = k1 * t / k2
-    if abs(lam_t) < 1e-7:
-        a = (u_v - k1 * v0) / k2
-        v1 = v0 + a * t
-        return x0 + v0 * t + 0.5 * a * t * t, v1, t * (v0 * v0 + v0 * v1 + v1 * v1) / 3.0
-    tau = k2 / k1
-    return free_segment(x0, v0, u_v, t, math.exp(-lam_t), k1, tau)
+    """The exact solution of ``K2 v' + k1 v = u`` over ``t`` from ``(x0, v0)``, for any
+    sign of ``k1``: a mode's damping can be negative or nearly zero (back-driven at a
+    constant current, the carriage's share of the damping passes the thread with
+    ``gamma_b < 0``; such a mode ends where the thread force does).
+
+    Written around the initial acceleration ``a0 = (u - k1 v0) / K2`` with ``z = k1 t /
+    K2``: ``v = v0 + a0 E1``, ``x = x0 + v0 t + a0 E2``, ``int v^2 = v0^2 t + 2 v0 a0 E2 +
+    a0^2 E3`` with ``E1 = (1 - e^-z) t / z``, ``E2 = int E1``, ``E3 = int E1^2``: closed
+    forms (``expm1``) for ``|z| >= 0.01``, their Taylor series (to ``z^4``, relative
+    error < 1e-13) below, so no ``u / k1`` cancels against another (the form
+    ``v_inf t + ...`` lost 1e-7 of the energy at ``k1 -> 0``). Returns ``(x1, v1,
+    integral of v^2 dt)``."""
+    a0 = (u_v - k1 * v0) / k2
+    z = k1 * t / k2
+    if abs(z) < 1e-2:
+        z2 = z * z
+        e1 = t * (1.0 - z / 2.0 + z2 / 6.0 - z2 * z / 24.0 + z2 * z2 / 120.0)
+        e2 = t * t * (0.5 - z / 6.0 + z2 / 24.0 - z2 * z / 120.0 + z2 * z2 / 720.0)
+        e3 = t**3 * (
+            1.0 / 3.0 - z / 4.0 + 7.0 * z2 / 60.0 - z2 * z / 24.0 + 31.0 * z2 * z2 / 2520.0
+        )
+    else:
+        lam = k1 / k2
+        e1 = -math.expm1(-z) / lam
+        e2 = (t - e1) / lam
+        e3 = (t - 2.0 * e1 - math.expm1(-2.0 * z) / (2.0 * lam)) / (lam * lam)
+    return (
+        x0 + v0 * t + a0 * e2,
+        v0 + a0 * e1,
+        v0 * v0 * t + 2.0 * v0 * a0 * e2 + a0 * a0 * e3,
+    )
 
 
 @njit(cache=True)
 def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float) -> float:
     """When ``K2 v' + k1 v = u`` takes the velocity from ``v0`` to ``target`` (inf if
-    never; see :func:`_motion` for the signs)."""
-    if abs(k1) * abs(target - v0) < 1e-9 * abs(u_v - k1 * v0):
-        a = (u_v - k1 * v0) / k2
-        t = (target - v0) / a if a != 0.0 else math.inf
+    never): ``E1(t) = (target - v0) / a0``, i.e. ``t = -log1p(-lam r) / lam`` with ``lam
+    = k1 / K2`` (``t = r`` at ``lam = 0``)."""
+    a0 = (u_v - k1 * v0) / k2
+    if a0 == 0.0:
+        return math.inf
+    r = (target - v0) / a0
+    lam = k1 / k2
+    if lam == 0.0:
+        t = r
     else:
-        v_inf = u_v / k1
-        if v0 == v_inf:
-            return math.inf
-        r = (target - v_inf) / (v0 - v_inf)
-        t = -(k2 / k1) * math.log(r) if r > 0.0 else math.inf
+        arg = -lam * r
+        t = -math.log1p(arg) / lam if arg > -1.0 else math.inf
     return t if t > 1e-13 else math.inf
 
 

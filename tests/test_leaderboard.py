@@ -209,6 +209,7 @@ def test_run_cell_on_an_agent_if_any_is_committed() -> None:
     assert row["n_seeds"] == 2 and row["tracking_rms_mm_mean"] > 0
 
 
+@pytest.mark.slow  # starting a local Ray instance takes 30-200 s on two cores
 def test_the_grid_runs_on_a_local_ray_instance(board: Path, tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     out = tmp_path / "lb"

@@ -352,9 +352,11 @@ def test_current_limit_halving_the_substep_changes_response_below_a_count() -> N
 
 def test_current_limit_acceleration_matches_constant_current_solution() -> None:
     """From rest at full voltage with an 8 A limit, the driver holds I = 8 A:
-    ``K2 xdd + (K1 - K_b/K) xd = R I - K3 g``, a first-order lag of its own. The
-    substep scheme is first order, so the tolerance is a fraction of a count that
-    shrinks with the substep."""
+    ``K2 xdd + (K1 - K_b/K) xd = R I - K3 g``, a first-order lag of its own (the screw
+    raising throughout). While the limit holds, each substep is that equation's exact
+    solution, so the substep does not matter and the error is round-off (with the
+    ``v_inf t + ...`` form, whose ``v_inf = R I / (K1 - K_b/K)`` is 50 times the speed
+    reached, it was a first-order 1e-6 of a count)."""
     p = paper_axis("z")
     lim = 8.0
     kbk = p.back_emf_v_s_rad / p.pitch_constant_m_rad
@@ -375,8 +377,7 @@ def test_current_limit_acceleration_matches_constant_current_solution() -> None:
             # (K_b/K) a h_s / R_a (~0.5 A at h_s = 0.25 ms), never above the limit.
             assert lim * 0.9 < current <= lim * (1 + 1e-12)
         errs.append(err)
-    assert errs[0] < 0.2 * RES_YZ_M
-    assert errs[1] < 0.6 * errs[0]  # converges with the substep
+    assert max(errs) < 1e-12
 
 
 # ------------------------------------------------------------------ energy balance
