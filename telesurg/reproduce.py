@@ -197,6 +197,10 @@ class Variant:
     coasting : bool
         The driver leaves the motor open inside the deadzone (the effect
         :class:`~telesurg_env.effects.CoastingDriver`).
+    fast_decay : bool
+        A fast-decay bridge: current only in the commanded direction, the motor
+        floating at 0 V and wherever the back-EMF exceeds the command (the effect
+        :class:`~telesurg_env.effects.FastDecayDriver`).
     description : str
         One line for the docs.
     """
@@ -205,6 +209,7 @@ class Variant:
     unknowns: tuple[str, ...] = ()
     coasting: bool = False
     description: str = ""
+    fast_decay: bool = False
 
     @property
     def random(self) -> bool:
@@ -216,6 +221,8 @@ class Variant:
         out: list[dict[str, Any]] = []
         if self.coasting:
             out.append({"name": "coasting_driver"})
+        if self.fast_decay:
+            out.append({"name": "fast_decay_driver"})
         if p.get("coulomb_v", 0.0) > 0:
             out.append({"name": "coulomb_friction", "level_v": float(p["coulomb_v"])})
         if p.get("current_limit_a", 0.0) > 0:
@@ -237,9 +244,21 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("nominal", (), description="the published model and gains (Kp 55 V/m, Ki 150)"),
     Variant("gain", ("gain_factor",), description="both PI gains times a calibrated factor"),
     Variant("coasting_driver", (), True, "motor open inside the deadzone (coasting)"),
+    Variant(
+        "fast_decay_driver",
+        (),
+        description="a fast-decay bridge: floating at 0 V and against the back-EMF",
+        fast_decay=True,
+    ),
     Variant("coulomb", ("coulomb_v",), description="kinetic friction of a calibrated level"),
     Variant("chatter", ("chatter_hz",), description="encoder-edge chatter at a calibrated rate"),
     Variant("gain+coasting", ("gain_factor",), True, "calibrated gain, coasting driver"),
+    Variant(
+        "gain+fast_decay",
+        ("gain_factor",),
+        description="calibrated gain, fast-decay bridge",
+        fast_decay=True,
+    ),
     Variant("gain+coulomb", ("gain_factor", "coulomb_v"), description="gain, kinetic friction"),
     Variant("gain+chatter", ("gain_factor", "chatter_hz"), description="gain, chatter"),
     Variant(
