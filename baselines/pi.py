@@ -15,12 +15,14 @@ from typing import Any
 import numpy as np
 
 from baselines.base import BatchController
+from telesurg_env.observation import ERROR, M_PER_MM
 from telesurg_env.params import PAPER_PI
 
 __all__ = ["PIController", "PaperPI"]
 
-#: Index of "received reference - encoder reading" (mm) in an axis's observation block.
-ERROR_INDEX = 2
+#: Index of "received reference - encoder reading" (mm) in an axis's observation block
+#: (:data:`telesurg_env.observation.ERROR`).
+ERROR_INDEX = ERROR
 
 
 class PIController(BatchController):
@@ -53,7 +55,8 @@ class PIController(BatchController):
         Axes in the observation (1 single-axis env; 3 for x, y, z of the 4-DOF env,
         whose theta is driven by :meth:`theta_action`).
     block_size : int
-        Length of one axis's observation block (4 + ref_history).
+        Length of one axis's observation block (4 + ref_history:
+        :class:`telesurg_env.observation.ObservationLayout`).
     """
 
     def __init__(
@@ -122,7 +125,7 @@ class PIController(BatchController):
     def _error_m(self, obs: np.ndarray) -> np.ndarray:
         """The tracking error the controller acts on, per env and axis (m)."""
         idx = ERROR_INDEX + self.block_size * np.arange(self.n_axes)
-        return obs[:, idx] * 1e-3
+        return obs[:, idx] * M_PER_MM
 
     def _volts(self, err_m: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Armature voltage before saturation (the integral is already updated)."""

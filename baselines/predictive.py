@@ -7,6 +7,7 @@ from collections import deque
 import numpy as np
 
 from baselines.base import BatchController, Controller
+from telesurg_env.observation import ERROR, M_PER_MM, MM_PER_M, REFERENCE
 
 __all__ = ["PredictiveController"]
 
@@ -72,7 +73,7 @@ class PredictiveController(BatchController):
 
     def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
         for i, h in enumerate(self._hist):
-            h.append(float(obs[i, 1]) * 1e-3)
+            h.append(float(obs[i, REFERENCE]) * M_PER_MM)
             ahead = 0.0
             if len(h) == self.n and self.latency_s > 0:
                 y = np.fromiter(h, float, self.n)
@@ -81,7 +82,7 @@ class PredictiveController(BatchController):
                 # The line's value now is mean + slope * (t_now - t_mean).
                 now = y.mean() + slope * self._tt[-1]
                 ahead = now + slope * self.latency_s - y[-1]
-            obs[i, 1] += ahead * 1e3
-            obs[i, 2] += ahead * 1e3
+            obs[i, REFERENCE] += ahead * MM_PER_M
+            obs[i, ERROR] += ahead * MM_PER_M
         action = self._inner_predict(self.inner, obs, starts, deterministic)
         return action

@@ -37,6 +37,7 @@ import numpy as np
 from baselines.base import Controller, as_batch, episode_starts
 from telesurg_env.command import episode_command_trace
 from telesurg_env.config import AxisConfig
+from telesurg_env.observation import ERROR, MM_PER_M, POSITION_BOUND_MM, REFERENCE
 
 __all__ = [
     "FIT_ENV",
@@ -266,8 +267,12 @@ def received_traces(
     for s in seeds:
         tr = episode_command_trace(cfg, int(s), n)
         # What the env's observation carries (entry 1, float32 mm).
-        rec.append(np.clip(tr.received_m * 1e3, -1000.0, 1000.0).astype(np.float32).astype(float))
-        true.append(tr.surgeon_m * 1e3)
+        rec.append(
+            np.clip(tr.received_m * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+            .astype(np.float32)
+            .astype(float)
+        )
+        true.append(tr.surgeon_m * MM_PER_M)
     return rec, true, cfg.dt
 
 
@@ -423,7 +428,7 @@ class RidgePredictiveController:
         n_envs = obs2.shape[0]
         width = self.predictor.max_lag + 1
         starts = episode_starts(episode_start, n_envs)
-        r = obs2[:, 1]
+        r = obs2[:, REFERENCE]
         if self._buf is None or self._buf.shape[0] != n_envs:
             self._buf = np.repeat(r[:, None], width, axis=1)
         else:
@@ -432,8 +437,8 @@ class RidgePredictiveController:
             self._buf[starts] = r[starts, None]
         past = self._buf[:, width - 1 - self._lags]
         ahead = (past - r[:, None]) @ self._coef
-        obs2[:, 1] += ahead
-        obs2[:, 2] += ahead
+        obs2[:, REFERENCE] += ahead
+        obs2[:, ERROR] += ahead
         return self.inner.predict(obs2[0] if single else obs2, state, episode_start, deterministic)
 
 

@@ -6,6 +6,7 @@ import numpy as np
 
 from baselines.base import BatchController, Controller
 from baselines.models import discrete_axis
+from telesurg_env.observation import ENCODER, ERROR, MM_PER_M
 from telesurg_env.params import AxisParams
 
 __all__ = ["SmithPredictor"]
@@ -65,9 +66,9 @@ class SmithPredictor(BatchController):
         # Model outputs now: undelayed and delayed by `delay` periods.
         y_hat = self._state[:, 0]
         y_hat_d = self._y_hist[:, 0]
-        correction_mm = (y_hat - y_hat_d) * 1e3
-        obs[:, 0] += correction_mm
-        obs[:, 2] -= correction_mm
+        correction_mm = (y_hat - y_hat_d) * MM_PER_M
+        obs[:, ENCODER] += correction_mm
+        obs[:, ERROR] -= correction_mm
         action = self._inner_predict(self.inner, obs, starts, deterministic)
         volts = np.asarray(action, dtype=np.float64).reshape(n) * self.params.supply_v
         driven = np.abs(volts) >= self.params.deadzone_v

@@ -7,6 +7,7 @@ import numpy as np
 
 from baselines.base import BatchController
 from baselines.models import discrete_axis
+from telesurg_env.observation import ENCODER, M_PER_MM, REFERENCE
 from telesurg_env.params import AxisParams
 from telesurg_env.plant import inverse_deadzone_v
 
@@ -78,8 +79,8 @@ class LQIController(BatchController):
 
     def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
         assert self._xhat is not None and self._z is not None
-        y = obs[:, 0] * 1e-3
-        r = obs[:, 1] * 1e-3
+        y = obs[:, ENCODER] * M_PER_MM
+        r = obs[:, REFERENCE] * M_PER_MM
         # The observer's estimate (predictor form of control.dlqe:
         # x_next = A x + B u + L (y - C x)), used for the control now.
         xhat = self._xhat

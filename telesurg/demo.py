@@ -12,6 +12,7 @@ import numpy as np
 import telesurg_env  # noqa: F401  (registers the envs)
 from baselines import PaperPI
 from telesurg_env.io import atomic_write_csv
+from telesurg_env.observation import ENCODER, M_PER_MM
 from telesurg_env.params import AxisParams
 
 __all__ = ["DemoResult", "run_demo"]
@@ -92,7 +93,7 @@ def run_demo(
                 info["time_s"],
                 info["surgeon_position_m"],
                 info["received_reference_m"],
-                float(obs[0]) * 1e-3,
+                float(obs[ENCODER]) * M_PER_MM,
                 info["true_position_m"],
                 info["true_velocity_m_s"],
                 info["voltage_v"],

@@ -17,6 +17,7 @@ import numpy as np
 
 import telesurg_env  # noqa: F401  (registers the envs)
 from baselines.base import Controller
+from telesurg_env.observation import ENCODER, M_PER_MM
 
 __all__ = ["Trajectory", "episode_steps", "make_episode_env", "rollout"]
 
@@ -133,7 +134,7 @@ def rollout(
         obs, _, terminated, truncated, info = env.step(action)
         for k in _INFO_KEYS:
             rows[k].append(info[k])
-        enc.append(float(obs[0]) * 1e-3)
+        enc.append(float(obs[ENCODER]) * M_PER_MM)
         t.append(info["time_s"])
         if terminated or truncated:
             break

@@ -18,6 +18,8 @@ quantised to the pixel, with Gaussian noise, dropouts and optional stray-IR outl
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from telesurg_env.params import IRCameraParams
@@ -27,8 +29,20 @@ __all__ = ["ENCODER_MODES", "encoder_count", "ir_frames"]
 ENCODER_MODES = ("quadrature", "single_channel")
 
 
-def encoder_count(x_m: np.ndarray | float, resolution_m: np.ndarray | float) -> np.ndarray:
-    """Index of the encoder grid point nearest to ``x_m`` (edges at half counts)."""
+def encoder_count(x_m: np.ndarray | float, resolution_m: np.ndarray | float) -> np.ndarray | float:
+    """Index of the encoder grid point nearest to ``x_m`` (edges at half counts).
+
+    The one definition of the encoder's grid outside the compiled kernel (whose
+    ``_count`` is the same rounding). Two Python floats give a float (the scalar
+    simulator's hot path); anything else an array.
+
+    Examples
+    --------
+    >>> encoder_count(0.47e-3, 0.3125e-3), encoder_count(0.46e-3, 0.3125e-3)
+    (2.0, 1.0)
+    """
+    if type(x_m) is float and type(resolution_m) is float:
+        return float(math.floor(x_m / resolution_m + 0.5))
     return np.floor(np.asarray(x_m) / resolution_m + 0.5)
 
 

@@ -1,12 +1,14 @@
 """Lead-screw axes with their control-loop links and encoder, stepped per control period.
 
-:class:`AxisSimulator` is the one stepping engine behind every env: one axis (the
-single-axis env: :func:`telesurg_env.plant.step_one` per period) or N axes at once (the
-batched env: N copies; the 4-DOF env: x, y, z with their own parameters:
-:func:`telesurg_env.plant.step_many`), and a recorded input replayed through the same
-period (:meth:`AxisSimulator.replay`: :func:`telesurg_env.plant.replay`). The physics
-is :mod:`telesurg_env.plant`, compiled; this module holds the state and the links, and
-turns parameters and effect plug-ins into the rows the compiled code reads. What
+Two stepping engines over the one compiled kernel (:mod:`telesurg_env.plant`):
+:class:`AxisSimulator`, one axis in floats (the single-axis and 4-DOF envs:
+:func:`telesurg_env.plant.step_one` per period; a recorded input replayed through the
+same period, :meth:`AxisSimulator.replay`: :func:`telesurg_env.plant.replay`), and
+:class:`BatchedAxisSimulator`, N axes in arrays (the batched env:
+:func:`telesurg_env.plant.step_many`, or ``step_many_fixed`` over ring buffers when the
+links are fixed). Both return a :class:`StepResult` and share the parameter, effect and
+link handling. This module holds the state and the links, and turns parameters and
+effect plug-ins into the rows the compiled code reads. What
 happens in one control period:
 
 1. the command issued at ``t_k`` enters the actuation link (latency, jitter, loss in
@@ -34,10 +36,10 @@ from telesurg_env import plant
 from telesurg_env.channels import LinkParams, draw_arrivals, newest_arrived, piecewise_schedule
 from telesurg_env.effects import Effect
 from telesurg_env.params import AxisParams
-from telesurg_env.sensors import ENCODER_MODES
+from telesurg_env.sensors import ENCODER_MODES, encoder_count
 from telesurg_env.streams import Streams
 
-__all__ = ["AxisSimulator", "Replay", "StepResult"]
+__all__ = ["AxisSimulator", "BatchedAxisSimulator", "Replay", "StepResult"]
 
 #: Tolerance, as a fraction of a period, when mapping a time to a control step.
 _TIME_TOL = 1e-9
@@ -107,58 +109,33 @@ class Replay:
         return np.bincount(self.sample, weights=self.h_s * values, minlength=n) / self._period_s
 
 
-class AxisSimulator:
-    """One axis (floats) or N axes (arrays) of the lead-screw plant, with links.
+class _AxisLinks:
+    """What a scalar and a batched axis share: the compiled rows, the effects and the
+    control-loop links (validated once), and the drawing of one episode's links.
 
-    Parameters
-    ----------
-    params : AxisParams or sequence of AxisParams
-        One axis (floats) or one entry per simulated axis (arrays).
-    dt : float
-        Control period (s).
-    effects : sequence of Effect
-        Plug-in effects (the same for all axes).
-    encoder : {"quadrature", "single_channel"}
-        Encoder mode; an :class:`~telesurg_env.effects.EncoderDirectionError` effect
-        also selects ``"single_channel"``.
-    actuation, sensor : LinkParams, optional
-        Control-loop links: controller -> armature, encoder -> controller (ideal).
-    substep_s : float
-        Largest substep for state-dependent effects (default 0.25 ms, i.e. < tau/10).
-    auto_home : bool
-        Re-zero the encoder whenever the carriage crosses its home switch.
+    Not used directly: :class:`AxisSimulator` (one axis, floats) and
+    :class:`BatchedAxisSimulator` (N axes, arrays) build on it.
     """
 
     def __init__(
         self,
-        params: AxisParams | Sequence[AxisParams],
+        params: tuple[AxisParams, ...],
         *,
         dt: float,
-        effects: Sequence[Effect] = (),
-        encoder: str = "quadrature",
-        actuation: LinkParams | None = None,
-        sensor: LinkParams | None = None,
-        substep_s: float = 2.5e-4,
-        auto_home: bool = False,
+        effects: Sequence[Effect],
+        encoder: str,
+        actuation: LinkParams | None,
+        sensor: LinkParams | None,
+        substep_s: float,
+        auto_home: bool,
     ) -> None:
         if encoder not in ENCODER_MODES:
             raise ValueError(f"encoder must be one of {ENCODER_MODES}, got {encoder!r}")
-        self.batched = not isinstance(params, AxisParams)
-        if self.batched:
-            self.params = tuple(params)  # type: ignore[arg-type]
-        else:
-            self.params = (params,)  # type: ignore[assignment]
-        self.n = len(self.params)
-        rows = np.array([plant.constants(p) for p in self.params])
+        self.params = params
+        self.n = len(params)
+        rows = np.array([plant.constants(p) for p in params])
         #: The axes' constants (:func:`telesurg_env.plant.constants`): one row per axis.
         self._c_rows = rows
-        self._c = rows[0]
-        self.supply_v: Any = (
-            rows[:, plant.C_SUPPLY] if self.batched else float(rows[0, plant.C_SUPPLY])
-        )
-        self.resolution_m: Any = (
-            rows[:, plant.C_RESOLUTION] if self.batched else float(rows[0, plant.C_RESOLUTION])
-        )
         self.dt = float(dt)
         self.effects = tuple(effects)
         limits = [e.current_limit_a for e in self.effects if e.current_limit_a is not None]
@@ -181,19 +158,6 @@ class AxisSimulator:
             names = [e.name for e in self.effects if e.driver_mode]
             raise ValueError(f"effects: one driver per axis, got {names}")
         self.driver_mode = drivers.pop() if drivers else 0
-        chatter = [e for e in self.effects if e.chatter_rate_hz > 0]
-        if chatter and self.batched:
-            raise ValueError(
-                "effect 'encoder_chatter' is supported only by the single-axis simulator "
-                "(TeleSurg/LeadScrew-v0 and TeleSurg/Arm4DOF-v0), not by the batched env"
-            )
-        # Encoder-edge chatter (EncoderChatter): bounces per period while the carriage
-        # rests with the PWM on, each two counts in the command's direction; only the
-        # single-channel encoder sees them (quadrature counts a bounce +1 -1).
-        self._chatter_per_period = sum(e.chatter_rate_hz for e in chatter) * float(dt)
-        self._chatter_still_m_s = min((e.still_speed_m_s for e in chatter), default=0.0)
-        self._chatter_on = bool(chatter) and self.single_channel
-        self._chatter_rng: np.random.Generator | None = None
         self.auto_home = bool(auto_home)
         #: The effects and modes (:func:`telesurg_env.plant.effect_terms`).
         self._e = plant.effect_terms(
@@ -218,29 +182,12 @@ class AxisSimulator:
         )
         self.sensor = sensor
         self.horizon = 0
-        self._bidx = np.arange(self.n)
-        # Arrays with deterministic links: every copy sees the same split of each
-        # period, so commands and readings live in ring buffers indexed by a global step
-        # counter and no table is drawn.
-        self._ring = self.batched and self.actuation.is_fixed and self.sensor.is_fixed
-        if self._ring:
-            tol = _TIME_TOL
-            lag = math.floor(self.actuation.latency_s / self.dt + tol)
-            frac = self.actuation.latency_s - lag * self.dt
-            if frac <= tol * self.dt:
-                pieces = [(self.dt, lag)]
-            else:
-                pieces = [(frac, lag + 1), (self.dt - frac, lag)]
-            self._ring_h = np.array([h for h, _ in pieces])
-            self._ring_lag = np.array([q for _, q in pieces], dtype=np.int64)
-            self._sensor_lag = max(0, math.ceil(self.sensor.latency_s / self.dt - tol))
-            self._ring_len = lag + self._sensor_lag + 3
-            self._g = 0
 
-    # ------------------------------------------------------------------ reset
     def _draw_links(
         self, n_steps: int, rngs: dict[str, np.random.Generator]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One axis's links over ``n_steps`` periods: the armature's pieces
+        ``(durations, sources)`` and, per sample, the newest reading that has arrived."""
         dt = self.dt
         sends = np.arange(n_steps) * dt
         samples = np.arange(n_steps + 1) * dt
@@ -250,176 +197,142 @@ class AxisSimulator:
         sens_src = newest_arrived(sen, samples, _TIME_TOL * dt)
         return durations, sources, np.maximum(sens_src, 0)
 
-    def reset(
+
+class AxisSimulator(_AxisLinks):
+    """One axis of the lead-screw plant, with its links: floats in, floats out.
+
+    The single-axis and 4-DOF envs step it (:func:`telesurg_env.plant.step_one`), the
+    identification replays recordings through it (:meth:`replay`), and :meth:`home`
+    runs the paper's calibration. N axes at once: :class:`BatchedAxisSimulator`.
+
+    Parameters
+    ----------
+    params : AxisParams
+        The axis.
+    dt : float
+        Control period (s).
+    effects : sequence of Effect
+        Plug-in effects (the same for all axes).
+    encoder : {"quadrature", "single_channel"}
+        Encoder mode; an :class:`~telesurg_env.effects.EncoderDirectionError` effect
+        also selects ``"single_channel"``.
+    actuation, sensor : LinkParams, optional
+        Control-loop links: controller -> armature, encoder -> controller (ideal).
+    substep_s : float
+        Largest substep for state-dependent effects (default 0.25 ms, i.e. < tau/10).
+    auto_home : bool
+        Re-zero the encoder whenever the carriage crosses its home switch.
+    """
+
+    def __init__(
         self,
-        n_steps: int,
-        rngs: dict[str, np.random.Generator] | Sequence[dict[str, np.random.Generator]],
-        x0_m: Any = 0.0,
+        params: AxisParams,
+        *,
+        dt: float,
+        effects: Sequence[Effect] = (),
+        encoder: str = "quadrature",
+        actuation: LinkParams | None = None,
+        sensor: LinkParams | None = None,
+        substep_s: float = 2.5e-4,
+        auto_home: bool = False,
     ) -> None:
+        if not isinstance(params, AxisParams):
+            raise TypeError(
+                "params must be one AxisParams (for N axes use BatchedAxisSimulator), "
+                f"got {type(params).__name__}"
+            )
+        super().__init__(
+            (params,),
+            dt=dt,
+            effects=effects,
+            encoder=encoder,
+            actuation=actuation,
+            sensor=sensor,
+            substep_s=substep_s,
+            auto_home=auto_home,
+        )
+        self._c = self._c_rows[0]
+        self.supply_v = float(self._c[plant.C_SUPPLY])
+        self.resolution_m = float(self._c[plant.C_RESOLUTION])
+        # Encoder-edge chatter (EncoderChatter): bounces per period while the carriage
+        # rests with the PWM on, each two counts in the command's direction; only the
+        # single-channel encoder sees them (quadrature counts a bounce +1 -1).
+        chatter = [e for e in self.effects if e.chatter_rate_hz > 0]
+        self._chatter_per_period = sum(e.chatter_rate_hz for e in chatter) * self.dt
+        self._chatter_still_m_s = min((e.still_speed_m_s for e in chatter), default=0.0)
+        self._chatter_on = bool(chatter) and self.single_channel
+        self._chatter_rng: np.random.Generator | None = None
+
+    # ------------------------------------------------------------------ reset
+    def _set_links(self, n_steps: int, rngs: dict[str, np.random.Generator]) -> None:
+        self._dur, self._src, sens = self._draw_links(n_steps, rngs)
+        self._sens = sens.tolist()
+
+    def reset(self, n_steps: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0) -> None:
         """Start an episode of ``n_steps`` periods at rest at ``x0_m``, encoder homed.
 
         ``rngs``: the episode's random streams (:class:`~telesurg_env.streams.Streams`
-        ``.fresh()``), one dict (one axis) or one per axis (N axes); only the links'
-        jitter and loss draw from them.
+        ``.fresh()``); only the links' jitter and loss draw from them.
         """
         self.horizon = int(n_steps)
-        if not self.batched:
-            dur, src, sens = self._draw_links(n_steps, rngs)  # type: ignore[arg-type]
-            self._dur, self._src = dur, src
-            self._sens = sens.tolist()
-            self._cmd = np.zeros(n_steps + 1)
-            self._enc_hist = np.zeros(n_steps + 1)
-            x0 = float(x0_m)
-            self.x, self.v = x0, 0.0
-            self.k = 0
-            self.direction = 1.0
-            self.count = float(math.floor(x0 / self.resolution_m + 0.5))
-            self._enc_hist[0] = self.count * self.resolution_m
-            if self._chatter_on:
-                self._chatter_rng = rngs["encoder_chatter"]  # type: ignore[index]
-            return
-        rng_list = list(rngs)  # type: ignore[arg-type]
-        if len(rng_list) != self.n:
-            raise ValueError(f"need {self.n} generators, got {len(rng_list)}")
-        self.allocate(n_steps)
-        x0 = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (self.n,))
-        for b in range(self.n):
-            self.reset_one(b, rng_list[b], float(x0[b]))
+        self._set_links(n_steps, rngs)
+        self._cmd = np.zeros(n_steps + 1)
+        self._enc_hist = np.zeros(n_steps + 1)
+        self.x, self.v = float(x0_m), 0.0
+        self.k = 0
+        self.direction = 1.0
+        self.count = float(encoder_count(self.x, self.resolution_m))
+        self._enc_hist[0] = self.count * self.resolution_m
+        if self._chatter_on:
+            self._chatter_rng = rngs["encoder_chatter"]
 
     def extend(self, n_steps: int, rngs: dict[str, np.random.Generator]) -> None:
-        """One axis: lengthen the running episode to ``n_steps`` periods.
+        """Lengthen the running episode to ``n_steps`` periods.
 
         ``rngs`` must be the episode's streams replayed from their start: the schedules
         are redrawn for the longer horizon and their first part is unchanged.
         """
-        if self.batched:
-            raise RuntimeError("extend() is for one axis")
-        old = self.horizon
-        dur, src, sens = self._draw_links(n_steps, rngs)
-        self._dur, self._src = dur, src
-        self._sens = sens.tolist()
-        self._cmd = np.concatenate([self._cmd, np.zeros(n_steps - old)])
-        self._enc_hist = np.concatenate([self._enc_hist, np.zeros(n_steps - old)])
+        extra = n_steps - self.horizon
+        self._set_links(n_steps, rngs)
+        self._cmd = np.concatenate([self._cmd, np.zeros(extra)])
+        self._enc_hist = np.concatenate([self._enc_hist, np.zeros(extra)])
         self.horizon = int(n_steps)
-
-    def allocate(self, n_steps: int) -> None:
-        """Allocate the N axes' episode buffers (no random draws)."""
-        self.horizon = int(n_steps)
-        if self._ring:
-            self._cmd_ring = np.zeros((self._ring_len, self.n))
-            self._enc_ring = np.zeros((self._ring_len, self.n))
-        self._dur = np.zeros((self.n, n_steps, 1))
-        self._src = np.full((self.n, n_steps, 1), -1, dtype=np.int64)
-        self._sens = np.zeros((self.n, n_steps + 1), dtype=np.int64)
-        self._cmd = np.zeros((self.n, n_steps + 1))
-        self._enc_hist = np.zeros((self.n, n_steps + 1))
-        self._out = np.zeros((self.n, 8))
-        self.x = np.zeros(self.n)
-        self.v = np.zeros(self.n)
-        self.k = np.zeros(self.n, dtype=np.int64)
-        self.direction = np.ones(self.n)
-        self.count = np.zeros(self.n)
-
-    def reset_one(self, b: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0) -> None:
-        """Restart axis ``b`` of N (autoreset of one batched env)."""
-        n_steps = self.horizon
-        res = self.resolution_m[b]
-        self.x[b] = x0_m
-        self.v[b] = 0.0
-        self.k[b] = 0
-        self.direction[b] = 1.0
-        self.count[b] = math.floor(x0_m / res + 0.5)
-        if self._ring:
-            self._cmd_ring[:, b] = 0.0
-            self._enc_ring[:, b] = self.count[b] * res
-            return
-        dur, src, sens = self._draw_links(n_steps, rngs)
-        if dur.shape[1] > self._dur.shape[2]:
-            extra = dur.shape[1] - self._dur.shape[2]
-            self._dur = np.concatenate([self._dur, np.zeros((self.n, n_steps, extra))], axis=2)
-            pad = np.full((self.n, n_steps, extra), -1, dtype=np.int64)
-            self._src = np.concatenate([self._src, pad], axis=2)
-        self._dur[b] = 0.0
-        self._dur[b, :, : dur.shape[1]] = dur
-        self._src[b] = -1
-        self._src[b, :, : src.shape[1]] = src
-        self._sens[b] = sens
-        self._cmd[b] = 0.0
-        self._enc_hist[b] = 0.0
-        self._enc_hist[b, 0] = self.count[b] * res
 
     # ------------------------------------------------------------------- step
-    def advance(self, v_cmd: Any) -> StepResult:
-        """Apply the saturated command voltage(s) issued now; integrate one period
-        (:func:`telesurg_env.plant.step_one` / ``step_many``)."""
-        if not self.batched:
-            x, v, direction, count, e_el, e_cu, e_fr, peak, current, hit, _ = plant.step_one(
-                self._c,
-                self._e,
-                self.x,
-                self.v,
-                self.direction,
-                self.count,
-                self.k,
-                float(v_cmd),
-                self._dur,
-                self._src,
-                self._cmd,
-                self._enc_hist,
-            )
-            self.x, self.v, self.direction, self.count = x, v, direction, count
-            self.k += 1
-            if self._chatter_on and v_cmd != 0.0 and abs(v) < self._chatter_still_m_s:
-                self._chatter(direction)
-            return StepResult(x, v, e_el, e_cu, e_fr, peak, current, hit > 0.0)
-        volts = np.ascontiguousarray(
-            np.broadcast_to(np.asarray(v_cmd, dtype=np.float64), (self.n,))
+    def advance(self, v_cmd: float) -> StepResult:
+        """Apply the saturated command voltage issued now; integrate one period
+        (:func:`telesurg_env.plant.step_one`)."""
+        x, v, direction, count, e_el, e_cu, e_fr, peak, current, hit, _ = plant.step_one(
+            self._c,
+            self._e,
+            self.x,
+            self.v,
+            self.direction,
+            self.count,
+            self.k,
+            float(v_cmd),
+            self._dur,
+            self._src,
+            self._cmd,
+            self._enc_hist,
         )
-        out = self._out
-        if self._ring:
-            plant.step_many_fixed(
-                self._c_rows,
-                self._e,
-                self.x,
-                self.v,
-                self.direction,
-                self.count,
-                self._g,
-                volts,
-                self._ring_h,
-                self._ring_lag,
-                self._cmd_ring,
-                self._enc_ring,
-                out,
-            )
-            self._g += 1
-            self.k += 1
-        else:
-            plant.step_many(
-                self._c_rows,
-                self._e,
-                self.x,
-                self.v,
-                self.direction,
-                self.count,
-                self.k,
-                volts,
-                self._dur,
-                self._src,
-                self._cmd,
-                self._enc_hist,
-                out,
-            )
-        o = out.T.copy()
-        return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
+        self.x, self.v, self.direction, self.count = x, v, direction, count
+        self.k += 1
+        if self._chatter_on and v_cmd != 0.0 and abs(v) < self._chatter_still_m_s:
+            self._chatter(direction)
+        return StepResult(x, v, e_el, e_cu, e_fr, peak, current, hit > 0.0)
 
     def _chatter(self, direction: float) -> None:
-        """Add this period's chatter bounces to the single-channel count (one axis)."""
+        """Add this period's chatter bounces to the single-channel count."""
         assert self._chatter_rng is not None
         bounces = int(self._chatter_rng.poisson(self._chatter_per_period))
         if bounces:
             self.count += 2.0 * bounces * direction
             self._enc_hist[self.k] = self.count * self.resolution_m
+
+    def encoder_reading(self) -> float:
+        """The reading the controller sees now (newest arrived through the sensor link)."""
+        return self._enc_hist[self._sens[self.k]]
 
     def replay(
         self,
@@ -429,7 +342,7 @@ class AxisSimulator:
         x_meas_m: np.ndarray | None = None,
         anchors: np.ndarray | None = None,
     ) -> Replay:
-        """One axis: drive it with a recorded input, one sample per period.
+        """Drive the axis with a recorded input, one sample per period.
 
         ``u_v[k]`` is the command issued at ``t_k`` (saturated to the supply here); the
         links and effects act as in every env step (:func:`telesurg_env.plant.replay`
@@ -438,8 +351,6 @@ class AxisSimulator:
         compares the travel over windows that start where the record says the carriage
         is. Starts at rest at ``x0_m``. Returns a :class:`Replay`.
         """
-        if self.batched:
-            raise RuntimeError("replay() is for one axis")
         if self._chatter_on:
             raise ValueError(
                 "effect 'encoder_chatter' is random and encoder-side: replay() (the "
@@ -488,17 +399,9 @@ class AxisSimulator:
             back_v=arr[:, 7],
         )
 
-    def encoder_reading(self) -> Any:
-        """The reading the controller sees now (newest arrived through the sensor link)."""
-        if self._ring:
-            return self._enc_ring[(self._g - self._sensor_lag) % self._ring_len]
-        if self.batched:
-            return self._enc_hist[self._bidx, self._sens[self._bidx, self.k]]
-        return self._enc_hist[self._sens[self.k]]
-
     def home(self, volts: float, max_time_s: float = 30.0) -> float:
-        """One axis: the paper's calibration run ([1]: "calibrated to remove any
-        cumulative error").
+        """The paper's calibration run ([1]: "calibrated to remove any cumulative
+        error").
 
         Drives the carriage at ``volts`` towards the home switch with the motor
         driver's local loop (no links; the same plant and effects as every step), in
@@ -507,8 +410,6 @@ class AxisSimulator:
         (about tau * v, a few counts) as usual. Returns the run's duration (s); the
         episode's clock does not move.
         """
-        if self.batched:
-            raise RuntimeError("home() is for one axis")
         p = self.params[0]
         sw = p.home_switch_m
         if not p.deadzone_v <= abs(volts) <= p.supply_v:
@@ -528,17 +429,223 @@ class AxisSimulator:
                 raise RuntimeError(f"home switch not reached within {max_time_s} s")
             x, v, _, direction = plant.piece(c, e, x, v, volts, h, direction)
             t += h
-        count = float(math.floor(sw / res + 0.5))
+        count = float(encoder_count(sw, res))
         x_trip = x
         for _ in range(100):  # brake for 0.1 s (> 20 tau): at rest, self-locked
             x, v, ticks, direction = plant.piece(c, e, x, v, 0.0, h, direction)
             count += ticks
             t += h
         if not self.single_channel:
-            count += math.floor(x / res + 0.5) - math.floor(x_trip / res + 0.5)
+            count += float(encoder_count(x, res) - encoder_count(x_trip, res))
         # After 0.1 s of braking the speed is below exp(-20) of its start: at rest, and
         # the self-locking screw holds it there.
         self.x, self.v, self.direction = x, 0.0, direction
         self.count = count
         self._enc_hist[self.k] = self.count * res
         return t
+
+
+class BatchedAxisSimulator(_AxisLinks):
+    """N axes of the lead-screw plant, with their links: arrays in, arrays out.
+
+    The batched env (N copies of one axis) steps it; each axis may have its own
+    parameters. With random links (jitter, loss) every axis has its own link tables
+    (:func:`telesurg_env.plant.step_many`); with fixed links every axis sees the same
+    split of each period, so commands and readings live in ring buffers indexed by a
+    global step counter and no table is drawn (:func:`telesurg_env.plant.step_many_fixed`).
+
+    Parameters
+    ----------
+    params : sequence of AxisParams
+        One entry per simulated axis.
+    dt : float
+        Control period (s).
+    effects : sequence of Effect
+        Plug-in effects (the same for all axes).
+    encoder : {"quadrature", "single_channel"}
+        Encoder mode; an :class:`~telesurg_env.effects.EncoderDirectionError` effect
+        also selects ``"single_channel"``.
+    actuation, sensor : LinkParams, optional
+        Control-loop links: controller -> armature, encoder -> controller (ideal).
+    substep_s : float
+        Largest substep for state-dependent effects (default 0.25 ms, i.e. < tau/10).
+    auto_home : bool
+        Re-zero the encoder whenever the carriage crosses its home switch.
+    """
+
+    def __init__(
+        self,
+        params: Sequence[AxisParams],
+        *,
+        dt: float,
+        effects: Sequence[Effect] = (),
+        encoder: str = "quadrature",
+        actuation: LinkParams | None = None,
+        sensor: LinkParams | None = None,
+        substep_s: float = 2.5e-4,
+        auto_home: bool = False,
+    ) -> None:
+        if isinstance(params, AxisParams):
+            raise TypeError(
+                "params must be a sequence of AxisParams (for one axis use AxisSimulator)"
+            )
+        axes = tuple(params)
+        if not axes or not all(isinstance(p, AxisParams) for p in axes):
+            raise TypeError("params must be a non-empty sequence of AxisParams")
+        if any(e.chatter_rate_hz > 0 for e in effects):
+            raise ValueError(
+                "effect 'encoder_chatter' is supported only by the single-axis simulator "
+                "(TeleSurg/LeadScrew-v0 and TeleSurg/Arm4DOF-v0), not by the batched env"
+            )
+        super().__init__(
+            axes,
+            dt=dt,
+            effects=effects,
+            encoder=encoder,
+            actuation=actuation,
+            sensor=sensor,
+            substep_s=substep_s,
+            auto_home=auto_home,
+        )
+        self.supply_v = self._c_rows[:, plant.C_SUPPLY]
+        self.resolution_m = self._c_rows[:, plant.C_RESOLUTION]
+        self._bidx = np.arange(self.n)
+        self._ring = self.actuation.is_fixed and self.sensor.is_fixed
+        if self._ring:
+            tol = _TIME_TOL
+            lag = math.floor(self.actuation.latency_s / self.dt + tol)
+            frac = self.actuation.latency_s - lag * self.dt
+            if frac <= tol * self.dt:
+                pieces = [(self.dt, lag)]
+            else:
+                pieces = [(frac, lag + 1), (self.dt - frac, lag)]
+            self._ring_h = np.array([h for h, _ in pieces])
+            self._ring_lag = np.array([q for _, q in pieces], dtype=np.int64)
+            self._sensor_lag = max(0, math.ceil(self.sensor.latency_s / self.dt - tol))
+            self._ring_len = lag + self._sensor_lag + 3
+            self._g = 0
+
+    # ------------------------------------------------------------------ reset
+    def allocate(self, n_steps: int) -> None:
+        """Allocate the N axes' episode buffers (no random draws)."""
+        self.horizon = int(n_steps)
+        n = self.n
+        if self._ring:
+            self._cmd_ring = np.zeros((self._ring_len, n))
+            self._enc_ring = np.zeros((self._ring_len, n))
+        else:
+            self._dur = np.zeros((n, n_steps, 1))
+            self._src = np.full((n, n_steps, 1), -1, dtype=np.int64)
+            self._sens = np.zeros((n, n_steps + 1), dtype=np.int64)
+            self._cmd = np.zeros((n, n_steps + 1))
+            self._enc_hist = np.zeros((n, n_steps + 1))
+        self._out = np.zeros((n, 8))
+        self.x = np.zeros(n)
+        self.v = np.zeros(n)
+        self.k = np.zeros(n, dtype=np.int64)
+        self.direction = np.ones(n)
+        self.count = np.zeros(n)
+
+    def reset(
+        self,
+        n_steps: int,
+        rngs: Sequence[dict[str, np.random.Generator]],
+        x0_m: float | np.ndarray = 0.0,
+    ) -> None:
+        """Start an episode of ``n_steps`` periods for every axis, at rest at ``x0_m``
+        (a float or one per axis), encoders homed. ``rngs``: one dict of streams per
+        axis (:class:`~telesurg_env.streams.Streams` ``.fresh()``)."""
+        rng_list = list(rngs)
+        if len(rng_list) != self.n:
+            raise ValueError(f"rngs must hold one dict per axis ({self.n}), got {len(rng_list)}")
+        self.allocate(n_steps)
+        x0 = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (self.n,))
+        for b in range(self.n):
+            self.reset_one(b, rng_list[b], float(x0[b]))
+
+    def reset_one(self, b: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0) -> None:
+        """Restart axis ``b`` (autoreset of one batched env) at rest at ``x0_m``."""
+        res = self.resolution_m[b]
+        self.x[b] = x0_m
+        self.v[b] = 0.0
+        self.k[b] = 0
+        self.direction[b] = 1.0
+        self.count[b] = encoder_count(x0_m, res)
+        if self._ring:
+            self._cmd_ring[:, b] = 0.0
+            self._enc_ring[:, b] = self.count[b] * res
+            return
+        n_steps = self.horizon
+        dur, src, sens = self._draw_links(n_steps, rngs)
+        if dur.shape[1] > self._dur.shape[2]:
+            extra = dur.shape[1] - self._dur.shape[2]
+            self._dur = np.concatenate([self._dur, np.zeros((self.n, n_steps, extra))], axis=2)
+            pad = np.full((self.n, n_steps, extra), -1, dtype=np.int64)
+            self._src = np.concatenate([self._src, pad], axis=2)
+        self._dur[b] = 0.0
+        self._dur[b, :, : dur.shape[1]] = dur
+        self._src[b] = -1
+        self._src[b, :, : src.shape[1]] = src
+        self._sens[b] = sens
+        self._cmd[b] = 0.0
+        self._enc_hist[b] = 0.0
+        self._enc_hist[b, 0] = self.count[b] * res
+
+    # ------------------------------------------------------------------- step
+    def advance(self, v_cmd: float | np.ndarray) -> StepResult:
+        """Apply the saturated command voltages issued now (a float or one per axis);
+        integrate one period of every axis."""
+        volts = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(v_cmd, dtype=np.float64), (self.n,))
+        )
+        out = self._out
+        if self._ring:
+            plant.step_many_fixed(
+                self._c_rows,
+                self._e,
+                self.x,
+                self.v,
+                self.direction,
+                self.count,
+                self._g,
+                volts,
+                self._ring_h,
+                self._ring_lag,
+                self._cmd_ring,
+                self._enc_ring,
+                out,
+            )
+            self._g += 1
+            self.k += 1
+        else:
+            plant.step_many(
+                self._c_rows,
+                self._e,
+                self.x,
+                self.v,
+                self.direction,
+                self.count,
+                self.k,
+                volts,
+                self._dur,
+                self._src,
+                self._cmd,
+                self._enc_hist,
+                out,
+            )
+        o = out.T.copy()
+        return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
+
+    def encoder_reading(self) -> np.ndarray:
+        """The readings the controller sees now (newest arrived through the sensor link)."""
+        if self._ring:
+            return self._enc_ring[(self._g - self._sensor_lag) % self._ring_len]
+        return self._enc_hist[self._bidx, self._sens[self._bidx, self.k]]
+
+    def hold(self, mask: np.ndarray, x_m: np.ndarray, count: np.ndarray) -> None:
+        """Put the axes in ``mask`` back at rest at step 0, at ``x_m`` with encoder
+        ``count`` (a batched env's copies that restarted this step and ignore it)."""
+        self.x[mask], self.count[mask] = x_m, count
+        self.v[mask] = 0.0
+        self.k[mask] = 0
+        self.direction[mask] = 1.0

@@ -42,6 +42,7 @@ from telesurg_env.effects import (
     TransportDelay,
 )
 from telesurg_env.params import AxisParams
+from telesurg_env.sensors import encoder_count
 
 __all__ = ["FRICTION_LAWS", "closed_loop_independent"]
 
@@ -196,14 +197,10 @@ def closed_loop_independent(
             if x_new < lo or x_new > hi:
                 x_new, v_new = min(max(x_new, lo), hi), 0.0
             if single:
-                count += int(
-                    cmd_dir
-                    * abs(
-                        math.floor(x_new / resolution_m + 0.5) - math.floor(x / resolution_m + 0.5)
-                    )
-                )
+                edges = encoder_count(x_new, resolution_m) - encoder_count(x, resolution_m)
+                count += int(cmd_dir * abs(edges))
             else:
-                count = math.floor(x_new / resolution_m + 0.5)
+                count = int(encoder_count(x_new, resolution_m))
             x, v = x_new, v_new
     xs[n] = count * resolution_m
     u[n] = u[n - 1]

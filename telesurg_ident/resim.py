@@ -18,6 +18,7 @@ import numpy as np
 
 from baselines.pi import PIController
 from telesurg_env.effects import Effect
+from telesurg_env.observation import ENCODER, ERROR, MM_PER_M, REFERENCE, ObservationLayout
 from telesurg_env.params import AxisParams
 from telesurg_env.simulator import AxisSimulator
 from telesurg_env.streams import Streams
@@ -106,14 +107,16 @@ def closed_loop(
         e0 = ref[0] - x0_m
         lim = pi.integrator_limit_v / ki_v_m_s
         pi._integral[:] = np.clip((u0_v - kp_v_m * e0) / ki_v_m_s - e0 * dt, -lim, lim)
-    obs = np.zeros(8)
+    obs = np.zeros(ObservationLayout().size)
     u = np.zeros(n + 1)
     x = np.zeros(n + 1)
     no_start = np.array([False])
     for k in range(n):
         enc = float(sim.encoder_reading())
         x[k] = enc
-        obs[0], obs[1], obs[2] = enc * 1e3, ref[k] * 1e3, (ref[k] - enc) * 1e3
+        obs[ENCODER] = enc * MM_PER_M
+        obs[REFERENCE] = ref[k] * MM_PER_M
+        obs[ERROR] = (ref[k] - enc) * MM_PER_M
         a, _ = pi.predict(obs, episode_start=no_start)
         u[k] = float(a[0]) * params.supply_v
         sim.advance(u[k])

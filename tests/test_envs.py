@@ -492,3 +492,59 @@ def test_record_video(tmp_path: Path) -> None:
         done = te or tr
     env.close()
     assert list((tmp_path / "videos").glob("*.mp4"))
+
+
+# ------------------------------------------------------- the observation layout, once
+@pytest.mark.parametrize("ref_history", [0, 3])
+def test_every_env_builds_its_observation_from_the_one_layout(ref_history: int) -> None:
+    """The single, batched and 4-DOF envs put each entry where
+    :mod:`telesurg_env.observation` says, and their bounds are the layout's."""
+    from telesurg_env.envs.vector import LeadScrewVectorEnv
+    from telesurg_env.observation import (
+        ENCODER,
+        ERROR,
+        M_PER_MM,
+        REFERENCE,
+        ObservationLayout,
+    )
+
+    lay = ObservationLayout(ref_history)
+    assert lay.size == 4 + ref_history
+    single = make_env(reference="sine", ref_history=ref_history)
+    vec = LeadScrewVectorEnv(2, reference="sine", ref_history=ref_history)
+    arm = gym.make(ARM_ID, ref_history=ref_history)
+    low, high = lay.bounds()
+    np.testing.assert_array_equal(single.observation_space.high, high)
+    np.testing.assert_array_equal(vec.single_observation_space.low, low)
+    np.testing.assert_array_equal(arm.observation_space.high, np.tile(high, 4))
+    single.reset(seed=1)
+    vec.reset(seed=1)
+    arm.reset(seed=1)
+    received, vreceived = [], []
+    for k in range(6):
+        a = np.array([0.3 * (-1) ** k], dtype=np.float32)
+        obs, *_, info = single.step(a)
+        vobs, *_ = vec.step(np.repeat(a[None], 2, axis=0))
+        aobs, *_ = arm.step(np.array([0.1, 0.1, 0.1, 0.0], dtype=np.float32))
+        received.append(obs[REFERENCE])
+        vreceived.append(vobs[0, REFERENCE])
+        assert obs[REFERENCE] * M_PER_MM == pytest.approx(info["received_reference_m"], abs=1e-6)
+        for o in (obs, vobs[0], aobs[: lay.size], aobs[lay.index(0, axis=2) :][: lay.size]):
+            assert o[ERROR] == pytest.approx(o[REFERENCE] - o[ENCODER], abs=1e-4)
+        assert obs[lay.previous_action] == pytest.approx(a[0])
+        assert aobs[lay.index(lay.previous_action, axis=1)] == pytest.approx(0.1)
+        past = received[-2::-1][:ref_history]
+        if len(past) == ref_history:
+            np.testing.assert_array_equal(obs[lay.history], past)
+            np.testing.assert_array_equal(vobs[0, lay.history], vreceived[-2::-1][:ref_history])
+        assert vobs[0, lay.previous_action] == pytest.approx(a[0])
+
+
+def test_controllers_read_the_layouts_indices() -> None:
+    from baselines.pi import ERROR_INDEX
+    from telesurg_env.observation import ERROR, ObservationLayout
+
+    assert ERROR_INDEX == ERROR
+    assert ObservationLayout.from_size(8) == ObservationLayout(4)
+    with pytest.raises(ValueError, match="ref_history"):
+        ObservationLayout(-1)

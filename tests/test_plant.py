@@ -27,7 +27,7 @@ from helpers import (
 from telesurg_env.channels import LinkParams
 from telesurg_env.effects import CoulombFriction, CurrentLimit, StribeckFriction
 from telesurg_env.params import paper_axis
-from telesurg_env.simulator import AxisSimulator
+from telesurg_env.simulator import AxisSimulator, BatchedAxisSimulator, StepResult
 
 
 def run_constant(env: Any, action: float, n: int) -> list[dict[str, Any]]:
@@ -472,9 +472,9 @@ def test_electrical_energy_equals_v_times_current_for_constant_drive() -> None:
 # ---------------------------------------------------------- scalar vs array backend
 def _drive_pair(
     params_list: list[Any], sim_kwargs: dict[str, Any], n: int, rng: np.random.Generator
-) -> tuple[list[AxisSimulator], AxisSimulator, list[tuple[np.ndarray, np.ndarray]]]:
+) -> tuple[list[AxisSimulator], BatchedAxisSimulator, list[tuple[np.ndarray, np.ndarray]]]:
     singles = [AxisSimulator(p, **sim_kwargs) for p in params_list]
-    batch = AxisSimulator(list(params_list), **sim_kwargs)
+    batch = BatchedAxisSimulator(list(params_list), **sim_kwargs)
     for i, s in enumerate(singles):
         s.reset(n, fresh_rngs(i))
     batch.reset(n, [fresh_rngs(i) for i in range(len(params_list))])
@@ -722,3 +722,45 @@ def test_inverse_deadzone_with_a_current_limit() -> None:
     np.testing.assert_array_equal(capped, free)
     with pytest.raises(ValueError, match="no voltage moves the carriage from rest up"):
         plant.inverse_deadzone_v(p, 1.0, terms=terms(20.0))  # R_a I_max = 4.1 V < 6.1 V
+
+
+# ------------------------------------------------- one axis vs N axes: two classes
+def test_scalar_and_batched_simulators_have_only_their_own_methods() -> None:
+    """The scalar axis has no batched bookkeeping and the batched axis no scalar-only
+    routines (replay, homing, extend): nothing that raises in the wrong mode."""
+    p = paper_axis("z")
+    one = AxisSimulator(p, dt=0.01)
+    many = BatchedAxisSimulator([p, p], dt=0.01)
+    for name in ("reset_one", "allocate", "hold"):
+        assert not hasattr(one, name), name
+    for name in ("replay", "home", "extend"):
+        assert not hasattr(many, name), name
+    assert not hasattr(one, "batched") and not hasattr(many, "batched")
+    assert isinstance(one.supply_v, float) and many.supply_v.shape == (2,)
+
+
+def test_simulators_reject_the_other_kind_of_params() -> None:
+    p = paper_axis("z")
+    with pytest.raises(TypeError, match="BatchedAxisSimulator"):
+        AxisSimulator([p, p], dt=0.01)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="AxisSimulator"):
+        BatchedAxisSimulator(p, dt=0.01)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="one dict per axis"):
+        BatchedAxisSimulator([p, p], dt=0.01).reset(10, [fresh_rngs(0)])
+
+
+@pytest.mark.parametrize("links", [{}, {"actuation": LinkParams(0.003, jitter_s=0.002)}])
+def test_both_simulators_return_a_named_step_result(links: dict[str, Any]) -> None:
+    """Fields by name, floats for one axis and arrays for N (ring or table links)."""
+    p = paper_axis("z")
+    one = AxisSimulator(p, dt=0.01, **links)
+    many = BatchedAxisSimulator([p, p, p], dt=0.01, **links)
+    one.reset(20, fresh_rngs(0))
+    many.reset(20, [fresh_rngs(0), fresh_rngs(1), fresh_rngs(2)])
+    r1 = one.advance(p.supply_v)
+    rn = many.advance(np.full(3, p.supply_v))
+    assert isinstance(r1, StepResult) and isinstance(rn, StepResult)
+    assert r1.peak_power_w > 0 and isinstance(r1.hit_stop, bool)
+    assert rn.current_a.shape == (3,) and rn.hit_stop.dtype == bool
+    assert rn.x[0] == pytest.approx(r1.x, rel=1e-12)
+    assert rn.peak_power_w[0] == pytest.approx(r1.peak_power_w, rel=1e-12)

@@ -11,7 +11,15 @@ from gymnasium import spaces
 
 from telesurg_env.command import command_trace
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
-from telesurg_env.envs.lead_screw import POSITION_BOUND_MM, observation_bounds
+from telesurg_env.observation import (
+    ENCODER,
+    ERROR,
+    M_PER_MM,
+    MM_PER_M,
+    POSITION_BOUND_MM,
+    REFERENCE,
+    ObservationLayout,
+)
 from telesurg_env.params import AXIS_NAMES, ArmParams, IRCameraParams, StepperParams
 from telesurg_env.references import Reference, make_reference
 from telesurg_env.rendering import FramePresenter, HumanWindow, draw_bands
@@ -167,7 +175,8 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self._cameras = tuple(c.camera for c in self.configs)
         self._theta_camera = theta_camera(self._cameras[0])
         self._hist = cfg.ref_history
-        low1, high1 = observation_bounds(self._hist)
+        self.layout = ObservationLayout(self._hist)
+        low1, high1 = self.layout.bounds()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = spaces.Box(np.tile(low1, 4), np.tile(high1, 4), dtype=np.float32)
         self._inv_err2 = 1.0 / cfg.error_scale_m**2
@@ -212,7 +221,7 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self._surgeon = np.stack([t.surgeon_m for t in traces])
         rec = np.stack([t.received_m for t in traces])
         # Bounded like the observation space (x, y, z in mm; theta in degrees).
-        rec[:3] = np.clip(rec[:3], -POSITION_BOUND_MM * 1e-3, POSITION_BOUND_MM * 1e-3)
+        rec[:3] = np.clip(rec[:3], -POSITION_BOUND_MM * M_PER_MM, POSITION_BOUND_MM * M_PER_MM)
         rec[3] = np.clip(rec[3], -np.radians(POSITION_BOUND_MM), np.radians(POSITION_BOUND_MM))
         self._received = np.concatenate([np.repeat(rec[:, :1], self._hist, axis=1), rec], axis=1)
         self._horizon = n
@@ -240,20 +249,26 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         return np.array([s.x for s in self.sims])
 
     def _obs(self) -> np.ndarray:
+        """Four blocks of :mod:`telesurg_env.observation`: x, y, z in mm, theta in degrees."""
         j = self._k + self._hist
         h = self._hist
-        blocks = []
+        lay = self.layout
+        obs = np.empty((4, lay.size), dtype=np.float32)
         for i in range(4):
             if i < 3:
-                enc = self.sims[i].encoder_reading() * 1e3
-                rec = self._received[i] * 1e3
+                enc = self.sims[i].encoder_reading() * MM_PER_M
+                rec = self._received[i] * MM_PER_M
             else:
                 enc = math.degrees(self._theta_cmd)
                 rec = np.degrees(self._received[i])
             enc = min(max(enc, -POSITION_BOUND_MM), POSITION_BOUND_MM)
             ref = rec[j]
-            blocks.append([enc, ref, ref - enc, *rec[j - h : j][::-1], self._last_action[i]])
-        return np.array(blocks, dtype=np.float32).reshape(-1)
+            obs[i, ENCODER] = enc
+            obs[i, REFERENCE] = ref
+            obs[i, ERROR] = ref - enc
+            obs[i, lay.history] = rec[j - h : j][::-1]
+            obs[i, lay.previous_action] = self._last_action[i]
+        return obs.reshape(-1)
 
     # ------------------------------------------------------------------- step
     def step(
@@ -287,12 +302,12 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
             self._theta = min(max(self._theta + taken * self._step_rad, -lim), lim)
         self._k = k = self._k + 1
         self._last_action = a
-        x = np.array([o[0] for o in out])
+        x = np.array([o.x for o in out])
         surgeon = self._surgeon[:3, k]
         received = self._received[:3, k + self._hist]
         err = surgeon - x
         e = err if self._use_surgeon else received - x
-        e_el = np.array([o[2] for o in out])
+        e_el = np.array([o.electrical_j for o in out])
         power = e_el / self.dt
         theta_err_deg = math.degrees(self._surgeon[3, k] - self._theta)
         reward = (
@@ -302,25 +317,25 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         )
         info = {
             "true_position_m": x,
-            "true_velocity_m_s": np.array([o[1] for o in out]),
+            "true_velocity_m_s": np.array([o.v for o in out]),
             "true_error_m": err,
             "received_error_m": received - x,
             "surgeon_position_m": surgeon,
             "received_reference_m": received,
             "voltage_v": a[:3] * np.array([s.params[0].supply_v for s in self.sims]),
-            "current_a": np.array([o[6] for o in out]),
+            "current_a": np.array([o.current_a for o in out]),
             "power_w": power,
-            "peak_power_w": np.array([o[5] for o in out]),
+            "peak_power_w": np.array([o.peak_power_w for o in out]),
             "arm_power_w": float(np.sum(power)),
             "energy_j": e_el,
-            "copper_loss_j": np.array([o[3] for o in out]),
-            "friction_loss_j": np.array([o[4] for o in out]),
+            "copper_loss_j": np.array([o.copper_j for o in out]),
+            "friction_loss_j": np.array([o.friction_j for o in out]),
             "theta_rad": self._theta,
             "theta_commanded_rad": self._theta_cmd,
             "theta_error_rad": self._surgeon[3, k] - self._theta,
             "time_s": k * self.dt,
         }
-        hit = any(bool(o[7]) for o in out)
+        hit = any(bool(o.hit_stop) for o in out)
         if self.render_mode == "human":
             self.render()
         return self._obs(), reward, hit, False, info

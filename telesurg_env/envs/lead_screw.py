@@ -13,28 +13,26 @@ from gymnasium import spaces
 from telesurg_env.command import command_trace
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.effects import make_effect
+from telesurg_env.observation import (
+    ENCODER,
+    ERROR,
+    M_PER_MM,
+    MM_PER_M,
+    POSITION_BOUND_MM,
+    REFERENCE,
+    ObservationLayout,
+    observation_bounds,
+)
 from telesurg_env.params import AxisParams
 from telesurg_env.references import make_reference
 from telesurg_env.rendering import FramePresenter, HumanWindow, draw_bands
 from telesurg_env.simulator import AxisSimulator
 from telesurg_env.streams import Streams
 
-__all__ = ["LeadScrewEnv", "observation_bounds"]
-
-#: Bounds of position-like observation entries (mm): the travel and the camera's view
-#: are far inside; a drifting single-channel encoder is clipped here.
-POSITION_BOUND_MM = 1000.0
+# observation_bounds and POSITION_BOUND_MM are re-exported for older imports.
+__all__ = ["POSITION_BOUND_MM", "LeadScrewEnv", "observation_bounds"]
 
 _RESET_OPTIONS = ("reference",)
-
-
-def observation_bounds(ref_history: int) -> tuple[np.ndarray, np.ndarray]:
-    """Low and high bounds of one axis's observation block."""
-    n = 4 + ref_history
-    high = np.full(n, POSITION_BOUND_MM, dtype=np.float32)
-    high[2] = 2 * POSITION_BOUND_MM
-    high[-1] = 1.0
-    return -high, high
 
 
 class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
@@ -150,7 +148,11 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self._camera = cfg.camera
         self._reference = cfg.reference
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = observation_bounds(cfg.ref_history)
+        self.layout = ObservationLayout(cfg.ref_history)
+        low, high = self.layout.bounds()
+        self._obs_size = self.layout.size
+        self._past_slice = self.layout.history
+        self._prev_index = self.layout.previous_action
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         # Constants copied once, so step reads like the equations.
         self._supply_v = self.params.supply_v
@@ -208,7 +210,7 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
             rngs=rngs,
         )
         self._surgeon = trace.surgeon_m.tolist()
-        received = np.clip(trace.received_m * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        received = np.clip(trace.received_m * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
         self._received_mm = [float(received[0])] * self._hist + received.tolist()
         if self._horizon:
             self.sim.extend(n, rngs)
@@ -244,16 +246,19 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         return self._obs(), self._info_at_reset()
 
     def _obs(self) -> np.ndarray:
-        enc_mm = self.sim.encoder_reading() * 1e3
+        """The observation block (:mod:`telesurg_env.observation`)."""
+        enc_mm = self.sim.encoder_reading() * MM_PER_M
         bound = POSITION_BOUND_MM
         enc_mm = -bound if enc_mm < -bound else (bound if enc_mm > bound else enc_mm)
         j = self._k + self._hist
         rec = self._received_mm
-        ref_mm = rec[j]
-        return np.array(
-            [enc_mm, ref_mm, ref_mm - enc_mm, *rec[j - self._hist : j][::-1], self._last_action],
-            dtype=np.float32,
-        )
+        obs = np.empty(self._obs_size, dtype=np.float32)
+        obs[ENCODER] = enc_mm
+        obs[REFERENCE] = rec[j]
+        obs[ERROR] = rec[j] - enc_mm
+        obs[self._past_slice] = rec[j - self._hist : j][::-1]
+        obs[self._prev_index] = self._last_action
+        return obs
 
     def _info_at_reset(self) -> dict[str, Any]:
         x = self.sim.x
@@ -295,7 +300,7 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self._last_volts = volts
         dt = self.dt
         surgeon = self._surgeon[k]
-        received = self._received_mm[k + self._hist] * 1e-3
+        received = self._received_mm[k + self._hist] * M_PER_MM
         err = surgeon - x
         e = err if self._use_surgeon else received - x
         power = e_el / dt
@@ -345,7 +350,7 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
             "home": p.home_switch_m,
             "position": self.sim.x,
             "surgeon": self._surgeon[k] if self._horizon else 0.0,
-            "received": self._received_mm[k + self._hist] * 1e-3 if self._horizon else 0.0,
+            "received": self._received_mm[k + self._hist] * M_PER_MM if self._horizon else 0.0,
             "encoder": self.sim.encoder_reading() if self._horizon else 0.0,
             "label_level": self._last_volts / p.supply_v if self._horizon else 0.0,
         }

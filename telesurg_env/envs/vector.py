@@ -12,8 +12,16 @@ from gymnasium.vector.utils import batch_space
 
 from telesurg_env.command import command_trace
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
-from telesurg_env.envs.lead_screw import POSITION_BOUND_MM, observation_bounds
-from telesurg_env.simulator import AxisSimulator
+from telesurg_env.observation import (
+    ENCODER,
+    ERROR,
+    M_PER_MM,
+    MM_PER_M,
+    POSITION_BOUND_MM,
+    REFERENCE,
+    ObservationLayout,
+)
+from telesurg_env.simulator import BatchedAxisSimulator
 from telesurg_env.streams import Streams
 
 __all__ = ["LeadScrewVectorEnv"]
@@ -66,7 +74,7 @@ class LeadScrewVectorEnv(VectorEnv):
         self.params = cfg.axis_params
         self.dt = cfg.dt
         self.horizon = int(max_episode_steps)
-        self.sim = AxisSimulator(
+        self.sim = BatchedAxisSimulator(
             [self.params] * num_envs,
             dt=cfg.dt,
             effects=cfg.effects,
@@ -78,7 +86,8 @@ class LeadScrewVectorEnv(VectorEnv):
         )
         self._camera = cfg.camera
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = observation_bounds(cfg.ref_history)
+        self.layout = ObservationLayout(cfg.ref_history)
+        low, high = self.layout.bounds()
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -120,7 +129,7 @@ class LeadScrewVectorEnv(VectorEnv):
         surgeon, received = self._surgeon[row], self._received_mm[row]
         surgeon[:h] = trace.surgeon_m[0]
         surgeon[h:] = trace.surgeon_m
-        rec_mm = np.clip(trace.received_m * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        rec_mm = np.clip(trace.received_m * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
         received[:h] = rec_mm[0]
         received[h:] = rec_mm
         self.sim.reset_one(b, rngs, 0.0)
@@ -156,17 +165,17 @@ class LeadScrewVectorEnv(VectorEnv):
 
     def _obs(self) -> np.ndarray:
         bound = POSITION_BOUND_MM
-        enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * 1e3, -bound), bound)
+        enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * MM_PER_M, -bound), bound)
         at = self._row + self._k
         ref = np.take(self._received_mm, at)
-        h = self._hist
-        obs = np.empty((self.num_envs, 4 + h), dtype=np.float32)
-        obs[:, 0] = enc_mm
-        obs[:, 1] = ref
-        obs[:, 2] = ref - enc_mm
-        if h:
-            obs[:, 3 : 3 + h] = np.take(self._received_mm, at[:, None] + self._past)
-        obs[:, 3 + h] = self._last_action
+        lay = self.layout
+        obs = np.empty((self.num_envs, lay.size), dtype=np.float32)
+        obs[:, ENCODER] = enc_mm
+        obs[:, REFERENCE] = ref
+        obs[:, ERROR] = ref - enc_mm
+        if self._hist:
+            obs[:, lay.history] = np.take(self._received_mm, at[:, None] + self._past)
+        obs[:, lay.previous_action] = self._last_action
         return obs
 
     def step(
@@ -195,17 +204,13 @@ class LeadScrewVectorEnv(VectorEnv):
         k = self._k = self._k + 1
         if self._any_autoreset:
             # Restarted copies stay where reset put them (at rest, 0 V, step 0).
-            sim = self.sim
-            sim.x[reset_now], sim.count[reset_now] = saved
-            sim.v[reset_now] = 0.0
-            sim.k[reset_now] = 0
-            sim.direction[reset_now] = 1.0
-            x = sim.x.copy()
+            self.sim.hold(reset_now, *saved)
+            x = self.sim.x.copy()
             k = self._k = np.where(reset_now, 0, k)
         self._last_action = a
         at = self._row + k
         surgeon = np.take(self._surgeon, at)
-        received = np.take(self._received_mm, at) * 1e-3
+        received = np.take(self._received_mm, at) * M_PER_MM
         err = surgeon - x
         e = err if self._use_surgeon else received - x
         power = e_el * (1.0 / self.dt)
