@@ -20,6 +20,23 @@ from telesurg_env.params import paper_axis
 
 ENV_IDS = [ENV_ID, ARM_ID]
 INFO_KEYS = ("true_position_m", "true_velocity_m_s", "true_error_m", "power_w", "current_a")
+#: Every key of the single-axis env's ``info`` (step and reset).
+STEP_INFO_KEYS = (
+    "true_position_m",
+    "true_velocity_m_s",
+    "true_error_m",
+    "received_error_m",
+    "surgeon_position_m",
+    "received_reference_m",
+    "voltage_v",
+    "current_a",
+    "power_w",
+    "peak_power_w",
+    "energy_j",
+    "copper_loss_j",
+    "friction_loss_j",
+    "time_s",
+)
 
 
 # ---------------------------------------------------------------- conformance
@@ -137,22 +154,7 @@ def compare_vector_with_singles(
     n_envs: int = 3,
     n_steps: int = 200,
     seed: int = 3,
-    info_keys: tuple[str, ...] = (
-        "true_position_m",
-        "true_velocity_m_s",
-        "true_error_m",
-        "received_error_m",
-        "surgeon_position_m",
-        "received_reference_m",
-        "voltage_v",
-        "current_a",
-        "power_w",
-        "peak_power_w",
-        "energy_j",
-        "copper_loss_j",
-        "friction_loss_j",
-        "time_s",
-    ),
+    info_keys: tuple[str, ...] = STEP_INFO_KEYS,
     action_fn: Any = None,
 ) -> dict[str, Any]:
     """Step ``gym.make_vec`` and N ``gym.make`` envs (seeds ``seed + i``) with the same
@@ -163,10 +165,11 @@ def compare_vector_with_singles(
     all compared steps), so that a caller can check the comparison was not vacuous."""
     venv = gym.make_vec(ENV_ID, num_envs=n_envs, max_episode_steps=60, **kwargs)
     envs = [gym.make(ENV_ID, max_episode_steps=60, **kwargs) for _ in range(n_envs)]
-    obs_v, _ = venv.reset(seed=seed)
+    obs_v, info_v = venv.reset(seed=seed)
     for i, e in enumerate(envs):
-        o, _ = e.reset(seed=seed + i)
+        o, info = e.reset(seed=seed + i)
         np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4)
+        _assert_vector_info_matches(info_v, i, info, info_keys, "reset")
     rng = np.random.default_rng(1)
     done = np.zeros(n_envs, dtype=bool)
     stats: dict[str, Any] = {"terminated": 0, "truncated": 0}
@@ -180,16 +183,17 @@ def compare_vector_with_singles(
         obs_v, r_v, te_v, tr_v, info_v = venv.step(a)
         for i, e in enumerate(envs):
             if done[i]:
-                o, _ = e.reset()  # next-step autoreset: the vector env returns reset obs
+                o, info = e.reset()  # next-step autoreset: the vector env returns reset obs
                 np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4, err_msg=f"t={t} i={i}")
                 assert r_v[i] == 0.0 and not te_v[i] and not tr_v[i]
+                _assert_vector_info_matches(info_v, i, info, info_keys, f"autoreset t={t}")
                 continue
             o, r, te, tr, info = e.step(a[i])
             assert (bool(te_v[i]), bool(tr_v[i])) == (te, tr), f"t={t} i={i}"
             np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4, err_msg=f"t={t} i={i}")
             assert r_v[i] == pytest.approx(r, rel=1e-9, abs=1e-9), f"t={t} i={i}"
+            _assert_vector_info_matches(info_v, i, info, info_keys, f"t={t}")
             for k in info_keys:
-                assert info_v[k][i] == pytest.approx(info[k], rel=1e-9, abs=1e-9), (k, t, i)
                 seen[k].append(float(info[k]))
             stats["terminated"] += te
             stats["truncated"] += tr
@@ -197,6 +201,19 @@ def compare_vector_with_singles(
     venv.close()
     stats["seen"] = {k: np.asarray(v) for k, v in seen.items()}
     return stats
+
+
+def _assert_vector_info_matches(
+    info_v: dict[str, Any], i: int, info: dict[str, Any], keys: Any, when: str
+) -> None:
+    """Copy ``i`` of a vector ``info`` holds the single env's ``info`` (reset or step:
+    the same keys), each key with Gymnasium's ``_key`` mask set for that copy."""
+    assert set(info) == set(STEP_INFO_KEYS), (when, sorted(set(STEP_INFO_KEYS) ^ set(info)))
+    assert {k for k in info_v if not k.startswith("_")} == set(info), when
+    for k in keys:
+        assert info_v[k][i] == pytest.approx(info[k], rel=1e-9, abs=1e-9), (k, when, i)
+        mask = info_v[f"_{k}"]
+        assert mask.dtype == np.bool_ and mask.shape == (len(info_v[k]),) and mask[i], (k, when)
 
 
 SHORT_TRAVEL = paper_axis("z").with_(travel_min_m=-0.03, travel_max_m=0.03, home_switch_m=-0.025)
@@ -548,3 +565,23 @@ def test_controllers_read_the_layouts_indices() -> None:
     assert ObservationLayout.from_size(8) == ObservationLayout(4)
     with pytest.raises(ValueError, match="ref_history"):
         ObservationLayout(-1)
+
+
+def test_vector_env_info_has_the_keys_and_masks_of_gymnasiums_sync_vector_env() -> None:
+    """Gymnasium's own ``SyncVectorEnv`` over the single env is the reference for the
+    ``info`` layout: the same keys, each with its boolean ``_key`` mask, at reset, on
+    a step, and on the step where a copy autoresets."""
+    kwargs = {"num_envs": 2, "max_episode_steps": 3}
+    ours = gym.make_vec(ENV_ID, **kwargs)
+    sync = gym.make_vec(ENV_ID, vectorization_mode="sync", **kwargs)
+    assert type(sync).__name__ == "SyncVectorEnv" and type(ours).__name__ != "SyncVectorEnv"
+    pairs = [(ours.reset(seed=0)[1], sync.reset(seed=0)[1])]
+    for _ in range(4):  # 3 steps, then the autoreset step
+        a = np.full((2, 1), 0.5, dtype=np.float32)
+        pairs.append((ours.step(a)[4], sync.step(a)[4]))
+    for mine, theirs in pairs:
+        assert set(mine) == set(theirs)
+        for key in theirs:
+            if key.startswith("_"):
+                assert mine[key].dtype == np.bool_
+                np.testing.assert_array_equal(mine[key], theirs[key])

@@ -261,11 +261,25 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         return obs
 
     def _info_at_reset(self) -> dict[str, Any]:
+        """The step's ``info`` keys at the episode's start: at rest, nothing driven
+        yet (no energy, current or power), time 0."""
         x = self.sim.x
+        received = self._received_mm[self._hist] * M_PER_MM
+        surgeon = self._surgeon[0]
         return {
             "true_position_m": x,
             "true_velocity_m_s": 0.0,
-            "true_error_m": self._surgeon[0] - x,
+            "true_error_m": surgeon - x,
+            "received_error_m": received - x,
+            "surgeon_position_m": surgeon,
+            "received_reference_m": received,
+            "voltage_v": 0.0,
+            "current_a": 0.0,
+            "power_w": 0.0,
+            "peak_power_w": 0.0,
+            "energy_j": 0.0,
+            "copper_loss_j": 0.0,
+            "friction_loss_j": 0.0,
             "time_s": 0.0,
         }
 

@@ -26,6 +26,17 @@ from telesurg_env.streams import Streams
 
 __all__ = ["LeadScrewVectorEnv"]
 
+#: The ``info`` entries that are zero at an episode's start (nothing driven yet).
+_AT_REST_KEYS = (
+    "voltage_v",
+    "current_a",
+    "power_w",
+    "peak_power_w",
+    "energy_j",
+    "copper_loss_j",
+    "friction_loss_j",
+)
+
 
 class LeadScrewVectorEnv(VectorEnv):
     """N independent copies of :class:`~telesurg_env.envs.lead_screw.LeadScrewEnv`,
@@ -33,7 +44,8 @@ class LeadScrewVectorEnv(VectorEnv):
     single env's period, looped over the copies).
 
     Same observation, action, reward, termination and ``info`` keys as the single env
-    (``info`` values are arrays of shape ``(num_envs,)``). Seeding follows
+    (``info`` values are arrays of shape ``(num_envs,)``, each with Gymnasium's boolean
+    mask ``info["_" + key]``; ``reset`` reports the same keys as ``step``). Seeding follows
     Gymnasium's ``SyncVectorEnv``: ``reset(seed=s)`` seeds copy ``i`` with ``s + i``,
     so copy ``i`` reproduces ``gym.make("TeleSurg/LeadScrew-v0", ...)`` reset with
     seed ``s + i``, step for step. Autoreset is Gymnasium's default "next step" mode.
@@ -155,13 +167,28 @@ class LeadScrewVectorEnv(VectorEnv):
         self._autoreset[:] = False
         self._any_autoreset = False
         x = self.sim.x.copy()
+        zeros = np.zeros(self.num_envs)
+        at = self._row + self._k
+        surgeon = np.take(self._surgeon, at)
+        received = np.take(self._received_mm, at) * M_PER_MM
         info = {
             "true_position_m": x,
-            "true_velocity_m_s": np.zeros(self.num_envs),
-            "true_error_m": np.take(self._surgeon, self._row) - x,
-            "time_s": np.zeros(self.num_envs),
+            "true_velocity_m_s": zeros,
+            "true_error_m": surgeon - x,
+            "received_error_m": received - x,
+            "surgeon_position_m": surgeon,
+            "received_reference_m": received,
+            **{key: zeros.copy() for key in _AT_REST_KEYS},
+            "time_s": zeros.copy(),
         }
-        return self._obs(), info
+        return self._obs(), self._with_masks(info)
+
+    def _with_masks(self, info: dict[str, Any]) -> dict[str, Any]:
+        """Gymnasium's vector ``info`` convention: beside each key ``k`` a boolean
+        array ``_k`` saying which copies set it (here every copy sets every key: a copy
+        that restarted this step reports its reset's values)."""
+        n = self.num_envs
+        return {**info, **{f"_{key}": np.ones(n, dtype=np.bool_) for key in info}}
 
     def _obs(self) -> np.ndarray:
         bound = POSITION_BOUND_MM
@@ -223,6 +250,12 @@ class LeadScrewVectorEnv(VectorEnv):
             rewards = np.where(reset_now, 0.0, rewards)
         self._autoreset = terminated | truncated
         self._any_autoreset = bool(self._autoreset.any())
+        if self._any_autoreset:
+            # What a restarted copy's reset reports: at rest, nothing driven yet.
+            v = np.where(reset_now, 0.0, v)
+            current, peak = np.where(reset_now, 0.0, current), np.where(reset_now, 0.0, peak)
+            e_el, power = np.where(reset_now, 0.0, e_el), np.where(reset_now, 0.0, power)
+            e_cu, e_fr = np.where(reset_now, 0.0, e_cu), np.where(reset_now, 0.0, e_fr)
         info = {
             "true_position_m": np.array(x),  # copies: the simulator's state moves on
             "true_velocity_m_s": np.array(v),
@@ -239,7 +272,7 @@ class LeadScrewVectorEnv(VectorEnv):
             "friction_loss_j": e_fr,
             "time_s": k * self.dt,
         }
-        return self._obs(), rewards, terminated, truncated, info
+        return self._obs(), rewards, terminated, truncated, self._with_masks(info)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
