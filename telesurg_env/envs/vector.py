@@ -24,7 +24,25 @@ from telesurg_env.observation import (
 from telesurg_env.simulator import BatchedAxisSimulator
 from telesurg_env.streams import Streams
 
-__all__ = ["LeadScrewVectorEnv"]
+__all__ = ["INFO_KEYS", "LeadScrewVectorEnv"]
+
+#: The ``info`` keys of a step and a reset (the single env's), each with its ``_key`` mask.
+INFO_KEYS = (
+    "true_position_m",
+    "true_velocity_m_s",
+    "true_error_m",
+    "received_error_m",
+    "surgeon_position_m",
+    "received_reference_m",
+    "voltage_v",
+    "current_a",
+    "power_w",
+    "peak_power_w",
+    "energy_j",
+    "copper_loss_j",
+    "friction_loss_j",
+    "time_s",
+)
 
 #: The ``info`` entries that are zero at an episode's start (nothing driven yet).
 _AT_REST_KEYS = (
@@ -38,6 +56,11 @@ _AT_REST_KEYS = (
 )
 
 
+def _where(mask: np.ndarray, chosen: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
+    """Per key, ``chosen``'s value for the copies in ``mask`` and ``other``'s elsewhere."""
+    return {key: np.where(mask, chosen[key], value) for key, value in other.items()}
+
+
 class LeadScrewVectorEnv(VectorEnv):
     """N independent copies of :class:`~telesurg_env.envs.lead_screw.LeadScrewEnv`,
     integrated together by the compiled plant (:func:`telesurg_env.plant.step_many`: the
@@ -48,7 +71,10 @@ class LeadScrewVectorEnv(VectorEnv):
     mask ``info["_" + key]``; ``reset`` reports the same keys as ``step``). Seeding follows
     Gymnasium's ``SyncVectorEnv``: ``reset(seed=s)`` seeds copy ``i`` with ``s + i``,
     so copy ``i`` reproduces ``gym.make("TeleSurg/LeadScrew-v0", ...)`` reset with
-    seed ``s + i``, step for step. Autoreset is Gymnasium's default "next step" mode.
+    seed ``s + i``, step for step. Autoreset is Gymnasium's default "next step" mode,
+    or its "same step" mode (the final observation and info in ``info["final_obs"]``
+    and ``info["final_info"]``; what SB3's adapter,
+    :class:`agents.vec_env.TeleSurgVecEnv`, uses).
 
     Parameters
     ----------
@@ -56,6 +82,8 @@ class LeadScrewVectorEnv(VectorEnv):
         Number of copies.
     max_episode_steps : int
         Truncation horizon (``gym.make_vec`` passes the registered 1000).
+    autoreset_mode : AutoresetMode or str
+        ``"NextStep"`` (default) or ``"SameStep"``.
     **kwargs
         The single env's keyword arguments (validated the same way).
 
@@ -70,9 +98,26 @@ class LeadScrewVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int = 1000, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int = 1000,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in modes:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in modes]}, got {autoreset_mode!r}"
+            )
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self._same_step = mode == AutoresetMode.SAME_STEP
         if (
             isinstance(max_episode_steps, bool)
             or not isinstance(max_episode_steps, int)
@@ -166,12 +211,18 @@ class LeadScrewVectorEnv(VectorEnv):
             self._reset_one(b)
         self._autoreset[:] = False
         self._any_autoreset = False
+        return self._obs(), self._with_masks(self._rest_info())
+
+    def _rest_info(self) -> dict[str, Any]:
+        """The ``info`` a copy reports at its episode's start (the single env's reset
+        info), computed for every copy from its current state: right for the copies
+        that have just been reset."""
         x = self.sim.x.copy()
         zeros = np.zeros(self.num_envs)
         at = self._row + self._k
         surgeon = np.take(self._surgeon, at)
         received = np.take(self._received_mm, at) * M_PER_MM
-        info = {
+        return {
             "true_position_m": x,
             "true_velocity_m_s": zeros,
             "true_error_m": surgeon - x,
@@ -181,14 +232,16 @@ class LeadScrewVectorEnv(VectorEnv):
             **{key: zeros.copy() for key in _AT_REST_KEYS},
             "time_s": zeros.copy(),
         }
-        return self._obs(), self._with_masks(info)
 
-    def _with_masks(self, info: dict[str, Any]) -> dict[str, Any]:
+    def _with_masks(self, info: dict[str, Any], mask: np.ndarray | None = None) -> dict[str, Any]:
         """Gymnasium's vector ``info`` convention: beside each key ``k`` a boolean
-        array ``_k`` saying which copies set it (here every copy sets every key: a copy
-        that restarted this step reports its reset's values)."""
+        array ``_k`` saying which copies set it: here every copy sets every key (a
+        copy that restarted this step reports its reset's values), or the copies in
+        ``mask`` (a same-step autoreset's ``final_info``)."""
         n = self.num_envs
-        return {**info, **{f"_{key}": np.ones(n, dtype=np.bool_) for key in info}}
+        if mask is None:
+            return {**info, **{f"_{key}": np.ones(n, dtype=np.bool_) for key in info}}
+        return {**info, **{f"_{key}": mask.copy() for key in info}}
 
     def _obs(self) -> np.ndarray:
         bound = POSITION_BOUND_MM
@@ -248,14 +301,9 @@ class LeadScrewVectorEnv(VectorEnv):
             terminated = terminated & ~reset_now
             truncated = truncated & ~reset_now
             rewards = np.where(reset_now, 0.0, rewards)
-        self._autoreset = terminated | truncated
-        self._any_autoreset = bool(self._autoreset.any())
-        if self._any_autoreset:
-            # What a restarted copy's reset reports: at rest, nothing driven yet.
-            v = np.where(reset_now, 0.0, v)
-            current, peak = np.where(reset_now, 0.0, current), np.where(reset_now, 0.0, peak)
-            e_el, power = np.where(reset_now, 0.0, e_el), np.where(reset_now, 0.0, power)
-            e_cu, e_fr = np.where(reset_now, 0.0, e_cu), np.where(reset_now, 0.0, e_fr)
+        if not self._same_step:
+            self._autoreset = terminated | truncated
+            self._any_autoreset = bool(self._autoreset.any())
         info = {
             "true_position_m": np.array(x),  # copies: the simulator's state moves on
             "true_velocity_m_s": np.array(v),
@@ -272,6 +320,27 @@ class LeadScrewVectorEnv(VectorEnv):
             "friction_loss_j": e_fr,
             "time_s": k * self.dt,
         }
+        if self._any_autoreset:
+            # A copy that restarted this step reports its reset's info.
+            info = _where(reset_now, self._rest_info(), info)
+        done = terminated | truncated
+        if self._same_step and done.any():
+            # Gymnasium's same-step autoreset: the final observation and info go into
+            # info["final_obs"] / info["final_info"], the copy starts its next episode.
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            ended = np.flatnonzero(done)
+            last = self._obs()
+            for b in ended:
+                final_obs[b] = last[b]
+                self._reset_one(int(b))
+            final_info = self._with_masks(
+                {key: np.where(done, value, np.zeros_like(value)) for key, value in info.items()},
+                done,
+            )
+            info = self._with_masks(_where(done, self._rest_info(), info))
+            info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+            info["final_info"], info["_final_info"] = final_info, done.copy()
+            return self._obs(), rewards, terminated, truncated, info
         return self._obs(), rewards, terminated, truncated, self._with_masks(info)
 
     def close_extras(self, **kwargs: Any) -> None:
