@@ -3,7 +3,10 @@
 One horizontal band per axis: the screw and its end stops (grey), the home switch
 (black tick), the carriage (blue block at its true position), the surgeon's true
 position (green marker), the reference as received (red marker) and the encoder
-reading (orange marker). Gymnasium's ``RecordVideo`` takes these frames as they are.
+reading (orange marker), the axis's name in its top-right corner, and under the first
+band a legend of the markers' colours. Gymnasium's ``RecordVideo`` takes these frames
+as they are; the envs set ``metadata["render_fps"]`` to ``1 / dt`` (one frame per
+control period), so that a recorded video runs in real time.
 """
 
 from __future__ import annotations
@@ -13,7 +16,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BAND_HEIGHT_PX", "WIDTH_PX", "FramePresenter", "HumanWindow", "draw_bands"]
+__all__ = [
+    "BAND_HEIGHT_PX",
+    "LEGEND",
+    "WIDTH_PX",
+    "FramePresenter",
+    "HumanWindow",
+    "draw_bands",
+    "draw_text",
+]
 
 WIDTH_PX = 480
 BAND_HEIGHT_PX = 72
@@ -26,6 +37,73 @@ _ORANGE = (240, 150, 20)
 _BLACK = (0, 0, 0)
 
 
+#: The legend under the first band: (label, colour) per marker.
+LEGEND = (
+    ("CARRIAGE", _BLUE),
+    ("SURGEON", _GREEN),
+    ("RECEIVED", _RED),
+    ("ENCODER", _ORANGE),
+    ("HOME", _BLACK),
+)
+
+# A 3 x 5 pixel font for the labels (NumPy only, no font files).
+_GLYPHS = {
+    "A": (".#.", "#.#", "###", "#.#", "#.#"),
+    "C": (".##", "#..", "#..", "#..", ".##"),
+    "D": ("##.", "#.#", "#.#", "#.#", "##."),
+    "E": ("###", "#..", "##.", "#..", "###"),
+    "G": (".##", "#..", "#.#", "#.#", ".##"),
+    "H": ("#.#", "#.#", "###", "#.#", "#.#"),
+    "I": ("###", ".#.", ".#.", ".#.", "###"),
+    "L": ("#..", "#..", "#..", "#..", "###"),
+    "M": ("#.#", "###", "#.#", "#.#", "#.#"),
+    "N": ("##.", "#.#", "#.#", "#.#", "#.#"),
+    "O": (".#.", "#.#", "#.#", "#.#", ".#."),
+    "P": ("##.", "#.#", "##.", "#..", "#.."),
+    "R": ("##.", "#.#", "##.", "#.#", "#.#"),
+    "S": (".##", "#..", ".#.", "..#", "##."),
+    "T": ("###", ".#.", ".#.", ".#.", ".#."),
+    "U": ("#.#", "#.#", "#.#", "#.#", "###"),
+    "V": ("#.#", "#.#", "#.#", "#.#", ".#."),
+    "X": ("#.#", "#.#", ".#.", "#.#", "#.#"),
+    "Y": ("#.#", "#.#", ".#.", ".#.", ".#."),
+    "Z": ("###", "..#", ".#.", "#..", "###"),
+    " ": ("...", "...", "...", "...", "..."),
+}
+_GLYPH_MASKS = {c: np.array([[p == "#" for p in row] for row in g]) for c, g in _GLYPHS.items()}
+_GLYPH_W, _GLYPH_H = 3, 5
+
+
+def text_width_px(text: str) -> int:
+    """Width of ``text`` drawn by :func:`draw_text` (one pixel between letters)."""
+    return max(0, len(text) * (_GLYPH_W + 1) - 1)
+
+
+def draw_text(
+    frame: np.ndarray, text: str, x: int, y: int, color: tuple[int, int, int] = _BLACK
+) -> int:
+    """Draw ``text`` (the letters of :data:`LEGEND` and the axis names) with its top-left
+    corner at column ``x``, row ``y``; returns the column after it. Letters outside the
+    frame are clipped; an unknown character raises ``ValueError``."""
+    for ch in text.upper():
+        mask = _GLYPH_MASKS.get(ch)
+        if mask is None:
+            raise ValueError(f"text: no glyph for {ch!r} (letters {sorted(_GLYPH_MASKS)})")
+        region = frame[y : y + _GLYPH_H, x : x + _GLYPH_W]
+        region[mask[: region.shape[0], : region.shape[1]]] = color
+        x += _GLYPH_W + 1
+    return x
+
+
+def _legend(frame: np.ndarray, top: int) -> None:
+    """A swatch and a label per marker, along the bottom of the band at ``top``."""
+    y = top + BAND_HEIGHT_PX - 2 - _GLYPH_H
+    x = _MARGIN
+    for label, color in LEGEND:
+        frame[y : y + _GLYPH_H, x : x + 4] = color
+        x = draw_text(frame, label, x + 6, y, color) + 8
+
+
 def _col(x: float, lo: float, hi: float) -> int:
     frac = (x - lo) / (hi - lo)
     return int(round(_MARGIN + np.clip(frac, -0.02, 1.02) * (WIDTH_PX - 2 * _MARGIN)))
@@ -34,7 +112,8 @@ def _col(x: float, lo: float, hi: float) -> int:
 def draw_bands(bands: Sequence[dict[str, Any]]) -> np.ndarray:
     """Draw one band per axis. Each dict has ``lo``, ``hi``, ``home``, ``position``,
     ``surgeon``, ``received``, ``encoder`` (m) and optionally ``label_level`` in [0, 1]
-    (a bar in the band's left margin, e.g. the armature voltage)."""
+    (a bar in the band's left margin, e.g. the armature voltage) and ``name`` (the
+    axis's name, drawn in the top-right corner). The first band carries the legend."""
     frame = np.full((BAND_HEIGHT_PX * len(bands), WIDTH_PX, 3), 255, dtype=np.uint8)
     for i, b in enumerate(bands):
         top = i * BAND_HEIGHT_PX
@@ -61,6 +140,11 @@ def draw_bands(bands: Sequence[dict[str, Any]]) -> np.ndarray:
             frame[top + BAND_HEIGHT_PX - 4 - n : top + BAND_HEIGHT_PX - 4, 4:10] = (
                 _RED if level < 0 else _BLUE
             )
+        name = b.get("name")
+        if name:
+            draw_text(frame, name, WIDTH_PX - 4 - text_width_px(name), top + 3)
+        if i == 0:
+            _legend(frame, top)
         frame[top + BAND_HEIGHT_PX - 1, :] = 220
     return frame
 
@@ -68,7 +152,7 @@ def draw_bands(bands: Sequence[dict[str, Any]]) -> np.ndarray:
 class HumanWindow:
     """A pygame window for ``render_mode="human"`` (pygame is optional)."""
 
-    def __init__(self, metadata_fps: int) -> None:
+    def __init__(self, metadata_fps: float) -> None:
         try:
             import pygame
         except ImportError as err:  # pragma: no cover - depends on the extra

@@ -585,3 +585,34 @@ def test_vector_env_info_has_the_keys_and_masks_of_gymnasiums_sync_vector_env() 
             if key.startswith("_"):
                 assert mine[key].dtype == np.bool_
                 np.testing.assert_array_equal(mine[key], theirs[key])
+
+
+# ------------------------------------------------- video timing and the legend
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(("dt", "fps"), [(0.01, 100.0), (0.001, 1000.0)])
+def test_render_fps_is_one_frame_per_period(env_id: str, dt: float, fps: float) -> None:
+    """2 s of simulation make 2 s of video: render_fps = 1 / dt, per instance."""
+    env = gym.make(env_id, render_mode="rgb_array", dt=dt)
+    assert env.metadata["render_fps"] == pytest.approx(fps, rel=1e-12)
+    assert env.unwrapped.metadata["render_fps"] == pytest.approx(fps, rel=1e-12)
+    other = gym.make(env_id, dt=0.002)
+    assert other.metadata["render_fps"] == pytest.approx(500.0)
+    assert env.metadata["render_fps"] == pytest.approx(fps, rel=1e-12)  # not shared
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_frames_carry_a_legend_and_axis_names(env_id: str) -> None:
+    from telesurg_env.rendering import BAND_HEIGHT_PX, LEGEND, draw_text
+
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    strip = frame[BAND_HEIGHT_PX - 8 : BAND_HEIGHT_PX - 1]  # under the first band's markers
+    for label, color in LEGEND:
+        n = np.count_nonzero(np.all(strip == np.array(color, dtype=np.uint8), axis=2))
+        assert n >= 20 + 2 * len(label), label  # its swatch and its letters
+    corner = frame[:10, -40:]  # the axis's name
+    assert np.count_nonzero(np.all(corner == 0, axis=2)) >= 5
+    with pytest.raises(ValueError, match="glyph"):
+        draw_text(np.zeros((8, 40, 3), dtype=np.uint8), "x?", 0, 0)

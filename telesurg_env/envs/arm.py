@@ -114,7 +114,8 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     * v0: initial release.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+    # render_fps: one frame per control period (1 / dt), set per instance in __init__.
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(
         self,
@@ -159,6 +160,8 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self.theta_reference: Reference = make_reference(theta_reference)
         self.render_mode = render_mode
         self.dt = cfg.dt
+        # One frame per period: a video of 2 s of simulation lasts 2 s.
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / cfg.dt}
         self.sims = tuple(
             AxisSimulator(
                 c.axis_params,
@@ -357,6 +360,7 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
                     "surgeon": self._surgeon[i, k] if self._horizon else 0.0,
                     "received": self._received[i, k + self._hist] if self._horizon else 0.0,
                     "encoder": sim.encoder_reading() if self._horizon else 0.0,
+                    "name": AXIS_NAMES[i],
                 }
             )
         lim = self._theta_lim
@@ -369,6 +373,7 @@ class Arm4DOFEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
                 "surgeon": self._surgeon[3, k] if self._horizon else 0.0,
                 "received": self._received[3, k + self._hist] if self._horizon else 0.0,
                 "encoder": self._theta_cmd if self._horizon else 0.0,
+                "name": "theta",
             }
         )
         return self._present(draw_bands(bands))

@@ -131,7 +131,8 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     * v0: initial release.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+    # render_fps: one frame per control period (1 / dt), set per instance in __init__.
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         check_unknown(kwargs, AXIS_CONFIG_KEYS, "TeleSurg/LeadScrew-v0")
@@ -144,6 +145,8 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.params = cfg.axis_params
         self.dt = cfg.dt
+        # One frame per period: a video of 2 s of simulation lasts 2 s.
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / cfg.dt}
         self.set_plant()
         self._camera = cfg.camera
         self._reference = cfg.reference
@@ -367,5 +370,6 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
             "received": self._received_mm[k + self._hist] * M_PER_MM if self._horizon else 0.0,
             "encoder": self.sim.encoder_reading() if self._horizon else 0.0,
             "label_level": self._last_volts / p.supply_v if self._horizon else 0.0,
+            "name": self.config.axis,
         }
         return self._present(draw_bands([band]))
