@@ -38,7 +38,7 @@ from telesurg.reproduce import (
     table_score,
 )
 from telesurg_env.params import paper_axis
-from telesurg_env.simulator import AxisSimulator
+from telesurg_env.simulator import AxisSimulator, BatchedAxisSimulator
 
 AXES = ("x", "y", "z")
 FIRST_COLUMNS = ["figure", "axis", "paper", "simulation", "difference_pct", "hit_end_stop"]
@@ -351,7 +351,7 @@ def test_chatter_is_refused_where_it_is_not_implemented() -> None:
     with pytest.raises(ValueError, match="rate_hz"):
         EncoderChatter(rate_hz=-1.0)
     with pytest.raises(ValueError, match=r"encoder_chatter.*batched"):
-        AxisSimulator([paper_axis("z")] * 2, dt=0.01, effects=[EncoderChatter()])
+        BatchedAxisSimulator([paper_axis("z")] * 2, dt=0.01, effects=[EncoderChatter()])
     sim = AxisSimulator(
         paper_axis("z"), dt=0.01, effects=[EncoderChatter()], encoder="single_channel"
     )
