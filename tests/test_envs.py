@@ -20,6 +20,23 @@ from telesurg_env.params import paper_axis
 
 ENV_IDS = [ENV_ID, ARM_ID]
 INFO_KEYS = ("true_position_m", "true_velocity_m_s", "true_error_m", "power_w", "current_a")
+#: Every key of the single-axis env's ``info`` (step and reset).
+STEP_INFO_KEYS = (
+    "true_position_m",
+    "true_velocity_m_s",
+    "true_error_m",
+    "received_error_m",
+    "surgeon_position_m",
+    "received_reference_m",
+    "voltage_v",
+    "current_a",
+    "power_w",
+    "peak_power_w",
+    "energy_j",
+    "copper_loss_j",
+    "friction_loss_j",
+    "time_s",
+)
 
 
 # ---------------------------------------------------------------- conformance
@@ -137,22 +154,7 @@ def compare_vector_with_singles(
     n_envs: int = 3,
     n_steps: int = 200,
     seed: int = 3,
-    info_keys: tuple[str, ...] = (
-        "true_position_m",
-        "true_velocity_m_s",
-        "true_error_m",
-        "received_error_m",
-        "surgeon_position_m",
-        "received_reference_m",
-        "voltage_v",
-        "current_a",
-        "power_w",
-        "peak_power_w",
-        "energy_j",
-        "copper_loss_j",
-        "friction_loss_j",
-        "time_s",
-    ),
+    info_keys: tuple[str, ...] = STEP_INFO_KEYS,
     action_fn: Any = None,
 ) -> dict[str, Any]:
     """Step ``gym.make_vec`` and N ``gym.make`` envs (seeds ``seed + i``) with the same
@@ -163,10 +165,11 @@ def compare_vector_with_singles(
     all compared steps), so that a caller can check the comparison was not vacuous."""
     venv = gym.make_vec(ENV_ID, num_envs=n_envs, max_episode_steps=60, **kwargs)
     envs = [gym.make(ENV_ID, max_episode_steps=60, **kwargs) for _ in range(n_envs)]
-    obs_v, _ = venv.reset(seed=seed)
+    obs_v, info_v = venv.reset(seed=seed)
     for i, e in enumerate(envs):
-        o, _ = e.reset(seed=seed + i)
+        o, info = e.reset(seed=seed + i)
         np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4)
+        _assert_vector_info_matches(info_v, i, info, info_keys, "reset")
     rng = np.random.default_rng(1)
     done = np.zeros(n_envs, dtype=bool)
     stats: dict[str, Any] = {"terminated": 0, "truncated": 0}
@@ -180,16 +183,17 @@ def compare_vector_with_singles(
         obs_v, r_v, te_v, tr_v, info_v = venv.step(a)
         for i, e in enumerate(envs):
             if done[i]:
-                o, _ = e.reset()  # next-step autoreset: the vector env returns reset obs
+                o, info = e.reset()  # next-step autoreset: the vector env returns reset obs
                 np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4, err_msg=f"t={t} i={i}")
                 assert r_v[i] == 0.0 and not te_v[i] and not tr_v[i]
+                _assert_vector_info_matches(info_v, i, info, info_keys, f"autoreset t={t}")
                 continue
             o, r, te, tr, info = e.step(a[i])
             assert (bool(te_v[i]), bool(tr_v[i])) == (te, tr), f"t={t} i={i}"
             np.testing.assert_allclose(obs_v[i], o, rtol=0, atol=1e-4, err_msg=f"t={t} i={i}")
             assert r_v[i] == pytest.approx(r, rel=1e-9, abs=1e-9), f"t={t} i={i}"
+            _assert_vector_info_matches(info_v, i, info, info_keys, f"t={t}")
             for k in info_keys:
-                assert info_v[k][i] == pytest.approx(info[k], rel=1e-9, abs=1e-9), (k, t, i)
                 seen[k].append(float(info[k]))
             stats["terminated"] += te
             stats["truncated"] += tr
@@ -197,6 +201,19 @@ def compare_vector_with_singles(
     venv.close()
     stats["seen"] = {k: np.asarray(v) for k, v in seen.items()}
     return stats
+
+
+def _assert_vector_info_matches(
+    info_v: dict[str, Any], i: int, info: dict[str, Any], keys: Any, when: str
+) -> None:
+    """Copy ``i`` of a vector ``info`` holds the single env's ``info`` (reset or step:
+    the same keys), each key with Gymnasium's ``_key`` mask set for that copy."""
+    assert set(info) == set(STEP_INFO_KEYS), (when, sorted(set(STEP_INFO_KEYS) ^ set(info)))
+    assert {k for k in info_v if not k.startswith("_")} == set(info), when
+    for k in keys:
+        assert info_v[k][i] == pytest.approx(info[k], rel=1e-9, abs=1e-9), (k, when, i)
+        mask = info_v[f"_{k}"]
+        assert mask.dtype == np.bool_ and mask.shape == (len(info_v[k]),) and mask[i], (k, when)
 
 
 SHORT_TRAVEL = paper_axis("z").with_(travel_min_m=-0.03, travel_max_m=0.03, home_switch_m=-0.025)
@@ -492,3 +509,110 @@ def test_record_video(tmp_path: Path) -> None:
         done = te or tr
     env.close()
     assert list((tmp_path / "videos").glob("*.mp4"))
+
+
+# ------------------------------------------------------- the observation layout, once
+@pytest.mark.parametrize("ref_history", [0, 3])
+def test_every_env_builds_its_observation_from_the_one_layout(ref_history: int) -> None:
+    """The single, batched and 4-DOF envs put each entry where
+    :mod:`telesurg_env.observation` says, and their bounds are the layout's."""
+    from telesurg_env.envs.vector import LeadScrewVectorEnv
+    from telesurg_env.observation import (
+        ENCODER,
+        ERROR,
+        M_PER_MM,
+        REFERENCE,
+        ObservationLayout,
+    )
+
+    lay = ObservationLayout(ref_history)
+    assert lay.size == 4 + ref_history
+    single = make_env(reference="sine", ref_history=ref_history)
+    vec = LeadScrewVectorEnv(2, reference="sine", ref_history=ref_history)
+    arm = gym.make(ARM_ID, ref_history=ref_history)
+    low, high = lay.bounds()
+    np.testing.assert_array_equal(single.observation_space.high, high)
+    np.testing.assert_array_equal(vec.single_observation_space.low, low)
+    np.testing.assert_array_equal(arm.observation_space.high, np.tile(high, 4))
+    single.reset(seed=1)
+    vec.reset(seed=1)
+    arm.reset(seed=1)
+    received, vreceived = [], []
+    for k in range(6):
+        a = np.array([0.3 * (-1) ** k], dtype=np.float32)
+        obs, *_, info = single.step(a)
+        vobs, *_ = vec.step(np.repeat(a[None], 2, axis=0))
+        aobs, *_ = arm.step(np.array([0.1, 0.1, 0.1, 0.0], dtype=np.float32))
+        received.append(obs[REFERENCE])
+        vreceived.append(vobs[0, REFERENCE])
+        assert obs[REFERENCE] * M_PER_MM == pytest.approx(info["received_reference_m"], abs=1e-6)
+        for o in (obs, vobs[0], aobs[: lay.size], aobs[lay.index(0, axis=2) :][: lay.size]):
+            assert o[ERROR] == pytest.approx(o[REFERENCE] - o[ENCODER], abs=1e-4)
+        assert obs[lay.previous_action] == pytest.approx(a[0])
+        assert aobs[lay.index(lay.previous_action, axis=1)] == pytest.approx(0.1)
+        past = received[-2::-1][:ref_history]
+        if len(past) == ref_history:
+            np.testing.assert_array_equal(obs[lay.history], past)
+            np.testing.assert_array_equal(vobs[0, lay.history], vreceived[-2::-1][:ref_history])
+        assert vobs[0, lay.previous_action] == pytest.approx(a[0])
+
+
+def test_controllers_read_the_layouts_indices() -> None:
+    from baselines.pi import ERROR_INDEX
+    from telesurg_env.observation import ERROR, ObservationLayout
+
+    assert ERROR_INDEX == ERROR
+    assert ObservationLayout.from_size(8) == ObservationLayout(4)
+    with pytest.raises(ValueError, match="ref_history"):
+        ObservationLayout(-1)
+
+
+def test_vector_env_info_has_the_keys_and_masks_of_gymnasiums_sync_vector_env() -> None:
+    """Gymnasium's own ``SyncVectorEnv`` over the single env is the reference for the
+    ``info`` layout: the same keys, each with its boolean ``_key`` mask, at reset, on
+    a step, and on the step where a copy autoresets."""
+    kwargs = {"num_envs": 2, "max_episode_steps": 3}
+    ours = gym.make_vec(ENV_ID, **kwargs)
+    sync = gym.make_vec(ENV_ID, vectorization_mode="sync", **kwargs)
+    assert type(sync).__name__ == "SyncVectorEnv" and type(ours).__name__ != "SyncVectorEnv"
+    pairs = [(ours.reset(seed=0)[1], sync.reset(seed=0)[1])]
+    for _ in range(4):  # 3 steps, then the autoreset step
+        a = np.full((2, 1), 0.5, dtype=np.float32)
+        pairs.append((ours.step(a)[4], sync.step(a)[4]))
+    for mine, theirs in pairs:
+        assert set(mine) == set(theirs)
+        for key in theirs:
+            if key.startswith("_"):
+                assert mine[key].dtype == np.bool_
+                np.testing.assert_array_equal(mine[key], theirs[key])
+
+
+# ------------------------------------------------- video timing and the legend
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(("dt", "fps"), [(0.01, 100.0), (0.001, 1000.0)])
+def test_render_fps_is_one_frame_per_period(env_id: str, dt: float, fps: float) -> None:
+    """2 s of simulation make 2 s of video: render_fps = 1 / dt, per instance."""
+    env = gym.make(env_id, render_mode="rgb_array", dt=dt)
+    assert env.metadata["render_fps"] == pytest.approx(fps, rel=1e-12)
+    assert env.unwrapped.metadata["render_fps"] == pytest.approx(fps, rel=1e-12)
+    other = gym.make(env_id, dt=0.002)
+    assert other.metadata["render_fps"] == pytest.approx(500.0)
+    assert env.metadata["render_fps"] == pytest.approx(fps, rel=1e-12)  # not shared
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_frames_carry_a_legend_and_axis_names(env_id: str) -> None:
+    from telesurg_env.rendering import BAND_HEIGHT_PX, LEGEND, draw_text
+
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    strip = frame[BAND_HEIGHT_PX - 8 : BAND_HEIGHT_PX - 1]  # under the first band's markers
+    for label, color in LEGEND:
+        n = np.count_nonzero(np.all(strip == np.array(color, dtype=np.uint8), axis=2))
+        assert n >= 20 + 2 * len(label), label  # its swatch and its letters
+    corner = frame[:10, -40:]  # the axis's name
+    assert np.count_nonzero(np.all(corner == 0, axis=2)) >= 5
+    with pytest.raises(ValueError, match="glyph"):
+        draw_text(np.zeros((8, 40, 3), dtype=np.uint8), "x?", 0, 0)

@@ -12,11 +12,53 @@ from gymnasium.vector.utils import batch_space
 
 from telesurg_env.command import command_trace
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
-from telesurg_env.envs.lead_screw import POSITION_BOUND_MM, observation_bounds
-from telesurg_env.simulator import AxisSimulator
+from telesurg_env.observation import (
+    ENCODER,
+    ERROR,
+    M_PER_MM,
+    MM_PER_M,
+    POSITION_BOUND_MM,
+    REFERENCE,
+    ObservationLayout,
+)
+from telesurg_env.simulator import BatchedAxisSimulator
 from telesurg_env.streams import Streams
 
-__all__ = ["LeadScrewVectorEnv"]
+__all__ = ["INFO_KEYS", "LeadScrewVectorEnv"]
+
+#: The ``info`` keys of a step and a reset (the single env's), each with its ``_key`` mask.
+INFO_KEYS = (
+    "true_position_m",
+    "true_velocity_m_s",
+    "true_error_m",
+    "received_error_m",
+    "surgeon_position_m",
+    "received_reference_m",
+    "voltage_v",
+    "current_a",
+    "power_w",
+    "peak_power_w",
+    "energy_j",
+    "copper_loss_j",
+    "friction_loss_j",
+    "time_s",
+)
+
+#: The ``info`` entries that are zero at an episode's start (nothing driven yet).
+_AT_REST_KEYS = (
+    "voltage_v",
+    "current_a",
+    "power_w",
+    "peak_power_w",
+    "energy_j",
+    "copper_loss_j",
+    "friction_loss_j",
+)
+
+
+def _where(mask: np.ndarray, chosen: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
+    """Per key, ``chosen``'s value for the copies in ``mask`` and ``other``'s elsewhere."""
+    return {key: np.where(mask, chosen[key], value) for key, value in other.items()}
 
 
 class LeadScrewVectorEnv(VectorEnv):
@@ -25,10 +67,14 @@ class LeadScrewVectorEnv(VectorEnv):
     single env's period, looped over the copies).
 
     Same observation, action, reward, termination and ``info`` keys as the single env
-    (``info`` values are arrays of shape ``(num_envs,)``). Seeding follows
+    (``info`` values are arrays of shape ``(num_envs,)``, each with Gymnasium's boolean
+    mask ``info["_" + key]``; ``reset`` reports the same keys as ``step``). Seeding follows
     Gymnasium's ``SyncVectorEnv``: ``reset(seed=s)`` seeds copy ``i`` with ``s + i``,
     so copy ``i`` reproduces ``gym.make("TeleSurg/LeadScrew-v0", ...)`` reset with
-    seed ``s + i``, step for step. Autoreset is Gymnasium's default "next step" mode.
+    seed ``s + i``, step for step. Autoreset is Gymnasium's default "next step" mode,
+    or its "same step" mode (the final observation and info in ``info["final_obs"]``
+    and ``info["final_info"]``; what SB3's adapter,
+    :class:`agents.vec_env.TeleSurgVecEnv`, uses).
 
     Parameters
     ----------
@@ -36,6 +82,8 @@ class LeadScrewVectorEnv(VectorEnv):
         Number of copies.
     max_episode_steps : int
         Truncation horizon (``gym.make_vec`` passes the registered 1000).
+    autoreset_mode : AutoresetMode or str
+        ``"NextStep"`` (default) or ``"SameStep"``.
     **kwargs
         The single env's keyword arguments (validated the same way).
 
@@ -50,9 +98,26 @@ class LeadScrewVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int = 1000, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int = 1000,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in modes:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in modes]}, got {autoreset_mode!r}"
+            )
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self._same_step = mode == AutoresetMode.SAME_STEP
         if (
             isinstance(max_episode_steps, bool)
             or not isinstance(max_episode_steps, int)
@@ -66,7 +131,7 @@ class LeadScrewVectorEnv(VectorEnv):
         self.params = cfg.axis_params
         self.dt = cfg.dt
         self.horizon = int(max_episode_steps)
-        self.sim = AxisSimulator(
+        self.sim = BatchedAxisSimulator(
             [self.params] * num_envs,
             dt=cfg.dt,
             effects=cfg.effects,
@@ -78,7 +143,8 @@ class LeadScrewVectorEnv(VectorEnv):
         )
         self._camera = cfg.camera
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = observation_bounds(cfg.ref_history)
+        self.layout = ObservationLayout(cfg.ref_history)
+        low, high = self.layout.bounds()
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -120,7 +186,7 @@ class LeadScrewVectorEnv(VectorEnv):
         surgeon, received = self._surgeon[row], self._received_mm[row]
         surgeon[:h] = trace.surgeon_m[0]
         surgeon[h:] = trace.surgeon_m
-        rec_mm = np.clip(trace.received_m * 1e3, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        rec_mm = np.clip(trace.received_m * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
         received[:h] = rec_mm[0]
         received[h:] = rec_mm
         self.sim.reset_one(b, rngs, 0.0)
@@ -145,28 +211,51 @@ class LeadScrewVectorEnv(VectorEnv):
             self._reset_one(b)
         self._autoreset[:] = False
         self._any_autoreset = False
+        return self._obs(), self._with_masks(self._rest_info())
+
+    def _rest_info(self) -> dict[str, Any]:
+        """The ``info`` a copy reports at its episode's start (the single env's reset
+        info), computed for every copy from its current state: right for the copies
+        that have just been reset."""
         x = self.sim.x.copy()
-        info = {
+        zeros = np.zeros(self.num_envs)
+        at = self._row + self._k
+        surgeon = np.take(self._surgeon, at)
+        received = np.take(self._received_mm, at) * M_PER_MM
+        return {
             "true_position_m": x,
-            "true_velocity_m_s": np.zeros(self.num_envs),
-            "true_error_m": np.take(self._surgeon, self._row) - x,
-            "time_s": np.zeros(self.num_envs),
+            "true_velocity_m_s": zeros,
+            "true_error_m": surgeon - x,
+            "received_error_m": received - x,
+            "surgeon_position_m": surgeon,
+            "received_reference_m": received,
+            **{key: zeros.copy() for key in _AT_REST_KEYS},
+            "time_s": zeros.copy(),
         }
-        return self._obs(), info
+
+    def _with_masks(self, info: dict[str, Any], mask: np.ndarray | None = None) -> dict[str, Any]:
+        """Gymnasium's vector ``info`` convention: beside each key ``k`` a boolean
+        array ``_k`` saying which copies set it: here every copy sets every key (a
+        copy that restarted this step reports its reset's values), or the copies in
+        ``mask`` (a same-step autoreset's ``final_info``)."""
+        n = self.num_envs
+        if mask is None:
+            return {**info, **{f"_{key}": np.ones(n, dtype=np.bool_) for key in info}}
+        return {**info, **{f"_{key}": mask.copy() for key in info}}
 
     def _obs(self) -> np.ndarray:
         bound = POSITION_BOUND_MM
-        enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * 1e3, -bound), bound)
+        enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * MM_PER_M, -bound), bound)
         at = self._row + self._k
         ref = np.take(self._received_mm, at)
-        h = self._hist
-        obs = np.empty((self.num_envs, 4 + h), dtype=np.float32)
-        obs[:, 0] = enc_mm
-        obs[:, 1] = ref
-        obs[:, 2] = ref - enc_mm
-        if h:
-            obs[:, 3 : 3 + h] = np.take(self._received_mm, at[:, None] + self._past)
-        obs[:, 3 + h] = self._last_action
+        lay = self.layout
+        obs = np.empty((self.num_envs, lay.size), dtype=np.float32)
+        obs[:, ENCODER] = enc_mm
+        obs[:, REFERENCE] = ref
+        obs[:, ERROR] = ref - enc_mm
+        if self._hist:
+            obs[:, lay.history] = np.take(self._received_mm, at[:, None] + self._past)
+        obs[:, lay.previous_action] = self._last_action
         return obs
 
     def step(
@@ -195,17 +284,13 @@ class LeadScrewVectorEnv(VectorEnv):
         k = self._k = self._k + 1
         if self._any_autoreset:
             # Restarted copies stay where reset put them (at rest, 0 V, step 0).
-            sim = self.sim
-            sim.x[reset_now], sim.count[reset_now] = saved
-            sim.v[reset_now] = 0.0
-            sim.k[reset_now] = 0
-            sim.direction[reset_now] = 1.0
-            x = sim.x.copy()
+            self.sim.hold(reset_now, *saved)
+            x = self.sim.x.copy()
             k = self._k = np.where(reset_now, 0, k)
         self._last_action = a
         at = self._row + k
         surgeon = np.take(self._surgeon, at)
-        received = np.take(self._received_mm, at) * 1e-3
+        received = np.take(self._received_mm, at) * M_PER_MM
         err = surgeon - x
         e = err if self._use_surgeon else received - x
         power = e_el * (1.0 / self.dt)
@@ -216,8 +301,9 @@ class LeadScrewVectorEnv(VectorEnv):
             terminated = terminated & ~reset_now
             truncated = truncated & ~reset_now
             rewards = np.where(reset_now, 0.0, rewards)
-        self._autoreset = terminated | truncated
-        self._any_autoreset = bool(self._autoreset.any())
+        if not self._same_step:
+            self._autoreset = terminated | truncated
+            self._any_autoreset = bool(self._autoreset.any())
         info = {
             "true_position_m": np.array(x),  # copies: the simulator's state moves on
             "true_velocity_m_s": np.array(v),
@@ -234,7 +320,28 @@ class LeadScrewVectorEnv(VectorEnv):
             "friction_loss_j": e_fr,
             "time_s": k * self.dt,
         }
-        return self._obs(), rewards, terminated, truncated, info
+        if self._any_autoreset:
+            # A copy that restarted this step reports its reset's info.
+            info = _where(reset_now, self._rest_info(), info)
+        done = terminated | truncated
+        if self._same_step and done.any():
+            # Gymnasium's same-step autoreset: the final observation and info go into
+            # info["final_obs"] / info["final_info"], the copy starts its next episode.
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            ended = np.flatnonzero(done)
+            last = self._obs()
+            for b in ended:
+                final_obs[b] = last[b]
+                self._reset_one(int(b))
+            final_info = self._with_masks(
+                {key: np.where(done, value, np.zeros_like(value)) for key, value in info.items()},
+                done,
+            )
+            info = self._with_masks(_where(done, self._rest_info(), info))
+            info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+            info["final_info"], info["_final_info"] = final_info, done.copy()
+            return self._obs(), rewards, terminated, truncated, info
+        return self._obs(), rewards, terminated, truncated, self._with_masks(info)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
