@@ -342,10 +342,10 @@ def _motion(
 
 
 @njit(cache=True)
-def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float) -> float:
+def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float, t_min: float) -> float:
     """When ``K2 v' + k1 v = u`` takes the velocity from ``v0`` to ``target`` (inf if
-    never): ``E1(t) = (target - v0) / a0``, i.e. ``t = -log1p(-lam r) / lam`` with ``lam
-    = k1 / K2`` (``t = r`` at ``lam = 0``)."""
+    never, or not later than ``t_min``): ``E1(t) = (target - v0) / a0``, i.e. ``t =
+    -log1p(-lam r) / lam`` with ``lam = k1 / K2`` (``t = r`` at ``lam = 0``)."""
     a0 = (u_v - k1 * v0) / k2
     if a0 == 0.0:
         return math.inf
@@ -356,7 +356,7 @@ def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float) -> floa
     else:
         arg = -lam * r
         t = -math.log1p(arg) / lam if arg > -1.0 else math.inf
-    return t if t > 1e-13 else math.inf
+    return t if t > t_min else math.inf
 
 
 @njit(cache=True)
@@ -432,7 +432,7 @@ def _advance(
     force_mode = 0  # after a switch at n = 0: +1 forward, -1 back-driven (no re-test)
     force_elec = 0  # after a switch of a fast-decay bridge: +1 conducting, -1 open
     v_c = src_in / kbk  # where a fast-decay bridge's current changes sign
-    for _ in range(64):
+    for it in range(256):
         if t_left <= 0.0:
             break
         src, volt = src_in, volt_in
@@ -476,16 +476,20 @@ def _advance(
         # The first event: the velocity reaching zero, or the mode's boundary.
         t_seg = t_left
         kind = 0
-        t0 = _time_to(v, u, k1, k2, 0.0)
+        # A stop is never skipped, however soon (a velocity left at 1e-14 m/s by the
+        # brake still turns round, in the mode of its new direction); a mode's switch
+        # within 0.1 ps is round-off of the last one's and not taken again.
+        # (The last pass takes no event: ``h`` is always integrated to its end.)
+        t0 = _time_to(v, u, k1, k2, 0.0, 0.0) if it < 255 else math.inf
         if t0 < t_seg:
             t_seg, kind = t0, 1
         v_n = -n0 / n1 if n1 != 0.0 else 0.0
-        if v_n * d > 0.0:
-            t_n = _time_to(v, u, k1, k2, v_n)
+        if v_n * d > 0.0 and it < 255:
+            t_n = _time_to(v, u, k1, k2, v_n, 1e-13)
             if t_n < t_seg:
                 t_seg, kind = t_n, 2
-        if clamp != 0.0 and volt_in and v_c * d > 0.0:
-            t_c = _time_to(v, u, k1, k2, v_c)
+        if clamp != 0.0 and volt_in and v_c * d > 0.0 and it < 255:
+            t_c = _time_to(v, u, k1, k2, v_c, 1e-13)
             if t_c < t_seg:
                 t_seg, kind = t_c, 4
         x1, v1, v2 = _motion(x, v, u, k1, k2, t_seg)

@@ -251,6 +251,26 @@ def test_energy_balance_through_an_impact(action: float) -> None:
     )
 
 
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_a_reversal_after_a_long_brake_starts_like_one_from_rest(axis: str) -> None:
+    """Ten periods at 0 V leave the carriage at ~1e-14 m/s; its stop is then due within
+    femtoseconds, and must still be taken: the reversed drive's first period equals the
+    same drive from rest (a new user found it integrated in the back-driven mode of the
+    old direction, with -0.14 J of friction loss on x)."""
+    env = make_env(axis=axis)
+    env.reset(seed=0)
+    run_constant(env, 1.0, 10)
+    braked = run_constant(env, 0.0, 10)
+    x0 = braked[-1]["true_position_m"]
+    after = run_constant(env, -1.0, 1)[-1]
+    fresh = make_env(axis=axis)
+    fresh.reset(seed=0)
+    ref = run_constant(fresh, -1.0, 1)[-1]
+    assert after["true_position_m"] - x0 == pytest.approx(ref["true_position_m"], abs=EXACT_M)
+    assert after["friction_loss_j"] == pytest.approx(ref["friction_loss_j"], rel=1e-9)
+    assert min(i["friction_loss_j"] for i in braked) >= 0.0
+
+
 @pytest.mark.parametrize("axis", ["x", "z"])
 @pytest.mark.parametrize(
     "effects", [[], ["coulomb_friction"], [{"name": "current_limit", "limit_a": 8.0}]]
