@@ -94,6 +94,12 @@ def _demo(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from telesurg.reproduce import reproduce
 
+    if not 0 < args.step_mm <= 150:
+        raise ValueError(
+            f"--step-mm must be in (0, 150] mm (inside the travel), got {args.step_mm}"
+        )
+    if args.variants is not None and not args.variants.strip(" ,"):
+        raise ValueError("--variants is empty; give comma-separated names, or leave it out for all")
     _check_writable(Path(args.out), "--out", directory=True)
     variants = args.variants.split(",") if args.variants else None
     res = reproduce(
@@ -347,8 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce",
         help="reproduce the paper's Tables 1 and 2 with its PI on the simulated arm",
         description="Treat the paper's Tables 1 and 2 as data: run the paper's PI under "
-        "model variants (nominal, calibrated gain, coasting driver, Coulomb friction, "
-        "encoder chatter, combinations) through the paper's step, sine and drift protocols "
+        "model variants (nominal, calibrated gain, coasting driver, fast-decay bridge, "
+        "Coulomb friction, encoder chatter, current limit, combinations) through the "
+        "paper's step, sine and drift protocols "
         "on each simulated axis; fit each variant on one table and score it on the other. "
         "Writes DIR/reproduction.csv (figure, axis, paper, simulation, difference_pct, "
         "hit_end_stop, one column per variant), DIR/scores.csv, DIR/reproduction.md and "

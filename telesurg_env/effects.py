@@ -552,9 +552,11 @@ class CoastingDriver(Effect):
     deadzone (PWM off), instead of driving it at 0 V.
 
     No current flows, so there is no back-EMF braking: the carriage coasts on its
-    mechanical damping alone, ``K2 xdd + (K1 - K_b/K) xd = 0`` (time constant about
-    0.26 s on z instead of 3.5 ms). A candidate cause of the paper's accumulated drift:
-    the single-channel encoder counts a long coast the wrong way.
+    mechanical damping and the weight, ``K2 xdd + (K1 - K_b/K) xd + K3 g = 0`` in the
+    screw's mode (time constant about 0.26 s on z instead of 3.5 ms; 27.6 mm up from
+    the top speed). A candidate cause of the paper's accumulated drift: the single-
+    channel encoder counts a long coast the wrong way. (Going down on z it settles at
+    ``m g / D``, where the thread carries no force and cannot lock: it runs to the stop.)
     """
 
     name: ClassVar[str] = "coasting_driver"

@@ -249,3 +249,23 @@ def test_a_binary_config_file_is_named(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(argv) == 2
     assert f"{binary}: not a text (UTF-8) YAML file" in one_error_line(capsys, "train")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
+    ("flags", "names"),
+    [
+        (["--step-mm", "-5"], "--step-mm"),
+        (["--variants", ""], "--variants"),
+        (["--variants", ","], "--variants"),
+    ],
+)
+def test_reproduce_flags_are_checked_by_their_own_names(
+    flags: list[str], names: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An empty variant list is an error, not "all" (a new user started the full run by
+    it), and the step amplitude is checked as the flag a user typed, in mm."""
+    out = tmp_path / "r"
+    assert main(["reproduce", "--out", str(out), *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and names in err[0]
+    assert not out.exists()
