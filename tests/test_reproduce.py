@@ -412,7 +412,7 @@ def test_cli_reproduce_bad_step_returns_2_and_writes_nothing(
     assert main(["reproduce", "--out", str(out), "--step-mm", step_mm]) == 2
     err = capsys.readouterr().err
     assert "step" in err
-    assert "0.15" in err  # the allowed range, (0, 0.15] m
+    assert "150" in err  # the allowed range, (0, 150] mm, in the flag's own unit
     assert not out.exists()
 
 
