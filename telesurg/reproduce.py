@@ -311,7 +311,7 @@ class Settings:
     @classmethod
     def quick(cls) -> Settings:
         """For tests: fewer seeds, a coarser calibration."""
-        return cls(n_seeds=2, calibration_seeds=1, grid_points=2, nelder_mead_evals=2)
+        return cls(n_seeds=2, calibration_seeds=1, grid_points=3, nelder_mead_evals=4)
 
 
 # ------------------------------------------------------------------- figures
