@@ -897,32 +897,39 @@ def replay(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One axis driven by a recorded input ``u`` (one command per period, saturated),
     from rest at ``x0``; where ``anchor[k]`` the position is set to ``x_meas[k]`` at
-    the period's start (the velocity carries on). Returns ``(x, v, starts, probe)``:
-    the position and velocity at each sample time (``n + 1``), the first probe row of
-    each period (``n + 1``) and the record of every piece and substep (see
-    :func:`_record`)."""
+    the period's start (the velocity carries on), and the encoder's count to that
+    position's. Returns ``(x, v, reading, starts, probe)``: the position, velocity and
+    encoder reading at each sample time (``n + 1``; the reading counts the way the
+    axis's encoder does, so a single-channel one counts the coasting after a reversal
+    backwards), the first probe row of each period (``n + 1``) and the record of every
+    piece and substep (see :func:`_record`)."""
     n = u.size
+    res = c[C_RESOLUTION]
     cmd = np.zeros(n + 1)
     enc_hist = np.zeros(n + 1)
     probe = np.empty((max_rows, 8))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
+    reading = np.empty(n + 1)
     starts = np.empty(n + 1, dtype=np.int64)
     x, v, direction = x0, 0.0, 1.0
-    count = _count(x0, c[C_RESOLUTION])
+    count = _count(x0, res)
     n_probe = 0
     for k in range(n):
         xs[k], vs[k] = x, v  # where the model arrives at t_k
+        reading[k] = count * res
         if anchor[k]:
             x = x_meas[k]
+            count = _count(x, res)
         starts[k] = n_probe
         r = _table_period(
             c, e, x, v, direction, count, k, u[k], dur, src, cmd, enc_hist, probe, n_probe
         )
         x, v, direction, count, n_probe = r[0], r[1], r[2], r[3], r[10]
     xs[n], vs[n] = x, v
+    reading[n] = count * res
     starts[n] = n_probe
-    return xs, vs, starts, probe[:n_probe]
+    return xs, vs, reading, starts, probe[:n_probe]
 
 
 # ------------------------------------------------------ the deadzone's inverse

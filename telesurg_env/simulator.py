@@ -71,8 +71,9 @@ class Replay:
     """The motion of one axis driven by a recorded input (:meth:`AxisSimulator.replay`).
 
     ``x`` and ``v`` are the true position and velocity at each sample time (``n + 1``
-    of them, the first the start). The other arrays hold one entry per constant-input
-    piece or friction substep the integrator took, in time order: ``sample`` is the
+    of them, the first the start), ``reading`` the encoder's. The other arrays hold one
+    entry per constant-input piece or friction substep the integrator took, in time
+    order: ``sample`` is the
     period it belongs to, ``h_s`` its duration, ``speed_m_s`` the speed at which its
     friction was held (mid-substep: see :func:`~telesurg_env.plant._substeps`),
     ``moving`` the direction times the fraction of it spent moving (for a model without
@@ -88,6 +89,11 @@ class Replay:
 
     x: np.ndarray
     v: np.ndarray
+    #: The encoder's reading at each sample time (re-counted at each anchor).
+    reading: np.ndarray
+    #: Whether that encoder is the single-channel one (its reading then departs from
+    #: ``x`` wherever the carriage coasts on after the command reversed).
+    single_channel: bool
     sample: np.ndarray
     h_s: np.ndarray
     speed_m_s: np.ndarray
@@ -373,7 +379,7 @@ class AxisSimulator(_AxisLinks):
         per_period = dur.shape[1]
         if self.use_substeps:
             per_period += math.ceil(self.dt / self.substep_s) + 1
-        xs, vs, starts, arr = plant.replay(
+        xs, vs, reading, starts, arr = plant.replay(
             self._c,
             self._e,
             float(x0_m),
@@ -388,6 +394,8 @@ class AxisSimulator(_AxisLinks):
         return Replay(
             x=xs,
             v=vs,
+            reading=reading,
+            single_channel=self.single_channel,
             sample=sample,
             h_s=arr[:, 0],
             speed_m_s=np.abs(arr[:, 1]),

@@ -111,6 +111,8 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "min_starts": (0, math.inf, True, False, True),
     "min_span_m": (0.0, math.inf, True, False, False),
     "polish_evaluations": (1, math.inf, True, False, True),
+    # a probability
+    "encoder_p_value": (0.0, 1.0, True, True, False),
     "still_m_s": (0.0, math.inf, True, False, False),
 }
 
@@ -438,6 +440,16 @@ class Diagnoser:
             else {}
         )
         self._nominal_fit = nominal
+        self._single_channel_res: float | None = None
+        if self.nominal == "paper" and physically_valid(nominal):
+            # A single-channel encoder counts every coasting after a reversal backwards,
+            # which a friction would otherwise be fitted to explain: when the nominal's
+            # own coasting says the record has one, every candidate (the nominal too)
+            # is judged with it, and the effects are what is left.
+            recs = [recording] if self._shared else [fit_rec, ho_rec]
+            pre = self._encoder_test(recs, nominal)
+            if pre.get("present") and pre.get("p_value", 1.0) < self.settings.encoder_p_value:
+                self._single_channel_res = min(encoder_resolution(r.x) or 5e-6 for r in recs)
 
         single_theta: dict[str, dict[str, float]] = {}
         #: Each friction family's simplest member's fit (judged first).
@@ -484,14 +496,18 @@ class Diagnoser:
                     raw_f, spec, base, fixed=fixed_here, n_eff_factor=f_eff, free_tau=True
                 )
             motion = None  # the fitted model's motion over raw_f's record
-            if paper and self._state_dependent(spec):
+            if paper and (self._state_dependent(spec) or spec == nominal_spec):
                 first = fit
                 fit, motion = self._refine(raw_f, fit, fixed_here, f_eff)
-                # (Singles only: a pair starts from its members' polished parameters.)
-                if len(spec.effects) == 1 and EFFECTS[spec.effects[0]].polish_on_motion:
+                # (Singles only: a pair starts from its members' polished parameters. The
+                # nominal's threshold is polished the same way, or every polished
+                # candidate would gain what the polish gains, effect or not.)
+                if spec == nominal_spec or (
+                    len(spec.effects) == 1 and EFFECTS[spec.effects[0]].polish_on_motion
+                ):
                     fit, motion = self._output_error(raw_f, fit, motion, first)
-                    family = EFFECTS[spec.effects[0]].family
-                    if family in simplest and not pins_gravity(spec):
+                    family = EFFECTS[spec.effects[0]].family if spec.effects else None
+                    if family is not None and family in simplest and not pins_gravity(spec):
                         # Never worse than the family's simplest member, which it nests
                         # (a floor only: polished from there, the bump stays at zero; not
                         # for a member that pins the weight, which Coulomb leaves free).
@@ -630,7 +646,9 @@ class Diagnoser:
         self.extended_ = chosen if chosen is not None else nominal_row
         # The encoder test fits nothing, so it reads all the data.
         recs = [recording] if self._shared else [fit_rec, ho_rec]
-        self.encoder_ = self._encoder_test(recs) if self.nominal == "paper" else None
+        self.encoder_ = (
+            self._encoder_test(recs, self.extended_["fit"]) if self.nominal == "paper" else None
+        )
         self.signals_ = {"fit": raw_f, "heldout": raw_h}
         self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
         self.effects_ = self._effects_list()
@@ -915,10 +933,17 @@ class Diagnoser:
 
     def _simulator(self, fit: Fit, dt: float) -> AxisSimulator:
         """The simulator of a fitted model: the axis parameters and effect plug-ins that
-        :meth:`model_params` hands to ``gym.make``."""
+        :meth:`model_params` hands to ``gym.make``; with the record's single-channel
+        encoder once the encoder test has found one (:meth:`fit`), at the record's
+        resolution."""
         phys = physical(fit.beta, "paper", fit.theta)
         params = axis_params(self.base_params, phys, fit.theta["deadzone_v"])
-        return AxisSimulator(params, dt=dt, effects=effects_of(fit))
+        res = getattr(self, "_single_channel_res", None)
+        if res is None:
+            return AxisSimulator(params, dt=dt, effects=effects_of(fit))
+        sectors = max(1, round(params.pitch_m / res))
+        params = replace(params, encoder_sectors_per_rev=sectors)
+        return AxisSimulator(params, dt=dt, effects=effects_of(fit), encoder="single_channel")
 
     def _raw_signals(self, recording: Recording) -> Signals:
         if self.nominal != "paper":
@@ -929,14 +954,13 @@ class Diagnoser:
     def _signals(self, recording: Recording, fit: Fit | None = None) -> Signals:
         return self._with_model(self._raw_signals(recording), fit)
 
-    def _coasting_travel(self, rec: Recording) -> tuple[float, float]:
+    def _coasting_travel(self, rec: Recording, fit: Fit) -> tuple[float, float]:
         """Travel (m) the model expects the carriage to coast on after each reversal of
         the command while it moves, and the travel the record shows going on the old
         way (a single-channel encoder counts it backwards instead). The expectation is
-        the extended model's own motion in the simulator (its friction stops the
+        ``fit``'s own motion in the simulator (an extended model's friction stops the
         carriage sooner, its dead time later), started at each reversal from where the
         record says the carriage is."""
-        fit = self.extended_["fit"]
         u, x = rec.u, rec.x
         flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
         back = max(2, int(round(0.02 / rec.dt)))  # speed before: over the last 20 ms
@@ -961,7 +985,7 @@ class Diagnoser:
             observed += max(0.0, float(np.max(seg)))
         return expected, observed
 
-    def _encoder_test(self, recs: list[Recording]) -> dict[str, Any]:
+    def _encoder_test(self, recs: list[Recording], fit: Fit) -> dict[str, Any]:
         """After each reversal of the command while the carriage moves, does the
         measured position go on the old way for the coasting the model predicts (the
         extended model: its friction stops the carriage sooner, its dead time later)?
@@ -970,7 +994,7 @@ class Diagnoser:
         res = min(encoder_resolution(r.x) or 5e-6 for r in recs)
         expected = observed = 0.0
         for rec in recs:
-            e, o = self._coasting_travel(rec)
+            e, o = self._coasting_travel(rec, fit)
             expected += e / res
             observed += o / res
         if expected < 4:

@@ -121,7 +121,11 @@ def delayed(s: np.ndarray, delay_samples: float) -> np.ndarray:
     phi = delay_samples - n
 
     def shift(m: int) -> np.ndarray:
-        return np.r_[np.zeros(min(m, s.size)), s[: max(s.size - m, 0)]]
+        # Along the first axis (a 2-D ``s`` is one column per signal).
+        out = np.zeros_like(s, dtype=float)
+        if m < len(s):
+            out[m:] = s[: len(s) - m]
+        return out
 
     return shift(n) if phi < 1e-9 else (1.0 - phi) * shift(n) + phi * shift(n + 1)
 
@@ -294,7 +298,9 @@ def _friction_columns(
                     for c in cls.columns(theta, motion.moving, motion.speed_m_s, motion.x_m)
                 ]
             else:
-                cache[key] = cls.columns(theta, _sgn(v), np.abs(v), x)
+                if "sgn" not in cache:
+                    cache["sgn"] = [_sgn(v)]
+                cache[key] = cls.columns(theta, cache["sgn"][0], np.abs(v), x)
         cols += cache[key]
         names += [col for col, _ in cls.amplitudes]
     return cols, names
@@ -316,10 +322,31 @@ def _design_increments(
     derivative makes of them, which friction terms would fit. The friction columns are
     switched by the model's own motion in the simulator (``Signals.motion``), for the
     same reason; without it (a first pass), by the measured velocity.
+
+    One threshold: :func:`design_thresholds` with one value.
     """
-    dz = theta["deadzone_v"]
-    on = (np.abs(sig.u) >= dz) * 1.0
-    v_m = delayed(sig.u * on, d)  # d: the dead time in samples
+    y, xs, names = design_thresholds(sig, spec, theta, base, d, [theta["deadzone_v"]])
+    return y, xs[0], names
+
+
+def design_thresholds(
+    sig: Signals,
+    spec: ModelSpec,
+    theta: dict[str, float],
+    base: dict[str, float],
+    d: float,
+    thresholds_v: Sequence[float],
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """:func:`_design_increments` at each of several deadzone thresholds, the rest of
+    ``theta`` held: ``(y, X[i], names)`` with ``X[i]`` the design at
+    ``thresholds_v[i]``. Only the drive column depends on the threshold, and the window
+    integrals are linear in the columns, so every threshold's drive goes through one
+    :func:`lag_increments` call with the shared columns (the threshold searches try
+    dozens of values on every fit)."""
+    dz = np.asarray(thresholds_v, dtype=float)
+    u = sig.u
+    on = (np.abs(u)[:, None] >= dz[None, :]) * 1.0
+    v_m = delayed(u[:, None] * on, d)  # d: the dead time in samples; one column per dz
     motion = sig.motion
     if any(EFFECTS[e].acts_on_terminal_voltage for e in spec.effects):
         # Constant-current mode: the voltage beyond R_a I_max + the back-EMF does not
@@ -327,10 +354,10 @@ def _design_increments(
         # substep (the limited mode changes the speed fast, ~80 m/s^2 at 10 A); without
         # the model's motion, at the measured speed.
         if motion is not None:
-            v_m = motion.per_sample(motion.drive_v)
+            v_m = np.repeat(_cached(sig, "drive_v", motion.drive_v)[:, None], dz.size, axis=1)
         else:
             span = theta["limit_a"] * base["armature_resistance_ohm"]
-            over = v_m - base["back_emf_v_s_m"] * sig.v
+            over = v_m - base["back_emf_v_s_m"] * sig.v[:, None]
             v_m = v_m - np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
     v_state = sig.v if motion is None else 0.5 * (motion.v[:-1] + motion.v[1:])
     # The weight acts while the carriage moves: fully raising, by ``gamma_b / gamma``
@@ -355,30 +382,61 @@ def _design_increments(
             sig.column_cache["free"] = [
                 motion.per_sample(np.abs(motion.moving))
                 if motion is not None
-                else np.abs(_sgn(sig.v))
+                else np.abs(sig.column_cache.setdefault("sgn", [_sgn(sig.v)])[0])
             ]
         free = sig.column_cache["free"][0]
-        v_m = v_m * free
+        v_m = v_m * free[:, None]
     if motion is not None:
         # Where the load back-drives the screw the model's K1 and K2 are its
         # back-driven ones; in the raising mode's equation that is a known extra drive.
-        v_m = v_m + motion.per_sample(motion.back_v)
+        v_m = v_m + _cached(sig, "back_v", motion.back_v)[:, None]
+    tau = theta["tau_s"]
+    # The weight's and the friction's columns do not depend on the threshold or the
+    # dead time: their window integrals are kept for each time constant and friction.
+    key = ("lagged", tau, *_friction_key(spec, theta))
+    if key not in sig.column_cache:
+        sig.column_cache[key] = [lag_increments(sig, tau, np.column_stack([weight, *fcols]))]
+    shared = sig.column_cache[key][0]
+    drive = lag_increments(sig, tau, v_m)
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
-        drive = [v_m - theta["gravity_v"] * weight]
+        drive = drive - theta["gravity_v"] * shared[:, :1]
+        shared = shared[:, 1:]
         dnames = ["inv_k1"]
     else:
-        drive = [v_m, weight]
         dnames = ["inv_k1", "gravity_over_k1"]
-    cols = np.column_stack([*drive, *fcols])
     x_raw = sig.x_raw
     assert x_raw is not None
     b = sig.bounds
     y = x_raw[b[1:]] - x_raw[b[:-1]]
-    x = lag_increments(sig, theta["tau_s"], cols)
+    if motion is not None and motion.single_channel:
+        # The record's single-channel encoder counted its coasting after reversals
+        # backwards: the target is the travel less what the model's own encoder
+        # miscounted over the window (its reading against its position at the window's
+        # end; both start at the record's reading).
+        y = y - (motion.reading[b[1:]] - motion.x[b[1:]])
     if sig.keep is not None:
-        y, x = y[sig.keep], x[sig.keep]
-    return y, x, [*dnames, *fnames]
+        y, drive, shared = y[sig.keep], drive[sig.keep], shared[sig.keep]
+    xs = np.empty((dz.size, y.size, 1 + shared.shape[1]))
+    xs[:, :, 0] = drive.T
+    xs[:, :, 1:] = shared[None, :, :]
+    return y, xs, [*dnames, *fnames]
+
+
+def _friction_key(spec: ModelSpec, theta: dict[str, float]) -> tuple[Any, ...]:
+    """What a structure's friction columns depend on: its effects' nonlinear
+    parameters."""
+    return tuple(
+        (name, *(theta.get(f) for f in EFFECTS[name].nonlinear_fields())) for name in spec.effects
+    )
+
+
+def _cached(sig: Signals, key: str, per_piece: np.ndarray) -> np.ndarray:
+    """``sig.motion.per_sample(per_piece)``, computed once per motion."""
+    if key not in sig.column_cache:
+        assert sig.motion is not None
+        sig.column_cache[key] = [sig.motion.per_sample(per_piece)]
+    return sig.column_cache[key][0]
 
 
 def simulated_travel(sig: Signals) -> tuple[np.ndarray, np.ndarray]:
@@ -389,7 +447,10 @@ def simulated_travel(sig: Signals) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("simulated_travel needs signals with the model's motion")
     b = sig.bounds
     y = sig.x_raw[b[1:]] - sig.x_raw[b[:-1]]
-    y_sim = sig.motion.x[b[1:]] - sig.x_raw[b[:-1]]
+    # What the model's encoder reads: a single-channel one counts its carriage's
+    # coasting after a reversal backwards, as the record's does.
+    x_sim = sig.motion.reading if sig.motion.single_channel else sig.motion.x
+    y_sim = x_sim[b[1:]] - sig.x_raw[b[:-1]]
     if sig.keep is not None:
         y, y_sim = y[sig.keep], y_sim[sig.keep]
     return y, y_sim
@@ -567,15 +628,53 @@ def _grid_search(
         {k: v for k, v in g.items() if k not in fixed}
         for g in _grids(spec, sig, base, fixed, around)
     ]
-    grid = [dict(t) for t in {tuple(sorted(g.items())) for g in grid}] or [{}]
+    grid = [dict(t) for t in sorted({tuple(sorted(g.items())) for g in grid})] or [{}]
     best: tuple[float, dict[str, float]] | None = None
-    for theta in grid:
-        y, x, _ = design(sig, spec, {**fixed, **theta}, base)
-        _, sse, _ = _lstsq(y, x)
-        if best is None or sse < best[0]:
-            best = (sse, theta)
+    if spec.nominal != "paper" or not sig.window:
+        for theta in grid:
+            y, x, _ = design(sig, spec, {**fixed, **theta}, base)
+            _, sse, _ = _lstsq(y, x)
+            if best is None or sse < best[0]:
+                best = (sse, theta)
+    else:
+        # The thresholds of each point of the rest of the grid in one batch.
+        groups: dict[tuple[tuple[str, float], ...], list[float]] = {}
+        for theta in grid:
+            rest = tuple((k, v) for k, v in theta.items() if k != "deadzone_v")
+            groups.setdefault(rest, []).append(theta.get("deadzone_v", fixed.get("deadzone_v")))
+        for rest, dzs in groups.items():
+            errs = sse_thresholds(sig, spec, {**fixed, **dict(rest)}, base, dzs)
+            i = int(np.argmin(errs))
+            if best is None or errs[i] < best[0]:
+                theta = dict(rest)
+                if "deadzone_v" not in fixed:
+                    theta["deadzone_v"] = float(dzs[i])
+                best = (float(errs[i]), theta)
     assert best is not None
     return {**fixed, **best[1]}
+
+
+#: Thresholds per batch of :func:`design_thresholds` (bounds its memory: one drive
+#: column per threshold and sample).
+THRESHOLD_BATCH = 24
+
+
+def sse_thresholds(
+    sig: Signals,
+    spec: ModelSpec,
+    theta: dict[str, float],
+    base: dict[str, float],
+    thresholds_v: Sequence[float],
+) -> np.ndarray:
+    """The regression's squared error at each deadzone threshold, the rest of
+    ``theta`` held (position-increment form)."""
+    d = theta.get("delay_s", 0.0) / sig.dt
+    out: list[float] = []
+    for i in range(0, len(thresholds_v), THRESHOLD_BATCH):
+        chunk = thresholds_v[i : i + THRESHOLD_BATCH]
+        y, xs, _ = design_thresholds(sig, spec, theta, base, d, chunk)
+        out += [_lstsq(y, x)[1] for x in xs]
+    return np.array(out)
 
 
 def fit_model(
@@ -633,7 +732,7 @@ def fit_model(
             for step in DEADZONE_STEPS_V:
                 trial = theta["deadzone_v"] + step * np.arange(-5, 6)
                 trial = trial[(trial >= 0.0) & (trial <= DEADZONE_RANGE_V[1])]
-                errs = [sse_with("deadzone_v", float(dz)) for dz in trial]
+                errs = sse_thresholds(sig, spec, theta, base, trial.tolist())
                 theta = {**theta, "deadzone_v": float(trial[int(np.argmin(errs))])}
             # Last, exactly: the error changes only where the threshold passes a sample's
             # |u|, so the candidates are the midpoints between the nearest such values.
@@ -643,9 +742,9 @@ def fit_model(
             if near.size > 1:
                 mids = 0.5 * (near[1:] + near[:-1])
                 mids = mids[np.argsort(np.abs(mids - dz0))[:DEADZONE_MIDPOINTS]]
-                errs = [sse_with("deadzone_v", float(dz)) for dz in mids]
-                if min(errs) < sse_with("deadzone_v", dz0):
-                    theta = {**theta, "deadzone_v": float(mids[int(np.argmin(errs))])}
+                errs = sse_thresholds(sig, spec, theta, base, [*mids.tolist(), dz0])
+                if min(errs[:-1]) < errs[-1]:
+                    theta = {**theta, "deadzone_v": float(mids[int(np.argmin(errs[:-1]))])}
         if "tau_s" in free:
             res = minimize_scalar(
                 lambda tau: sse_with("tau_s", tau), bounds=(1e-3, 1e-2), method="bounded"

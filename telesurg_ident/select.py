@@ -84,6 +84,12 @@ class Settings:
     #: Simulations an output-error polish may spend (Nelder-Mead on 2-4 parameters
     #: settles within about 40 on the benchmark's cases).
     polish_evaluations: int = 40
+    #: The encoder test on the nominal model, before any effect is judged: below this
+    #: p-value (the record's coasting after reversals under half of what the nominal
+    #: expects, Poisson) the single-channel encoder is built into every candidate. The
+    #: nominal's expectation is itself a model, so only overwhelming evidence changes
+    #: the models that are judged; the final test, on the extended model, reports it.
+    encoder_p_value: float = 1e-6
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3

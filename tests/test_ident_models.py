@@ -10,6 +10,7 @@ plant); the filtered derivatives of a smooth record are O(dt^2)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -17,13 +18,16 @@ import pytest
 
 from telesurg_env.effects import EFFECTS, CoulombFriction
 from telesurg_env.params import AxisParams, paper_axis
+from telesurg_env.simulator import AxisSimulator
 from telesurg_ident.data import DataError, Recording
 from telesurg_ident.models import (
     FRICTION_KEYS,
     Fit,
     ModelSpec,
+    _lstsq,
     delayed,
     design,
+    design_thresholds,
     effect_params,
     effects_of,
     evaluate,
@@ -36,6 +40,7 @@ from telesurg_ident.models import (
     search_ranges,
     signals,
     simulated_travel,
+    sse_thresholds,
 )
 
 
@@ -237,6 +242,39 @@ def test_the_time_constant_and_threshold_are_refined_beyond_the_grid() -> None:
     lo, hi = sorted((fit.theta["deadzone_v"], p.deadzone_v))
     assert not np.any((np.abs(sig.u) >= lo) & (np.abs(sig.u) < hi))
     assert physical(fit.beta, "paper", fit.theta).k1_v_s_m == pytest.approx(p.k1_v_s_m, rel=1e-4)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.0234])
+@pytest.mark.parametrize("pinned", [False, True])
+def test_the_threshold_batch_is_the_design_at_each_threshold(delay_s: float, pinned: bool) -> None:
+    """:func:`design_thresholds` (one lag pass for a batch of deadzone thresholds) gives
+    each threshold's own design, with and without the model's motion, a pinned weight
+    and a dead time; the grid search that uses it finds the grid's best threshold."""
+    p = one_mode("z")
+    rec = plant_recording(p, "z")
+    sig = signals(rec, window_s=0.02)
+    spec = ModelSpec("paper", ("coulomb_friction", "transport_delay"))
+    theta = {"tau_s": 3.1e-3, "delay_s": delay_s, "deadzone_v": 5.0}
+    if pinned:
+        theta["gravity_v"] = p.gravity_v
+    base = base_of(p)
+    sim = AxisSimulator(p, dt=rec.dt, effects=[CoulombFriction(level_v=1.0)])
+    moving = replace(sig, motion=sim.replay(sig.u, x0_m=float(rec.x[0])))
+    dzs = [0.0, 2.5, 4.9, 5.0, 5.3, 7.9]
+    for s_ in (sig, moving):
+        y, xs, names = design_thresholds(s_, spec, theta, base, delay_s / rec.dt, dzs)
+        assert xs.shape[0] == len(dzs)
+        for dz, x in zip(dzs, xs, strict=True):
+            y1, x1, n1 = design(replace(s_), spec, {**theta, "deadzone_v": dz}, base)
+            assert n1 == names
+            assert np.array_equal(y1, y)
+            assert np.allclose(x1, x, rtol=1e-12, atol=1e-15)
+        errs = sse_thresholds(s_, spec, theta, base, dzs)
+        one = [
+            _lstsq(*design(replace(s_), spec, {**theta, "deadzone_v": dz}, base)[:2])[1]
+            for dz in dzs
+        ]
+        assert np.allclose(errs, one, rtol=1e-10)
 
 
 def test_the_paper_model_needs_windows_and_the_motion_for_simulated_travel() -> None:

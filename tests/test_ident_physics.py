@@ -129,6 +129,48 @@ def test_the_identifications_motion_is_the_envs_count_for_count(
     assert np.sum(moved == 0.0) > 0 or effect is None or effect.name == "current_limit"
 
 
+@pytest.mark.parametrize("encoder", ["quadrature", "single_channel"])
+@pytest.mark.parametrize("dt", [0.01, 0.001])
+def test_the_replays_encoder_reading_is_the_envs_count_for_count(encoder: str, dt: float) -> None:
+    """The reading the identification compares a model with is the env's encoder, count
+    for count; with the paper's single-channel encoder it counts the coasting after each
+    reversal the wrong way, so it departs from the true position (by 2.5 counts here,
+    against at most half a count of rounding for the quadrature one)."""
+    from helpers import fresh_rngs
+
+    from telesurg_env.simulator import AxisSimulator
+
+    p = paper_axis("z")
+    u = voltages(dt)
+    env_sim = AxisSimulator(p, dt=dt, encoder=encoder)
+    env_sim.reset(u.size, fresh_rngs(0))
+    reading = [env_sim.encoder_reading()]
+    for uk in u:
+        env_sim.advance(float(uk))
+        reading.append(env_sim.count * p.encoder_resolution_m)
+    motion = AxisSimulator(p, dt=dt, encoder=encoder).replay(u)
+    res = p.encoder_resolution_m
+    assert np.array_equal(np.round(motion.reading / res), np.round(np.array(reading) / res))
+    off = np.max(np.abs(motion.reading - motion.x)) / res
+    assert motion.single_channel == (encoder == "single_channel")
+    assert off > 2.0 if encoder == "single_channel" else off <= 0.5 + 1e-9
+
+
+def test_a_single_channel_record_is_judged_with_its_encoder() -> None:
+    """A record of the paper's single-channel encoder and no other effect: the encoder
+    test on the nominal finds it before any effect is judged, every candidate is then
+    simulated with that encoder, and the encoder error is the only effect reported
+    (without the pre-test a friction was fitted to the backwards counts: seed 2086 of
+    the benchmark named Coulomb friction first)."""
+    nz = replace(Nuisances.draw(np.random.default_rng([2086, 1])), rate_hz=250.0, duration_s=40.0)
+    case = make_case(2086, effect="encoder_direction_error", nuisances=nz)
+    d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
+    d.fit(case.recording)
+    assert d._single_channel_res is not None
+    assert d.nominal_["heldout"].motion.single_channel
+    assert [e["name"] for e in d.report()["effects"]] == ["encoder_direction_error"]
+
+
 @pytest.mark.parametrize("effect", EFFECTS[1:], ids=lambda e: e.name)
 def test_the_regression_step_is_the_linearisation_of_that_motion(effect: Effect) -> None:
     """At the true parameters, with the friction switched where the simulator's carriage
