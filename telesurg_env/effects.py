@@ -460,6 +460,10 @@ class CurrentLimit(Effect):
     needs_substeps: ClassVar[bool] = True
     identifiable: ClassVar[bool] = True
     acts_on_terminal_voltage: ClassVar[bool] = True
+    #: The regression sees the limit only on its 0.5 A grid, and only through the
+    #: armature voltage of the model's own motion: the limit is polished on the
+    #: simulated travel.
+    polish_on_motion: ClassVar[bool] = True
     #: The limit's grid (A), whose ends are its search range.
     GRID_A: ClassVar[tuple[float, ...]] = tuple(np.arange(2.0, 16.01, 0.5).tolist())
     limit_a: float = 8.0

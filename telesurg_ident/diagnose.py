@@ -99,6 +99,7 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     # something must be fitted and something held out in every cycle
     "heldout_fraction": (0.0, 1.0, False, False, False),
     "n_bootstrap": (1, math.inf, True, False, True),
+    "bootstrap_segments": (2, math.inf, True, False, True),
     # a two-sided interval's confidence ("alpha" = 1 - confidence)
     "confidence": (0.0, 1.0, False, False, False),
     # within this share of either end: half the range or more would be all edge
@@ -111,6 +112,7 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "min_starts": (0, math.inf, True, False, True),
     "min_span_m": (0.0, math.inf, True, False, False),
     "polish_evaluations": (1, math.inf, True, False, True),
+    "polish_per_vertex": (1, math.inf, True, False, True),
     # a probability
     "encoder_p_value": (0.0, 1.0, True, True, False),
     "still_m_s": (0.0, math.inf, True, False, False),
@@ -883,7 +885,10 @@ class Diagnoser:
             bounds=bounds,
             options={
                 "initial_simplex": np.array(simplex),
-                "maxfev": self.settings.polish_evaluations,
+                "maxfev": min(
+                    self.settings.polish_evaluations,
+                    self.settings.polish_per_vertex * (start.size + 1),
+                ),
                 "xatol": 1e-3,
                 "fatol": 1e-3 * fit.sse,
             },

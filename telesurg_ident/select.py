@@ -55,6 +55,12 @@ class Settings:
     heldout_fraction: float = 0.3
     #: Bootstrap resamples (the interval's ends move by < 0.01 beyond 2000).
     n_bootstrap: int = 2000
+    #: Contiguous segments of the held-out windows the bootstrap resamples (each of at
+    #: least 5 windows). An effect that shows only in the fast moves (a current limit)
+    #: sits in a few of the record's stretches: resampled as ten, one draw in ten
+    #: misses them all and the interval's lower end falls below zero however large the
+    #: gain (seed 2069: a 97 % gain with its interval reaching -0.10).
+    bootstrap_segments: int = 40
     #: Two-sided confidence of the interval on the held-out gain.
     confidence: float = 0.95
     #: A nonlinear parameter within this share of its search range from either end is
@@ -81,8 +87,11 @@ class Settings:
     #: A band of extra friction needs the carriage to cover at least this much travel
     #: (twice the widest band searched).
     min_span_m: float = 0.02
-    #: Simulations an output-error polish may spend (Nelder-Mead on 2-4 parameters
-    #: settles within about 40 on the benchmark's cases).
+    #: Simulations an output-error polish may spend per vertex of its simplex (one more
+    #: than the parameters polished), at most ``polish_evaluations``: Nelder-Mead on
+    #: 1-4 parameters settles within about 8 per vertex on the benchmark's cases (16
+    #: for the nominal's threshold alone, 40 for a Stribeck curve's four).
+    polish_per_vertex: int = 8
     polish_evaluations: int = 40
     #: The encoder test on the nominal model, before any effect is judged: below this
     #: p-value (the record's coasting after reversals under half of what the nominal
@@ -172,7 +181,7 @@ def segment_gain(
     """Held-out gain ``1 - SSE_big / SSE_small`` of one model over another, and its
     block-bootstrap interval over contiguous segments of the held-out windows."""
     n = int(r2_small.size)
-    k = int(min(settings.n_segments, max(2, n // 5)))
+    k = int(min(settings.bootstrap_segments, max(2, n // 5)))
     edges = np.linspace(0, n, k + 1).astype(np.int64)[:-1]
     a = np.add.reduceat(r2_small, edges)
     b = np.add.reduceat(r2_big, edges)
