@@ -301,6 +301,27 @@ def markdown(out: dict, peer: dict | None = None) -> str:
     return "\n".join(lines)
 
 
+def timing_case(seed: int, effect: str | None) -> dict:
+    """CPU time of the whole workflow on case ``seed``'s nuisances made exactly 60 s
+    at 1 kHz (the issue's yardstick, measured rather than scaled from other lengths)."""
+    nz = replace(nuisances_of(seed), rate_hz=1000.0, duration_s=60.0)
+    case = make_case(seed, effect=effect, nuisances=nz)
+    d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
+    t0 = time.process_time()
+    try:
+        rep = d.fit(case.recording).report()
+        found = rep["effects"][0]["name"] if rep["effects"] else None
+    except Undecidable:
+        found = "cannot decide"
+    return {
+        "seed": seed,
+        "truth": effect,
+        "found": found,
+        "samples": case.recording.n,
+        "seconds": time.process_time() - t0,
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -326,7 +347,34 @@ def main() -> None:
         help="render the tables of an earlier --out JSON (and --peer's) as Markdown and exit",
     )
     p.add_argument("--peer", type=Path, default=None, help="the peer's JSON, for --markdown")
+    p.add_argument(
+        "--timing",
+        type=int,
+        default=0,
+        help="instead of the benchmark, time the workflow on this many cases made exactly "
+        "60 s at 1 kHz (one per effect in turn, then no effect; one worker, CPU seconds) "
+        "and exit",
+    )
     args = p.parse_args()
+    if args.timing < 0:
+        p.error(f"--timing must be >= 0, got {args.timing}")
+    if args.timing:
+        kinds = [*HIDDEN_EFFECTS, None]
+        timed = []
+        for i in tqdm(range(args.timing), disable=args.quiet, desc="60 s at 1 kHz"):
+            timed.append(timing_case(2000 + i, kinds[i % len(kinds)]))
+        secs = [r["seconds"] for r in timed]
+        out_t = {
+            "median_seconds_60s_1khz": float(np.median(secs)),
+            "max_seconds_60s_1khz": float(np.max(secs)),
+            "cases": timed,
+        }
+        text_t = json.dumps(out_t, indent=1)
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(text_t + "\n")
+        print(text_t)
+        return
     if args.markdown is not None:
         out = json.loads(args.markdown.read_text())
         peer = json.loads(args.peer.read_text()) if args.peer else None

@@ -587,6 +587,8 @@ class Diagnoser:
             if EFFECTS[ea].family is None or EFFECTS[ea].family != EFFECTS[eb].family
         ]
         results = sorted([*singles, *pairs], key=lambda r: r["bic"])
+        if paper:
+            nominal_row = self._best_nominal(nominal_row, results, raw_f, raw_h)
         for r in results:
             r["heldout_gain"], r["gain_ci"] = segment_gain(
                 nominal_row["r2_heldout"], r["r2_heldout"], settings
@@ -731,6 +733,61 @@ class Diagnoser:
         ):
             return asym
         return chosen
+
+    def _best_nominal(
+        self,
+        nominal_row: dict[str, Any],
+        rows: list[dict[str, Any]],
+        raw_f: Signals,
+        raw_h: Signals,
+    ) -> dict[str, Any]:
+        """The nominal every effect is judged against: the best, on the fit windows'
+        simulated travel, of the nominal's own fit and each candidate's fit with its
+        effects taken out (its K1, K2, K3 g, threshold and lag kept). A candidate's
+        regression fits the nominal's parameters under another structure, and those can
+        simulate better than the nominal's own: a Coulomb friction fitted at 0.07 V
+        "explained" 29-42 % of the nominal's held-out error on records whose friction,
+        taken out again, changed the simulated travel by under 1 % (benchmark seed
+        2022). The gain is then the re-fitted parameters', not the effect's, and this
+        baseline takes it. One replay per candidate; chosen on the fit data only."""
+        best, best_sse = nominal_row, nominal_row["fit"].sse
+        keys = ("tau_s", "deadzone_v", "gravity_v")
+        for r in rows:
+            f = r["fit"]
+            if not physically_valid(f):
+                continue
+            beta = {k: v for k, v in f.beta.items() if k in ("inv_k1", "gravity_over_k1")}
+            bare = replace(
+                f,
+                spec=ModelSpec(self.nominal),
+                theta={k: f.theta[k] for k in keys if k in f.theta},
+                beta=beta,
+                beta_std={k: f.beta_std.get(k, math.nan) for k in beta},
+                n_params=nominal_row["fit"].n_params,
+                columns=list(beta),
+            )
+            if not physically_valid(bare):
+                continue
+            sig = self._with_model(raw_f, bare)
+            y, y_sim = simulated_travel(sig)
+            sse = float(np.sum((y - y_sim) ** 2))
+            if not sse < best_sse:
+                continue
+            held = (
+                replace(raw_h, motion=sig.motion) if self._shared else self._with_model(raw_h, bare)
+            )
+            y_h, y_hs = simulated_travel(held)
+            r2 = (y_h - y_hs) ** 2
+            best_sse = sse
+            best = {
+                **nominal_row,
+                "fit": replace(bare, sse=sse),
+                "heldout": held,
+                "sse_heldout": float(np.sum(r2)),
+                "r2_heldout": r2,
+                "bare_of": r["spec"].name,
+            }
+        return best
 
     @staticmethod
     def _state_dependent(spec: ModelSpec) -> bool:

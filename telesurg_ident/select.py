@@ -88,10 +88,11 @@ class Settings:
     #: (twice the widest band searched).
     min_span_m: float = 0.02
     #: Simulations an output-error polish may spend per vertex of its simplex (one more
-    #: than the parameters polished), at most ``polish_evaluations``: Nelder-Mead on
-    #: 1-4 parameters settles within about 8 per vertex on the benchmark's cases (16
-    #: for the nominal's threshold alone, 40 for a Stribeck curve's four).
-    polish_per_vertex: int = 8
+    #: than the parameters polished), at most ``polish_evaluations``: 26 for the
+    #: nominal's threshold alone, 39-40 for a friction's 2-4 parameters. (At 8 per
+    #: vertex a Coulomb fit, 24 simulations, was left short of a Stribeck one, 40, on
+    #: an independent plant's Coulomb friction, which then named Stribeck: seed 2016.)
+    polish_per_vertex: int = 13
     polish_evaluations: int = 40
     #: The encoder test on the nominal model, before any effect is judged: below this
     #: p-value (the record's coasting after reversals under half of what the nominal
