@@ -2,19 +2,28 @@
 
 Measures env steps per second through ``gym.make`` for ``TeleSurg/LeadScrew-v0`` and for
 Gymnasium's ``Pendulum-v1`` with the same loop and pre-drawn actions, and the batched
-``LeadScrewVectorEnv`` at N copies. Each figure is the best of ``--repeats`` runs.
+``LeadScrewVectorEnv`` at N copies, on one thread and on ``--threads`` (its compiled
+step splits the copies over numba's threads). Each figure is the best of ``--repeats``
+runs. The batched run is ``--batched-steps`` steps from a reset: by default one whole
+1000-step episode and the wave of autoresets that ends it.
 
-    python benchmarks/env_speed.py --json
+``--breakdown`` adds where the batched run's time goes (one thread): one reset wave of
+all copies, the compiled kernel alone over the run's steps, and the rest (the env's
+own bookkeeping around the kernel).
+
+    python benchmarks/env_speed.py --json > docs/speed.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 import telesurg_env  # noqa: F401
@@ -36,10 +45,14 @@ def _single(env_id: str, n_steps: int, repeats: int, **kwargs: Any) -> float:
     return best
 
 
-def _batched(num_envs: int, n_steps: int, repeats: int) -> float:
-    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs)
+def _actions(num_envs: int, n_steps: int) -> np.ndarray:
     actions = np.random.default_rng(0).uniform(-1, 1, size=(n_steps, num_envs, 1))
-    actions = actions.astype(np.float32)
+    return actions.astype(np.float32)
+
+
+def _batched(num_envs: int, n_steps: int, repeats: int, threads: int) -> float:
+    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs, num_threads=threads)
+    actions = _actions(num_envs, n_steps)
     best = 0.0
     for r in range(repeats):
         envs.reset(seed=r)
@@ -49,6 +62,44 @@ def _batched(num_envs: int, n_steps: int, repeats: int) -> float:
         best = max(best, n_steps * num_envs / (time.perf_counter() - t0))
     envs.close()
     return best
+
+
+def _breakdown(num_envs: int, n_steps: int, repeats: int) -> dict[str, float]:
+    """Seconds of one batched run (one thread): the whole run, one reset wave of every
+    copy, the compiled kernel alone over the run's steps, and the rest."""
+    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs)
+    venv = envs.unwrapped
+    actions = _actions(num_envs, n_steps)
+    volts = actions[:, :, 0].astype(np.float64) * venv.params.supply_v
+    every = np.arange(num_envs)
+
+    def best(run: Any) -> float:
+        times = []
+        for r in range(repeats):
+            envs.reset(seed=r)
+            t0 = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    def whole() -> None:
+        for a in actions:
+            envs.step(a)
+
+    def kernel() -> None:
+        for v in volts:
+            venv.sim.advance(v)
+
+    run_s = best(whole)
+    wave_s = best(lambda: venv._reset_many(every))
+    kernel_s = best(kernel)
+    envs.close()
+    return {
+        "run_s": round(run_s, 4),
+        "reset_wave_s": round(wave_s, 4),
+        "kernel_s": round(kernel_s, 4),
+        "bookkeeping_s": round(run_s - wave_s - kernel_s, 4),
+    }
 
 
 def main() -> None:
@@ -66,27 +117,53 @@ def main() -> None:
         help="steps of the batched run: one 1000-step episode and its wave of resets "
         "included (default: 1200)",
     )
+    most = int(numba.config.NUMBA_NUM_THREADS)
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=most,
+        help=f"threads of the second batched figure, 1 to {most} (default: {most}, "
+        "numba's NUMBA_NUM_THREADS)",
+    )
     p.add_argument(
         "--repeats", type=int, default=3, help="runs per figure; the best counts (default: 3)"
     )
+    p.add_argument("--breakdown", action="store_true", help="add where the batched run's time goes")
     p.add_argument("--json", action="store_true", help="print one JSON object only")
     args = p.parse_args()
+    for name, low in (("steps", 1), ("num_envs", 1), ("batched_steps", 1), ("repeats", 1)):
+        if getattr(args, name) < low:
+            p.error(f"--{name.replace('_', '-')} must be >= {low}, got {getattr(args, name)}")
+    if not 1 <= args.threads <= most:
+        p.error(f"--threads must be in [1, {most}], got {args.threads}")
+    load_before = os.getloadavg()[0]
     telesurg = _single("TeleSurg/LeadScrew-v0", args.steps, args.repeats)
     pendulum = _single("Pendulum-v1", args.steps, args.repeats)
-    batched = _batched(args.num_envs, args.batched_steps, args.repeats)
-    result = {
+    batched = _batched(args.num_envs, args.batched_steps, args.repeats, 1)
+    result: dict[str, Any] = {
         "telesurg_steps_per_s": round(telesurg),
         "pendulum_steps_per_s": round(pendulum),
         "batched_env_steps_per_s": round(batched),
         "batched_num_envs": args.num_envs,
+        "batched_steps": args.batched_steps,
         "telesurg_over_pendulum": round(telesurg / pendulum, 3),
         "batched_over_single": round(batched / telesurg, 1),
     }
+    if args.threads > 1:
+        threaded = _batched(args.num_envs, args.batched_steps, args.repeats, args.threads)
+        result["batched_threads"] = args.threads
+        result["batched_threads_env_steps_per_s"] = round(threaded)
+        result["batched_threads_over_single"] = round(threaded / telesurg, 1)
+    if args.breakdown:
+        result["breakdown"] = _breakdown(args.num_envs, args.batched_steps, args.repeats)
+    # The machine's load (1-minute average) before and after: on shared cores the
+    # figures, and above all the threaded one, depend on it.
+    result["load_average"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     if args.json:
         print(json.dumps(result))
     else:
         for k, v in result.items():
-            print(f"{k:>26}: {v}")
+            print(f"{k:>32}: {v}")
 
 
 if __name__ == "__main__":

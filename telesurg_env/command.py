@@ -7,6 +7,7 @@ shared by the single-axis, batched and 4-DOF envs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -21,7 +22,7 @@ from telesurg_env.streams import Streams
 if TYPE_CHECKING:
     from telesurg_env.config import AxisConfig
 
-__all__ = ["CommandTrace", "command_trace", "episode_command_trace"]
+__all__ = ["CommandTrace", "command_trace", "command_traces", "episode_command_trace"]
 
 _TIME_TOL = 1e-9
 
@@ -57,29 +58,73 @@ def command_trace(
     (ideal sensing); otherwise each camera frame (at ``camera.frame_rate_hz``) is one
     packet. Before the first packet arrives the controller holds the surgeon's initial
     position (the link was up, at rest, before the episode). ``rngs`` are the
-    episode's :class:`~telesurg_env.streams.Streams`.
+    episode's :class:`~telesurg_env.streams.Streams`. N episodes at once, the same
+    numbers: :func:`command_traces`.
     """
-    motion = reference.realize(rngs["reference"])
+    surgeon, received = command_traces(
+        reference, n_steps=n_steps, dt=dt, camera=camera, link=link, rngs=[rngs]
+    )
+    return CommandTrace(surgeon_m=surgeon[0], received_m=received[0])
+
+
+def command_traces(
+    reference: Reference,
+    *,
+    n_steps: int,
+    dt: float,
+    camera: IRCameraParams | None,
+    link: LinkParams,
+    rngs: Sequence[dict[str, np.random.Generator]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw N episodes of the command channel together (the batched env's reset).
+
+    Episode ``i`` draws from its own streams ``rngs[i]`` and its row is exactly
+    :func:`command_trace` with those streams: the draws are made per episode, the
+    arithmetic on all rows at once. Returns ``(surgeon_m, received_m)``, each of shape
+    ``(N, n_steps + 1)`` (see :class:`CommandTrace`).
+    """
+    streams = list(rngs)
+    n = len(streams)
     t_ctrl = np.arange(n_steps + 1) * dt
-    surgeon = np.asarray(motion(t_ctrl), dtype=np.float64)
+    if reference.random:
+        motion = reference.realize_many([r["reference"] for r in streams])
+    else:  # a fixed waveform: the same for every episode
+        one = reference.realize_many([streams[0]["reference"]])
+
+        def motion(t: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(one(t), (n, t.size))
+
+    surgeon = motion(t_ctrl)
     if camera is None:
         send_t = t_ctrl
         values = surgeon
-        sent = np.ones(send_t.shape, dtype=bool)
+        sent = np.ones(surgeon.shape, dtype=bool)
     else:
         n_frames = int(np.floor(t_ctrl[-1] * camera.frame_rate_hz + 1e-9)) + 1
         send_t = np.arange(n_frames) / camera.frame_rate_hz
         if send_t.shape == t_ctrl.shape and abs(camera.frame_rate_hz * dt - 1.0) < 1e-12:
             truth = surgeon  # frames at the control instants: evaluate the motion once
         else:
-            truth = np.asarray(motion(send_t), dtype=np.float64)
-        values, sent = ir_frames(truth, camera, rngs)
-    arrivals = draw_arrivals(send_t, link, rngs["command_jitter"], rngs["command_loss"])
-    arrivals = np.where(sent, arrivals, np.inf)
-    idx = newest_arrived(arrivals, t_ctrl, _TIME_TOL * dt)
-    initial = surgeon[0]
-    received = np.where(idx >= 0, values[np.maximum(idx, 0)], initial)
-    return CommandTrace(surgeon_m=surgeon, received_m=received)
+            truth = motion(send_t)
+        values, sent = ir_frames(truth, camera, streams)
+    tol = _TIME_TOL * dt
+    if link.is_fixed:
+        # Packets arrive in send order: the newest arrived is the newest sent (and
+        # detected) one among those whose arrival is due (newest_arrived's answer).
+        due = np.searchsorted(send_t + link.latency_s, t_ctrl + tol, side="right") - 1
+        newest_sent = np.maximum.accumulate(np.where(sent, np.arange(send_t.size), -1), axis=1)
+        idx = np.where(due >= 0, newest_sent[:, np.maximum(due, 0)], -1)
+    else:
+        idx = np.empty((n, t_ctrl.size), dtype=np.int64)
+        for i, r in enumerate(streams):
+            jitter = r["command_jitter"] if link.jitter_s > 0 else None
+            loss = r["command_loss"] if link.loss_prob > 0 else None
+            arrivals = np.where(sent[i], draw_arrivals(send_t, link, jitter, loss), np.inf)
+            idx[i] = newest_arrived(arrivals, t_ctrl, tol)
+    initial = surgeon[:, :1]
+    held = np.take_along_axis(values, np.maximum(idx, 0), axis=1)
+    received = np.where(idx >= 0, held, initial)
+    return np.asarray(surgeon), received
 
 
 def episode_command_trace(config: AxisConfig, seed: int, n_steps: int) -> CommandTrace:

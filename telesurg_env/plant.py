@@ -51,7 +51,7 @@ import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from telesurg_env.params import AxisParams
 
@@ -350,6 +350,9 @@ def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float, t_min: 
     if a0 == 0.0:
         return math.inf
     r = (target - v0) / a0
+    if r <= 0.0:
+        # Moving away from the target (or on it): whatever lam's sign, t <= 0 below.
+        return math.inf
     lam = k1 / k2
     if lam == 0.0:
         t = r
@@ -808,7 +811,7 @@ def _store(
     out[b, 7] = r[9]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def step_many(
     c: np.ndarray,
     e: np.ndarray,
@@ -823,34 +826,41 @@ def step_many(
     cmd: np.ndarray,
     enc_hist: np.ndarray,
     out: np.ndarray,
+    n_threads: int,
 ) -> None:
     """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
     the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
     copper_j, friction_j, peak_w, current_a, hit_stop)``."""
-    empty = np.empty((0, 8))
-    for b in range(x.size):
-        r = _table_period(
-            c[b],
-            e,
-            x[b],
-            v[b],
-            direction[b],
-            count[b],
-            k[b],
-            v_cmd[b],
-            dur[b],
-            src[b],
-            cmd[b],
-            enc_hist[b],
-            empty,
-            0,
-        )
-        x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
-        k[b] += 1
-        _store(out, b, r)
+    n = x.size
+    # The axes are independent: one contiguous chunk of them per thread (the result
+    # does not depend on how many).
+    chunks = max(1, n_threads)
+    chunk = (n + chunks - 1) // chunks
+    for j in prange(chunks):
+        empty = np.empty((0, 8))
+        for b in range(j * chunk, min(n, (j + 1) * chunk)):
+            r = _table_period(
+                c[b],
+                e,
+                x[b],
+                v[b],
+                direction[b],
+                count[b],
+                k[b],
+                v_cmd[b],
+                dur[b],
+                src[b],
+                cmd[b],
+                enc_hist[b],
+                empty,
+                0,
+            )
+            x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
+            k[b] += 1
+            _store(out, b, r)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def step_many_fixed(
     c: np.ndarray,
     e: np.ndarray,
@@ -865,22 +875,29 @@ def step_many_fixed(
     cmd_ring: np.ndarray,
     enc_ring: np.ndarray,
     out: np.ndarray,
+    n_threads: int,
 ) -> None:
     """One period of N axes whose links are fixed (no jitter, no loss): every axis
     sees the same pieces ``hs``, the command issued ``lags`` periods ago, kept in ring
     buffers indexed by the global step ``g`` (so long episodes need no tables)."""
     n_ring = cmd_ring.shape[0]
     n_p = hs.size
-    volts = np.empty(n_p)
-    empty = np.empty((0, 8))
-    for b in range(x.size):
-        cmd_ring[g % n_ring, b] = v_cmd[b]
-        for p in range(n_p):
-            volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
-        r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
-        x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
-        enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
-        _store(out, b, r)
+    n = x.size
+    # The axes are independent: one contiguous chunk of them per thread (the result
+    # does not depend on how many).
+    chunks = max(1, n_threads)
+    chunk = (n + chunks - 1) // chunks
+    for j in prange(chunks):
+        volts = np.empty(n_p)
+        empty = np.empty((0, 8))
+        for b in range(j * chunk, min(n, (j + 1) * chunk)):
+            cmd_ring[g % n_ring, b] = v_cmd[b]
+            for p in range(n_p):
+                volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
+            r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
+            x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
+            enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
+            _store(out, b, r)
 
 
 @njit(cache=True)

@@ -17,7 +17,7 @@ in phase with ``sin`` (``tri(theta) = (2/pi) arcsin(sin theta)``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
@@ -53,10 +53,22 @@ class Reference:
     """Base class of the reference motions."""
 
     kind: ClassVar[str] = ""
+    #: Whether :meth:`realize` draws from its generator (a fixed waveform does not).
+    random: ClassVar[bool] = False
 
     def realize(self, rng: np.random.Generator) -> TimeFunction:
         """A function ``t -> position (m)`` for one episode."""
         raise NotImplementedError
+
+    def realize_many(self, rngs: Sequence[np.random.Generator]) -> TimeFunction:
+        """N episodes at once: a function ``t`` (1-D) ``->`` positions of shape
+        ``(N, t.size)``, row ``i`` exactly ``realize(rngs[i])(t)``."""
+        motions = [self.realize(g) for g in rngs]
+
+        def motion(t: np.ndarray) -> np.ndarray:
+            return np.stack([np.asarray(f(t), dtype=np.float64) for f in motions])
+
+        return motion
 
     def for_travel(self, travel_min_m: float, travel_max_m: float) -> Reference:
         """This reference fitted to an axis's travel (m); the envs call it with their
@@ -186,6 +198,7 @@ class SurgeonSines(Reference):
     """
 
     kind: ClassVar[str] = "surgeon_sines"
+    random: ClassVar[bool] = True
     rms_m: float = 0.04
     bandwidth_hz: float = 0.8
     n_components: int = 8
@@ -325,123 +338,198 @@ class Reaches:
         return np.maximum(p, at_onset + c)
 
 
-class MinimumJerkMotion:
-    """One episode of :class:`Surgeon`: ``motion(t)`` in metres, for any ``t >= 0``.
+def _dwell(s: Surgeon, u: np.ndarray) -> np.ndarray:
+    """The dwells drawn from the uniforms ``u`` (one per episode)."""
+    d = s.dwell_min_s - (s.dwell_mean_s - s.dwell_min_s) * np.log1p(-u)
+    return np.minimum(d, s.dwell_max_s)
 
-    Reaches are drawn lazily from the episode's generator, in order, as far as the
-    latest time asked for; evaluation is analytic per reach (a function of time only,
-    the same on any grid). ``voluntary(t)`` and ``tremor(t)`` are its two parts.
+
+class _Reaching:
+    """The random part of N episodes of :class:`Surgeon`, drawn together.
+
+    Episode ``i`` draws from its own generator ``rngs[i]`` exactly what it would draw
+    alone, in the same order: five uniforms for the tremor, one for the first dwell,
+    then blocks of 16 reaches of ``_DRAWS_PER_REACH`` uniforms each, as far as the
+    latest time asked for. Each reach follows from the one before it, so the episodes
+    advance together, one reach at a time, as arrays; every episode's numbers are the
+    same whether it is drawn alone (``N = 1``: :class:`MinimumJerkMotion`) or with
+    others (:meth:`Surgeon.sample_many`).
+
+    The reach tables have one row per episode; a row's reaches beyond its own count
+    are padding (onset ``inf``, so no time ever falls in them).
     """
 
-    def __init__(self, surgeon: Surgeon, rng: np.random.Generator) -> None:
-        self._s = surgeon
-        self._rng = rng
-        lo, hi = surgeon.target_range_m
-        self._lo, self._hi = lo, hi
-        # Tremor first (a fixed number of draws), then the reaches.
+    def __init__(self, surgeon: Surgeon, rngs: Sequence[np.random.Generator]) -> None:
+        s = self._s = surgeon
+        self._rngs = list(rngs)
+        self._lo, self._hi = surgeon.target_range_m
         f_lo, f_hi = TREMOR_BAND_HZ
         m_lo, m_hi = TREMOR_MODULATION_HZ
-        a_lo, a_hi = surgeon.tremor_min_m, surgeon.tremor_max_m
-        u = rng.random(5)
-        self.tremor_hz = f_lo + (f_hi - f_lo) * u[0]
-        centre = a_lo + (a_hi - a_lo) * (0.25 + 0.5 * u[1])
+        a_lo, a_hi = s.tremor_min_m, s.tremor_max_m
+        # Tremor first (a fixed number of draws), then the first dwell, then the reaches.
+        u = np.array([g.random(5) for g in self._rngs]).reshape(-1, 5)
+        self.tremor_hz = f_lo + (f_hi - f_lo) * u[:, 0]
+        centre = a_lo + (a_hi - a_lo) * (0.25 + 0.5 * u[:, 1])
         self.tremor_mean_m = centre
-        self.tremor_depth_m = min(centre - a_lo, a_hi - centre) * (0.5 + 0.5 * u[2])
-        self.modulation_hz = m_lo + (m_hi - m_lo) * u[3]
-        self._mod_phase = 2 * np.pi * u[4]
+        self.tremor_depth_m = np.minimum(centre - a_lo, a_hi - centre) * (0.5 + 0.5 * u[:, 2])
+        self.modulation_hz = m_lo + (m_hi - m_lo) * u[:, 3]
+        self.mod_phase = 2 * np.pi * u[:, 4]
         w, wm = 2 * np.pi * self.tremor_hz, 2 * np.pi * self.modulation_hz
         #: |d/dt a(t) sin(w t)| <= a_max w + |a'|_max (m/s).
         self.tremor_speed_bound_m_s = (centre + self.tremor_depth_m) * w + (
             self.tremor_depth_m * wm
         )
         #: The voluntary motion's bound: the whole motion stays under max_speed_m_s.
-        self.voluntary_speed_bound_m_s = surgeon.max_speed_m_s - self.tremor_speed_bound_m_s
-        cols: dict[str, list[float]] = {f.name: [] for f in fields(Reaches)}
-        self._cols = cols
-        self._x = 0.0
-        self._t = self._dwell(float(rng.random()))
-        self._reaches: Reaches | None = None
+        self.voluntary_speed_bound_m_s = s.max_speed_m_s - self.tremor_speed_bound_m_s
+        n = len(self._rngs)
+        self._x = np.zeros(n)
+        self._t = _dwell(s, np.array([g.random() for g in self._rngs]))
+        #: Reaches drawn per episode.
+        self.count = np.zeros(n, dtype=np.int64)
+        self.tables = {f.name: np.empty((n, 0)) for f in fields(Reaches)}
 
-    # ------------------------------------------------------------- drawing
-    def _dwell(self, u: float) -> float:
-        s = self._s
-        d = s.dwell_min_s - (s.dwell_mean_s - s.dwell_min_s) * np.log1p(-u)
-        return float(min(d, s.dwell_max_s))
+    def cover(self, t_max: float) -> None:
+        """Draw, per episode, blocks of reaches until one starts after ``t_max`` (s)."""
+        need = (self._t <= t_max) | (self.count == 0)
+        while need.any():
+            rows = np.flatnonzero(need)
+            blocks = np.stack([self._rngs[i].random((16, _DRAWS_PER_REACH)) for i in rows])
+            width = int(self.count[rows].max()) + 16
+            have = next(iter(self.tables.values())).shape[1]
+            if width > have:
+                for name, table in self.tables.items():
+                    pad = np.full(
+                        (table.shape[0], width - have), np.inf if name == "onset_s" else 0.0
+                    )
+                    self.tables[name] = np.concatenate([table, pad], axis=1)
+            for j in range(16):
+                row = self._next_reach(rows, blocks[:, j])
+                at = self.count[rows] + j
+                for table, value in zip(self.tables.values(), row, strict=True):
+                    table[rows, at] = value
+            self.count[rows] += 16
+            need = self._t <= t_max
 
-    def _draw_reach(self, u: np.ndarray) -> None:
-        s, x0, t0 = self._s, self._x, self._t
-        lo, hi, m = self._lo, self._hi, s.min_reach_m
+    def _next_reach(self, rows: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The next reach of the episodes ``rows`` from their uniforms ``u`` (one row of
+        ``_DRAWS_PER_REACH`` each): its :class:`Reaches` columns, in order."""
+        s, lo, hi, m = self._s, self._lo, self._hi, self._s.min_reach_m
+        x0, t0 = self._x[rows], self._t[rows]
         # Target uniform over the range, at least min_reach_m away from here.
-        left, right = max(0.0, x0 - m - lo), max(0.0, hi - x0 - m)
-        v = u[0] * (left + right)
-        target = lo + v if v < left else x0 + m + (v - left)
-        vmax = self.voluntary_speed_bound_m_s
-        corrected = u[3] < s.correction_prob
-        end = target
-        if corrected:
-            # The primary misses by up to correction_error of the reach; the corrective
-            # sub-movement brings it to the target.
-            miss = (2.0 * u[4] - 1.0) * s.correction_error * abs(target - x0)
-            end = min(max(target + miss, lo), hi)
+        left, right = np.maximum(0.0, x0 - m - lo), np.maximum(0.0, hi - x0 - m)
+        v = u[:, 0] * (left + right)
+        target = np.where(v < left, lo + v, x0 + m + (v - left))
+        vmax = self.voluntary_speed_bound_m_s[rows]
+        corrected = u[:, 3] < s.correction_prob
+        # The primary misses by up to correction_error of the reach; the corrective
+        # sub-movement brings it to the target.
+        miss = (2.0 * u[:, 4] - 1.0) * s.correction_error * np.abs(target - x0)
+        end = np.where(corrected, np.minimum(np.maximum(target + miss, lo), hi), target)
         d1 = end - x0
-        peak = s.min_peak_speed_m_s + u[1] * (vmax - s.min_peak_speed_m_s)
-        t1 = min(max(MIN_JERK_PEAK_RATIO * abs(d1) / peak, s.min_reach_s), s.max_reach_s)
-        t1 = max(t1, MIN_JERK_PEAK_RATIO * abs(d1) / vmax)  # the bound holds exactly
-        if corrected:
-            tau = 0.6 + 0.3 * u[5]
-            d2 = target - end
-            left_speed = abs(d1) / t1 * float(min_jerk_speed(np.array(tau)))
-            t2 = 0.15 + 0.25 * u[6]
-            t2 = max(t2, MIN_JERK_PEAK_RATIO * abs(d2) / (vmax - left_speed))
-            c_on = t0 + tau * t1
-        else:
-            d2, t2, c_on = 0.0, 1.0, t0
-        end_s = max(t0 + t1, c_on + t2)
-        row = (t0, x0, d1, t1, c_on, d2, t2, end_s)
-        for name, value in zip(self._cols, row, strict=True):
-            self._cols[name].append(float(value))
-        self._x = x0 + d1 + d2
-        self._t = end_s + self._dwell(float(u[7]))
+        peak = s.min_peak_speed_m_s + u[:, 1] * (vmax - s.min_peak_speed_m_s)
+        t1 = np.minimum(
+            np.maximum(MIN_JERK_PEAK_RATIO * np.abs(d1) / peak, s.min_reach_s), s.max_reach_s
+        )
+        t1 = np.maximum(t1, MIN_JERK_PEAK_RATIO * np.abs(d1) / vmax)  # the bound holds exactly
+        tau = 0.6 + 0.3 * u[:, 5]
+        left_speed = np.abs(d1) / t1 * min_jerk_speed(tau)
+        d2 = np.where(corrected, target - end, 0.0)
+        t2 = np.maximum(
+            0.15 + 0.25 * u[:, 6], MIN_JERK_PEAK_RATIO * np.abs(d2) / (vmax - left_speed)
+        )
+        t2 = np.where(corrected, t2, 1.0)
+        c_on = np.where(corrected, t0 + tau * t1, t0)
+        end_s = np.maximum(t0 + t1, c_on + t2)
+        self._x[rows] = x0 + d1 + d2
+        self._t[rows] = end_s + _dwell(s, u[:, 7])
+        return t0, x0, d1, t1, c_on, d2, t2, end_s
 
-    def _cover(self, t_max: float) -> Reaches:
-        if self._reaches is None or self._t <= t_max:
-            while self._t <= t_max or not self._cols["onset_s"]:
-                block = self._rng.random((16, _DRAWS_PER_REACH))
-                for u in block:
-                    self._draw_reach(u)
-            self._reaches = Reaches(**{k: np.array(v) for k, v in self._cols.items()})
-        return self._reaches
+    def reaches(self, i: int) -> Reaches:
+        """Episode ``i``'s reaches drawn so far."""
+        n = int(self.count[i])
+        return Reaches(**{name: table[i, :n].copy() for name, table in self.tables.items()})
+
+    def voluntary(self, i: int | slice, t: np.ndarray) -> np.ndarray:
+        """The minimum-jerk reaches of episode ``i`` at times ``t`` (any shape), or of
+        the episodes ``i`` (a slice) at times ``t`` (1-D): one row each."""
+        tab = self.tables
+        onset = tab["onset_s"][i]
+        if onset.ndim == 1:
+            at = np.maximum(np.searchsorted(onset, t, side="right") - 1, 0)
+            first = onset[0]
+
+            def gather(name: str) -> np.ndarray:
+                return tab[name][i][at]
+
+        else:
+            rows = [np.searchsorted(row, t, side="right") for row in onset]
+            at = np.maximum(np.stack(rows).reshape(onset.shape[0], -1) - 1, 0)
+            at += (np.arange(onset.shape[0]) * onset.shape[1])[:, None]
+            first = onset[:, :1]
+
+            def gather(name: str) -> np.ndarray:
+                return np.take(tab[name][i], at)
+
+        x = (
+            gather("start_m")
+            + gather("primary_m") * min_jerk((t - gather("onset_s")) / gather("primary_s"))
+            + gather("correction_m")
+            * min_jerk((t - gather("correction_onset_s")) / gather("correction_s"))
+        )
+        return np.where(t < first, 0.0, x)
+
+    def tremor(self, i: int | slice, t: np.ndarray) -> np.ndarray:
+        """Episode ``i``'s tremor at ``t`` (any shape), or the episodes ``i`` (a slice)
+        at ``t`` (1-D, one row each): ``a(t) sin(2 pi f t)``."""
+
+        def col(a: np.ndarray) -> np.ndarray:
+            return a[i] if isinstance(i, (int, np.integer)) else a[i][:, None]
+
+        a = col(self.tremor_mean_m) + col(self.tremor_depth_m) * np.sin(
+            2 * np.pi * col(self.modulation_hz) * t + col(self.mod_phase)
+        )
+        return a * np.sin(2 * np.pi * col(self.tremor_hz) * t)
+
+
+class MinimumJerkMotion:
+    """One episode of :class:`Surgeon`: ``motion(t)`` in metres, for any ``t >= 0``.
+
+    Reaches are drawn lazily from the episode's generator, in order, as far as the
+    latest time asked for; evaluation is analytic per reach (a function of time only,
+    the same on any grid). ``voluntary(t)`` and ``tremor(t)`` are its two parts. N
+    episodes at once, the same numbers: :meth:`Surgeon.sample_many`.
+    """
+
+    def __init__(self, surgeon: Surgeon, rng: np.random.Generator) -> None:
+        self._r = r = _Reaching(surgeon, [rng])
+        self.tremor_hz = float(r.tremor_hz[0])
+        self.tremor_mean_m = float(r.tremor_mean_m[0])
+        self.tremor_depth_m = float(r.tremor_depth_m[0])
+        self.modulation_hz = float(r.modulation_hz[0])
+        #: |d/dt a(t) sin(w t)| <= a_max w + |a'|_max (m/s).
+        self.tremor_speed_bound_m_s = float(r.tremor_speed_bound_m_s[0])
+        #: The voluntary motion's bound: the whole motion stays under max_speed_m_s.
+        self.voluntary_speed_bound_m_s = float(r.voluntary_speed_bound_m_s[0])
 
     def reaches(self, t_end_s: float) -> Reaches:
         """The reaches that start before ``t_end_s`` (s)."""
-        r = self._cover(t_end_s)
+        self._r.cover(t_end_s)
+        r = self._r.reaches(0)
         n = int(np.searchsorted(r.onset_s, t_end_s, side="left"))
         return Reaches(**{f.name: getattr(r, f.name)[:n] for f in fields(Reaches)})
 
-    # ---------------------------------------------------------- evaluation
     def voluntary(self, t: np.ndarray) -> np.ndarray:
         """The sequence of minimum-jerk reaches at times ``t`` (s), in metres."""
         t = np.asarray(t, dtype=np.float64)
         if t.size == 0:
             return np.zeros_like(t)
-        r = self._cover(float(np.max(t)))
-        i = np.maximum(np.searchsorted(r.onset_s, t, side="right") - 1, 0)
-        first = t < r.onset_s[0]
-        x = (
-            r.start_m[i]
-            + r.primary_m[i] * min_jerk((t - r.onset_s[i]) / r.primary_s[i])
-            + r.correction_m[i] * min_jerk((t - r.correction_onset_s[i]) / r.correction_s[i])
-        )
-        return np.where(first, 0.0, x)
+        self._r.cover(float(np.max(t)))
+        return self._r.voluntary(0, t)
 
     def tremor(self, t: np.ndarray) -> np.ndarray:
         """Physiological tremor at ``t`` (s): ``a(t) sin(2 pi f t)``, ``a`` slowly
         modulated within ``[tremor_min_m, tremor_max_m]``; 0 at ``t = 0``."""
-        t = np.asarray(t, dtype=np.float64)
-        a = self.tremor_mean_m + self.tremor_depth_m * np.sin(
-            2 * np.pi * self.modulation_hz * t + self._mod_phase
-        )
-        return a * np.sin(2 * np.pi * self.tremor_hz * t)
+        return self._r.tremor(0, np.asarray(t, dtype=np.float64))
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
         return self.voluntary(t) + self.tremor(t)
@@ -489,6 +577,7 @@ class Surgeon(Reference):
     """
 
     kind: ClassVar[str] = "surgeon"
+    random: ClassVar[bool] = True
     max_speed_m_s: float = 0.25
     min_peak_speed_m_s: float = 0.03
     travel_m: tuple[float, float] = (-0.2, 0.2)
@@ -584,6 +673,20 @@ class Surgeon(Reference):
 
     def realize(self, rng: np.random.Generator) -> MinimumJerkMotion:
         return MinimumJerkMotion(self, rng)
+
+    def realize_many(self, rngs: Sequence[np.random.Generator]) -> TimeFunction:
+        """N episodes drawn together (the batched env's reset): row ``i`` of
+        ``motion(t)`` is exactly ``realize(rngs[i])(t)``, the reaches of all episodes
+        drawn one reach at a time as arrays (:class:`_Reaching`)."""
+        r = _Reaching(self, rngs)
+        every = slice(None)
+
+        def motion(t: np.ndarray) -> np.ndarray:
+            t = np.asarray(t, dtype=np.float64)
+            r.cover(float(np.max(t)))
+            return r.voluntary(every, t) + r.tremor(every, t)
+
+        return motion
 
 
 def paper_drift_sine() -> tuple[Sine, float]:

@@ -19,6 +19,7 @@ quantised to the pixel, with Gaussian noise, dropouts and optional stray-IR outl
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -47,11 +48,15 @@ def encoder_count(x_m: np.ndarray | float, resolution_m: np.ndarray | float) -> 
 
 
 def ir_frames(
-    true_m: np.ndarray, cam: IRCameraParams, rngs: dict[str, np.random.Generator]
+    true_m: np.ndarray,
+    cam: IRCameraParams,
+    rngs: Mapping[str, np.random.Generator] | Sequence[Mapping[str, np.random.Generator]],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Camera readings of the true positions at the frame times.
 
-    ``rngs`` holds the streams ``"ir_noise"``, ``"ir_outlier"`` and ``"ir_dropout"``.
+    ``rngs`` holds the streams ``"ir_noise"``, ``"ir_outlier"`` and ``"ir_dropout"``;
+    for N episodes at once, ``true_m`` has one row per episode and ``rngs`` is one such
+    mapping per row (each row draws from its own streams exactly what it would alone).
     Returns ``(reading_m, detected)``: ``reading_m`` is pixel-quantised and clipped to
     the field of view (centred on 0); ``detected`` is False for a dropped frame (no
     blob: nothing is sent and the receiver holds its last value).
@@ -59,10 +64,29 @@ def ir_frames(
     res = cam.resolution_m
     half = 0.5 * cam.field_of_view_m
     shape = true_m.shape
-    noisy = true_m + cam.noise_px * res * rngs["ir_noise"].standard_normal(size=shape)
+    if isinstance(rngs, Mapping):
+        rows: Sequence[Mapping[str, np.random.Generator]] = [rngs]
+        per_row = shape
+    else:
+        rows = rngs
+        if true_m.ndim != 2 or len(rows) != shape[0]:
+            raise ValueError(
+                f"ir_frames: true_m must have one row per streams mapping ({len(rows)}), "
+                f"got shape {shape}"
+            )
+        per_row = shape[1:]
+
+    def draw(name: str, size: tuple[int, ...], normal: bool = False) -> np.ndarray:
+        out = [
+            r[name].standard_normal(size=size) if normal else r[name].random(size=size)
+            for r in rows
+        ]
+        return out[0] if isinstance(rngs, Mapping) else np.stack(out)
+
+    noisy = true_m + cam.noise_px * res * draw("ir_noise", per_row, normal=True)
     if cam.outlier_prob > 0:
-        u = rngs["ir_outlier"].random(size=(*shape, 2))
+        u = draw("ir_outlier", (*per_row, 2))
         noisy = np.where(u[..., 0] < cam.outlier_prob, (2 * u[..., 1] - 1) * half, noisy)
     reading = np.clip(np.round(noisy / res) * res, -half, half)
-    detected = rngs["ir_dropout"].random(size=shape) >= cam.dropout_prob
+    detected = draw("ir_dropout", per_row) >= cam.dropout_prob
     return reading, detected

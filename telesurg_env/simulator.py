@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 
 from telesurg_env import plant
@@ -479,6 +480,10 @@ class BatchedAxisSimulator(_AxisLinks):
         Largest substep for state-dependent effects (default 0.25 ms, i.e. < tau/10).
     auto_home : bool
         Re-zero the encoder whenever the carriage crosses its home switch.
+    threads : int
+        Threads the compiled step splits the axes over (numba's ``prange``; 1 to
+        ``numba.config.NUMBA_NUM_THREADS``, default 1). More help only on idle cores:
+        on a machine whose cores are busy, the threads wait for each other.
     """
 
     def __init__(
@@ -492,7 +497,12 @@ class BatchedAxisSimulator(_AxisLinks):
         sensor: LinkParams | None = None,
         substep_s: float = 2.5e-4,
         auto_home: bool = False,
+        threads: int = 1,
     ) -> None:
+        most = int(numba.config.NUMBA_NUM_THREADS)
+        if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= most:
+            raise ValueError(f"threads must be an int in [1, {most}], got {threads!r}")
+        self.threads = threads
         if isinstance(params, AxisParams):
             raise TypeError(
                 "params must be a sequence of AxisParams (for one axis use AxisSimulator)"
@@ -571,6 +581,27 @@ class BatchedAxisSimulator(_AxisLinks):
         for b in range(self.n):
             self.reset_one(b, rng_list[b], float(x0[b]))
 
+    def reset_many(
+        self,
+        rows: np.ndarray,
+        rngs: Sequence[dict[str, np.random.Generator]],
+        x0_m: float = 0.0,
+    ) -> None:
+        """Restart the axes ``rows`` (``rngs``: one dict of streams each) at rest at
+        ``x0_m``: together when the links are fixed (nothing drawn), else one by one."""
+        if not self._ring:
+            for b, r in zip(rows, rngs, strict=True):
+                self.reset_one(int(b), r, x0_m)
+            return
+        res = self.resolution_m[rows]
+        self.x[rows] = x0_m
+        self.v[rows] = 0.0
+        self.k[rows] = 0
+        self.direction[rows] = 1.0
+        self.count[rows] = encoder_count(np.full(len(rows), float(x0_m)), res)
+        self._cmd_ring[:, rows] = 0.0
+        self._enc_ring[:, rows] = self.count[rows] * res
+
     def reset_one(self, b: int, rngs: dict[str, np.random.Generator], x0_m: float = 0.0) -> None:
         """Restart axis ``b`` (autoreset of one batched env) at rest at ``x0_m``."""
         res = self.resolution_m[b]
@@ -607,6 +638,20 @@ class BatchedAxisSimulator(_AxisLinks):
             np.broadcast_to(np.asarray(v_cmd, dtype=np.float64), (self.n,))
         )
         out = self._out
+        threads = self.threads
+        outer = numba.get_num_threads()
+        if outer != threads:
+            numba.set_num_threads(threads)
+        try:
+            self._step(volts, out, threads)
+        finally:
+            if outer != threads:
+                numba.set_num_threads(outer)
+        o = out.T.copy()
+        return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
+
+    def _step(self, volts: np.ndarray, out: np.ndarray, threads: int) -> None:
+        """One period of every axis, through the compiled kernel, on ``threads``."""
         if self._ring:
             plant.step_many_fixed(
                 self._c_rows,
@@ -622,6 +667,7 @@ class BatchedAxisSimulator(_AxisLinks):
                 self._cmd_ring,
                 self._enc_ring,
                 out,
+                threads,
             )
             self._g += 1
             self.k += 1
@@ -640,9 +686,8 @@ class BatchedAxisSimulator(_AxisLinks):
                 self._cmd,
                 self._enc_hist,
                 out,
+                threads,
             )
-        o = out.T.copy()
-        return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
 
     def encoder_reading(self) -> np.ndarray:
         """The readings the controller sees now (newest arrived through the sensor link)."""

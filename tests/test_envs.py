@@ -587,6 +587,42 @@ def test_vector_env_info_has_the_keys_and_masks_of_gymnasiums_sync_vector_env() 
                 np.testing.assert_array_equal(mine[key], theirs[key])
 
 
+@pytest.mark.parametrize(
+    "links",
+    [{}, {"loop_jitter_s": 0.004, "loop_loss_prob": 0.05}],
+    ids=["fixed_links_ring_kernel", "random_links_table_kernel"],
+)
+def test_batched_env_steps_the_same_on_one_thread_or_two(links: dict[str, float]) -> None:
+    """The compiled step splits the copies over threads (``num_threads``): the copies
+    are independent, so the rollout is the same to the bit, autoresets included, and
+    numba's own thread setting is left as it was."""
+    import numba
+
+    from telesurg_env.envs.vector import LeadScrewVectorEnv
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here (NUMBA_NUM_THREADS=1): nothing to compare")
+    before = numba.get_num_threads()
+    runs = []
+    for threads in (1, 2):
+        venv = LeadScrewVectorEnv(7, max_episode_steps=40, num_threads=threads, **links)
+        obs, _ = venv.reset(seed=9)
+        rng = np.random.default_rng(2)
+        seen = [obs]
+        for _ in range(90):
+            obs, reward, terminated, truncated, info = venv.step(
+                rng.uniform(-1, 1, (7, 1)).astype(np.float32)
+            )
+            seen += [obs, reward, terminated, truncated, info["true_position_m"]]
+        runs.append(seen)
+        assert numba.get_num_threads() == before
+    for mine, theirs in zip(*runs, strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+    assert np.ptp(np.concatenate([r for r in runs[0][5::5]])) > 1e-3  # the copies moved
+    with pytest.raises(ValueError, match="num_threads must be an int in"):
+        LeadScrewVectorEnv(2, num_threads=0)
+
+
 # ------------------------------------------------- video timing and the legend
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize(("dt", "fps"), [(0.01, 100.0), (0.001, 1000.0)])

@@ -353,3 +353,48 @@ def test_draw_arrivals_needs_generators() -> None:
         draw_arrivals(np.arange(3.0), LinkParams(0.0, 0.01))
     with pytest.raises(ValueError, match="generator"):
         draw_arrivals(np.arange(3.0), LinkParams(0.0, 0.0, 0.5))
+
+
+# --------------------------------------------- N command channels drawn together
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"command_latency_s": 0.05},
+        {
+            "command_latency_s": 0.013,
+            "command_jitter_s": 0.02,
+            "command_loss_prob": 0.1,
+            "ir_camera": {"outlier_prob": 0.02},
+        },
+        {"reference": "sine", "ir_camera": "ideal", "command_jitter_s": 0.005},
+        {"reference": "surgeon_sines", "dt": 0.001},
+    ],
+    ids=["paper_camera", "latency", "jitter_loss_outliers", "ideal_sine", "camera_off_grid"],
+)
+def test_command_traces_drawn_together_equal_each_drawn_alone(kwargs: dict[str, object]) -> None:
+    """The batched env's reset draws its copies' command channels together
+    (``command_traces``); each row is exactly the single env's trace from that seed."""
+    from gymnasium.utils import seeding
+
+    from telesurg_env.command import command_traces, episode_command_trace
+    from telesurg_env.config import AxisConfig
+    from telesurg_env.streams import Streams
+
+    cfg = AxisConfig(**kwargs)  # type: ignore[arg-type]
+    seeds = [3, 4, 5, 11]
+    n = 400
+    surgeon, received = command_traces(
+        cfg.reference,
+        n_steps=n,
+        dt=cfg.dt,
+        camera=cfg.camera,
+        link=cfg.command_link,
+        rngs=[Streams(seeding.np_random(s)[0]).fresh() for s in seeds],
+    )
+    assert surgeon.shape == received.shape == (len(seeds), n + 1)
+    for i, s in enumerate(seeds):
+        alone = episode_command_trace(cfg, s, n)
+        np.testing.assert_array_equal(surgeon[i], alone.surgeon_m)
+        np.testing.assert_array_equal(received[i], alone.received_m)
+    assert np.abs(received - surgeon).max() > 1e-4  # the channel did something

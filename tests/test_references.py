@@ -359,3 +359,43 @@ def test_surgeon_before_its_first_reach_is_at_rest() -> None:
     t = np.linspace(0.0, first * 0.99, 50)
     np.testing.assert_array_equal(fresh.voluntary(t), 0.0)  # asked before any reach
     np.testing.assert_array_equal(fresh(np.arange(0.0, 60.0, 0.01)), m(np.arange(0.0, 60.0, 0.01)))
+
+
+# ------------------------------------------------- N episodes drawn together
+@pytest.mark.parametrize(
+    "ref",
+    [Surgeon(), Surgeon(correction_prob=1.0, dwell_mean_s=0.2), SurgeonSines(), Sine()],
+    ids=["surgeon", "surgeon_always_corrected", "surgeon_sines", "sine"],
+)
+def test_episodes_drawn_together_equal_each_drawn_alone(ref: Any) -> None:
+    """``realize_many`` (the batched env's reset) gives each episode exactly the motion
+    ``realize`` gives it alone, on a first grid and on a longer second one (which makes
+    the surgeon draw more reaches)."""
+    seeds = range(6)
+    short = np.arange(1001) * 0.01
+    long = np.linspace(0.0, 73.3, 4099)
+    many = ref.realize_many([rng(s) for s in seeds])
+    rows_short, rows_long = many(short), many(long)
+    assert rows_short.shape == (6, short.size) and rows_long.shape == (6, long.size)
+    for i, s in enumerate(seeds):
+        alone = ref.realize(rng(s))
+        np.testing.assert_array_equal(rows_short[i], alone(short))
+        np.testing.assert_array_equal(rows_long[i], alone(long))
+    if ref.random:
+        assert np.ptp(rows_long[0] - rows_long[1]) > 1e-2  # the episodes differ
+    assert np.ptp(rows_long) > 1e-2  # and move
+
+
+def test_reaches_drawn_together_equal_each_drawn_alone() -> None:
+    """The reach tables too (the rows of the batch padded beyond their own count)."""
+    from telesurg_env.references import _Reaching
+
+    together = _Reaching(Surgeon(), [rng(s) for s in range(4)])
+    together.cover(50.0)
+    for s in range(4):
+        alone = Surgeon().realize(rng(s)).reaches(50.0)  # those that start before 50 s
+        mine = together.reaches(s)
+        n = alone.onset_s.size
+        assert n >= 16 and mine.onset_s.size >= n and mine.onset_s[n - 1] < 50.0
+        for name in ("onset_s", "start_m", "primary_m", "primary_s", "correction_m", "end_s"):
+            np.testing.assert_array_equal(getattr(mine, name)[:n], getattr(alone, name))

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from telesurg_env.command import command_trace
+from telesurg_env.command import command_traces
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.observation import (
     ENCODER,
@@ -84,6 +85,11 @@ class LeadScrewVectorEnv(VectorEnv):
         Truncation horizon (``gym.make_vec`` passes the registered 1000).
     autoreset_mode : AutoresetMode or str
         ``"NextStep"`` (default) or ``"SameStep"``.
+    num_threads : int
+        Threads the compiled step splits the copies over (1 to
+        ``numba.config.NUMBA_NUM_THREADS``, default 1: see
+        :class:`~telesurg_env.simulator.BatchedAxisSimulator`); the results do not
+        depend on it.
     **kwargs
         The single env's keyword arguments (validated the same way).
 
@@ -103,6 +109,7 @@ class LeadScrewVectorEnv(VectorEnv):
         num_envs: int = 1,
         max_episode_steps: int = 1000,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        num_threads: int = 1,
         **kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -124,6 +131,13 @@ class LeadScrewVectorEnv(VectorEnv):
             or max_episode_steps < 1
         ):
             raise ValueError(f"max_episode_steps must be an int >= 1, got {max_episode_steps!r}")
+        most = int(numba.config.NUMBA_NUM_THREADS)
+        if (
+            isinstance(num_threads, bool)
+            or not isinstance(num_threads, int)
+            or not 1 <= num_threads <= most
+        ):
+            raise ValueError(f"num_threads must be an int in [1, {most}], got {num_threads!r}")
         kwargs.pop("render_mode", None)
         check_unknown(kwargs, AXIS_CONFIG_KEYS, "LeadScrewVectorEnv")
         self.config = cfg = AxisConfig(**kwargs)
@@ -140,6 +154,7 @@ class LeadScrewVectorEnv(VectorEnv):
             sensor=cfg.sensor_link,
             substep_s=cfg.substep_s,
             auto_home=cfg.auto_home,
+            threads=num_threads,
         )
         self._camera = cfg.camera
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -170,10 +185,16 @@ class LeadScrewVectorEnv(VectorEnv):
         self._past = -np.arange(1, self._hist + 1)
         self.sim.horizon = n
         self._started = False
+        self._mask_names = {key: f"_{key}" for key in INFO_KEYS}
+        self._every = np.ones(num_envs, dtype=np.bool_)
+        self._every.flags.writeable = False
 
-    def _reset_one(self, b: int) -> None:
-        rngs = Streams(self._rngs[b]).fresh()
-        trace = command_trace(
+    def _reset_many(self, rows: np.ndarray) -> None:
+        """Start a new episode of the copies ``rows``: their command channels drawn
+        together (:func:`~telesurg_env.command.command_traces`), each from its own
+        streams."""
+        rngs = [Streams(self._rngs[b]).fresh() for b in rows]
+        surgeon, received = command_traces(
             self.config.reference,
             n_steps=self.horizon,
             dt=self.dt,
@@ -181,17 +202,15 @@ class LeadScrewVectorEnv(VectorEnv):
             link=self.config.command_link,
             rngs=rngs,
         )
-        row = slice(b * self._width, (b + 1) * self._width)
-        h = self._hist
-        surgeon, received = self._surgeon[row], self._received_mm[row]
-        surgeon[:h] = trace.surgeon_m[0]
-        surgeon[h:] = trace.surgeon_m
-        rec_mm = np.clip(trace.received_m * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
-        received[:h] = rec_mm[0]
-        received[h:] = rec_mm
-        self.sim.reset_one(b, rngs, 0.0)
-        self._k[b] = 0
-        self._last_action[b] = 0.0
+        h, w = self._hist, self._width
+        rec_mm = np.clip(received * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        for flat, trace in ((self._surgeon, surgeon), (self._received_mm, rec_mm)):
+            table = flat.reshape(self.num_envs, w)
+            table[rows, :h] = trace[:, :1]
+            table[rows, h:] = trace
+        self.sim.reset_many(rows, rngs, 0.0)
+        self._k[rows] = 0
+        self._last_action[rows] = 0.0
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -207,8 +226,7 @@ class LeadScrewVectorEnv(VectorEnv):
         if not self._started:
             self.sim.allocate(self.horizon)
             self._started = True
-        for b in range(self.num_envs):
-            self._reset_one(b)
+        self._reset_many(np.arange(self.num_envs))
         self._autoreset[:] = False
         self._any_autoreset = False
         return self._obs(), self._with_masks(self._rest_info())
@@ -238,15 +256,20 @@ class LeadScrewVectorEnv(VectorEnv):
         array ``_k`` saying which copies set it: here every copy sets every key (a
         copy that restarted this step reports its reset's values), or the copies in
         ``mask`` (a same-step autoreset's ``final_info``)."""
-        n = self.num_envs
+        names = self._mask_names
         if mask is None:
-            return {**info, **{f"_{key}": np.ones(n, dtype=np.bool_) for key in info}}
-        return {**info, **{f"_{key}": mask.copy() for key in info}}
+            # One read-only all-True array for every key (nothing to copy each step).
+            every = self._every
+            return {**info, **{names[key]: every for key in info}}
+        return {**info, **{names[key]: mask.copy() for key in info}}
 
-    def _obs(self) -> np.ndarray:
+    def _obs(self, at: np.ndarray | None = None) -> np.ndarray:
+        """The observations; ``at``: each copy's index in the flat traces (its row's
+        start plus its step), when the caller has it."""
         bound = POSITION_BOUND_MM
         enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * MM_PER_M, -bound), bound)
-        at = self._row + self._k
+        if at is None:
+            at = self._row + self._k
         ref = np.take(self._received_mm, at)
         lay = self.layout
         obs = np.empty((self.num_envs, lay.size), dtype=np.float32)
@@ -275,8 +298,7 @@ class LeadScrewVectorEnv(VectorEnv):
         reset_now = self._autoreset
         if self._any_autoreset:
             # Gymnasium's next-step autoreset: these copies restart and ignore the action.
-            for b in np.flatnonzero(reset_now):
-                self._reset_one(int(b))
+            self._reset_many(np.flatnonzero(reset_now))
             a = np.where(reset_now, 0.0, a)
             saved = (self.sim.x[reset_now], self.sim.count[reset_now])
         volts = a * self._supply_v
@@ -305,8 +327,8 @@ class LeadScrewVectorEnv(VectorEnv):
             self._autoreset = terminated | truncated
             self._any_autoreset = bool(self._autoreset.any())
         info = {
-            "true_position_m": np.array(x),  # copies: the simulator's state moves on
-            "true_velocity_m_s": np.array(v),
+            "true_position_m": x,  # StepResult's own arrays, not the simulator's state
+            "true_velocity_m_s": v,
             "true_error_m": err,
             "received_error_m": received - x,
             "surgeon_position_m": surgeon,
@@ -332,7 +354,7 @@ class LeadScrewVectorEnv(VectorEnv):
             last = self._obs()
             for b in ended:
                 final_obs[b] = last[b]
-                self._reset_one(int(b))
+            self._reset_many(ended)
             final_info = self._with_masks(
                 {key: np.where(done, value, np.zeros_like(value)) for key, value in info.items()},
                 done,
@@ -341,7 +363,7 @@ class LeadScrewVectorEnv(VectorEnv):
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             info["final_info"], info["_final_info"] = final_info, done.copy()
             return self._obs(), rewards, terminated, truncated, info
-        return self._obs(), rewards, terminated, truncated, self._with_masks(info)
+        return self._obs(at), rewards, terminated, truncated, self._with_masks(info)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
