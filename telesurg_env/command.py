@@ -122,7 +122,7 @@ def command_traces(
             arrivals = np.where(sent[i], draw_arrivals(send_t, link, jitter, loss), np.inf)
             idx[i] = newest_arrived(arrivals, t_ctrl, tol)
     initial = surgeon[:, :1]
-    held = np.take_along_axis(values, np.maximum(idx, 0), axis=1)
+    held = np.take(values, np.maximum(idx, 0) + (np.arange(n) * values.shape[1])[:, None])
     received = np.where(idx >= 0, held, initial)
     return np.asarray(surgeon), received
 

@@ -65,6 +65,8 @@ __all__ = [
     "replay",
     "step_many",
     "step_many_fixed",
+    "step_many_fixed_threads",
+    "step_many_threads",
     "step_one",
 ]
 
@@ -811,8 +813,73 @@ def _store(
     out[b, 7] = r[9]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
+def _table_axes(
+    first: int,
+    stop: int,
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    k: np.ndarray,
+    v_cmd: np.ndarray,
+    dur: np.ndarray,
+    src: np.ndarray,
+    cmd: np.ndarray,
+    enc_hist: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Axes ``first`` to ``stop - 1`` of :func:`step_many`."""
+    empty = np.empty((0, 8))
+    for b in range(first, stop):
+        r = _table_period(
+            c[b],
+            e,
+            x[b],
+            v[b],
+            direction[b],
+            count[b],
+            k[b],
+            v_cmd[b],
+            dur[b],
+            src[b],
+            cmd[b],
+            enc_hist[b],
+            empty,
+            0,
+        )
+        x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
+        k[b] += 1
+        _store(out, b, r)
+
+
+@njit(cache=True)
 def step_many(
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    k: np.ndarray,
+    v_cmd: np.ndarray,
+    dur: np.ndarray,
+    src: np.ndarray,
+    cmd: np.ndarray,
+    enc_hist: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
+    the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
+    copper_j, friction_j, peak_w, current_a, hit_stop)``. On threads:
+    :func:`step_many_threads`."""
+    _table_axes(0, x.size, c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, out)
+
+
+@njit(cache=True, parallel=True)
+def step_many_threads(
     c: np.ndarray,
     e: np.ndarray,
     x: np.ndarray,
@@ -828,40 +895,90 @@ def step_many(
     out: np.ndarray,
     n_threads: int,
 ) -> None:
-    """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
-    the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
-    copper_j, friction_j, peak_w, current_a, hit_stop)``."""
+    """:func:`step_many` with the axes split into ``n_threads`` contiguous chunks, one
+    per thread (numba's ``prange``; the axes are independent, the result the same)."""
     n = x.size
-    # The axes are independent: one contiguous chunk of them per thread (the result
-    # does not depend on how many).
-    chunks = max(1, n_threads)
-    chunk = (n + chunks - 1) // chunks
-    for j in prange(chunks):
-        empty = np.empty((0, 8))
-        for b in range(j * chunk, min(n, (j + 1) * chunk)):
-            r = _table_period(
-                c[b],
-                e,
-                x[b],
-                v[b],
-                direction[b],
-                count[b],
-                k[b],
-                v_cmd[b],
-                dur[b],
-                src[b],
-                cmd[b],
-                enc_hist[b],
-                empty,
-                0,
-            )
-            x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
-            k[b] += 1
-            _store(out, b, r)
+    chunk = (n + n_threads - 1) // n_threads
+    for j in prange(n_threads):
+        _table_axes(
+            j * chunk,
+            min(n, (j + 1) * chunk),
+            c,
+            e,
+            x,
+            v,
+            direction,
+            count,
+            k,
+            v_cmd,
+            dur,
+            src,
+            cmd,
+            enc_hist,
+            out,
+        )
+
+
+@njit(cache=True)
+def _fixed_axes(
+    first: int,
+    stop: int,
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    g: int,
+    v_cmd: np.ndarray,
+    hs: np.ndarray,
+    lags: np.ndarray,
+    cmd_ring: np.ndarray,
+    enc_ring: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Axes ``first`` to ``stop - 1`` of :func:`step_many_fixed`."""
+    n_ring = cmd_ring.shape[0]
+    n_p = hs.size
+    volts = np.empty(n_p)
+    empty = np.empty((0, 8))
+    for b in range(first, stop):
+        cmd_ring[g % n_ring, b] = v_cmd[b]
+        for p in range(n_p):
+            volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
+        r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
+        x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
+        enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
+        _store(out, b, r)
+
+
+@njit(cache=True)
+def step_many_fixed(
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    g: int,
+    v_cmd: np.ndarray,
+    hs: np.ndarray,
+    lags: np.ndarray,
+    cmd_ring: np.ndarray,
+    enc_ring: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One period of N axes whose links are fixed (no jitter, no loss): every axis
+    sees the same pieces ``hs``, the command issued ``lags`` periods ago, kept in ring
+    buffers indexed by the global step ``g`` (so long episodes need no tables). On
+    threads: :func:`step_many_fixed_threads`."""
+    _fixed_axes(
+        0, x.size, c, e, x, v, direction, count, g, v_cmd, hs, lags, cmd_ring, enc_ring, out
+    )
 
 
 @njit(cache=True, parallel=True)
-def step_many_fixed(
+def step_many_fixed_threads(
     c: np.ndarray,
     e: np.ndarray,
     x: np.ndarray,
@@ -877,27 +994,28 @@ def step_many_fixed(
     out: np.ndarray,
     n_threads: int,
 ) -> None:
-    """One period of N axes whose links are fixed (no jitter, no loss): every axis
-    sees the same pieces ``hs``, the command issued ``lags`` periods ago, kept in ring
-    buffers indexed by the global step ``g`` (so long episodes need no tables)."""
-    n_ring = cmd_ring.shape[0]
-    n_p = hs.size
+    """:func:`step_many_fixed` with the axes split into ``n_threads`` contiguous chunks,
+    one per thread (the result the same)."""
     n = x.size
-    # The axes are independent: one contiguous chunk of them per thread (the result
-    # does not depend on how many).
-    chunks = max(1, n_threads)
-    chunk = (n + chunks - 1) // chunks
-    for j in prange(chunks):
-        volts = np.empty(n_p)
-        empty = np.empty((0, 8))
-        for b in range(j * chunk, min(n, (j + 1) * chunk)):
-            cmd_ring[g % n_ring, b] = v_cmd[b]
-            for p in range(n_p):
-                volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
-            r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
-            x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
-            enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
-            _store(out, b, r)
+    chunk = (n + n_threads - 1) // n_threads
+    for j in prange(n_threads):
+        _fixed_axes(
+            j * chunk,
+            min(n, (j + 1) * chunk),
+            c,
+            e,
+            x,
+            v,
+            direction,
+            count,
+            g,
+            v_cmd,
+            hs,
+            lags,
+            cmd_ring,
+            enc_ring,
+            out,
+        )
 
 
 @njit(cache=True)

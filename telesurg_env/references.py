@@ -277,6 +277,14 @@ TREMOR_MODULATION_HZ = (0.1, 0.5)
 _DRAWS_PER_REACH = 8
 
 
+def _unit(tau: Any) -> Any:
+    """``tau`` clipped to [0, 1]: a float stays a float (one reach drawn alone), anything
+    else becomes an array (the same values)."""
+    if type(tau) is float:
+        return min(max(tau, 0.0), 1.0)
+    return np.minimum(np.maximum(np.asarray(tau, dtype=np.float64), 0.0), 1.0)
+
+
 def min_jerk(tau: np.ndarray) -> np.ndarray:
     """The minimum-jerk position profile ``10 tau^3 - 15 tau^4 + 6 tau^5`` of [2],
     clipped to 0 before the movement (``tau < 0``) and 1 after it (``tau > 1``).
@@ -286,13 +294,13 @@ def min_jerk(tau: np.ndarray) -> np.ndarray:
     >>> float(min_jerk(np.array(0.5)))
     0.5
     """
-    u = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
+    u = _unit(tau)
     return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
 
 def min_jerk_speed(tau: np.ndarray) -> np.ndarray:
     """``d/dtau`` of :func:`min_jerk`: ``30 tau^2 (1 - tau)^2`` in [0, 1], 0 outside."""
-    u = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
+    u = _unit(tau)
     return 30.0 * u * u * (1.0 - u) ** 2
 
 
@@ -338,10 +346,68 @@ class Reaches:
         return np.maximum(p, at_onset + c)
 
 
-def _dwell(s: Surgeon, u: np.ndarray) -> np.ndarray:
+class _ArrayOps:
+    """Elementwise choices for the episodes' arrays (:func:`_reach` on N episodes)."""
+
+    maximum = staticmethod(np.maximum)
+    minimum = staticmethod(np.minimum)
+    where = staticmethod(np.where)
+
+
+class _ScalarOps:
+    """The same choices for one episode's floats (the single env's reset: no array
+    overhead). Ties and results are those of :class:`_ArrayOps` (both return the first
+    argument on a tie)."""
+
+    maximum = staticmethod(max)
+    minimum = staticmethod(min)
+
+    @staticmethod
+    def where(condition: Any, a: Any, b: Any) -> Any:
+        return a if condition else b
+
+
+def _dwell(s: Surgeon, u: Any, ops: Any = _ArrayOps) -> Any:
     """The dwells drawn from the uniforms ``u`` (one per episode)."""
     d = s.dwell_min_s - (s.dwell_mean_s - s.dwell_min_s) * np.log1p(-u)
-    return np.minimum(d, s.dwell_max_s)
+    return ops.minimum(d, s.dwell_max_s)
+
+
+def _reach(
+    s: Surgeon, bounds: tuple[float, float], vmax: Any, x0: Any, t0: Any, u: Any, ops: Any
+) -> tuple[tuple[Any, ...], Any, Any]:
+    """The next reach from ``x0`` at ``t0`` (floats for one episode with
+    :class:`_ScalarOps`, arrays for several with :class:`_ArrayOps`), drawn from the
+    uniforms ``u`` (``u[k]``: the k-th of ``_DRAWS_PER_REACH``), under the voluntary
+    speed bound ``vmax``, targets within ``bounds`` (:attr:`Surgeon.target_range_m`).
+    Returns its :class:`Reaches` columns, in order, and where and when the next reach
+    starts."""
+    lo, hi = bounds
+    m = s.min_reach_m
+    # Target uniform over the range, at least min_reach_m away from here.
+    left, right = ops.maximum(0.0, x0 - m - lo), ops.maximum(0.0, hi - x0 - m)
+    v = u[0] * (left + right)
+    target = ops.where(v < left, lo + v, x0 + m + (v - left))
+    corrected = u[3] < s.correction_prob
+    # The primary misses by up to correction_error of the reach; the corrective
+    # sub-movement brings it to the target.
+    miss = (2.0 * u[4] - 1.0) * s.correction_error * abs(target - x0)
+    end = ops.where(corrected, ops.minimum(ops.maximum(target + miss, lo), hi), target)
+    d1 = end - x0
+    peak = s.min_peak_speed_m_s + u[1] * (vmax - s.min_peak_speed_m_s)
+    t1 = ops.minimum(
+        ops.maximum(MIN_JERK_PEAK_RATIO * abs(d1) / peak, s.min_reach_s), s.max_reach_s
+    )
+    t1 = ops.maximum(t1, MIN_JERK_PEAK_RATIO * abs(d1) / vmax)  # the bound holds exactly
+    tau = 0.6 + 0.3 * u[5]
+    left_speed = abs(d1) / t1 * min_jerk_speed(tau)
+    d2 = ops.where(corrected, target - end, 0.0)
+    t2 = ops.maximum(0.15 + 0.25 * u[6], MIN_JERK_PEAK_RATIO * abs(d2) / (vmax - left_speed))
+    t2 = ops.where(corrected, t2, 1.0)
+    c_on = ops.where(corrected, t0 + tau * t1, t0)
+    end_s = ops.maximum(t0 + t1, c_on + t2)
+    row = (t0, x0, d1, t1, c_on, d2, t2, end_s)
+    return row, x0 + d1 + d2, end_s + _dwell(s, u[7], ops)
 
 
 class _Reaching:
@@ -362,7 +428,7 @@ class _Reaching:
     def __init__(self, surgeon: Surgeon, rngs: Sequence[np.random.Generator]) -> None:
         s = self._s = surgeon
         self._rngs = list(rngs)
-        self._lo, self._hi = surgeon.target_range_m
+        self._bounds = surgeon.target_range_m
         f_lo, f_hi = TREMOR_BAND_HZ
         m_lo, m_hi = TREMOR_MODULATION_HZ
         a_lo, a_hi = s.tremor_min_m, s.tremor_max_m
@@ -402,47 +468,36 @@ class _Reaching:
                         (table.shape[0], width - have), np.inf if name == "onset_s" else 0.0
                     )
                     self.tables[name] = np.concatenate([table, pad], axis=1)
-            for j in range(16):
-                row = self._next_reach(rows, blocks[:, j])
-                at = self.count[rows] + j
-                for table, value in zip(self.tables.values(), row, strict=True):
-                    table[rows, at] = value
+            if rows.size == 1:
+                self._draw_one(int(rows[0]), blocks[0])
+            else:
+                self._draw_rows(rows, blocks)
             self.count[rows] += 16
             need = self._t <= t_max
 
-    def _next_reach(self, rows: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The next reach of the episodes ``rows`` from their uniforms ``u`` (one row of
-        ``_DRAWS_PER_REACH`` each): its :class:`Reaches` columns, in order."""
-        s, lo, hi, m = self._s, self._lo, self._hi, self._s.min_reach_m
-        x0, t0 = self._x[rows], self._t[rows]
-        # Target uniform over the range, at least min_reach_m away from here.
-        left, right = np.maximum(0.0, x0 - m - lo), np.maximum(0.0, hi - x0 - m)
-        v = u[:, 0] * (left + right)
-        target = np.where(v < left, lo + v, x0 + m + (v - left))
+    def _draw_rows(self, rows: np.ndarray, blocks: np.ndarray) -> None:
+        """A block of 16 reaches for each of the episodes ``rows``, as arrays."""
         vmax = self.voluntary_speed_bound_m_s[rows]
-        corrected = u[:, 3] < s.correction_prob
-        # The primary misses by up to correction_error of the reach; the corrective
-        # sub-movement brings it to the target.
-        miss = (2.0 * u[:, 4] - 1.0) * s.correction_error * np.abs(target - x0)
-        end = np.where(corrected, np.minimum(np.maximum(target + miss, lo), hi), target)
-        d1 = end - x0
-        peak = s.min_peak_speed_m_s + u[:, 1] * (vmax - s.min_peak_speed_m_s)
-        t1 = np.minimum(
-            np.maximum(MIN_JERK_PEAK_RATIO * np.abs(d1) / peak, s.min_reach_s), s.max_reach_s
-        )
-        t1 = np.maximum(t1, MIN_JERK_PEAK_RATIO * np.abs(d1) / vmax)  # the bound holds exactly
-        tau = 0.6 + 0.3 * u[:, 5]
-        left_speed = np.abs(d1) / t1 * min_jerk_speed(tau)
-        d2 = np.where(corrected, target - end, 0.0)
-        t2 = np.maximum(
-            0.15 + 0.25 * u[:, 6], MIN_JERK_PEAK_RATIO * np.abs(d2) / (vmax - left_speed)
-        )
-        t2 = np.where(corrected, t2, 1.0)
-        c_on = np.where(corrected, t0 + tau * t1, t0)
-        end_s = np.maximum(t0 + t1, c_on + t2)
-        self._x[rows] = x0 + d1 + d2
-        self._t[rows] = end_s + _dwell(s, u[:, 7])
-        return t0, x0, d1, t1, c_on, d2, t2, end_s
+        x0, t0 = self._x[rows], self._t[rows]
+        for j in range(16):
+            row, x0, t0 = _reach(self._s, self._bounds, vmax, x0, t0, blocks[:, j].T, _ArrayOps)
+            at = self.count[rows] + j
+            for table, value in zip(self.tables.values(), row, strict=True):
+                table[rows, at] = value
+        self._x[rows], self._t[rows] = x0, t0
+
+    def _draw_one(self, i: int, block: np.ndarray) -> None:
+        """A block of 16 reaches for episode ``i`` alone, in floats."""
+        vmax = float(self.voluntary_speed_bound_m_s[i])
+        x0, t0 = float(self._x[i]), float(self._t[i])
+        rows = []
+        for u in block.tolist():  # Python floats: the same IEEE arithmetic
+            row, x0, t0 = _reach(self._s, self._bounds, vmax, x0, t0, u, _ScalarOps)
+            rows.append(row)
+        start = int(self.count[i])
+        for table, column in zip(self.tables.values(), zip(*rows, strict=True), strict=True):
+            table[i, start : start + 16] = column
+        self._x[i], self._t[i] = x0, t0
 
     def reaches(self, i: int) -> Reaches:
         """Episode ``i``'s reaches drawn so far."""

@@ -639,21 +639,28 @@ class BatchedAxisSimulator(_AxisLinks):
         )
         out = self._out
         threads = self.threads
-        outer = numba.get_num_threads()
-        if outer != threads:
-            numba.set_num_threads(threads)
-        try:
-            self._step(volts, out, threads)
-        finally:
+        if threads == 1:
+            self._step(volts, out)
+        else:
+            outer = numba.get_num_threads()
             if outer != threads:
-                numba.set_num_threads(outer)
+                numba.set_num_threads(threads)
+            try:
+                self._step(volts, out, threads)
+            finally:
+                if outer != threads:
+                    numba.set_num_threads(outer)
+        if self._ring:
+            self._g += 1
+            self.k += 1
         o = out.T.copy()
         return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
 
-    def _step(self, volts: np.ndarray, out: np.ndarray, threads: int) -> None:
-        """One period of every axis, through the compiled kernel, on ``threads``."""
+    def _step(self, volts: np.ndarray, out: np.ndarray, threads: int = 1) -> None:
+        """One period of every axis, through the compiled kernel: in this thread, or
+        split over ``threads``."""
         if self._ring:
-            plant.step_many_fixed(
+            args = (
                 self._c_rows,
                 self._e,
                 self.x,
@@ -667,27 +674,31 @@ class BatchedAxisSimulator(_AxisLinks):
                 self._cmd_ring,
                 self._enc_ring,
                 out,
-                threads,
             )
-            self._g += 1
-            self.k += 1
+            if threads == 1:
+                plant.step_many_fixed(*args)
+            else:
+                plant.step_many_fixed_threads(*args, threads)
+            return
+        args = (
+            self._c_rows,
+            self._e,
+            self.x,
+            self.v,
+            self.direction,
+            self.count,
+            self.k,
+            volts,
+            self._dur,
+            self._src,
+            self._cmd,
+            self._enc_hist,
+            out,
+        )
+        if threads == 1:
+            plant.step_many(*args)
         else:
-            plant.step_many(
-                self._c_rows,
-                self._e,
-                self.x,
-                self.v,
-                self.direction,
-                self.count,
-                self.k,
-                volts,
-                self._dur,
-                self._src,
-                self._cmd,
-                self._enc_hist,
-                out,
-                threads,
-            )
+            plant.step_many_threads(*args, threads)
 
     def encoder_reading(self) -> np.ndarray:
         """The readings the controller sees now (newest arrived through the sensor link)."""

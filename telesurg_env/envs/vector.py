@@ -16,6 +16,7 @@ from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.observation import (
     ENCODER,
     ERROR,
+    HISTORY_START,
     M_PER_MM,
     MM_PER_M,
     POSITION_BOUND_MM,
@@ -55,6 +56,29 @@ _AT_REST_KEYS = (
     "copper_loss_j",
     "friction_loss_j",
 )
+
+
+@numba.njit(cache=True)
+def _fill_obs(
+    obs: np.ndarray,
+    encoder_m: np.ndarray,
+    received_mm: np.ndarray,
+    at: np.ndarray,
+    hist: int,
+    last_action: np.ndarray,
+) -> None:
+    """Each copy's observation (:mod:`telesurg_env.observation`'s layout, as the single
+    env builds it): ``at[b]`` is copy ``b``'s index in the flat received trace."""
+    bound = POSITION_BOUND_MM
+    for b in range(obs.shape[0]):
+        enc_mm = min(max(encoder_m[b] * MM_PER_M, -bound), bound)
+        ref = received_mm[at[b]]
+        obs[b, ENCODER] = enc_mm
+        obs[b, REFERENCE] = ref
+        obs[b, ERROR] = ref - enc_mm
+        for j in range(hist):
+            obs[b, HISTORY_START + j] = received_mm[at[b] - 1 - j]
+        obs[b, HISTORY_START + hist] = last_action[b]
 
 
 def _where(mask: np.ndarray, chosen: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
@@ -182,7 +206,6 @@ class LeadScrewVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = [
             seeding.np_random(None)[0] for _ in range(num_envs)
         ]
-        self._past = -np.arange(1, self._hist + 1)
         self.sim.horizon = n
         self._started = False
         self._mask_names = {key: f"_{key}" for key in INFO_KEYS}
@@ -266,19 +289,17 @@ class LeadScrewVectorEnv(VectorEnv):
     def _obs(self, at: np.ndarray | None = None) -> np.ndarray:
         """The observations; ``at``: each copy's index in the flat traces (its row's
         start plus its step), when the caller has it."""
-        bound = POSITION_BOUND_MM
-        enc_mm = np.minimum(np.maximum(self.sim.encoder_reading() * MM_PER_M, -bound), bound)
         if at is None:
             at = self._row + self._k
-        ref = np.take(self._received_mm, at)
-        lay = self.layout
-        obs = np.empty((self.num_envs, lay.size), dtype=np.float32)
-        obs[:, ENCODER] = enc_mm
-        obs[:, REFERENCE] = ref
-        obs[:, ERROR] = ref - enc_mm
-        if self._hist:
-            obs[:, lay.history] = np.take(self._received_mm, at[:, None] + self._past)
-        obs[:, lay.previous_action] = self._last_action
+        obs = np.empty((self.num_envs, self.layout.size), dtype=np.float32)
+        _fill_obs(
+            obs,
+            np.ascontiguousarray(self.sim.encoder_reading()),
+            self._received_mm,
+            at,
+            self._hist,
+            self._last_action,
+        )
         return obs
 
     def step(
