@@ -459,7 +459,9 @@ class _Reaching:
         need = (self._t <= t_max) | (self.count == 0)
         while need.any():
             rows = np.flatnonzero(need)
-            blocks = np.stack([self._rngs[i].random((16, _DRAWS_PER_REACH)) for i in rows])
+            blocks = np.empty((rows.size, 16, _DRAWS_PER_REACH))
+            for i, block in zip(rows, blocks, strict=True):
+                self._rngs[i].random(out=block)  # the same numbers as size=(16, 8)
             width = int(self.count[rows].max()) + 16
             have = next(iter(self.tables.values())).shape[1]
             if width > have:

@@ -77,11 +77,14 @@ def ir_frames(
         per_row = shape[1:]
 
     def draw(name: str, size: tuple[int, ...], normal: bool = False) -> np.ndarray:
-        out = [
-            r[name].standard_normal(size=size) if normal else r[name].random(size=size)
-            for r in rows
-        ]
-        return out[0] if isinstance(rngs, Mapping) else np.stack(out)
+        # Each row's draws go straight into its row (the same numbers as size=size).
+        out = np.empty((len(rows), *size))
+        for r, row in zip(rows, out, strict=True):
+            if normal:
+                r[name].standard_normal(out=row)
+            else:
+                r[name].random(out=row)
+        return out[0] if isinstance(rngs, Mapping) else out
 
     noisy = true_m + cam.noise_px * res * draw("ir_noise", per_row, normal=True)
     if cam.outlier_prob > 0:
