@@ -51,7 +51,7 @@ import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from telesurg_env.params import AxisParams
 
@@ -65,6 +65,8 @@ __all__ = [
     "replay",
     "step_many",
     "step_many_fixed",
+    "step_many_fixed_threads",
+    "step_many_threads",
     "step_one",
 ]
 
@@ -350,6 +352,9 @@ def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float, t_min: 
     if a0 == 0.0:
         return math.inf
     r = (target - v0) / a0
+    if r <= 0.0:
+        # Moving away from the target (or on it): whatever lam's sign, t <= 0 below.
+        return math.inf
     lam = k1 / k2
     if lam == 0.0:
         t = r
@@ -809,7 +814,9 @@ def _store(
 
 
 @njit(cache=True)
-def step_many(
+def _table_axes(
+    first: int,
+    stop: int,
     c: np.ndarray,
     e: np.ndarray,
     x: np.ndarray,
@@ -824,11 +831,9 @@ def step_many(
     enc_hist: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
-    the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
-    copper_j, friction_j, peak_w, current_a, hit_stop)``."""
+    """Axes ``first`` to ``stop - 1`` of :func:`step_many`."""
     empty = np.empty((0, 8))
-    for b in range(x.size):
+    for b in range(first, stop):
         r = _table_period(
             c[b],
             e,
@@ -851,6 +856,103 @@ def step_many(
 
 
 @njit(cache=True)
+def step_many(
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    k: np.ndarray,
+    v_cmd: np.ndarray,
+    dur: np.ndarray,
+    src: np.ndarray,
+    cmd: np.ndarray,
+    enc_hist: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
+    the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
+    copper_j, friction_j, peak_w, current_a, hit_stop)``. On threads:
+    :func:`step_many_threads`."""
+    _table_axes(0, x.size, c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, out)
+
+
+@njit(cache=True, parallel=True)
+def step_many_threads(
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    k: np.ndarray,
+    v_cmd: np.ndarray,
+    dur: np.ndarray,
+    src: np.ndarray,
+    cmd: np.ndarray,
+    enc_hist: np.ndarray,
+    out: np.ndarray,
+    n_threads: int,
+) -> None:
+    """:func:`step_many` with the axes split into ``n_threads`` contiguous chunks, one
+    per thread (numba's ``prange``; the axes are independent, the result the same)."""
+    n = x.size
+    chunk = (n + n_threads - 1) // n_threads
+    for j in prange(n_threads):
+        _table_axes(
+            j * chunk,
+            min(n, (j + 1) * chunk),
+            c,
+            e,
+            x,
+            v,
+            direction,
+            count,
+            k,
+            v_cmd,
+            dur,
+            src,
+            cmd,
+            enc_hist,
+            out,
+        )
+
+
+@njit(cache=True)
+def _fixed_axes(
+    first: int,
+    stop: int,
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    g: int,
+    v_cmd: np.ndarray,
+    hs: np.ndarray,
+    lags: np.ndarray,
+    cmd_ring: np.ndarray,
+    enc_ring: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Axes ``first`` to ``stop - 1`` of :func:`step_many_fixed`."""
+    n_ring = cmd_ring.shape[0]
+    n_p = hs.size
+    volts = np.empty(n_p)
+    empty = np.empty((0, 8))
+    for b in range(first, stop):
+        cmd_ring[g % n_ring, b] = v_cmd[b]
+        for p in range(n_p):
+            volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
+        r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
+        x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
+        enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
+        _store(out, b, r)
+
+
+@njit(cache=True)
 def step_many_fixed(
     c: np.ndarray,
     e: np.ndarray,
@@ -868,19 +970,52 @@ def step_many_fixed(
 ) -> None:
     """One period of N axes whose links are fixed (no jitter, no loss): every axis
     sees the same pieces ``hs``, the command issued ``lags`` periods ago, kept in ring
-    buffers indexed by the global step ``g`` (so long episodes need no tables)."""
-    n_ring = cmd_ring.shape[0]
-    n_p = hs.size
-    volts = np.empty(n_p)
-    empty = np.empty((0, 8))
-    for b in range(x.size):
-        cmd_ring[g % n_ring, b] = v_cmd[b]
-        for p in range(n_p):
-            volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
-        r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
-        x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
-        enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
-        _store(out, b, r)
+    buffers indexed by the global step ``g`` (so long episodes need no tables). On
+    threads: :func:`step_many_fixed_threads`."""
+    _fixed_axes(
+        0, x.size, c, e, x, v, direction, count, g, v_cmd, hs, lags, cmd_ring, enc_ring, out
+    )
+
+
+@njit(cache=True, parallel=True)
+def step_many_fixed_threads(
+    c: np.ndarray,
+    e: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    direction: np.ndarray,
+    count: np.ndarray,
+    g: int,
+    v_cmd: np.ndarray,
+    hs: np.ndarray,
+    lags: np.ndarray,
+    cmd_ring: np.ndarray,
+    enc_ring: np.ndarray,
+    out: np.ndarray,
+    n_threads: int,
+) -> None:
+    """:func:`step_many_fixed` with the axes split into ``n_threads`` contiguous chunks,
+    one per thread (the result the same)."""
+    n = x.size
+    chunk = (n + n_threads - 1) // n_threads
+    for j in prange(n_threads):
+        _fixed_axes(
+            j * chunk,
+            min(n, (j + 1) * chunk),
+            c,
+            e,
+            x,
+            v,
+            direction,
+            count,
+            g,
+            v_cmd,
+            hs,
+            lags,
+            cmd_ring,
+            enc_ring,
+            out,
+        )
 
 
 @njit(cache=True)
