@@ -115,6 +115,8 @@ _NOT_ALGO_KWARGS = (
     "n_envs",
     "residual",
     "residual_scale",
+    "residual_taps",
+    "residual_correct",
     "env_kwargs",
     "policy_kwargs",
     "action_noise_sigma",
@@ -126,6 +128,8 @@ _NOT_ALGO_KWARGS = (
 _NN_ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh", "ELU": "elu", "LeakyReLU": "leaky_relu"}
 #: The one env wrapper a config may name (the residual policy).
 RESIDUAL_WRAPPER = "agents.residual.ResidualWrapper"
+#: What its correction may act on (agents.residual.CORRECTIONS).
+RESIDUAL_CORRECTIONS = ("action", "prediction")
 
 
 class ConfigError(ValueError):
@@ -177,6 +181,11 @@ class TrainConfig:
     n_envs: int = 1
     residual: str | None = None
     residual_scale: float = 0.3
+    #: History taps of the residual agent's feature observation (0: the raw one;
+    #: :class:`agents.residual.ResidualCore`).
+    residual_taps: int = 0
+    #: What the residual corrects: ``"action"`` (voltage) or ``"prediction"`` (position).
+    residual_correct: str = "action"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     policy_kwargs: PolicyKwargs = field(default_factory=PolicyKwargs)
     hyperparams: dict[str, Any] = field(default_factory=dict)
@@ -261,10 +270,11 @@ def _parse_policy_kwargs(text: str, where: str) -> dict[str, Any]:
     raise ConfigError(f"{where}: policy_kwargs must be dict(...) or a mapping, got {text!r}")
 
 
-def _residual_from_wrapper(spec: Any, where: str) -> tuple[str | None, float | None]:
-    """``(base, scale)`` of an ``env_wrapper`` entry naming the residual wrapper."""
+def _residual_from_wrapper(spec: Any, where: str) -> tuple[str | None, float | None, int, str]:
+    """``(base, scale, taps, correct)`` of an ``env_wrapper`` entry naming the residual
+    wrapper."""
     if spec is None:
-        return None, None
+        return None, None, 0, "action"
     items = spec if isinstance(spec, list) else [spec]
     if len(items) != 1:
         raise ConfigError(f"{where}: env_wrapper: one wrapper ({RESIDUAL_WRAPPER}) at most")
@@ -278,15 +288,29 @@ def _residual_from_wrapper(spec: Any, where: str) -> tuple[str | None, float | N
         raise ConfigError(
             f"{where}: env_wrapper {name!r} is not supported; the only one is {RESIDUAL_WRAPPER}"
         )
-    if not isinstance(kwargs, dict) or set(kwargs) - {"base", "scale"} or "base" not in kwargs:
+    if (
+        not isinstance(kwargs, dict)
+        or set(kwargs) - {"base", "scale", "taps", "correct"}
+        or "base" not in kwargs
+    ):
         raise ConfigError(
-            f"{where}: env_wrapper {RESIDUAL_WRAPPER} takes base (a controller name) and "
-            f"scale, got {kwargs!r}"
+            f"{where}: env_wrapper {RESIDUAL_WRAPPER} takes base (a controller name), "
+            f"scale, taps and correct, got {kwargs!r}"
         )
     scale = kwargs.get("scale", 0.3)
     if isinstance(scale, bool) or not isinstance(scale, (int, float)):
         raise ConfigError(f"{where}: env_wrapper scale must be a number, got {scale!r}")
-    return str(kwargs["base"]), float(scale)
+    taps = kwargs.get("taps", 0)
+    if isinstance(taps, bool) or not isinstance(taps, int) or not (taps == 0 or 2 <= taps <= 200):
+        raise ConfigError(
+            f"{where}: env_wrapper taps must be 0 or an int in [2, 200], got {taps!r}"
+        )
+    correct = kwargs.get("correct", "action")
+    if correct not in RESIDUAL_CORRECTIONS:
+        raise ConfigError(
+            f"{where}: env_wrapper correct must be one of {RESIDUAL_CORRECTIONS}, got {correct!r}"
+        )
+    return str(kwargs["base"]), float(scale), taps, str(correct)
 
 
 def _policy_kwargs(raw: dict[str, Any], where: str, algo: str = "ppo") -> PolicyKwargs:
@@ -375,8 +399,10 @@ def load_config(
     if "env_wrapper" in merged:
         if "residual" in merged or "residual_scale" in merged:
             raise ConfigError(f"{where}: give the residual as env_wrapper or residual, not both")
-        w_base, w_scale = _residual_from_wrapper(merged["env_wrapper"], where)
+        w_base, w_scale, w_taps, w_correct = _residual_from_wrapper(merged["env_wrapper"], where)
         merged["residual"] = w_base
+        merged["residual_taps"] = w_taps
+        merged["residual_correct"] = w_correct
         if w_scale is not None:
             merged["residual_scale"] = w_scale
     noise = merged.get("action_noise_sigma")
@@ -412,6 +438,8 @@ def load_config(
         n_envs=int(merged.get("n_envs", 1)),
         residual=residual,
         residual_scale=float(merged.get("residual_scale", 0.3)),
+        residual_taps=int(merged.get("residual_taps", 0)),
+        residual_correct=str(merged.get("residual_correct", "action")),
         env_kwargs=merged["env_kwargs"],
         policy_kwargs=_policy_kwargs(pk, where, algo),
         hyperparams=hyper,

@@ -157,6 +157,10 @@ def infer_ref_history(files: AgentFiles) -> dict[str, Any]:
     except Exception as err:
         why = _why_corrupt(files.model_path, err)
         raise AgentLoadError(f"{files.model_path}: cannot be loaded: {why}") from None
+    if files.meta.get("residual_taps"):
+        raise AgentLoadError(
+            f"{files.meta_path}: a residual agent with taps needs env_kwargs.ref_history"
+        )
     n_hist = n_obs - _LEAD_SCREW_FIXED_OBS - (1 if files.meta.get("residual") else 0)
     if n_hist < 1:
         raise AgentLoadError(
@@ -236,10 +240,18 @@ def load_agent(agent_dir: Path, env: gym.Env) -> AgentController:
         raise AgentLoadError(f"{model_path}: cannot be loaded: {why}") from None
     core = None
     if meta.get("residual"):
-        core = ResidualCore(
-            base_for_env(meta["residual"], env), float(meta.get("residual_scale", 0.3))
-        )
-    expected = env.observation_space.shape[0] + (1 if core else 0)  # type: ignore[index]
+        try:
+            core = ResidualCore(
+                base_for_env(meta["residual"], env),
+                float(meta.get("residual_scale", 0.3)),
+                taps=int(meta.get("residual_taps", 0)),
+                correct=str(meta.get("residual_correct", "action")),
+                ref_history=int(env.unwrapped.config.ref_history),  # type: ignore[attr-defined]
+            )
+        except (TypeError, ValueError) as err:
+            raise AgentLoadError(f"{files.meta_path}: {err}") from None
+    n_env = int(env.observation_space.shape[0])  # type: ignore[index]
+    expected = core.observation_size(n_env) if core else n_env
     got = model.observation_space.shape
     if got is None or len(got) != 1 or got[0] != expected:
         raise AgentLoadError(

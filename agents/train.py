@@ -103,10 +103,11 @@ def make_training_env(cfg: TrainConfig, *, seed: int, n_envs: int | None = None)
 
     wrapper = None
     if cfg.residual is not None:
-        base, scale = cfg.residual, cfg.residual_scale
+        base, scale, taps = cfg.residual, cfg.residual_scale, cfg.residual_taps
+        correct = cfg.residual_correct
 
         def wrapper(env: gym.Env) -> gym.Env:
-            return ResidualWrapper(env, base, scale)
+            return ResidualWrapper(env, base, scale, taps, correct)
 
     return make_vec_env(
         cfg.env_id,
@@ -401,6 +402,8 @@ def train(
         "env_kwargs": cfg.env_kwargs,
         "residual": cfg.residual,
         "residual_scale": cfg.residual_scale,
+        "residual_taps": cfg.residual_taps,
+        "residual_correct": cfg.residual_correct,
         "config": cfg.as_dict(),
         "config_hash": config_hash(cfg),
         "seed": seed,

@@ -740,6 +740,8 @@ def _agent_entry(name: str, path: Path, scenario: Scenario) -> Entry:
             "algo": files.algo,
             "residual": meta.get("residual"),
             "residual_scale": meta.get("residual_scale"),
+            "residual_taps": meta.get("residual_taps", 0),
+            "residual_correct": meta.get("residual_correct", "action"),
         },
         sort_keys=True,
     )

@@ -110,6 +110,115 @@ def test_residual_with_zero_correction_is_the_base_controller() -> None:
         assert r_b == pytest.approx(r_a, rel=1e-9, abs=1e-12)
 
 
+def test_residual_taps_observe_shift_invariant_history_and_start_at_the_base() -> None:
+    """With ``taps`` the agent observes the history as ``(r[k - lag] - r[k]) / 10 mm`` at
+    geometric lags over the whole ``ref_history``, plus encoder, error, previous and base
+    action; a zero correction still plays exactly the base controller (ridge_lqi_brake)."""
+    from agents.residual import FEATURE_SCALE_MM, history_lags
+
+    kw = {**FAST_ENV, "ref_history": 120, "command_latency_s": 0.25}
+    env_a = gym.make(ENV_ID, **kw)
+    env_b = ResidualWrapper(gym.make(ENV_ID, **kw), "ridge_lqi_brake", scale=0.5, taps=12)
+    base = base_for_env("ridge_lqi_brake", env_a)
+    lags = history_lags(120, 12)
+    assert lags[0] == 1 and lags[-1] == 120 and np.all(np.diff(lags) > 0)
+    assert env_b.observation_space.shape == (4 + lags.size,)
+    obs_a, _ = env_a.reset(seed=5)
+    obs_b, _ = env_b.reset(seed=5)
+    start = np.array([True])
+    for _ in range(100):
+        a, _ = base.predict(obs_a, episode_start=start)
+        start = np.array([False])
+        want = (obs_a[3 + lags - 1] - obs_a[1]) / FEATURE_SCALE_MM
+        np.testing.assert_allclose(obs_b[4:], want, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(obs_b[1], obs_a[2] / FEATURE_SCALE_MM, rtol=1e-6)
+        np.testing.assert_allclose(obs_b[3], a[0], atol=1e-7)  # the base action
+        obs_a, r_a, *_ = env_a.step(a)
+        obs_b, r_b, *_ = env_b.step(np.zeros(1, np.float32))
+        assert r_b == pytest.approx(r_a, rel=1e-9, abs=1e-12)
+    assert np.ptp(obs_b[4:]) > 0  # the surgeon moved: the features are not all zero
+    for bad in (1, 201, 2.5, True):
+        with pytest.raises(ValueError, match="taps must be an int in"):
+            ResidualWrapper(gym.make(ENV_ID, **kw), "pi_ff", taps=bad)  # type: ignore[arg-type]
+
+
+def test_a_prediction_residual_shifts_the_reference_lqi_tracks_after_the_ridge() -> None:
+    """``correct="prediction"``: the innermost controller (LQI) tracks the ridge
+    prediction plus ``scale x 10 mm x action``; the agent observes the ridge's own
+    ``x_hat - r``; a zero correction is exactly ridge_lqi_brake."""
+    from agents.residual import FEATURE_SCALE_MM, ResidualCore
+
+    kw = {**FAST_ENV, "ref_history": 600, "command_latency_s": 0.25, "episode_s": 3.0}
+    env_a = gym.make(ENV_ID, **kw)
+    env_b = ResidualWrapper(
+        gym.make(ENV_ID, **kw), "ridge_lqi_brake", scale=1.0, taps=20, correct="prediction"
+    )
+    base = base_for_env("ridge_lqi_brake", env_a)
+    obs_a, _ = env_a.reset(seed=2)
+    obs_b, _ = env_b.reset(seed=2)
+    start = np.array([True])
+    for _ in range(250):
+        a, _ = base.predict(obs_a, episode_start=start)
+        start = np.array([False])
+        obs_a, r_a, *_ = env_a.step(a)
+        obs_b, r_b, *_ = env_b.step(np.zeros(1, np.float32))
+        assert r_b == pytest.approx(r_a, rel=1e-9, abs=1e-12)
+    # What the innermost controller sees: the ridge's prediction plus the correction.
+    core = env_b.core
+    lqi = core.offset.inner  # type: ignore[union-attr]
+    seen: list[float] = []
+    real_predict = lqi.predict
+
+    def spy(obs: np.ndarray, *args: object, **kwargs: object) -> tuple[np.ndarray, object]:
+        seen.append(float(np.asarray(obs).reshape(-1, obs.shape[-1])[0, 1]))
+        return real_predict(obs, *args, **kwargs)
+
+    lqi.predict = spy  # type: ignore[method-assign]
+    # The next period, as the wrapper runs it (obs_a is env_b's raw observation too).
+    ridge_ahead = float(core.ridge_offset_mm(obs_a))
+    assert abs(ridge_ahead) > 0.1  # the surgeon is moving: a real prediction
+    aug, _ = core.augment(obs_a, np.array([False]))
+    np.testing.assert_allclose(aug, obs_b, rtol=1e-6)
+    assert aug[3] == pytest.approx(ridge_ahead / FEATURE_SCALE_MM, rel=1e-5)
+    core.combine(None, np.array([0.3], np.float32))
+    assert seen[-1] == pytest.approx(obs_a[1] + ridge_ahead + 3.0, rel=1e-6, abs=1e-4)
+    for bad_base in ("lqi", "pi_ff_brake"):
+        with pytest.raises(ValueError, match="needs a base with a ridge predictor"):
+            ResidualCore(
+                base_for_env(bad_base, env_a), 1.0, taps=20, ref_history=600, correct="prediction"
+            )
+    with pytest.raises(ValueError, match="ref_history >= the ridge"):
+        ResidualCore(base, 1.0, taps=20, ref_history=100, correct="prediction")
+    with pytest.raises(ValueError, match="correct must be one of"):
+        ResidualCore(base, 1.0, correct="voltage")
+
+
+def test_a_residual_agent_with_taps_trains_exports_and_loads(tmp_path: Path) -> None:
+    """``env_wrapper`` taps reach the training env, agent.json and the deployed agent."""
+    cfg_path = write_yaml(
+        tmp_path / "sac.yml",
+        "default:\n  policy: MlpPolicy\n  n_timesteps: 200\n  learning_starts: 100\n"
+        "  batch_size: 32\n  buffer_size: 1000\n  policy_kwargs:\n    net_arch: [8]\n"
+        f"{ENV_ID}:\n  env_wrapper:\n    - agents.residual.ResidualWrapper:\n"
+        "        base: pi_ff\n        scale: 0.2\n        taps: 6\n"
+        "  env_kwargs:\n    reference: surgeon\n    ref_history: 30\n    episode_s: 1.0\n",
+    )
+    cfg = load_config("sac", ENV_ID, path=cfg_path)
+    assert (cfg.residual, cfg.residual_taps) == ("pi_ff", 6)
+    assert "residual_taps" not in cfg.hyperparams
+    model = train(cfg, seed=0, out_dir=tmp_path / "run", eval_freq=100, progress_bar=False)
+    meta = json.loads((model.parent / "agent.json").read_text())
+    assert meta["residual_taps"] == 6
+    env = gym.make(ENV_ID, **cfg.env_kwargs)
+    agent = load_agent(model.parent, env)
+    assert agent.core is not None and agent.core.taps == 6
+    obs, _ = env.reset(seed=1)
+    action, _ = agent.predict(obs, episode_start=np.array([True]))
+    assert action.shape == (1,) and -1 <= float(action[0]) <= 1
+    with pytest.raises(AgentLoadError, match="observation shape"):
+        load_agent(model.parent, gym.make(ENV_ID, **{**cfg.env_kwargs, "ref_history": 4}))
+
+
 def test_residual_core_brakes_before_a_reversal() -> None:
     class Constant:
         def __init__(self) -> None:

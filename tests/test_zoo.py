@@ -19,9 +19,9 @@ ENV_ID = "TeleSurg/LeadScrew-v0"
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize(("algo", "name"), [*((a, a) for a in ALGOS), ("sac", "sac_ridge")])
 def test_the_zoo_builds_the_model_from_the_committed_config(
-    algo: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    algo: str, name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The Zoo's ExperimentManager reads, preprocesses (schedules, policy_kwargs string,
     env_wrapper, action noise) and instantiates; the model matches the project loader."""
@@ -34,7 +34,7 @@ def test_the_zoo_builds_the_model_from_the_committed_config(
         ZOO_ALGO_NAMES.get(algo, algo),
         ENV_ID,
         str(tmp_path),
-        config=str(CONFIG_DIR / f"{algo}.yml"),
+        config=str(CONFIG_DIR / f"{name}.yml"),
         n_timesteps=64,
         eval_freq=-1,
         verbose=0,
@@ -42,7 +42,7 @@ def test_the_zoo_builds_the_model_from_the_committed_config(
     built = exp.setup_experiment()
     assert built is not None
     model, _ = built
-    cfg = load_config(algo, ENV_ID)
+    cfg = load_config(algo, ENV_ID, path=Path(str(CONFIG_DIR / f"{name}.yml")))
     assert model.policy_kwargs["net_arch"] == list(cfg.policy_kwargs.net_arch)
     act = model.policy_kwargs["activation_fn"].__name__.lower()
     assert act == cfg.policy_kwargs.activation_fn.replace("_", "")
@@ -58,6 +58,7 @@ def test_the_zoo_builds_the_model_from_the_committed_config(
             wrapped = wrapped.env
         assert isinstance(wrapped, ResidualWrapper)
         assert wrapped.core.scale == cfg.residual_scale
+        assert wrapped.core.taps == cfg.residual_taps
     if algo == "td3":
         assert model.action_noise is not None
         assert float(model.action_noise._sigma[0]) == cfg.action_noise_sigma
@@ -86,6 +87,10 @@ def test_the_zoo_policy_kwargs_string_is_parsed_never_evaluated(tmp_path: Path) 
     [
         ("  env_wrapper: rl_zoo3.wrappers.TimeFeatureWrapper\n", "not supported"),
         ("  env_wrapper:\n    - agents.residual.ResidualWrapper: {scale: 0.1}\n", "takes base"),
+        (
+            "  env_wrapper:\n    - agents.residual.ResidualWrapper: {base: lqi, taps: 1}\n",
+            "taps must be 0 or an int",
+        ),
         (
             "  env_wrapper: agents.residual.ResidualWrapper\n  residual: pi_ff\n",
             "not both",
