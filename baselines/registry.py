@@ -6,16 +6,27 @@ from collections.abc import Callable
 
 from baselines.base import Controller
 from baselines.feedforward import DeadzoneCompensatedPI
+from baselines.learned_predictor import load_mlp_predictor
 from baselines.pi import PaperPI
 from baselines.predictive import PredictiveController
 from baselines.reversal import BrakeBeforeReversal
-from baselines.ridge import RidgePredictiveController, load_predictor
+from baselines.ridge import (
+    LagPredictiveController,
+    LagPredictor,
+    RidgePredictiveController,
+    RidgePredictor,
+    load_predictor,
+)
 from baselines.smith import SmithPredictor
 from baselines.state_space import LQIController
 from baselines.tuned import tuned_pi
 from telesurg_env.params import PAPER_PI, AxisParams
 
-__all__ = ["CONTROLLERS", "make_controller"]
+__all__ = ["CONTROLLERS", "LEARNED_SUPERVISED", "lqi_brake_with", "make_controller"]
+
+#: Registry controllers with a part learned offline by supervised regression (not RL):
+#: the leaderboard gives them the kind ``learned_supervised``.
+LEARNED_SUPERVISED: tuple[str, ...] = ("mlp_lqi_brake",)
 
 
 def _paper_pi(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
@@ -55,9 +66,23 @@ def _ridge_pi_ff_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Con
     return BrakeBeforeReversal(ridge)
 
 
+def lqi_brake_with(predictor: LagPredictor, p: AxisParams, dt: float) -> Controller:
+    """LQI + the reversal brake fed ``predictor``'s estimate of the surgeon now: the one
+    code path of ``ridge_lqi_brake`` and ``mlp_lqi_brake`` (only the predictor differs)."""
+    stage = (
+        RidgePredictiveController
+        if isinstance(predictor, RidgePredictor)
+        else LagPredictiveController
+    )
+    return BrakeBeforeReversal(stage(LQIController(p, dt=dt), predictor, dt=dt))
+
+
 def _ridge_lqi_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
-    ridge = RidgePredictiveController(_lqi(p, dt, cmd, loop), load_predictor(cmd * 1e3), dt=dt)
-    return BrakeBeforeReversal(ridge)
+    return lqi_brake_with(load_predictor(cmd * 1e3), p, dt)
+
+
+def _mlp_lqi_brake(p: AxisParams, dt: float, cmd: float, loop: float) -> Controller:
+    return lqi_brake_with(load_mlp_predictor(cmd * 1e3), p, dt)
 
 
 #: name -> (factory, one-line description)
@@ -91,6 +116,11 @@ CONTROLLERS: dict[str, tuple[Callable[[AxisParams, float, float, float], Control
     "ridge_lqi_brake": (
         _ridge_lqi_brake,
         "LQI + brake fed the same ridge predictor (predictive_brake with ridge, not a line)",
+    ),
+    "mlp_lqi_brake": (
+        _mlp_lqi_brake,
+        "learned (supervised): ridge_lqi_brake with an MLP in place of the ridge's linear "
+        "map, same features, fitted offline by regression on training seeds (baselines/data)",
     ),
 }
 

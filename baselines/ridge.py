@@ -30,7 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -42,9 +42,12 @@ from telesurg_env.observation import ERROR, MM_PER_M, POSITION_BOUND_MM, REFEREN
 __all__ = [
     "FIT_ENV",
     "TRAINING_SEED_LIMIT",
+    "LagPredictiveController",
+    "LagPredictor",
     "RidgeFit",
     "RidgePredictiveController",
     "RidgePredictor",
+    "check_training_seeds",
     "fit_ridge",
     "geometric_lags",
     "load_predictor",
@@ -163,13 +166,22 @@ class RidgePredictor:
         self.coef_ = _solve(zz, zy, n, self.alpha)
         return self
 
+    @property
+    def fit_dt(self) -> float | None:
+        """The control period (s) of the fit (None when fitted without provenance)."""
+        return None if self.fit_ is None else self.fit_.dt
+
+    def offset(self, z: np.ndarray) -> np.ndarray:
+        """``x_hat - r`` (mm) for feature rows ``z``: the linear map ``z @ coef_``."""
+        if self.coef_ is None:
+            raise RuntimeError("RidgePredictor is not fitted: call fit() or load_predictor()")
+        return np.asarray(z, dtype=np.float64) @ self.coef_
+
     def predict(self, received_mm: np.ndarray) -> np.ndarray:
         """The predicted true position (mm) at every instant of one episode (causal:
         each uses only samples received up to it)."""
-        if self.coef_ is None:
-            raise RuntimeError("RidgePredictor is not fitted: call fit() or load_predictor()")
         r = np.asarray(received_mm, dtype=np.float64)
-        return r + self.features(r) @ self.coef_
+        return r + self.offset(self.features(r))
 
     def score(self, received: Sequence[np.ndarray], surgeon: Sequence[np.ndarray]) -> float:
         """RMS prediction error (mm) pooled over the episodes."""
@@ -276,7 +288,10 @@ def received_traces(
     return rec, true, cfg.dt
 
 
-def _check_seeds(name: str, seeds: Sequence[int]) -> tuple[int, ...]:
+def check_training_seeds(name: str, seeds: Sequence[int]) -> tuple[int, ...]:
+    """``seeds`` as a tuple of ints, all training seeds in ``[0, TRAINING_SEED_LIMIT)``
+    (so never the leaderboard's evaluation seeds); a one-line error naming ``name``
+    otherwise."""
     out = tuple(int(s) for s in seeds)
     if not out:
         raise ValueError(f"{name} must not be empty")
@@ -321,8 +336,8 @@ def fit_ridge(
     """
     if not 0 <= latency_ms <= 10_000:
         raise ValueError(f"latency_ms must be in [0, 10000], got {latency_ms!r}")
-    train = _check_seeds("train_seeds", train_seeds)
-    val = _check_seeds("validation_seeds", validation_seeds)
+    train = check_training_seeds("train_seeds", train_seeds)
+    val = check_training_seeds("validation_seeds", validation_seeds)
     if set(train) & set(val):
         raise ValueError("train_seeds and validation_seeds must be disjoint")
     kw = {**FIT_ENV, **(env_kwargs or {})}
@@ -387,34 +402,58 @@ def load_predictor(latency_ms: float, reference: str = "surgeon") -> RidgePredic
     return RidgePredictor.from_json(json.loads(path.read_text()))
 
 
-class RidgePredictiveController:
-    """``inner`` fed the :class:`RidgePredictor`'s estimate of the surgeon's position now.
+class LagPredictor(Protocol):
+    """A predictor of the surgeon's position now from shift-invariant lag features:
+    ``x_hat[k] = r[k] + offset(Z[k])`` with ``Z[k, j] = r[k - lags[j]] - r[k]`` (mm).
+    :class:`RidgePredictor` (``offset`` linear) and
+    :class:`baselines.learned_predictor.MLPPredictor` (a network) both are one."""
+
+    @property
+    def lags(self) -> tuple[int, ...]:
+        """Tap lags in control periods (>= 1)."""
+        ...
+
+    @property
+    def max_lag(self) -> int:
+        """The oldest sample used (control periods)."""
+        ...
+
+    @property
+    def fit_dt(self) -> float | None:
+        """The control period (s) the predictor was fitted at (None: unknown)."""
+        ...
+
+    def offset(self, z: np.ndarray) -> np.ndarray:
+        """``x_hat - r`` (mm) for feature rows ``z`` (n, len(lags))."""
+        ...
+
+
+class LagPredictiveController:
+    """``inner`` fed a :class:`LagPredictor`'s estimate of the surgeon's position now.
 
     Keeps its own history of the received reference (obs entry 1) and hands ``inner``
     an observation whose reference and error (entries 1 and 2) are the predicted ones,
     as :class:`~baselines.predictive.PredictiveController` does with its straight line.
+    The ridge and the learned predictor go through this one code path; only
+    ``predictor.offset`` differs.
 
     Parameters
     ----------
     inner : Controller
         The tracking controller (a single-axis env's observation layout).
-    predictor : RidgePredictor
+    predictor : LagPredictor
         A fitted predictor; its lags are in periods of ``dt``.
     dt : float
         Control period (s); must be the one the predictor was fitted at.
     """
 
-    def __init__(self, inner: Controller, predictor: RidgePredictor, *, dt: float) -> None:
-        if predictor.coef_ is None:
-            raise ValueError("predictor must be fitted (see baselines.ridge.load_predictor)")
-        if predictor.fit_ is not None and not math.isclose(predictor.fit_.dt, dt, rel_tol=1e-9):
-            raise ValueError(
-                f"dt must be the predictor's control period {predictor.fit_.dt} s, got {dt!r}"
-            )
+    def __init__(self, inner: Controller, predictor: LagPredictor, *, dt: float) -> None:
+        fit_dt = predictor.fit_dt
+        if fit_dt is not None and not math.isclose(fit_dt, dt, rel_tol=1e-9):
+            raise ValueError(f"dt must be the predictor's control period {fit_dt} s, got {dt!r}")
         self.inner = inner
         self.predictor = predictor
         self._lags = np.asarray(predictor.lags)
-        self._coef = np.asarray(predictor.coef_)
         self._buf: np.ndarray | None = None  # (n_envs, max_lag + 1), newest last
 
     def predict(
@@ -436,10 +475,32 @@ class RidgePredictiveController:
             self._buf[:, -1] = r
             self._buf[starts] = r[starts, None]
         past = self._buf[:, width - 1 - self._lags]
-        ahead = (past - r[:, None]) @ self._coef
+        ahead = self.predictor.offset(past - r[:, None])
         obs2[:, REFERENCE] += ahead
         obs2[:, ERROR] += ahead
         return self.inner.predict(obs2[0] if single else obs2, state, episode_start, deterministic)
+
+
+class RidgePredictiveController(LagPredictiveController):
+    """:class:`LagPredictiveController` with a fitted :class:`RidgePredictor` (the
+    linear offset ``Z @ coef_``).
+
+    Parameters
+    ----------
+    inner : Controller
+        The tracking controller (a single-axis env's observation layout).
+    predictor : RidgePredictor
+        A fitted predictor; its lags are in periods of ``dt``.
+    dt : float
+        Control period (s); must be the one the predictor was fitted at.
+    """
+
+    predictor: RidgePredictor
+
+    def __init__(self, inner: Controller, predictor: RidgePredictor, *, dt: float) -> None:
+        if predictor.coef_ is None:
+            raise ValueError("predictor must be fitted (see baselines.ridge.load_predictor)")
+        super().__init__(inner, predictor, dt=dt)
 
 
 def _parse_seeds(text: str) -> range:

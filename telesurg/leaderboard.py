@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from agents import trained_dir
+from baselines.registry import LEARNED_SUPERVISED as _LEARNED_SUPERVISED
 
 __all__ = [
     "COLUMNS",
@@ -84,6 +85,9 @@ CLASSIC = (
     "ridge_pi_ff_brake",
     "ridge_lqi_brake",
 )
+#: The registry's controllers with a part learned offline by supervised regression
+#: (not RL), :data:`baselines.registry.LEARNED_SUPERVISED`: kind ``learned_supervised``.
+LEARNED_SUPERVISED = _LEARNED_SUPERVISED
 #: Tracks: what else a scenario changes besides the command latency, IR noise and
 #: reference (env kwargs; ``random_plant`` also wraps the env). ``command`` is the
 #: default, latency on the command channel only.
@@ -201,11 +205,14 @@ class Cell:
 
     @property
     def kind(self) -> str:
-        """``"floor"``, ``"agent"`` or ``"controller"`` (classic or plug-in)."""
+        """``"floor"``, ``"agent"`` (RL), ``"learned_supervised"`` (a registry controller
+        with a part fitted offline by regression) or ``"controller"`` (classic or plug-in)."""
         if self.controller.startswith("floor:"):
             return "floor"
         if self.source is not None or self.controller.startswith("agent:"):
             return "agent"
+        if self.controller in LEARNED_SUPERVISED:
+            return "learned_supervised"
         return "controller"
 
     def config_hash(self) -> str:
@@ -293,9 +300,10 @@ def floor_cells(
 
 
 def available_controllers(agent_dir: Path = AGENT_DIR) -> list[str]:
-    """Classic controllers and every trained agent (``agent:<folder name>``)."""
+    """Classic controllers, the supervised learned ones and every trained agent
+    (``agent:<folder name>``)."""
     agents = sorted(f"agent:{p.name}" for p in agent_dir.glob("*") if (p / "agent.json").is_file())
-    return [*CLASSIC, *agents]
+    return [*CLASSIC, *LEARNED_SUPERVISED, *agents]
 
 
 def code_version() -> str:
@@ -887,10 +895,13 @@ def _execute(
 
 
 def _kind_order(r: dict[str, str]) -> tuple[int, int]:
-    """Controllers, then agents, then the floors (oracle, prediction, hold)."""
+    """Controllers, then supervised learned ones, then agents, then the floors (oracle,
+    prediction, hold)."""
     floors = ("floor:oracle", "floor:prediction", "floor:hold")
     c = r["controller"]
-    kind = {"controller": 0, "agent": 1, "floor": 2}.get(r.get("kind", ""), 0)
+    kind = {"controller": 0, "learned_supervised": 1, "agent": 2, "floor": 3}.get(
+        r.get("kind", ""), 0
+    )
     return kind, floors.index(c) if c in floors else 0
 
 

@@ -85,16 +85,20 @@ def test_the_wheel_works_without_the_source_tree(tmp_path: Path) -> None:
     assert any(name.endswith("model.zip") for name in shipped)
     ridge = _files(site / "baselines" / "data", "*.json")
     assert ridge == _files(ROOT / "baselines" / "data", "*.json") and ridge
+    mlp = _files(site / "baselines" / "data", "*.npz")
+    assert mlp == _files(ROOT / "baselines" / "data", "*.npz") and mlp
     done = _run(
         [
             sys.executable,
             "-c",
-            "from baselines.ridge import load_predictor as f; print(f(250).fit_.latency_ms)",
+            "from baselines.ridge import load_predictor as f; print(f(250).fit_.latency_ms); "
+            "from baselines.learned_predictor import load_mlp_predictor as g; "
+            "print(g(250).fit_.latency_ms)",
         ],
         elsewhere,
         env,
     )
-    assert (done.returncode, done.stdout.strip()) == (0, "250.0"), done.stderr
+    assert (done.returncode, done.stdout.split()) == (0, ["250.0", "250.0"]), done.stderr
 
     # Imports come from the install (not the source tree, not an editable finder), and
     # the shipped configs load.
