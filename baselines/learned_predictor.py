@@ -29,7 +29,6 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +39,8 @@ from baselines.ridge import (
     TRAINING_SEED_LIMIT,
     _features,
     check_training_seeds,
+    existing_fit,
+    fitted_path,
     load_predictor,
     predictor_path,
     received_traces,
@@ -387,22 +388,14 @@ def fit_mlp(
 
 def mlp_path(reference: str, latency_ms: float) -> Path:
     """Where the committed network for ``reference`` at ``latency_ms`` lives."""
-    ms = float(latency_ms)
-    tag = f"{int(ms)}" if ms.is_integer() else f"{ms:g}".replace(".", "p")
-    return Path(str(resources.files("baselines") / _DATA / f"mlp_{reference}_L{tag}.npz"))
+    return fitted_path("mlp", ".npz", reference, latency_ms)
 
 
 def load_mlp_predictor(latency_ms: float, reference: str = "surgeon") -> MLPPredictor:
     """The committed network fitted for ``reference`` at ``latency_ms``."""
-    path = mlp_path(reference, latency_ms)
-    if not path.is_file():
-        have = sorted(p.name for p in path.parent.glob("mlp_*.npz"))
-        raise ValueError(
-            f"no MLP predictor fitted for reference={reference!r} at latency "
-            f"{latency_ms:g} ms (have: {', '.join(have) or 'none'}); fit one with "
-            f"`python -m baselines.learned_predictor --fit --latency-ms {latency_ms:g} "
-            f"--reference {reference}`"
-        )
+    path = existing_fit(
+        "mlp", ".npz", "baselines.learned_predictor", reference, latency_ms, label="MLP"
+    )
     return MLPPredictor.load(path)
 
 

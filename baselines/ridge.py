@@ -48,7 +48,9 @@ __all__ = [
     "RidgePredictiveController",
     "RidgePredictor",
     "check_training_seeds",
+    "existing_fit",
     "fit_ridge",
+    "fitted_path",
     "geometric_lags",
     "load_predictor",
     "predictor_path",
@@ -381,24 +383,39 @@ def fit_ridge(
     return pred
 
 
-def predictor_path(reference: str, latency_ms: float) -> Path:
-    """Where the committed predictor for ``reference`` at ``latency_ms`` lives."""
+def fitted_path(kind: str, suffix: str, reference: str, latency_ms: float) -> Path:
+    """Where a committed predictor of ``kind`` (``"ridge"``, ``"mlp"``) for
+    ``reference`` at ``latency_ms`` lives (package data, ``baselines/data``)."""
     ms = float(latency_ms)
     tag = f"{int(ms)}" if ms.is_integer() else f"{ms:g}".replace(".", "p")
-    return Path(str(resources.files("baselines") / _DATA / f"ridge_{reference}_L{tag}.json"))
+    return Path(str(resources.files("baselines") / _DATA / f"{kind}_{reference}_L{tag}{suffix}"))
+
+
+def existing_fit(
+    kind: str, suffix: str, module: str, reference: str, latency_ms: float, label: str = ""
+) -> Path:
+    """:func:`fitted_path`, or a one-line error naming the fits there are and the
+    command (``python -m module``) that makes the missing one (``label``: the
+    predictor's name in it, ``kind`` by default)."""
+    path = fitted_path(kind, suffix, reference, latency_ms)
+    if not path.is_file():
+        have = sorted(p.name for p in path.parent.glob(f"{kind}_*{suffix}"))
+        raise ValueError(
+            f"no {label or kind} predictor fitted for reference={reference!r} at latency "
+            f"{latency_ms:g} ms (have: {', '.join(have) or 'none'}); fit one with "
+            f"`python -m {module} --fit --latency-ms {latency_ms:g} --reference {reference}`"
+        )
+    return path
+
+
+def predictor_path(reference: str, latency_ms: float) -> Path:
+    """Where the committed predictor for ``reference`` at ``latency_ms`` lives."""
+    return fitted_path("ridge", ".json", reference, latency_ms)
 
 
 def load_predictor(latency_ms: float, reference: str = "surgeon") -> RidgePredictor:
     """The committed predictor fitted for ``reference`` at ``latency_ms``."""
-    path = predictor_path(reference, latency_ms)
-    if not path.is_file():
-        have = sorted(p.name for p in path.parent.glob("ridge_*.json"))
-        raise ValueError(
-            f"no ridge predictor fitted for reference={reference!r} at latency "
-            f"{latency_ms:g} ms (have: {', '.join(have) or 'none'}); fit one with "
-            f"`python -m baselines.ridge --fit --latency-ms {latency_ms:g} "
-            f"--reference {reference}`"
-        )
+    path = existing_fit("ridge", ".json", "baselines.ridge", reference, latency_ms)
     return RidgePredictor.from_json(json.loads(path.read_text()))
 
 
