@@ -1,10 +1,11 @@
 """How often the diagnosis finds the effect hidden in recordings it has never seen.
 
-Each case ``i`` (seed ``2000 + i``) draws every nuisance a real recording has
-(:class:`telesurg_ident.generator.Nuisances`: the independent plant or the project's
-simulator, a hard or smooth Coulomb law, the axis, 100 Hz-1 kHz, 20-120 s, 0-0.1 V of
-noise on the recorded input, 1 um-0.375 mm encoders and position noise, PI gains Kp
-30-300 and Ki 0-500 stated or not, ±30 % mismatch of D, mass and deadzone), then one
+Each case ``i`` (seed ``--first-seed + i``, 2000 by default) draws every nuisance a
+real recording has (:class:`telesurg_ident.generator.Nuisances`: the independent
+plant or the project's simulator, a hard or smooth Coulomb law, the axis, 100 Hz-1 kHz,
+20-120 s, 0-0.1 V of noise on the recorded input, 1 um-0.375 mm encoders and position
+noise, PI gains Kp 30-300 and Ki 0-500 stated or not, ±30 % mismatch of D, mass and
+deadzone), then one
 hidden effect (the library's in turn, and "no effect"), plus ``--no-effect-cases`` more
 without one. For every case the generator also makes its no-effect twin (same seed,
 reference and nuisances, the effect removed) and measures how much the effect changes
@@ -348,6 +349,14 @@ def main() -> None:
     )
     p.add_argument("--peer", type=Path, default=None, help="the peer's JSON, for --markdown")
     p.add_argument(
+        "--first-seed",
+        type=int,
+        default=2000,
+        help="seed of the first case (default: 2000, the committed benchmark's; the "
+        "workflow's settings were chosen looking at seeds 2000-2135, so other seeds "
+        "are the held-out check)",
+    )
+    p.add_argument(
         "--timing",
         type=int,
         default=0,
@@ -356,13 +365,15 @@ def main() -> None:
         "and exit",
     )
     args = p.parse_args()
+    if args.first_seed < 0:
+        p.error(f"--first-seed must be >= 0, got {args.first_seed}")
     if args.timing < 0:
         p.error(f"--timing must be >= 0, got {args.timing}")
     if args.timing:
         kinds = [*HIDDEN_EFFECTS, None]
         timed = []
         for i in tqdm(range(args.timing), disable=args.quiet, desc="60 s at 1 kHz"):
-            timed.append(timing_case(2000 + i, kinds[i % len(kinds)]))
+            timed.append(timing_case(args.first_seed + i, kinds[i % len(kinds)]))
         secs = [r["seconds"] for r in timed]
         out_t = {
             "median_seconds_60s_1khz": float(np.median(secs)),
@@ -388,7 +399,7 @@ def main() -> None:
             p.error(f"--out: cannot write into {args.out.parent}")
     plan = [HIDDEN_EFFECTS[i % len(HIDDEN_EFFECTS)] for i in range(args.cases)]
     plan += [None] * args.no_effect_cases
-    seeds = [2000 + i for i in range(len(plan))]
+    seeds = [args.first_seed + i for i in range(len(plan))]
     rows = []
     # Each finished case is also appended to OUT.partial.jsonl, so a long run can be
     # read while it goes (and what it did survives an interruption).
