@@ -556,7 +556,8 @@ def _read_rows(path: Path) -> list[dict[str, str]]:
         return list(reader)
 
 
-def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
+def _cell_key(row: dict[str, Any]) -> tuple[str, ...]:
+    """What a row measures: the entry, the scenario and the seeds."""
     return (
         str(row["controller"]),
         str(row["track"]),
@@ -564,9 +565,13 @@ def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
         str(row["ir_noise"]),
         str(row["reference"]),
         str(row["seeds"]),
-        str(row["config_hash"]),
-        str(row["code_version"]),
     )
+
+
+def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
+    """:func:`_cell_key` and what made the row (the configuration and the code): a row
+    is resumed only if all of it matches."""
+    return (*_cell_key(row), str(row["config_hash"]), str(row["code_version"]))
 
 
 def _fmt(v: Any) -> str:
@@ -685,6 +690,8 @@ def run_leaderboard(
         same = copies.get(str(row["config_hash"])) if row["controller"] == "floor:oracle" else None
         for c in same or [None]:
             r = dict(row) if c is None else {**row, "latency_ms": c.scenario.latency_ms}
+            # A re-run replaces the cell's stale row (other weights, seed or code).
+            rows = [old for old in rows if _cell_key(old) != _cell_key(r)]
             rows.append(r)
         _write(csv_path, rows)
     if not csv_path.exists():

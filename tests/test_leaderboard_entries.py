@@ -299,7 +299,8 @@ def test_a_changed_agent_is_recomputed_not_served_from_the_csv(
     tmp_path: Path, ppo_zip: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Replace a committed agent's model.zip, then its seed, then the code version,
-    and rerun into the same --out: each time the row is recomputed."""
+    and rerun into the same --out: each time the row is recomputed, and replaces the
+    stale one."""
     agent_dir = tmp_path / "trained"
     folder = agent_dir / "mine"
     folder.mkdir(parents=True)
@@ -344,6 +345,9 @@ def test_a_changed_agent_is_recomputed_not_served_from_the_csv(
     assert calls["n"] == 4
     md = (out / "leaderboard.md").read_text()
     assert md.count("| agent:mine |") == 1  # the summary shows only the current row
+    # ... and the CSV too: each rerun replaced the cell's stale row instead of adding one.
+    rows = read(out / "leaderboard.csv")
+    assert [r["code_version"] for r in rows] == ["9.9.9+other"]
 
 
 def test_a_controller_that_never_moves_gets_nan_step_metrics_not_a_failed_cell(
