@@ -522,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="results/leaderboard", help="output folder (default: %(default)s)"
     )
     lb.add_argument(
-        "--full", action="store_true", help="the full grid (4 latencies x 2 noise x 4 references)"
+        "--full", action="store_true", help="the full grid (4 latencies x 2 noise x 5 references)"
     )
     lb.add_argument(
         "--controller",

@@ -152,7 +152,9 @@ def check_plausible(rec: Recording, *, supply_v: float, travel_m: tuple[float, f
     merely unusual. Units are SI: t in s, u in V, x in m."""
     where = rec.name
     fs = 1.0 / rec.dt
-    if fs < MIN_RATE_HZ:
+    # (A relative tolerance: exactly 50 Hz computed from float time stamps may come out
+    # a hair under.)
+    if fs < MIN_RATE_HZ * (1.0 - 1e-9):
         raise DataError(
             f"{where}: column 't' steps by {rec.dt:g} s ({fs:g} Hz); the fit needs at least "
             f"{MIN_RATE_HZ:g} Hz: is t in ms?"

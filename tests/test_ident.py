@@ -337,6 +337,22 @@ def test_cli_unit_errors_stop_before_any_fit(
     assert not (tmp_path / "o.json").exists()
 
 
+def test_exactly_the_lowest_rate_is_accepted_and_below_it_is_not() -> None:
+    """50 Hz from time stamps summed step by step (a logger's clock: the median step
+    comes out a hair over 0.02 s, 49.99999999999996 Hz) passes the unit check; 49 Hz
+    is stopped with the unit hint."""
+    from telesurg_ident.data import MIN_RATE_HZ, check_plausible
+
+    for fs, ok in ((MIN_RATE_HZ, True), (0.98 * MIN_RATE_HZ, False)):
+        t = np.cumsum(np.r_[0.0, np.full(3000, 1.0 / fs)])
+        rec = Recording(t, 6.0 * np.sin(t), 0.01 * np.sin(t), name="r")
+        if ok:
+            check_plausible(rec, supply_v=13.8, travel_m=(-0.2, 0.2))
+        else:
+            with pytest.raises(DataError, match="is t in ms"):
+                check_plausible(rec, supply_v=13.8, travel_m=(-0.2, 0.2))
+
+
 def test_cli_unwritable_outputs_and_binary_files_fail_at_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
