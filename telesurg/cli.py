@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
 import traceback
@@ -287,6 +288,8 @@ def _diagnose(args: argparse.Namespace) -> int:
             travel = (axis.travel_min_m, axis.travel_max_m)
             for w in check_plausible(r, supply_v=axis.supply_v, travel_m=travel):
                 print(f"telesurg diagnose: warning: {r.name}: {w}", file=sys.stderr)
+                # Said here, before any fitting: not again when the fit repeats the check.
+                warnings.filterwarnings("ignore", message=re.escape(f"{r.name}: {w}"))
     if (args.kp is None) != (args.ki is None):
         raise ValueError("--kp and --ki go together (the recorded loop's PI gains)")
     if args.kp is not None:

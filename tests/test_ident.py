@@ -353,6 +353,18 @@ def test_exactly_the_lowest_rate_is_accepted_and_below_it_is_not() -> None:
                 check_plausible(rec, supply_v=13.8, travel_m=(-0.2, 0.2))
 
 
+def test_cli_says_a_plausibility_warning_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """u above the supply is warned about before any fitting, and the fit, which runs
+    the same check, does not say it again."""
+    path = pi_csv(tmp_path, u_scale=4.0)
+    main(["diagnose", str(path), "--json", str(tmp_path / "o.json")])
+    err = capsys.readouterr().err
+    warned = [line for line in err.splitlines() if "above the 13.8 V supply" in line]
+    assert len(warned) == 1, err
+
+
 def test_cli_unwritable_outputs_and_binary_files_fail_at_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
