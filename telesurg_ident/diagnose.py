@@ -193,6 +193,11 @@ def _bic(sse: float, n: int, k: int, n_eff_factor: float) -> float:
     return ne * math.log(max(sse, 1e-300) / n) + k * math.log(ne)
 
 
+#: A fitted K1 this many times above or below the axis's own is not a mismatch of D or
+#: the mass (the benchmark draws +-30 %) but a unit error of the recorded input.
+PLAUSIBLE_K1_FACTOR = 5.0
+
+
 class Diagnoser:
     """Diagnose a recording of one axis.
 
@@ -442,6 +447,19 @@ class Diagnoser:
             else {}
         )
         self._nominal_fit = nominal
+        if self.nominal == "paper" and physically_valid(nominal):
+            k1 = physical(nominal.beta, "paper", nominal.theta).k1_v_s_m
+            k1_axis = self.base_params.k1_v_s_m
+            if not 1 / PLAUSIBLE_K1_FACTOR <= k1 / k1_axis <= PLAUSIBLE_K1_FACTOR:
+                # A unit the range checks cannot see: u as a duty cycle or a fraction of
+                # the supply moves the carriage with a K1 far below any motor's.
+                w = (
+                    f"{recording.name}: the fitted K1 is {k1:.3g} V.s/m, {k1 / k1_axis:.2g} "
+                    f"times the {self.base_params.name} axis's {k1_axis:.3g}: is u in volts "
+                    "(not a duty cycle or a fraction of the supply)?"
+                )
+                self.warnings_.append(w)
+                warnings.warn(w, UserWarning, stacklevel=2)
         self._single_channel_res: float | None = None
         if self.nominal == "paper" and physically_valid(nominal):
             # A single-channel encoder counts every coasting after a reversal backwards,

@@ -365,6 +365,20 @@ def test_cli_says_a_plausibility_warning_once(
     assert len(warned) == 1, err
 
 
+def test_an_input_logged_as_a_duty_cycle_is_warned_about(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """u divided by the supply (a duty cycle, peak under 1 V) passes every range check;
+    the fitted K1, 14 times under the axis's, is what gives it away."""
+    path = pi_csv(tmp_path, u_scale=1 / 13.8)
+    main(["diagnose", str(path), "--json", str(tmp_path / "o.json")])
+    err = capsys.readouterr().err
+    assert "is u in volts (not a duty cycle" in err, err
+    good = pi_csv(tmp_path, "good.csv")
+    main(["diagnose", str(good), "--json", str(tmp_path / "g.json")])
+    assert "duty cycle" not in capsys.readouterr().err
+
+
 def test_cli_unwritable_outputs_and_binary_files_fail_at_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
