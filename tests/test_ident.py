@@ -75,7 +75,9 @@ def test_too_few_samples_no_motion_and_no_reversal(tmp_path: Path) -> None:
     # the report says so instead of guessing.
     ramp = [f"{k * 1e-3},6.0,{k * 1e-5}" for k in range(2000)]
     rec = load_recording(write_csv(tmp_path / "c.csv", "t,u,x", ramp))
-    rep = Diagnoser(resimulate_closed_loop=False).fit(rec).report()
+    # (10 mm/s at 6 V is 12 times slower than the paper's z axis: the unit warning.)
+    with pytest.warns(UserWarning, match="the fitted K1 is"):
+        rep = Diagnoser(resimulate_closed_loop=False).fit(rec).report()
     reasons = {r["effect"]: r["reason"] for r in rep["cannot_decide"]}
     assert "too few reversals" in reasons["coulomb_friction"]
     assert "too few reversals" in reasons["asymmetric_friction"]
