@@ -36,12 +36,12 @@ import numpy as np
 
 from baselines.ridge import (
     FIT_ENV,
-    TRAINING_SEED_LIMIT,
     _features,
     check_training_seeds,
     existing_fit,
     fitted_path,
     load_predictor,
+    parse_training_seeds,
     predictor_path,
     received_traces,
 )
@@ -399,19 +399,6 @@ def load_mlp_predictor(latency_ms: float, reference: str = "surgeon") -> MLPPred
     return MLPPredictor.load(path)
 
 
-def _parse_seeds(text: str) -> range:
-    try:
-        lo, hi = (int(v) for v in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be START:STOP, got {text!r}") from None
-    if not 0 <= lo < hi <= TRAINING_SEED_LIMIT:
-        raise argparse.ArgumentTypeError(
-            f"seeds must be START:STOP with 0 <= START < STOP <= {TRAINING_SEED_LIMIT}, "
-            f"got {text!r}"
-        )
-    return range(lo, hi)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m baselines.learned_predictor --fit ...``: refit the committed networks."""
     ap = argparse.ArgumentParser(
@@ -426,11 +413,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--reference", default="surgeon", help="reference kind (default surgeon)")
     ap.add_argument(
-        "--train-seeds", type=_parse_seeds, default=range(0, 400), help="START:STOP (0:400)"
+        "--train-seeds", type=parse_training_seeds, default=range(0, 400), help="START:STOP (0:400)"
     )
     ap.add_argument(
         "--validation-seeds",
-        type=_parse_seeds,
+        type=parse_training_seeds,
         default=range(400, 450),
         help="START:STOP (400:450), scored only; disjoint from the training seeds",
     )

@@ -520,7 +520,9 @@ class RidgePredictiveController(LagPredictiveController):
         super().__init__(inner, predictor, dt=dt)
 
 
-def _parse_seeds(text: str) -> range:
+def parse_training_seeds(text: str) -> range:
+    """``START:STOP`` on the command line: training seeds, under
+    :data:`TRAINING_SEED_LIMIT` (the ridge's and the network's fit CLIs)."""
     try:
         lo, hi = (int(v) for v in text.split(":"))
     except ValueError:
@@ -546,11 +548,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--reference", default="surgeon", help="reference kind (default surgeon)")
     ap.add_argument(
-        "--train-seeds", type=_parse_seeds, default=range(0, 300), help="START:STOP (0:300)"
+        "--train-seeds", type=parse_training_seeds, default=range(0, 300), help="START:STOP (0:300)"
     )
     ap.add_argument(
         "--validation-seeds",
-        type=_parse_seeds,
+        type=parse_training_seeds,
         default=range(300, 400),
         help="START:STOP (300:400), disjoint from the training seeds",
     )
