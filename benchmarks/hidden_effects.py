@@ -81,6 +81,20 @@ def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float
     return out
 
 
+def _truth_sse(d: Diagnoser, case: HiddenCase, effects: list) -> float | None:
+    """The held-out squared error of the generator's axis with ``effects``, in the
+    project's simulator, on the diagnosis's held-out windows and input."""
+    held = d.signals_["heldout"]
+    if held.x_raw is None or case.params is None:
+        return None
+    sim = AxisSimulator(case.params, dt=held.dt, effects=effects)
+    motion = sim.replay(
+        held.u, x0_m=float(held.x_raw[0]), x_meas_m=held.x_raw, anchors=held.bounds[:-1]
+    )
+    y, y_sim = simulated_travel(replace(held, motion=motion))
+    return float(np.sum((y - y_sim) ** 2))
+
+
 def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     """The held-out gain of the truth itself (the generator's axis and effect, in the
     project's simulator, on the same held-out windows and input) over the nominal the
@@ -88,20 +102,26 @@ def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     Under the workflow's 5 % the effect is absorbed by the nominal's parameters, whatever
     the twin test says (for the independent plant it is an estimate: the truth is then
     simulated by the other integrator)."""
-    held = d.signals_["heldout"]
-    if held.x_raw is None or case.params is None:
-        return None
-    sim = AxisSimulator(
-        case.params, dt=held.dt, effects=[] if case.effect is None else [case.effect]
-    )
-    motion = sim.replay(
-        held.u, x0_m=float(held.x_raw[0]), x_meas_m=held.x_raw, anchors=held.bounds[:-1]
-    )
-    y, y_sim = simulated_travel(replace(held, motion=motion))
+    sse = _truth_sse(d, case, [] if case.effect is None else [case.effect])
     sse_nominal = d.nominal_["sse_heldout"]
-    if not sse_nominal > 0:
+    if sse is None or not sse_nominal > 0:
         return None
-    return float(1.0 - np.sum((y - y_sim) ** 2) / sse_nominal)
+    return float(1.0 - sse / sse_nominal)
+
+
+def oracle_bump_gain(d: Diagnoser, case: HiddenCase) -> float | None:
+    """For a Stribeck curve: the held-out gain of the truth over its Coulomb twin (the
+    running level alone, the same axis, simulator, windows and input). Under the
+    workflow's 5 % the breakaway bump is below what a replay of the record can show:
+    Coulomb is then the data's answer (the closed-loop twin test, ``bump_counts``, may
+    still count many counts: a stick-slip record diverges from its twin in time)."""
+    if not isinstance(case.effect, StribeckFriction):
+        return None
+    sse = _truth_sse(d, case, [case.effect])
+    sse_level = _truth_sse(d, case, [CoulombFriction(level_v=case.effect.running_v)])
+    if sse is None or sse_level is None or not sse_level > 0:
+        return None
+    return float(1.0 - sse / sse_level)
 
 
 def one_case(seed: int, effect: str | None) -> dict:
@@ -155,6 +175,7 @@ def _one_case(seed: int, effect: str | None) -> dict:
         }
     seconds = time.process_time() - t0
     oracle = oracle_gain(d, case) if hasattr(d, "nominal_") else None
+    bump = oracle_bump_gain(d, case) if hasattr(d, "nominal_") else None
     found = rep["effects"][0]["name"] if rep["effects"] else None
     truth = None if case.effect is None else case.effect.name
     change = twin_change(seed, truth, nz)
@@ -175,6 +196,7 @@ def _one_case(seed: int, effect: str | None) -> dict:
         "samples": case.recording.n,
         "heldout_ratio": rep["gain"]["ratio"],
         "oracle_gain": oracle,
+        "oracle_bump_gain": bump,
         "params_true": None if case.effect is None else case.effect.params,
         "params_found": rep["effects"][0]["params"] if rep["effects"] else None,
     }
@@ -201,6 +223,15 @@ def _bins(row: dict) -> dict[str, str]:
     }
 
 
+def _oracle_decidable(row: dict) -> bool:
+    """The truth beats the re-fitted nominal by the workflow's 5 %; a Stribeck curve
+    also beats its Coulomb twin by as much (else its bump cannot be told from a level)."""
+    if (row.get("oracle_gain") or 0.0) < ORACLE_GAIN:
+        return False
+    bump = row.get("oracle_bump_gain")
+    return bump is None or bump >= ORACLE_GAIN
+
+
 def _score(rows: list[dict]) -> dict:
     with_effect = [r for r in rows if r["truth"] is not None]
     decidable = [r for r in with_effect if r["decidable"]]
@@ -220,9 +251,10 @@ def _score(rows: list[dict]) -> dict:
         "undecidable_by_twin": len(undecidable),
         "cannot_decide_on_decidable": sum(r["truth"] in r["cannot_decide"] for r in decidable),
         "cannot_decide_on_undecidable": sum(r["truth"] in r["cannot_decide"] for r in undecidable),
-        # The stricter test: the truth beats the re-fitted nominal by the workflow's 5 %.
+        # The stricter test: the truth beats the re-fitted nominal by the workflow's 5 %
+        # (and a Stribeck curve beats its own running level by as much).
         "hit_rate_oracle_decidable": float(np.mean([r["hit"] for r in oracle]))
-        if (oracle := [r for r in decidable if (r.get("oracle_gain") or 0.0) >= ORACLE_GAIN])
+        if (oracle := [r for r in decidable if _oracle_decidable(r)])
         else None,
         "oracle_decidable_cases": len(oracle),
     }

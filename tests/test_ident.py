@@ -443,3 +443,23 @@ def test_benchmark_subset_the_right_effect_or_none(
             assert got == pytest.approx(true, abs=tol)
         lo, hi = rep["effects"][0]["heldout_gain_ci95"]
         assert 0.0 < lo <= rep["effects"][0]["heldout_gain"] <= hi
+
+
+def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
+    """The benchmark's stricter (oracle) test: a Stribeck case counts only if the truth
+    beats its own running level by the workflow's 5 % on the replay (else Coulomb is
+    the data's answer); other effects need only beat the re-fitted nominal."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hidden_effects.py"
+    spec = importlib.util.spec_from_file_location("hidden_effects_bench", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    ok = bench._oracle_decidable
+    assert ok({"oracle_gain": 0.6, "oracle_bump_gain": None})
+    assert ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.2})
+    assert not ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.03})
+    assert not ok({"oracle_gain": 0.02, "oracle_bump_gain": 0.5})
+    assert not ok({"oracle_gain": None})
