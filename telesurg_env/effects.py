@@ -111,6 +111,15 @@ class Effect:
         return {}
 
     @classmethod
+    def profile_grid(cls) -> dict[str, tuple[float, ...]]:
+        """Values of nonlinear parameters at which the whole fit is redone with the
+        parameter held (regression, then its refinement on that model's own motion),
+        before the polish: for a parameter the regression cannot place because it
+        changes the motion it is judged on (a current limit slows the carriage the
+        nominal's motion does not). Empty: the regression's grid places it."""
+        return {}
+
+    @classmethod
     def nested_levels(cls, level_v: float) -> dict[str, float]:
         """A member of a friction family: the amplitudes (by column) that make it a
         constant level ``level_v`` in both directions, the family's simplest member (a
@@ -488,6 +497,13 @@ class CurrentLimit(Effect):
     @classmethod
     def grid(cls, positions_m: tuple[float, float], dt: float) -> dict[str, list[float]]:
         return {"limit_a": list(cls.GRID_A)}
+
+    @classmethod
+    def profile_grid(cls) -> dict[str, tuple[float, ...]]:
+        # The regression judges the limit on the nominal's motion, which accelerates
+        # faster than a limited motor: a limit of 9 A came out at the grid's 16 A with
+        # K1 and the weight bent to fit (seed 2037). Across the test library's 4-12 A.
+        return {"limit_a": (3.0, 4.5, 6.0, 8.0, 10.5, 13.5)}
 
     @classmethod
     def cannot_decide(cls, excitation: Any, settings: Any) -> str:

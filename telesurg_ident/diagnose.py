@@ -519,6 +519,8 @@ class Diagnoser:
             if paper and (self._state_dependent(spec) or spec == nominal_spec):
                 first = fit
                 fit, motion = self._refine(raw_f, fit, fixed_here, f_eff)
+                if len(spec.effects) == 1:
+                    fit, motion = self._profile(raw_f, fit, motion, fixed_here, f_eff)
                 # (Singles only: a pair starts from its members' polished parameters. The
                 # nominal's threshold is polished the same way, or every polished
                 # candidate would gain what the polish gains, effect or not.)
@@ -845,6 +847,31 @@ class Diagnoser:
         if best is None:
             return fit, None
         return replace(best[1], sse=best[0]), best[2]
+
+    def _profile(
+        self,
+        raw: Signals,
+        fit: Fit,
+        motion: Replay | None,
+        fixed: dict[str, float],
+        f_eff: float,
+    ) -> tuple[Fit, Replay | None]:
+        """``fit``, or the best (simulated travel) of the fits redone with the effect's
+        :meth:`~telesurg_env.effects.Effect.profile_grid` values held, each regressed
+        and refined on its own motion."""
+        grid = EFFECTS[fit.spec.effects[0]].profile_grid()
+        if not grid:
+            return fit, motion
+        base = self._base()
+        for combo in itertools.product(*grid.values()):
+            held = {**fixed, **dict(zip(grid, combo, strict=True))}
+            trial = fit_model(raw, fit.spec, base, fixed=held, n_eff_factor=f_eff, free_tau=True)
+            if not physically_valid(trial):
+                continue
+            trial, trial_motion = self._refine(raw, trial, held, f_eff)
+            if trial_motion is not None and trial.sse < fit.sse:
+                fit, motion = trial, trial_motion
+        return fit, motion
 
     def _nested_start(
         self, raw: Signals, fit: Fit, motion: Replay | None, simple: Fit

@@ -415,6 +415,8 @@ def benchmark_case(seed: int, effect: str | None) -> tuple[Nuisances, HiddenCase
         ),
         (2003, "transport_delay", ("delay_s", 0.002)),
         pytest.param(2014, "encoder_direction_error", None, marks=pytest.mark.slow),
+        # A 9 A limit the regression alone put at its grid's 16 A (named nothing).
+        pytest.param(2037, "current_limit", None, marks=pytest.mark.slow),
         (2015, None, None),
     ],
 )
