@@ -45,6 +45,7 @@ from baselines.ridge import (
     predictor_path,
     received_traces,
 )
+from telesurg_env.io import check_writable
 
 __all__ = [
     "FORMAT",
@@ -450,6 +451,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{args.validation_seeds.stop} --epochs {args.epochs} --torch-seed {args.torch_seed} "
         f"--duration-s {args.duration_s:g}"
     )
+    # Where each fit goes, checked before the first fit starts.
+    for lat in args.latency_ms:
+        target = mlp_path(args.reference, lat)
+        if args.out is not None:
+            target = args.out / target.name
+        try:
+            check_writable(target, "--out", directory=False)
+        except ValueError as err:
+            ap.error(str(err))
     for lat in args.latency_ms:
         pred = fit_mlp(
             latency_ms=lat,

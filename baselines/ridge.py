@@ -37,6 +37,7 @@ import numpy as np
 from baselines.base import Controller, as_batch, episode_starts
 from telesurg_env.command import episode_command_trace
 from telesurg_env.config import AxisConfig
+from telesurg_env.io import check_writable
 from telesurg_env.observation import ERROR, MM_PER_M, POSITION_BOUND_MM, REFERENCE
 
 __all__ = [
@@ -573,6 +574,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(f"--duration-s must be > 0, got {args.duration_s:g}")
     if set(args.train_seeds) & set(args.validation_seeds):
         ap.error("--train-seeds and --validation-seeds must be disjoint")
+    # Where each fit goes, checked before the first fit starts.
+    for lat in args.latency_ms:
+        target = predictor_path(args.reference, lat)
+        if args.out is not None:
+            target = args.out / target.name
+        try:
+            check_writable(target, "--out", directory=False)
+        except ValueError as err:
+            ap.error(str(err))
     for lat in args.latency_ms:
         pred = fit_ridge(
             latency_ms=lat,

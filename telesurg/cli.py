@@ -10,16 +10,16 @@ line ``telesurg CMD: warning: ...`` each. Anything else is a bug and keeps its t
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import sys
-import tempfile
 import traceback
 import warnings
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import NoReturn, TextIO
+
+from telesurg_env.io import check_writable
 
 __all__ = ["build_parser", "main"]
 
@@ -75,7 +75,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 def _demo(args: argparse.Namespace) -> int:
     from telesurg.demo import run_demo
 
-    _check_writable(Path(args.out), "--out", directory=True)
+    check_writable(Path(args.out), "--out", directory=True)
     res = run_demo(
         Path(args.out),
         axis=args.axis,
@@ -101,7 +101,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         )
     if args.variants is not None and not args.variants.strip(" ,"):
         raise ValueError("--variants is empty; give comma-separated names, or leave it out for all")
-    _check_writable(Path(args.out), "--out", directory=True)
+    check_writable(Path(args.out), "--out", directory=True)
     variants = args.variants.split(",") if args.variants else None
     res = reproduce(
         Path(args.out),
@@ -151,9 +151,9 @@ def _train(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     gym.make(cfg.env_id, **cfg.env_kwargs).close()
-    _check_writable(Path(args.out), "--out", directory=True)
+    check_writable(Path(args.out), "--out", directory=True)
     if args.export:
-        _check_writable(Path(args.export), "--export", directory=True)
+        check_writable(Path(args.export), "--export", directory=True)
     model = train(
         cfg,
         seed=args.seed,
@@ -220,7 +220,14 @@ def _leaderboard(args: argparse.Namespace) -> int:
     if args.list:
         print("\n".join(available_controllers(agent_dir)))
         return 0
-    _check_writable(Path(args.out), "--out", directory=True)
+    for a in args.agent:
+        # An agent asked for by name is checked before any cell runs (a committed one
+        # that fails to load is skipped with a warning, the board runs on).
+        if not Path(a).exists():
+            raise ValueError(
+                f"--agent {a}: no such file or folder (a .zip, or a folder with model.zip)"
+            )
+    check_writable(Path(args.out), "--out", directory=True)
     path = run_leaderboard(
         Path(args.out),
         agent_dir=agent_dir,
@@ -241,31 +248,6 @@ def _leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_writable(path: Path, flag: str, *, directory: bool) -> None:
-    """Fail now, not after the work, if ``path`` cannot be written."""
-    if directory:
-        if path.exists() and not path.is_dir():
-            raise ValueError(f"{flag} {path}: exists and is not a folder")
-        probe = path if path.is_dir() else path.parent
-    else:
-        if path.is_dir():
-            raise ValueError(f"{flag} {path}: is a folder, not a file")
-        probe = path.parent
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    try:  # a real write: permission bits say nothing for root, or on /proc
-        if not probe.is_dir():
-            raise OSError(f"{probe} is not a folder")
-        with tempfile.TemporaryFile(dir=probe):
-            pass
-    except OSError as err:
-        # The reason without the probe file's own name (a temporary file of ours).
-        why = err.strerror or str(err)
-        raise ValueError(f"{flag} {path}: cannot write in {probe} ({why})") from None
-    if not directory and path.exists() and not os.access(path, os.W_OK):
-        raise ValueError(f"{flag} {path}: the file exists and is not writable")
-
-
 def _diagnose(args: argparse.Namespace) -> int:
     from telesurg_env.params import paper_axis
     from telesurg_ident.data import check_plausible, load_recording
@@ -275,9 +257,9 @@ def _diagnose(args: argparse.Namespace) -> int:
     # Every output is checked before any work: a fit of a minute must not end on an
     # unwritable path.
     if args.json:
-        _check_writable(Path(args.json), "--json", directory=False)
+        check_writable(Path(args.json), "--json", directory=False)
     if args.report:
-        _check_writable(Path(args.report), "--report", directory=True)
+        check_writable(Path(args.report), "--report", directory=True)
     axis = paper_axis(args.axis)
     rec = load_recording(args.data)
     val = load_recording(args.validate) if args.validate else None

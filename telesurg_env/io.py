@@ -9,7 +9,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_csv", "atomic_write_text"]
+__all__ = ["atomic_write_csv", "atomic_write_text", "check_writable"]
 
 
 def _umask_mode() -> int:
@@ -47,3 +47,30 @@ def atomic_write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def check_writable(path: Path, flag: str, *, directory: bool) -> None:
+    """Fail now, not after the work, if ``path`` cannot be written: a ``ValueError``
+    naming ``flag`` (the command line's option) and the reason. ``directory``: ``path``
+    is a folder to write into (it may not exist yet)."""
+    if directory:
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"{flag} {path}: exists and is not a folder")
+        probe = path if path.is_dir() else path.parent
+    else:
+        if path.is_dir():
+            raise ValueError(f"{flag} {path}: is a folder, not a file")
+        probe = path.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:  # a real write: permission bits say nothing for root, or on /proc
+        if not probe.is_dir():
+            raise OSError(f"{probe} is not a folder")
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as err:
+        # The reason without the probe file's own name (a temporary file of ours).
+        why = err.strerror or str(err)
+        raise ValueError(f"{flag} {path}: cannot write in {probe} ({why})") from None
+    if not directory and path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"{flag} {path}: the file exists and is not writable")

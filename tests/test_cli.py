@@ -269,3 +269,14 @@ def test_reproduce_flags_are_checked_by_their_own_names(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and names in err[0]
     assert not out.exists()
+
+
+def test_a_missing_agent_is_an_error_before_any_cell(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "board"
+    argv = ["leaderboard", "--agent", str(tmp_path / "none.zip"), "--out", str(out)]
+    assert main(argv) == 2
+    line = one_error_line(capsys, "leaderboard")
+    assert "--agent" in line and "none.zip" in line
+    assert not out.exists()

@@ -172,6 +172,14 @@ def test_cli_refits_into_a_folder_and_validates_its_arguments(
     assert "--latency-ms must be in" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())  # nothing written on bad input
     args = ["--fit", "--latency-ms", "100", "--train-seeds", "0:6", "--validation-seeds", "6:8"]
+    # An output that cannot be written fails before the fit (a file where the folder
+    # should be), in one line naming --out.
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(SystemExit):
+        main([*args, "--out", str(blocker / "sub")])
+    assert "--out" in capsys.readouterr().err
+    blocker.unlink()
     assert main([*args, "--duration-s", "4", "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "ridge_surgeon_L100.json").read_text())
     assert data["fit"]["train_seeds"] == list(range(6))
