@@ -42,6 +42,7 @@ from telesurg_ident.data import Undecidable
 from telesurg_ident.diagnose import Diagnoser
 from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
 from telesurg_ident.models import CANDIDATES, simulated_travel
+from telesurg_ident.select import window_loss
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0
@@ -81,9 +82,10 @@ def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float
     return out
 
 
-def _truth_sse(d: Diagnoser, case: HiddenCase, effects: list) -> float | None:
-    """The held-out squared error of the generator's axis with ``effects``, in the
-    project's simulator, on the diagnosis's held-out windows and input."""
+def _truth_loss(d: Diagnoser, case: HiddenCase, effects: list) -> float | None:
+    """The held-out loss (the diagnosis's own, :func:`~telesurg_ident.select.window_loss`)
+    of the generator's axis with ``effects``, in the project's simulator, on the
+    diagnosis's held-out windows and input."""
     held = d.signals_["heldout"]
     if held.x_raw is None or case.params is None:
         return None
@@ -92,7 +94,7 @@ def _truth_sse(d: Diagnoser, case: HiddenCase, effects: list) -> float | None:
         held.u, x0_m=float(held.x_raw[0]), x_meas_m=held.x_raw, anchors=held.bounds[:-1]
     )
     y, y_sim = simulated_travel(replace(held, motion=motion))
-    return float(np.sum((y - y_sim) ** 2))
+    return float(np.sum(window_loss(y - y_sim, d.settings)))
 
 
 def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
@@ -102,11 +104,11 @@ def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     Under the workflow's 5 % the effect is absorbed by the nominal's parameters, whatever
     the twin test says (for the independent plant it is an estimate: the truth is then
     simulated by the other integrator)."""
-    sse = _truth_sse(d, case, [] if case.effect is None else [case.effect])
-    sse_nominal = d.nominal_["sse_heldout"]
-    if sse is None or not sse_nominal > 0:
+    loss = _truth_loss(d, case, [] if case.effect is None else [case.effect])
+    loss_nominal = float(np.sum(d.nominal_["loss_heldout"]))
+    if loss is None or not loss_nominal > 0:
         return None
-    return float(1.0 - sse / sse_nominal)
+    return float(1.0 - loss / loss_nominal)
 
 
 def oracle_bump_gain(d: Diagnoser, case: HiddenCase) -> float | None:
@@ -117,11 +119,11 @@ def oracle_bump_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     still count many counts: a stick-slip record diverges from its twin in time)."""
     if not isinstance(case.effect, StribeckFriction):
         return None
-    sse = _truth_sse(d, case, [case.effect])
-    sse_level = _truth_sse(d, case, [CoulombFriction(level_v=case.effect.running_v)])
-    if sse is None or sse_level is None or not sse_level > 0:
+    loss = _truth_loss(d, case, [case.effect])
+    loss_level = _truth_loss(d, case, [CoulombFriction(level_v=case.effect.running_v)])
+    if loss is None or loss_level is None or not loss_level > 0:
         return None
-    return float(1.0 - sse / sse_level)
+    return float(1.0 - loss / loss_level)
 
 
 def one_case(seed: int, effect: str | None) -> dict:

@@ -925,7 +925,9 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
         "'(k/n end stop)' counts such seeds. Rows `floor:*` are not controllers but the "
         "limits of the task (docs/leaderboard.md): `floor:oracle` the best classic "
         "controller given the true motion with no latency, `floor:prediction` the ridge "
-        "predictor's own error, `floor:hold` no prediction.",
+        "predictor's own error, `floor:hold` no prediction. `kind`: `controller` "
+        "(classic), `learned_supervised` (a predictor fitted offline), `agent` (RL), "
+        "`floor`.",
         "",
     ]
     groups = sorted({(r["track"], r["reference"], r["ir_noise"]) for r in rows})
@@ -938,8 +940,8 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
         lats = sorted({int(r["latency_ms"]) for r in sub})
         ctrls = list(dict.fromkeys(r["controller"] for r in sorted(sub, key=_kind_order)))
         lines += [f"## track = {track}, reference = {ref}, IR noise = {noise}", ""]
-        lines.append("| controller | " + " | ".join(f"{lat} ms" for lat in lats) + " |")
-        lines.append("|---|" + "---|" * len(lats))
+        lines.append("| controller | kind | " + " | ".join(f"{lat} ms" for lat in lats) + " |")
+        lines.append("|---|---|" + "---|" * len(lats))
         for c in ctrls:
             cells = []
             for lat in lats:
@@ -959,7 +961,8 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
                     )
                 )
             name = f"*{c}*" if c.startswith("floor:") else c
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            kind = next(r.get("kind", "") for r in sub if r["controller"] == c)
+            lines.append(f"| {name} | {kind} | " + " | ".join(cells) + " |")
         lines.append("")
     atomic_write_text(out_dir / "leaderboard.md", "\n".join(lines) + "\n")
     _plot(out_dir / "leaderboard.png", rows)

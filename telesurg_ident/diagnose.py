@@ -72,6 +72,7 @@ from telesurg_ident.select import (
     excitation,
     heldout_windows,
     segment_gain,
+    window_loss,
 )
 
 __all__ = ["MODELS", "Diagnoser", "NotFittedError"]
@@ -113,6 +114,8 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "min_span_m": (0.0, math.inf, True, False, False),
     "polish_evaluations": (1, math.inf, True, False, True),
     "polish_per_vertex": (1, math.inf, True, False, True),
+    # between the absolute and the squared error
+    "heldout_loss_power": (1.0, 2.0, True, True, False),
     # a probability
     "encoder_p_value": (0.0, 1.0, True, True, False),
     "still_m_s": (0.0, math.inf, True, False, False),
@@ -574,16 +577,15 @@ class Diagnoser:
                 y_h, y_sim = simulated_travel(held_sig)
             else:
                 _, y_h, y_sim = evaluate(raw_h, fit, base)
-            r2 = (y_h - y_sim) ** 2
-            sse_h = float(np.sum(r2))
+            loss = window_loss(y_h - y_sim, settings)
             return {
                 "spec": spec,
                 "fit": fit,
                 "heldout": held_sig,
-                "sse_heldout": sse_h,
-                "r2_heldout": r2,
+                "sse_heldout": float(np.sum((y_h - y_sim) ** 2)),
+                "loss_heldout": loss,
                 "n_heldout": y_h.size,
-                "bic": _bic(sse_h, y_h.size, fit.n_params, f_eff),
+                "bic": _bic(float(np.sum(loss)), y_h.size, fit.n_params, f_eff),
             }
 
         nominal_row = judge(nominal_spec)
@@ -611,7 +613,7 @@ class Diagnoser:
             nominal_row = self._best_nominal(nominal_row, results, raw_f, raw_h)
         for r in results:
             r["heldout_gain"], r["gain_ci"] = segment_gain(
-                nominal_row["r2_heldout"], r["r2_heldout"], settings
+                nominal_row["loss_heldout"], r["loss_heldout"], settings
             )
             r["valid"] = physically_valid(r["fit"])
             r["at_edge"] = at_edge(r["fit"], raw_f, settings) if paper else []
@@ -627,12 +629,13 @@ class Diagnoser:
         # improvement holds across the held-out segments (its lower confidence bound is
         # above zero): a fine encoder leaves Coulomb friction's residual of a Stribeck
         # curve far under 5 % of the nominal's error, but far above its noise.
-        sse_nominal = nominal_row["sse_heldout"]
+        loss_nominal = float(np.sum(nominal_row["loss_heldout"]))
 
         def explains_more(small: dict[str, Any], big: dict[str, Any]) -> bool:
-            gained = small["sse_heldout"] - big["sse_heldout"]
-            enough = gained >= self.min_gain * sse_nominal or gained >= 0.5 * small["sse_heldout"]
-            _, ci = segment_gain(small["r2_heldout"], big["r2_heldout"], settings)
+            loss_small = float(np.sum(small["loss_heldout"]))
+            gained = loss_small - float(np.sum(big["loss_heldout"]))
+            enough = gained >= self.min_gain * loss_nominal or gained >= 0.5 * loss_small
+            _, ci = segment_gain(small["loss_heldout"], big["loss_heldout"], settings)
             return bool(enough and ci[0] > 0.0)
 
         # A pair is kept only if it beats its best single member so.
@@ -797,14 +800,13 @@ class Diagnoser:
                 replace(raw_h, motion=sig.motion) if self._shared else self._with_model(raw_h, bare)
             )
             y_h, y_hs = simulated_travel(held)
-            r2 = (y_h - y_hs) ** 2
             best_sse = sse
             best = {
                 **nominal_row,
                 "fit": replace(bare, sse=sse),
                 "heldout": held,
-                "sse_heldout": float(np.sum(r2)),
-                "r2_heldout": r2,
+                "sse_heldout": float(np.sum((y_h - y_hs) ** 2)),
+                "loss_heldout": window_loss(y_h - y_hs, self.settings),
                 "bare_of": r["spec"].name,
             }
         return best

@@ -33,6 +33,7 @@ __all__ = [
     "excitation",
     "heldout_windows",
     "segment_gain",
+    "window_loss",
 ]
 
 
@@ -44,6 +45,16 @@ class Settings:
     #: 5 % a model mismatch (D, mass, deadzone off by 30 %) re-fitted by the nominal
     #: leaves differences of that order between candidates.
     min_gain: float = 0.05
+    #: The held-out loss of a window's travel error ``e``: ``|e| ** power``, 1 the
+    #: absolute error, 2 the squared. Every held-out judgement (the gains, their
+    #: intervals, the ranking) sums it; the fits themselves stay least squares. A
+    #: friction model that places one stick wrong misses a whole window's travel, and
+    #: squared that one window outweighs the rest of the record: on seed 2089 a single
+    #: window held 73 % of a fitted Stribeck curve's squared held-out error and hid a
+    #: gain over Coulomb friction on nearly every other window. Absolute errors also
+    #: took two false effects of the benchmark away (seeds 2122 and 2131) and added one
+    #: (2134) on 89 of its cases.
+    heldout_loss_power: float = 1.0
     #: Held-out blocks, interleaved with the fit data, and the block bootstrap's
     #: segments: ten keep each one several moves long on a 60 s record's 18 s held out,
     #: are enough for a percentile interval, and spread the held-out data over the whole
@@ -176,16 +187,23 @@ def cannot_decide(effect: str, exc: Excitation, settings: Settings) -> str:
     return EFFECTS[effect].cannot_decide(exc, settings)
 
 
+def window_loss(err: np.ndarray, settings: Settings) -> np.ndarray:
+    """The held-out loss of each window's travel error ``err`` (m):
+    ``|err| ** settings.heldout_loss_power``."""
+    return np.abs(err) ** settings.heldout_loss_power
+
+
 def segment_gain(
-    r2_small: np.ndarray, r2_big: np.ndarray, settings: Settings
+    loss_small: np.ndarray, loss_big: np.ndarray, settings: Settings
 ) -> tuple[float, tuple[float, float]]:
-    """Held-out gain ``1 - SSE_big / SSE_small`` of one model over another, and its
+    """Held-out gain ``1 - L_big / L_small`` of one model over another (``L`` the summed
+    :func:`window_loss` of the held-out windows, given per window), and its
     block-bootstrap interval over contiguous segments of the held-out windows."""
-    n = int(r2_small.size)
+    n = int(loss_small.size)
     k = int(min(settings.bootstrap_segments, max(2, n // 5)))
     edges = np.linspace(0, n, k + 1).astype(np.int64)[:-1]
-    a = np.add.reduceat(r2_small, edges)
-    b = np.add.reduceat(r2_big, edges)
+    a = np.add.reduceat(loss_small, edges)
+    b = np.add.reduceat(loss_big, edges)
     total = float(a.sum())
     if total <= 0.0:
         return 0.0, (0.0, 0.0)

@@ -39,7 +39,7 @@ from telesurg_ident.models import (
     simulated_travel,
 )
 from telesurg_ident.resim import axis_params, closed_loop
-from telesurg_ident.select import Settings, at_edge, segment_gain
+from telesurg_ident.select import Settings, at_edge, segment_gain, window_loss
 
 EFFECTS = [
     None,
@@ -282,6 +282,27 @@ def test_segment_gain_intervals() -> None:
     b[40:] *= 1.05
     gain, (lo, hi) = segment_gain(a, b, s)
     assert gain > 0.0 and lo < 0.0 < hi
+
+
+def test_one_wrong_window_does_not_outweigh_the_record_held_out() -> None:
+    """The held-out loss is the absolute travel error by default: a model better on
+    every window but one, where it misses a whole window's travel (a stick placed
+    wrong), still gains; squared, that one window hides the gain."""
+    err_small = np.full(100, 2e-4)  # the simpler model: 0.2 mm off on every window
+    err_big = np.full(100, 1e-4)  # the bigger one: half of that ...
+    err_big[50] = 4e-3  # ... but one window misses 4 mm
+    absolute, squared = Settings(), Settings(heldout_loss_power=2.0)
+    assert window_loss(np.array([-2.0, 1.0]), absolute).tolist() == [2.0, 1.0]
+    gain_abs, _ = segment_gain(
+        window_loss(err_small, absolute), window_loss(err_big, absolute), absolute
+    )
+    gain_sq, _ = segment_gain(
+        window_loss(err_small, squared), window_loss(err_big, squared), squared
+    )
+    assert gain_abs == pytest.approx(1 - (99e-4 + 4e-3) / 2e-2)  # 0.305
+    assert gain_sq < 0.0  # 1 - (99e-8 + 16e-6) / 4e-6 = -3.2
+    with pytest.raises(ValueError, match="heldout_loss_power"):
+        Diagnoser(settings=Settings(heldout_loss_power=3.0))
 
 
 def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
