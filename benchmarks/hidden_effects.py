@@ -305,7 +305,7 @@ def markdown(out: dict, peer: dict | None = None) -> str:
         "| | cases | right effect named first (decidable cases) | no-effect cases | "
         "effect reported on them | undecidable by the twin test | 'cannot decide' on a "
         "decidable case | right first where the truth beats the re-fitted nominal by 5 % "
-        "(cases) |\n|---|---|---|---|---|---|---|---|"
+        "(a Stribeck curve its own running level too) (cases) |\n|---|---|---|---|---|---|---|---|"
     )
     lines = [
         "Overall, and per hidden effect:",
@@ -320,6 +320,30 @@ def markdown(out: dict, peer: dict | None = None) -> str:
     ]
     for nuisance, bins in out["per_nuisance"].items():
         lines += [f"By {nuisance}:", "", head, *(row(k, v) for k, v in bins.items()), ""]
+    stribeck = [r for r in out["cases_detail"] if r["truth"] == "stribeck_friction"]
+    if stribeck:
+        lines += [
+            "The Stribeck cases, and how much their breakaway bump shows against the "
+            "same record's Coulomb twin (the running level alone): in closed loop (the "
+            "twin test, counts of the case's encoder and V RMS of the input) and on the "
+            "replay the diagnosis judges on (the truth's held-out gain over its twin, "
+            "both in the project's simulator):",
+            "",
+            "| seed | plant | rate | encoder | named | bump: counts | bump: V RMS | "
+            "bump: held-out gain on the replay |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in stribeck:
+            nz, twin = r["nuisances"], r["twin"]
+            bump = r.get("oracle_bump_gain")
+            lines.append(
+                f"| {r['seed']} | {nz['plant']} | {nz['rate_hz']:g} Hz | "
+                f"{nz['resolution_m'] * 1e6:.0f} um | {r['found'] or 'none'} | "
+                f"{twin.get('bump_counts', float('nan')):.0f} | "
+                f"{twin.get('bump_u_rms_v', float('nan')):.3f} | "
+                f"{'-' if bump is None else _pct(bump)} |"
+            )
+        lines.append("")
     if peer is not None:
         lines += [
             "Side by side with the peer (pysindy STLSQ, same cases, same candidate terms):",

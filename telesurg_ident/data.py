@@ -171,6 +171,16 @@ def check_plausible(rec: Recording, *, supply_v: float, travel_m: tuple[float, f
         raise DataError(
             f"{where}: column 'x' spans {x_span:g} m on a {span:g} m travel: is x in mm?"
         )
+    x_lo, x_hi = float(np.min(rec.x)), float(np.max(rec.x))
+    margin = 0.05 * span  # an encoder zeroed a little off the model's centre is fine
+    if x_lo < travel_m[0] - margin or x_hi > travel_m[1] + margin:
+        # The model's carriage cannot be where the record says: its end stops would hold
+        # it there, and every window would read as no motion at all.
+        raise DataError(
+            f"{where}: column 'x' lies in [{x_lo:g}, {x_hi:g}] m, outside the axis's travel "
+            f"[{travel_m[0]:g}, {travel_m[1]:g}] m between its end stops: is x zeroed "
+            "elsewhere (shift it), in other units, or from another axis (--axis)?"
+        )
     warnings = []
     if u_max > 1.05 * supply_v:
         warnings.append(

@@ -355,6 +355,22 @@ def test_exactly_the_lowest_rate_is_accepted_and_below_it_is_not() -> None:
                 check_plausible(rec, supply_v=13.8, travel_m=(-0.2, 0.2))
 
 
+def test_positions_beyond_the_end_stops_are_stopped_with_a_hint() -> None:
+    """A record whose x lies beyond the axis's end stops (zeroed elsewhere) is a
+    one-line error before any fit, not "the carriage moves 0 % of the time"; an encoder
+    zeroed a centimetre off the model's centre passes."""
+    from telesurg_ident.data import check_plausible
+
+    t = np.arange(3001) / 100.0
+    for offset, ok in ((0.01, True), (0.3, False)):
+        rec = Recording(t, 6.0 * np.sin(t), offset + 0.1 * np.sin(t), name="r")
+        if ok:
+            check_plausible(rec, supply_v=13.8, travel_m=(-0.2, 0.2))
+        else:
+            with pytest.raises(DataError, match=r"outside the axis's travel \[-0.2, 0.2\] m"):
+                check_plausible(rec, supply_v=13.8, travel_m=(-0.2, 0.2))
+
+
 def test_cli_says_a_plausibility_warning_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
