@@ -121,9 +121,13 @@ def _validate(
             )
         big = np.flatnonzero(np.abs(v) > ABSURD)
         if big.size:
+            # Time stamps from a clock (Unix seconds, 1.7e9 in 2024) are the usual cause
+            # for t: the record's own time is what the fit needs.
+            hint = ": clock time stamps? Give the time since the record's start, t - t[0]"
             raise DataError(
                 f"{name}: column '{col}' is {v[big[0]]:.3g} at data row {int(big[0]) + 1}, "
                 f"beyond any plausible value (|{col}| <= {ABSURD:g} in SI units)"
+                + (hint if col == "t" else "")
             )
     if t.size < MIN_SAMPLES:
         raise DataError(f"{name}: too few samples ({t.size}); need at least {MIN_SAMPLES}")

@@ -305,11 +305,13 @@ def test_cli_diagnose_bad_file_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def pi_csv(tmp_path: Path, name: str = "r.csv", *, t_scale: float = 1.0, u_scale: float = 1.0,
-           x_scale: float = 1.0, cell: tuple[int, str] | None = None) -> Path:  # fmt: skip
+           x_scale: float = 1.0, cell: tuple[int, str] | None = None,
+           t_offset: float = 0.0) -> Path:  # fmt: skip
     """A short generated PI recording as a CSV, with its units scaled (a unit error)."""
     rec = make_case(12, effect=None, encoder="paper", duration_s=3.0).recording
     rows = [
-        f"{float(t * t_scale)!r},{float(u * u_scale)!r},{float(x * x_scale)!r},{float(r)!r}"
+        f"{float(t * t_scale + t_offset)!r},{float(u * u_scale)!r},{float(x * x_scale)!r},"
+        f"{float(r)!r}"
         for t, u, x, r in zip(rec.t, rec.u, rec.x, rec.ref, strict=True)
     ]
     if cell is not None:
@@ -324,6 +326,7 @@ def pi_csv(tmp_path: Path, name: str = "r.csv", *, t_scale: float = 1.0, u_scale
         ({"u_scale": 1000.0}, r"column 'u' reaches .* V against a 13.8 V supply: is u in mV"),
         ({"t_scale": 1000.0}, r"column 't' steps by 1 s .*: is t in ms"),
         ({"x_scale": 1000.0}, r"column 'x' spans .* m on a 0.4 m travel: is x in mm"),
+        ({"t_offset": 1.7e9}, r"column 't' is 1.7e\+09 .*clock time stamps\? .*t - t\[0\]"),
     ],
 )
 def test_cli_unit_errors_stop_before_any_fit(
