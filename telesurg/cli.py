@@ -242,6 +242,7 @@ def _leaderboard(args: argparse.Namespace) -> int:
         floors=not args.no_floors,
         tracks=args.tracks or ("command",),
         references=args.references or None,
+        latencies_ms=args.latencies or None,
     )
     print((path.parent / "leaderboard.md").read_text())
     print(f"wrote {path}, {path.parent / 'leaderboard.md'} and {path.parent / 'leaderboard.png'}")
@@ -297,7 +298,7 @@ def _diagnose(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
     from agents.config import ALGOS
-    from telesurg.leaderboard import REFERENCES, TRACKS
+    from telesurg.leaderboard import LATENCIES_MS, REFERENCES, TRACKS
 
     p = _Parser(
         prog="telesurg",
@@ -568,6 +569,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="REF",
         help=f"references of the grid, among {', '.join(REFERENCES)} (default: step and "
         "surgeon; --full: all)",
+    )
+    lb.add_argument(
+        "--latencies",
+        nargs="+",
+        type=int,
+        choices=LATENCIES_MS,
+        default=None,
+        metavar="MS",
+        help=f"command latencies of the grid in ms, among {', '.join(map(str, LATENCIES_MS))} "
+        "(the ones the predictors were fitted for; default: all)",
     )
     lb.add_argument(
         "--no-floors",

@@ -253,10 +253,17 @@ def grid(
     *,
     tracks: Sequence[str] = ("command",),
     references: Sequence[str] | None = None,
+    latencies_ms: Sequence[int] | None = None,
 ) -> list[Scenario]:
     """The quick grid (latencies x IR noise on x step and surgeon references) or the
     full grid (latencies x IR noise off/on x all five references), on each of ``tracks``
-    (default: the command track only); ``references`` replaces the grid's references."""
+    (default: the command track only); ``references`` replaces the grid's references,
+    ``latencies_ms`` its latencies (among :data:`LATENCIES_MS`, the latencies the
+    predictors were fitted for)."""
+    lats = tuple(latencies_ms) if latencies_ms else LATENCIES_MS
+    for lat in lats:
+        if lat not in LATENCIES_MS:
+            raise ValueError(f"latencies_ms must be among {list(LATENCIES_MS)}, got {lat!r}")
     for t in tracks:
         if t not in TRACKS:
             raise ValueError(f"tracks must be among {list(TRACKS)}, got {t!r}")
@@ -270,7 +277,7 @@ def grid(
     return [
         Scenario(lat, noise, ref, track)
         for track in dict.fromkeys(tracks)
-        for lat in LATENCIES_MS
+        for lat in dict.fromkeys(lats)
         for noise in noises
         for ref in dict.fromkeys(refs)
     ]
@@ -613,6 +620,7 @@ def run_leaderboard(
     floors: bool = True,
     tracks: Sequence[str] = ("command",),
     references: Sequence[str] | None = None,
+    latencies_ms: Sequence[int] | None = None,
 ) -> Path:
     """Run the grid; write ``leaderboard.csv``, ``leaderboard.md`` and ``leaderboard.png``.
 
@@ -640,6 +648,8 @@ def run_leaderboard(
         Tracks of the default grid, among :data:`TRACKS` (default ``("command",)``).
     references : sequence of str, optional
         References of the default grid, among :data:`REFERENCES`.
+    latencies_ms : sequence of int, optional
+        Command latencies of the default grid, among :data:`LATENCIES_MS` (default: all).
 
     Unknown registry names and bad numbers raise ``ValueError`` before anything is
     written. A plug-in or agent that cannot be loaded, and a cell that fails, are
@@ -654,7 +664,9 @@ def run_leaderboard(
     for name in names:
         if name not in known and not is_plugin(name):
             raise ValueError(f"unknown controller {name!r}; available: {known} or MODULE:FACTORY")
-    scen = list(scenarios or grid(full, tracks=tracks, references=references))
+    scen = list(
+        scenarios or grid(full, tracks=tracks, references=references, latencies_ms=latencies_ms)
+    )
     entries, skipped = check_controllers(names, agents, agent_dir=agent_dir, scenario=scen[0])
     if not entries:
         raise ValueError(f"no controller left to run: {'; '.join(skipped)}")

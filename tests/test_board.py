@@ -156,6 +156,10 @@ def test_grid_tracks_and_references() -> None:
     assert Scenario(0, True, "surgeon", "ir_outliers").env_kwargs()["ir_camera"]["outlier_prob"] > 0
     with pytest.raises(ValueError, match="tracks must be among"):
         grid(tracks=("moon",))
+    some = grid(latencies_ms=(250, 500))
+    assert {s.latency_ms for s in some} == {250, 500} and len(some) == 4
+    with pytest.raises(ValueError, match=r"latencies_ms must be among \[0, 100, 250, 500\]"):
+        grid(latencies_ms=(300,))
     with pytest.raises(ValueError, match="track must be one of"):
         Scenario(0, True, "surgeon", "moon")
     assert {"ridge_pi_ff_brake", "ridge_lqi_brake"} <= set(lb.CLASSIC)

@@ -280,3 +280,13 @@ def test_a_missing_agent_is_an_error_before_any_cell(
     line = one_error_line(capsys, "leaderboard")
     assert "--agent" in line and "none.zip" in line
     assert not out.exists()
+
+
+def test_leaderboard_latencies_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    """--latencies picks the grid's latencies among those the predictors were fitted for
+    (argparse's own one-line usage error otherwise)."""
+    assert main(["leaderboard", "--latencies", "300"]) == 2
+    err = capsys.readouterr().err
+    assert "--latencies" in err and "300" in err
+    assert main(["leaderboard", "--help"]) == 0
+    assert "--latencies" in capsys.readouterr().out
