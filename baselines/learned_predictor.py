@@ -44,8 +44,8 @@ from baselines.ridge import (
     parse_training_seeds,
     predictor_path,
     received_traces,
+    refit_paths,
 )
-from telesurg_env.io import check_writable
 
 __all__ = [
     "FORMAT",
@@ -451,16 +451,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{args.validation_seeds.stop} --epochs {args.epochs} --torch-seed {args.torch_seed} "
         f"--duration-s {args.duration_s:g}"
     )
-    # Where each fit goes, checked before the first fit starts.
-    for lat in args.latency_ms:
-        target = mlp_path(args.reference, lat)
-        if args.out is not None:
-            target = args.out / target.name
-        try:
-            check_writable(target, "--out", directory=False)
-        except ValueError as err:
-            ap.error(str(err))
-    for lat in args.latency_ms:
+    paths = refit_paths(ap, mlp_path, args.reference, args.latency_ms, args.out)
+    for lat, path in zip(args.latency_ms, paths, strict=True):
         pred = fit_mlp(
             latency_ms=lat,
             reference=args.reference,
@@ -471,9 +463,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             torch_seed=args.torch_seed,
             command=command,
         )
-        path = mlp_path(args.reference, lat)
-        if args.out is not None:
-            path = args.out / path.name
         pred.save(path)
         assert pred.fit_ is not None
         f = pred.fit_

@@ -26,7 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -56,6 +56,7 @@ __all__ = [
     "load_predictor",
     "predictor_path",
     "received_traces",
+    "refit_paths",
 ]
 
 #: Training seeds are below this (the leaderboard evaluates on 20 000+, agents
@@ -536,6 +537,29 @@ def parse_training_seeds(text: str) -> range:
     return range(lo, hi)
 
 
+def refit_paths(
+    ap: argparse.ArgumentParser,
+    path_of: Callable[[str, float], Path],
+    reference: str,
+    latencies_ms: Sequence[float],
+    out: Path | None,
+) -> list[Path]:
+    """Where a refit CLI writes each latency's fit (``path_of``'s committed path, or its
+    name in ``out``), each checked writable before the first fit starts (``ap.error``
+    naming ``--out`` otherwise)."""
+    paths = []
+    for lat in latencies_ms:
+        path = path_of(reference, lat)
+        if out is not None:
+            path = out / path.name
+        try:
+            check_writable(path, "--out", directory=False)
+        except ValueError as err:
+            ap.error(str(err))
+        paths.append(path)
+    return paths
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m baselines.ridge --fit ...``: refit and write the committed predictors."""
     ap = argparse.ArgumentParser(
@@ -574,16 +598,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(f"--duration-s must be > 0, got {args.duration_s:g}")
     if set(args.train_seeds) & set(args.validation_seeds):
         ap.error("--train-seeds and --validation-seeds must be disjoint")
-    # Where each fit goes, checked before the first fit starts.
-    for lat in args.latency_ms:
-        target = predictor_path(args.reference, lat)
-        if args.out is not None:
-            target = args.out / target.name
-        try:
-            check_writable(target, "--out", directory=False)
-        except ValueError as err:
-            ap.error(str(err))
-    for lat in args.latency_ms:
+    paths = refit_paths(ap, predictor_path, args.reference, args.latency_ms, args.out)
+    for lat, path in zip(args.latency_ms, paths, strict=True):
         pred = fit_ridge(
             latency_ms=lat,
             reference=args.reference,
@@ -591,9 +607,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             validation_seeds=args.validation_seeds,
             duration_s=args.duration_s,
         )
-        path = predictor_path(args.reference, lat)
-        if args.out is not None:
-            path = args.out / path.name
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(pred.to_json(), indent=1) + "\n")
         assert pred.fit_ is not None
