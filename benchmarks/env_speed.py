@@ -11,7 +11,12 @@ runs. The batched run is ``--batched-steps`` steps from a reset: by default one 
 all copies, the compiled kernel alone over the run's steps, and the rest (the env's
 own bookkeeping around the kernel).
 
-    python benchmarks/env_speed.py --json > docs/speed.json
+When gymnax imports (the ``peers`` extra: ``pip install -e '.[peers]'``), the run
+ends with gymnax's ``Pendulum-v1`` under ``jax.vmap`` + ``jax.jit`` at the same N and
+number of steps, and the ratios of the batched figures to it; otherwise the JSON says
+it was skipped and why.
+
+    python benchmarks/env_speed.py --breakdown --json > docs/speed.json
 """
 
 from __future__ import annotations
@@ -102,6 +107,67 @@ def _breakdown(num_envs: int, n_steps: int, repeats: int) -> dict[str, float]:
     }
 
 
+def _gymnax(num_envs: int, n_steps: int, repeats: int) -> dict[str, Any]:
+    """gymnax's ``Pendulum-v1`` at ``num_envs`` copies under ``jax.vmap`` + ``jax.jit``
+    (its own auto-reset step), on the same number of steps with pre-drawn actions and
+    keys, compile time excluded, ``block_until_ready`` before the clock stops, the
+    best of ``repeats``: env-steps/s of the whole rollout compiled as one
+    ``jax.lax.scan`` that keeps each step's observation, reward, terminated and
+    truncated (``env_steps_per_s``), and of the jitted step called once per step from
+    a Python loop, as our env is driven (``step_loop_env_steps_per_s``). Or why it
+    was skipped."""
+    try:
+        import gymnax
+        import jax
+        import jax.numpy as jnp
+    except ImportError as exc:
+        return {"skipped": f"gymnax not importable ({exc}); pip install -e '.[peers]'"}
+    env, params = gymnax.make("Pendulum-v1")
+    vstep = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    step = jax.jit(vstep)
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    torque = float(params.max_torque)
+    drawn = np.random.default_rng(0).uniform(-torque, torque, size=(n_steps, num_envs, 1))
+    actions = jnp.asarray(drawn.astype(np.float32))
+    per_step_actions = list(actions)
+
+    def start(seed: int) -> tuple[Any, Any]:
+        first, rest = jax.random.split(jax.random.key(seed))
+        _, state = reset(jax.random.split(first, num_envs), params)
+        keys = jax.random.split(rest, (n_steps, num_envs))
+        return jax.block_until_ready((state, keys))
+
+    def body(state: Any, xs: Any) -> tuple[Any, Any]:
+        key, action = xs
+        obs, state, reward, terminated, truncated, _ = vstep(key, state, action, params)
+        return state, (obs, reward, terminated, truncated)
+
+    rollout = jax.jit(lambda state, keys, acts: jax.lax.scan(body, state, (keys, acts)))
+
+    def scan_run(seed: int) -> float:
+        state, keys = start(seed)
+        t0 = time.perf_counter()
+        jax.block_until_ready(rollout(state, keys, actions))
+        return time.perf_counter() - t0
+
+    def loop_run(seed: int) -> float:
+        state, keys = start(seed)
+        per_step_keys = jax.block_until_ready(list(keys))
+        t0 = time.perf_counter()
+        for key, action in zip(per_step_keys, per_step_actions, strict=True):
+            out = step(key, state, action, params)
+            state = out[1]
+        jax.block_until_ready(out)
+        return time.perf_counter() - t0
+
+    result: dict[str, Any] = {"jax": jax.__version__, "devices": str(jax.devices())}
+    for name, run in (("env_steps_per_s", scan_run), ("step_loop_env_steps_per_s", loop_run)):
+        run(repeats)  # compiles (not timed)
+        best = min(run(r) for r in range(repeats))
+        result[name] = round(n_steps * num_envs / best)
+    return result
+
+
 def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -156,6 +222,17 @@ def main() -> None:
         result["batched_threads_over_single"] = round(threaded / telesurg, 1)
     if args.breakdown:
         result["breakdown"] = _breakdown(args.num_envs, args.batched_steps, args.repeats)
+    # Last, so that jax's threads are not there while ours are measured.
+    peer = _gymnax(args.num_envs, args.batched_steps, args.repeats)
+    result["gymnax_pendulum"] = peer
+    if "skipped" not in peer:
+        for ours in ("batched", "batched_threads"):
+            if f"{ours}_env_steps_per_s" in result:
+                mine = result[f"{ours}_env_steps_per_s"]
+                result[f"{ours}_over_gymnax"] = round(mine / peer["env_steps_per_s"], 3)
+                result[f"{ours}_over_gymnax_step_loop"] = round(
+                    mine / peer["step_loop_env_steps_per_s"], 3
+                )
     # The machine's load (1-minute average) before and after: on shared cores the
     # figures, and above all the threaded one, depend on it.
     result["load_average"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]

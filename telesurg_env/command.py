@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from telesurg_env.channels import LinkParams, draw_arrivals, newest_arrived
@@ -25,6 +26,25 @@ if TYPE_CHECKING:
 __all__ = ["CommandTrace", "command_trace", "command_traces", "episode_command_trace"]
 
 _TIME_TOL = 1e-9
+
+
+@numba.njit(cache=True)
+def _hold_newest_sent(
+    values: np.ndarray, sent: np.ndarray, due: np.ndarray, initial: np.ndarray, out: np.ndarray
+) -> None:
+    """``out[r, k]``: row ``r``'s value of the newest frame sent (``sent[r, j]``) among
+    the frames ``j <= due[k]`` whose arrival is due by instant ``k`` (a fixed link
+    delivers them in send order), or ``initial[r]`` before the first."""
+    newest = np.empty(values.shape[1], dtype=np.int64)
+    for r in range(values.shape[0]):
+        last = -1
+        for j in range(values.shape[1]):
+            if sent[r, j]:
+                last = j
+            newest[j] = last
+        for k in range(due.size):
+            j = newest[due[k]] if due[k] >= 0 else -1
+            out[r, k] = values[r, j] if j >= 0 else initial[r]
 
 
 @dataclass(frozen=True)
@@ -108,22 +128,22 @@ def command_traces(
             truth = motion(send_t)
         values, sent = ir_frames(truth, camera, streams)
     tol = _TIME_TOL * dt
+    initial = surgeon[:, 0]
     if link.is_fixed:
         # Packets arrive in send order: the newest arrived is the newest sent (and
         # detected) one among those whose arrival is due (newest_arrived's answer).
         due = np.searchsorted(send_t + link.latency_s, t_ctrl + tol, side="right") - 1
-        newest_sent = np.maximum.accumulate(np.where(sent, np.arange(send_t.size), -1), axis=1)
-        idx = np.where(due >= 0, newest_sent[:, np.maximum(due, 0)], -1)
-    else:
-        idx = np.empty((n, t_ctrl.size), dtype=np.int64)
-        for i, r in enumerate(streams):
-            jitter = r["command_jitter"] if link.jitter_s > 0 else None
-            loss = r["command_loss"] if link.loss_prob > 0 else None
-            arrivals = np.where(sent[i], draw_arrivals(send_t, link, jitter, loss), np.inf)
-            idx[i] = newest_arrived(arrivals, t_ctrl, tol)
-    initial = surgeon[:, :1]
+        received = np.empty((n, t_ctrl.size))
+        _hold_newest_sent(values, sent, due, initial, received)
+        return np.asarray(surgeon), received
+    idx = np.empty((n, t_ctrl.size), dtype=np.int64)
+    for i, r in enumerate(streams):
+        jitter = r["command_jitter"] if link.jitter_s > 0 else None
+        loss = r["command_loss"] if link.loss_prob > 0 else None
+        arrivals = np.where(sent[i], draw_arrivals(send_t, link, jitter, loss), np.inf)
+        idx[i] = newest_arrived(arrivals, t_ctrl, tol)
     held = np.take(values, np.maximum(idx, 0) + (np.arange(n) * values.shape[1])[:, None])
-    received = np.where(idx >= 0, held, initial)
+    received = np.where(idx >= 0, held, initial[:, None])
     return np.asarray(surgeon), received
 
 

@@ -801,16 +801,16 @@ def _store(
     b: int,
     r: tuple[float, float, float, float, float, float, float, float, float, float, int],
 ) -> None:
-    """``out[b] = (x, v, electrical_j, copper_j, friction_j, peak_w, current_a,
-    hit_stop)`` from a :func:`_period` result."""
-    out[b, 0] = r[0]
-    out[b, 1] = r[1]
-    out[b, 2] = r[4]
-    out[b, 3] = r[5]
-    out[b, 4] = r[6]
-    out[b, 5] = r[7]
-    out[b, 6] = r[8]
-    out[b, 7] = r[9]
+    """Column ``b`` of ``out`` (one row per quantity: ``x, v, electrical_j, copper_j,
+    friction_j, peak_w, current_a, hit_stop``) from a :func:`_period` result."""
+    out[0, b] = r[0]
+    out[1, b] = r[1]
+    out[2, b] = r[4]
+    out[3, b] = r[5]
+    out[4, b] = r[6]
+    out[5, b] = r[7]
+    out[6, b] = r[8]
+    out[7, b] = r[9]
 
 
 @njit(cache=True)
@@ -872,8 +872,8 @@ def step_many(
     out: np.ndarray,
 ) -> None:
     """One period of N axes with their own link tables (``c[b]``, ``dur[b]``, ...):
-    the state arrays are updated in place, ``out[b]`` gets ``(x, v, electrical_j,
-    copper_j, friction_j, peak_w, current_a, hit_stop)``. On threads:
+    the state arrays are updated in place, column ``out[:, b]`` gets ``(x, v,
+    electrical_j, copper_j, friction_j, peak_w, current_a, hit_stop)``. On threads:
     :func:`step_many_threads`."""
     _table_axes(0, x.size, c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, out)
 

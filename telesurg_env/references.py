@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -277,12 +278,27 @@ TREMOR_MODULATION_HZ = (0.1, 0.5)
 _DRAWS_PER_REACH = 8
 
 
+def _clip_unit(tau: float) -> float:
+    """One ``tau`` clipped to [0, 1] (compiled too: :func:`_voluntary_rows`)."""
+    return min(max(tau, 0.0), 1.0)
+
+
 def _unit(tau: Any) -> Any:
     """``tau`` clipped to [0, 1]: a float stays a float (one reach drawn alone), anything
     else becomes an array (the same values)."""
     if type(tau) is float:
-        return min(max(tau, 0.0), 1.0)
+        return _clip_unit(tau)
     return np.minimum(np.maximum(np.asarray(tau, dtype=np.float64), 0.0), 1.0)
+
+
+def _profile(u: Any) -> Any:
+    """The minimum-jerk profile at ``u`` in [0, 1]: the one definition, run by numpy on
+    arrays (:func:`min_jerk`) and compiled on floats (:func:`_voluntary_rows`)."""
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+_clip_unit_compiled = numba.njit(cache=True)(_clip_unit)
+_profile_compiled = numba.njit(cache=True)(_profile)
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -294,8 +310,48 @@ def min_jerk(tau: np.ndarray) -> np.ndarray:
     >>> float(min_jerk(np.array(0.5)))
     0.5
     """
-    u = _unit(tau)
-    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+    return _profile(_unit(tau))
+
+
+@numba.njit(cache=True)
+def _voluntary_rows(
+    onset: np.ndarray,
+    start: np.ndarray,
+    primary: np.ndarray,
+    primary_s: np.ndarray,
+    correction_onset: np.ndarray,
+    correction: np.ndarray,
+    correction_s: np.ndarray,
+    rows: np.ndarray,
+    t: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``out[j, k]``: the reaches of episode ``rows[j]`` (the :class:`Reaches` columns,
+    one table row per episode) at ``t[k]``, 0 before the first onset; each sample is
+    the reach in progress (the last onset ``<= t[k]``), found by walking forward
+    while ``t`` increases and by bisection when it does not."""
+    width = onset.shape[1]
+    for j in range(rows.size):
+        r = rows[j]
+        first = onset[r, 0]
+        i = 0
+        for k in range(t.size):
+            tk = t[k]
+            if tk < first:
+                out[j, k] = 0.0
+                continue
+            if k == 0 or not tk >= t[k - 1]:
+                i = np.searchsorted(onset[r], tk, side="right") - 1
+            else:
+                while i + 1 < width and onset[r, i + 1] <= tk:
+                    i += 1
+            u1 = _clip_unit_compiled((tk - onset[r, i]) / primary_s[r, i])
+            u2 = _clip_unit_compiled((tk - correction_onset[r, i]) / correction_s[r, i])
+            out[j, k] = (
+                start[r, i]
+                + primary[r, i] * _profile_compiled(u1)
+                + correction[r, i] * _profile_compiled(u2)
+            )
 
 
 def min_jerk_speed(tau: np.ndarray) -> np.ndarray:
@@ -509,31 +565,25 @@ class _Reaching:
     def voluntary(self, i: int | slice, t: np.ndarray) -> np.ndarray:
         """The minimum-jerk reaches of episode ``i`` at times ``t`` (any shape), or of
         the episodes ``i`` (a slice) at times ``t`` (1-D): one row each."""
+        t = np.asarray(t, dtype=np.float64)
+        one = isinstance(i, (int, np.integer))
+        rows = np.array([i]) if one else np.arange(self.count.size)[i]
+        flat = np.ascontiguousarray(t.reshape(-1))
+        out = np.empty((rows.size, flat.size))
         tab = self.tables
-        onset = tab["onset_s"][i]
-        if onset.ndim == 1:
-            at = np.maximum(np.searchsorted(onset, t, side="right") - 1, 0)
-            first = onset[0]
-
-            def gather(name: str) -> np.ndarray:
-                return tab[name][i][at]
-
-        else:
-            rows = [np.searchsorted(row, t, side="right") for row in onset]
-            at = np.maximum(np.stack(rows).reshape(onset.shape[0], -1) - 1, 0)
-            at += (np.arange(onset.shape[0]) * onset.shape[1])[:, None]
-            first = onset[:, :1]
-
-            def gather(name: str) -> np.ndarray:
-                return np.take(tab[name][i], at)
-
-        x = (
-            gather("start_m")
-            + gather("primary_m") * min_jerk((t - gather("onset_s")) / gather("primary_s"))
-            + gather("correction_m")
-            * min_jerk((t - gather("correction_onset_s")) / gather("correction_s"))
+        _voluntary_rows(
+            tab["onset_s"],
+            tab["start_m"],
+            tab["primary_m"],
+            tab["primary_s"],
+            tab["correction_onset_s"],
+            tab["correction_m"],
+            tab["correction_s"],
+            rows,
+            flat,
+            out,
         )
-        return np.where(t < first, 0.0, x)
+        return out.reshape(t.shape) if one else out
 
     def tremor(self, i: int | slice, t: np.ndarray) -> np.ndarray:
         """Episode ``i``'s tremor at ``t`` (any shape), or the episodes ``i`` (a slice)
@@ -542,10 +592,19 @@ class _Reaching:
         def col(a: np.ndarray) -> np.ndarray:
             return a[i] if isinstance(i, (int, np.integer)) else a[i][:, None]
 
-        a = col(self.tremor_mean_m) + col(self.tremor_depth_m) * np.sin(
-            2 * np.pi * col(self.modulation_hz) * t + col(self.mod_phase)
-        )
-        return a * np.sin(2 * np.pi * col(self.tremor_hz) * t)
+        t = np.asarray(t, dtype=np.float64)
+        shape = np.broadcast_shapes(np.shape(col(self.tremor_hz)), t.shape)
+        # a = mean + depth sin(2 pi f_mod t + phase), then a sin(2 pi f t): the same
+        # operations in place (two arrays, not six).
+        a = np.multiply(2 * np.pi * col(self.modulation_hz), t, out=np.empty(shape))
+        a += col(self.mod_phase)
+        np.sin(a, out=a)
+        a *= col(self.tremor_depth_m)
+        a += col(self.tremor_mean_m)
+        wave = np.multiply(2 * np.pi * col(self.tremor_hz), t, out=np.empty(shape))
+        np.sin(wave, out=wave)
+        a *= wave
+        return a
 
 
 class MinimumJerkMotion:
@@ -741,7 +800,9 @@ class Surgeon(Reference):
         def motion(t: np.ndarray) -> np.ndarray:
             t = np.asarray(t, dtype=np.float64)
             r.cover(float(np.max(t)))
-            return r.voluntary(every, t) + r.tremor(every, t)
+            x = r.voluntary(every, t)
+            x += r.tremor(every, t)
+            return x
 
         return motion
 

@@ -86,10 +86,16 @@ def ir_frames(
                 r[name].random(out=row)
         return out[0] if isinstance(rngs, Mapping) else out
 
-    noisy = true_m + cam.noise_px * res * draw("ir_noise", per_row, normal=True)
+    # true + noise_px res z, then pixel-quantised and clipped: in place, in one array.
+    noisy = np.asarray(draw("ir_noise", per_row, normal=True))
+    noisy *= cam.noise_px * res
+    noisy += true_m
     if cam.outlier_prob > 0:
         u = draw("ir_outlier", (*per_row, 2))
         noisy = np.where(u[..., 0] < cam.outlier_prob, (2 * u[..., 1] - 1) * half, noisy)
-    reading = np.clip(np.round(noisy / res) * res, -half, half)
+    reading = np.divide(noisy, res, out=noisy)
+    np.round(reading, out=reading)
+    reading *= res
+    np.clip(reading, -half, half, out=reading)
     detected = draw("ir_dropout", per_row) >= cam.dropout_prob
     return reading, detected

@@ -557,7 +557,6 @@ class BatchedAxisSimulator(_AxisLinks):
             self._sens = np.zeros((n, n_steps + 1), dtype=np.int64)
             self._cmd = np.zeros((n, n_steps + 1))
             self._enc_hist = np.zeros((n, n_steps + 1))
-        self._out = np.zeros((n, 8))
         self.x = np.zeros(n)
         self.v = np.zeros(n)
         self.k = np.zeros(n, dtype=np.int64)
@@ -634,10 +633,19 @@ class BatchedAxisSimulator(_AxisLinks):
     def advance(self, v_cmd: float | np.ndarray) -> StepResult:
         """Apply the saturated command voltages issued now (a float or one per axis);
         integrate one period of every axis."""
-        volts = np.ascontiguousarray(
-            np.broadcast_to(np.asarray(v_cmd, dtype=np.float64), (self.n,))
-        )
-        out = self._out
+        volts = v_cmd
+        if not (
+            type(volts) is np.ndarray
+            and volts.shape == (self.n,)
+            and volts.dtype == np.float64
+            and volts.flags.c_contiguous
+        ):
+            volts = np.ascontiguousarray(
+                np.broadcast_to(np.asarray(v_cmd, dtype=np.float64), (self.n,))
+            )
+        # A new block each period, one row per quantity: its rows are the result's
+        # arrays, never overwritten by a later period.
+        out = np.empty((8, self.n))
         threads = self.threads
         if threads == 1:
             self._step(volts, out)
@@ -653,8 +661,7 @@ class BatchedAxisSimulator(_AxisLinks):
         if self._ring:
             self._g += 1
             self.k += 1
-        o = out.T.copy()
-        return StepResult(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] > 0.0)
+        return StepResult(out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7] > 0.0)
 
     def _step(self, volts: np.ndarray, out: np.ndarray, threads: int = 1) -> None:
         """One period of every axis, through the compiled kernel: in this thread, or

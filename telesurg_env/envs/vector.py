@@ -24,7 +24,7 @@ from telesurg_env.observation import (
     ObservationLayout,
 )
 from telesurg_env.simulator import BatchedAxisSimulator
-from telesurg_env.streams import Streams
+from telesurg_env.streams import Streams, fresh_many
 
 __all__ = ["INFO_KEYS", "LeadScrewVectorEnv"]
 
@@ -79,6 +79,56 @@ def _fill_obs(
         for j in range(hist):
             obs[b, HISTORY_START + j] = received_mm[at[b] - 1 - j]
         obs[b, HISTORY_START + hist] = last_action[b]
+
+
+#: Rows of the block :func:`_fill_step` writes.
+_SURGEON, _RECEIVED, _TRUE_ERROR, _RECEIVED_ERROR, _POWER, _REWARD, _TIME = range(7)
+
+
+@numba.njit(cache=True)
+def _fill_step(
+    x: np.ndarray,
+    electrical_j: np.ndarray,
+    k: np.ndarray,
+    row: np.ndarray,
+    surgeon_m: np.ndarray,
+    received_mm: np.ndarray,
+    dt: float,
+    inv_dt: float,
+    inv_err2: float,
+    power_w: float,
+    use_surgeon: bool,
+    horizon: int,
+    encoder_m: np.ndarray,
+    hist: int,
+    last_action: np.ndarray,
+    block: np.ndarray,
+    truncated: np.ndarray,
+    obs: np.ndarray,
+) -> None:
+    """What a step reports for each copy ``b`` at its step ``k[b]``, in one pass: the
+    rows of ``block`` (the surgeon, the received reference, both errors, the power,
+    the reward, the time), ``truncated`` and the observations (:func:`_fill_obs`).
+    The reward is the single env's: ``-(e / error_scale)^2 - power_penalty
+    max(P, 0) / power_scale``, ``e`` the error to the surgeon or to the received
+    reference (``use_surgeon``)."""
+    at = row + k
+    for b in range(x.size):
+        surgeon = surgeon_m[at[b]]
+        received = received_mm[at[b]] * M_PER_MM
+        err = surgeon - x[b]
+        rec_err = received - x[b]
+        e = err if use_surgeon else rec_err
+        power = electrical_j[b] * inv_dt
+        block[_SURGEON, b] = surgeon
+        block[_RECEIVED, b] = received
+        block[_TRUE_ERROR, b] = err
+        block[_RECEIVED_ERROR, b] = rec_err
+        block[_POWER, b] = power
+        block[_REWARD, b] = -(e * e) * inv_err2 - power_w * np.maximum(power, 0.0)
+        block[_TIME, b] = k[b] * dt
+        truncated[b] = k[b] >= horizon
+    _fill_obs(obs, encoder_m, received_mm, at, hist, last_action)
 
 
 def _where(mask: np.ndarray, chosen: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
@@ -189,6 +239,7 @@ class LeadScrewVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._hist = cfg.ref_history
         self._inv_err2 = 1.0 / cfg.error_scale_m**2
+        self._inv_dt = 1.0 / cfg.dt
         self._power_w = cfg.power_penalty / cfg.power_scale_w
         self._use_surgeon = cfg.reward_target == "surgeon"
         self._supply_v = self.params.supply_v
@@ -206,6 +257,9 @@ class LeadScrewVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = [
             seeding.np_random(None)[0] for _ in range(num_envs)
         ]
+        # Episodes started per copy: episode j of copy b draws from the streams of
+        # self._rngs[b]'s child j, as the single env's j-th reset after its seed does.
+        self._episodes = np.zeros(num_envs, dtype=np.int64)
         self.sim.horizon = n
         self._started = False
         self._mask_names = {key: f"_{key}" for key in INFO_KEYS}
@@ -215,8 +269,10 @@ class LeadScrewVectorEnv(VectorEnv):
     def _reset_many(self, rows: np.ndarray) -> None:
         """Start a new episode of the copies ``rows``: their command channels drawn
         together (:func:`~telesurg_env.command.command_traces`), each from its own
-        streams."""
-        rngs = [Streams(self._rngs[b]).fresh() for b in rows]
+        streams (built together: :func:`~telesurg_env.streams.fresh_many`)."""
+        episodes = self._episodes
+        rngs = fresh_many([Streams.child(self._rngs[b], int(episodes[b])) for b in rows])
+        episodes[rows] += 1
         surgeon, received = command_traces(
             self.config.reference,
             n_steps=self.horizon,
@@ -246,6 +302,7 @@ class LeadScrewVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed list must have num_envs={self.num_envs} entries")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            self._episodes[:] = 0
         if not self._started:
             self.sim.allocate(self.horizon)
             self._started = True
@@ -331,15 +388,32 @@ class LeadScrewVectorEnv(VectorEnv):
             x = self.sim.x.copy()
             k = self._k = np.where(reset_now, 0, k)
         self._last_action = a
-        at = self._row + k
-        surgeon = np.take(self._surgeon, at)
-        received = np.take(self._received_mm, at) * M_PER_MM
-        err = surgeon - x
-        e = err if self._use_surgeon else received - x
-        power = e_el * (1.0 / self.dt)
-        rewards = -(e * e) * self._inv_err2 - self._power_w * np.maximum(power, 0.0)
+        n = self.num_envs
+        block = np.empty((7, n))
+        truncated = np.empty(n, dtype=np.bool_)
+        obs = np.empty((n, self.layout.size), dtype=np.float32)
+        _fill_step(
+            x,
+            e_el,
+            k,
+            self._row,
+            self._surgeon,
+            self._received_mm,
+            self.dt,
+            self._inv_dt,
+            self._inv_err2,
+            self._power_w,
+            self._use_surgeon,
+            self.horizon,
+            np.ascontiguousarray(self.sim.encoder_reading()),
+            self._hist,
+            a,
+            block,
+            truncated,
+            obs,
+        )
+        rewards = block[_REWARD]
         terminated = hit
-        truncated = k >= self.horizon
         if self._any_autoreset:
             terminated = terminated & ~reset_now
             truncated = truncated & ~reset_now
@@ -350,18 +424,18 @@ class LeadScrewVectorEnv(VectorEnv):
         info = {
             "true_position_m": x,  # StepResult's own arrays, not the simulator's state
             "true_velocity_m_s": v,
-            "true_error_m": err,
-            "received_error_m": received - x,
-            "surgeon_position_m": surgeon,
-            "received_reference_m": received,
+            "true_error_m": block[_TRUE_ERROR],
+            "received_error_m": block[_RECEIVED_ERROR],
+            "surgeon_position_m": block[_SURGEON],
+            "received_reference_m": block[_RECEIVED],
             "voltage_v": volts,
             "current_a": current,
-            "power_w": power,
+            "power_w": block[_POWER],
             "peak_power_w": peak,
             "energy_j": e_el,
             "copper_loss_j": e_cu,
             "friction_loss_j": e_fr,
-            "time_s": k * self.dt,
+            "time_s": block[_TIME],
         }
         if self._any_autoreset:
             # A copy that restarted this step reports its reset's info.
@@ -384,7 +458,7 @@ class LeadScrewVectorEnv(VectorEnv):
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             info["final_info"], info["_final_info"] = final_info, done.copy()
             return self._obs(), rewards, terminated, truncated, info
-        return self._obs(at), rewards, terminated, truncated, self._with_masks(info)
+        return obs, rewards, terminated, truncated, self._with_masks(info)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
