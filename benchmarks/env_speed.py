@@ -11,6 +11,9 @@ runs. The batched run is ``--batched-steps`` steps from a reset: by default one 
 all copies, the compiled kernel alone over the run's steps, and the rest (the env's
 own bookkeeping around the kernel).
 
+SB3's ``VecEnv`` over the batched env (``agents.vec_env.TeleSurgVecEnv``) is measured
+the same way, with every info key in each copy's info dict and with ``info_keys=()``.
+
 When gymnax imports (the ``peers`` extra: ``pip install -e '.[peers]'``), the run
 ends with gymnax's ``Pendulum-v1`` under ``jax.vmap`` + ``jax.jit`` at the same N and
 number of steps, and the ratios of the batched figures to it; otherwise the JSON says
@@ -66,6 +69,27 @@ def _batched(num_envs: int, n_steps: int, repeats: int, threads: int) -> float:
             envs.step(a)
         best = max(best, n_steps * num_envs / (time.perf_counter() - t0))
     envs.close()
+    return best
+
+
+def _sb3_adapter(num_envs: int, n_steps: int, repeats: int, info_keys: Any) -> float:
+    """Env-steps/s of SB3's ``VecEnv`` over the batched env (``agents.vec_env``), one
+    thread, the batched run's steps and actions; ``info_keys=None``: every info key
+    in each copy's info dict, ``()``: none."""
+    from agents.vec_env import TeleSurgVecEnv
+
+    venv = TeleSurgVecEnv(num_envs, info_keys=info_keys)
+    actions = _actions(num_envs, n_steps)
+    best = 0.0
+    for r in range(repeats):
+        venv.seed(r)
+        venv.reset()
+        t0 = time.perf_counter()
+        for a in actions:
+            venv.step_async(a)
+            venv.step_wait()
+        best = max(best, n_steps * num_envs / (time.perf_counter() - t0))
+    venv.close()
     return best
 
 
@@ -222,6 +246,9 @@ def main() -> None:
         result["batched_threads_over_single"] = round(threaded / telesurg, 1)
     if args.breakdown:
         result["breakdown"] = _breakdown(args.num_envs, args.batched_steps, args.repeats)
+    for name, keys in (("sb3_adapter", None), ("sb3_adapter_no_info", ())):
+        speed = _sb3_adapter(args.num_envs, args.batched_steps, args.repeats, keys)
+        result[f"{name}_env_steps_per_s"] = round(speed)
     # Last, so that jax's threads are not there while ours are measured.
     peer = _gymnax(args.num_envs, args.batched_steps, args.repeats)
     result["gymnax_pendulum"] = peer

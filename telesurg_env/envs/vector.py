@@ -81,6 +81,19 @@ def _fill_obs(
         obs[b, HISTORY_START + hist] = last_action[b]
 
 
+@numba.njit(cache=True)
+def _take_actions(actions: np.ndarray, supply_v: float, a: np.ndarray, volts: np.ndarray) -> bool:
+    """``a``: the actions clipped to [-1, 1]; ``volts``: ``a`` times the supply. False
+    (and nothing written) if any action is not finite."""
+    for b in range(actions.size):
+        if not np.isfinite(actions[b]):
+            return False
+    for b in range(actions.size):
+        a[b] = min(max(np.float64(actions[b]), -1.0), 1.0)
+        volts[b] = a[b] * supply_v
+    return True
+
+
 #: Rows of the block :func:`_fill_step` writes.
 _SURGEON, _RECEIVED, _TRUE_ERROR, _RECEIVED_ERROR, _POWER, _REWARD, _TIME = range(7)
 
@@ -102,17 +115,21 @@ def _fill_step(
     encoder_m: np.ndarray,
     hist: int,
     last_action: np.ndarray,
+    hit: np.ndarray,
     block: np.ndarray,
     truncated: np.ndarray,
+    done: np.ndarray,
     obs: np.ndarray,
-) -> None:
+) -> bool:
     """What a step reports for each copy ``b`` at its step ``k[b]``, in one pass: the
     rows of ``block`` (the surgeon, the received reference, both errors, the power,
-    the reward, the time), ``truncated`` and the observations (:func:`_fill_obs`).
+    the reward, the time), ``truncated``, ``done`` (``hit`` or truncated; returns
+    whether any is) and the observations (:func:`_fill_obs`).
     The reward is the single env's: ``-(e / error_scale)^2 - power_penalty
     max(P, 0) / power_scale``, ``e`` the error to the surgeon or to the received
     reference (``use_surgeon``)."""
     at = row + k
+    any_done = False
     for b in range(x.size):
         surgeon = surgeon_m[at[b]]
         received = received_mm[at[b]] * M_PER_MM
@@ -128,7 +145,10 @@ def _fill_step(
         block[_REWARD, b] = -(e * e) * inv_err2 - power_w * np.maximum(power, 0.0)
         block[_TIME, b] = k[b] * dt
         truncated[b] = k[b] >= horizon
+        done[b] = hit[b] or truncated[b]
+        any_done = any_done or done[b]
     _fill_obs(obs, encoder_m, received_mm, at, hist, last_action)
+    return any_done
 
 
 def _where(mask: np.ndarray, chosen: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
@@ -265,6 +285,7 @@ class LeadScrewVectorEnv(VectorEnv):
         self._mask_names = {key: f"_{key}" for key in INFO_KEYS}
         self._every = np.ones(num_envs, dtype=np.bool_)
         self._every.flags.writeable = False
+        self._every_masks = {self._mask_names[key]: self._every for key in INFO_KEYS}
 
     def _reset_many(self, rows: np.ndarray) -> None:
         """Start a new episode of the copies ``rows``: their command channels drawn
@@ -339,6 +360,8 @@ class LeadScrewVectorEnv(VectorEnv):
         names = self._mask_names
         if mask is None:
             # One read-only all-True array for every key (nothing to copy each step).
+            if tuple(info) == INFO_KEYS:
+                return {**info, **self._every_masks}
             every = self._every
             return {**info, **{names[key]: every for key in info}}
         return {**info, **{names[key]: mask.copy() for key in info}}
@@ -362,24 +385,26 @@ class LeadScrewVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 1) and a.shape != (self.num_envs,):
+        a_in = np.asarray(actions)
+        if a_in.dtype != np.float64 and a_in.dtype != np.float32:
+            a_in = a_in.astype(np.float64)
+        n = self.num_envs
+        if a_in.shape != (n, 1) and a_in.shape != (n,):
             raise ValueError(
-                f"actions must have shape ({self.num_envs}, 1) (armature voltages in [-1, 1]), "
-                f"got {a.shape}"
+                f"actions must have shape ({n}, 1) (armature voltages in [-1, 1]), got {a_in.shape}"
             )
-        if not np.isfinite(a).all():
+        a, volts = np.empty(n), np.empty(n)
+        if not _take_actions(a_in.reshape(n), self._supply_v, a, volts):
             raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = a.reshape(self.num_envs).clip(-1.0, 1.0)
         reset_now = self._autoreset
         if self._any_autoreset:
             # Gymnasium's next-step autoreset: these copies restart and ignore the action.
             self._reset_many(np.flatnonzero(reset_now))
             a = np.where(reset_now, 0.0, a)
+            volts = a * self._supply_v
             saved = (self.sim.x[reset_now], self.sim.count[reset_now])
-        volts = a * self._supply_v
         x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
         k = self._k = self._k + 1
         if self._any_autoreset:
@@ -388,11 +413,10 @@ class LeadScrewVectorEnv(VectorEnv):
             x = self.sim.x.copy()
             k = self._k = np.where(reset_now, 0, k)
         self._last_action = a
-        n = self.num_envs
         block = np.empty((7, n))
-        truncated = np.empty(n, dtype=np.bool_)
+        truncated, done = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         obs = np.empty((n, self.layout.size), dtype=np.float32)
-        _fill_step(
+        any_done = _fill_step(
             x,
             e_el,
             k,
@@ -408,19 +432,24 @@ class LeadScrewVectorEnv(VectorEnv):
             np.ascontiguousarray(self.sim.encoder_reading()),
             self._hist,
             a,
+            hit,
             block,
             truncated,
+            done,
             obs,
         )
         rewards = block[_REWARD]
         terminated = hit
         if self._any_autoreset:
+            # The restarted copies neither end nor earn this step.
             terminated = terminated & ~reset_now
             truncated = truncated & ~reset_now
             rewards = np.where(reset_now, 0.0, rewards)
+            done = terminated | truncated
+            any_done = bool(done.any())
         if not self._same_step:
-            self._autoreset = terminated | truncated
-            self._any_autoreset = bool(self._autoreset.any())
+            self._autoreset = done
+            self._any_autoreset = any_done
         info = {
             "true_position_m": x,  # StepResult's own arrays, not the simulator's state
             "true_velocity_m_s": v,
@@ -440,8 +469,7 @@ class LeadScrewVectorEnv(VectorEnv):
         if self._any_autoreset:
             # A copy that restarted this step reports its reset's info.
             info = _where(reset_now, self._rest_info(), info)
-        done = terminated | truncated
-        if self._same_step and done.any():
+        if self._same_step and any_done:
             # Gymnasium's same-step autoreset: the final observation and info go into
             # info["final_obs"] / info["final_info"], the copy starts its next episode.
             final_obs = np.full(self.num_envs, None, dtype=object)
