@@ -217,6 +217,7 @@ def _assert_vector_info_matches(
 
 
 SHORT_TRAVEL = paper_axis("z").with_(travel_min_m=-0.03, travel_max_m=0.03, home_switch_m=-0.025)
+BACK_DRIVABLE = paper_axis("z").with_(thread_friction_coefficient=0.01)
 
 
 def biased_actions(t: int, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -267,6 +268,10 @@ VECTOR_CASES: list[tuple[str, dict[str, Any], Any]] = [
         {"params": SHORT_TRAVEL, "auto_home": True, "reference": "surgeon"},
         biased_actions,
     ),
+    # A screw that does not self-lock: a restarted copy's 0 V period lets the carriage
+    # fall; it must still report its reset (at rest), also when no other copy ends in
+    # that step (the batched env once reported the fall's velocity there).
+    ("back_drivable_screw", {"params": BACK_DRIVABLE, "reference": "sine"}, None),
     ("dt_1ms", {"dt": 0.001, "command_latency_s": 0.025, "actuation_latency_s": 0.0025}, None),
     ("no_reference_history", {"ref_history": 0, "command_latency_s": 0.05}, None),
     ("long_reference_history", {"ref_history": 12, "reference": "triangle"}, None),

@@ -399,7 +399,8 @@ class LeadScrewVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         reset_now = self._autoreset
-        if self._any_autoreset:
+        restarting = self._any_autoreset
+        if restarting:
             # Gymnasium's next-step autoreset: these copies restart and ignore the action.
             self._reset_many(np.flatnonzero(reset_now))
             a = np.where(reset_now, 0.0, a)
@@ -407,7 +408,7 @@ class LeadScrewVectorEnv(VectorEnv):
             saved = (self.sim.x[reset_now], self.sim.count[reset_now])
         x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
         k = self._k = self._k + 1
-        if self._any_autoreset:
+        if restarting:
             # Restarted copies stay where reset put them (at rest, 0 V, step 0).
             self.sim.hold(reset_now, *saved)
             x = self.sim.x.copy()
@@ -440,7 +441,7 @@ class LeadScrewVectorEnv(VectorEnv):
         )
         rewards = block[_REWARD]
         terminated = hit
-        if self._any_autoreset:
+        if restarting:
             # The restarted copies neither end nor earn this step.
             terminated = terminated & ~reset_now
             truncated = truncated & ~reset_now
@@ -466,7 +467,7 @@ class LeadScrewVectorEnv(VectorEnv):
             "friction_loss_j": e_fr,
             "time_s": block[_TIME],
         }
-        if self._any_autoreset:
+        if restarting:
             # A copy that restarted this step reports its reset's info.
             info = _where(reset_now, self._rest_info(), info)
         if self._same_step and any_done:
