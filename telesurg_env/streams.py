@@ -209,7 +209,10 @@ def _request(kind: type) -> tuple[int, np.dtype] | None:  # type: ignore[type-ar
     """The one ``generate_state(n_words, dtype)`` call that ``kind(seed_seq)`` makes
     (PCG64: 4 uint64 words), or None if it makes another number of calls."""
     probe = _Probe()
-    kind(probe)
+    try:
+        kind(probe)
+    except Exception:  # a bit generator that refuses an all-zero state: ask each time
+        return None
     return probe.asked[0] if len(probe.asked) == 1 else None
 
 
