@@ -261,7 +261,7 @@ class _StreamBatch:
     """The streams of several episodes, each stream built for all of them at once."""
 
     def __init__(self, streams: Sequence[Streams]) -> None:
-        self.members = [_LazyStreams(self, i) for i in range(len(streams))]
+        self.members = [_LazyStreams(self) for _ in streams]
         self._kinds = [s._kind for s in streams]
         self._recipes = [s._recipe for s in streams]
         self._prefix: list[list[int] | None] | None = None
@@ -324,10 +324,9 @@ class _LazyStreams(dict):  # type: ignore[type-arg]
     """A ``{name: Generator}`` mapping that builds each generator when first asked
     (with the other episodes of its batch: :func:`fresh_many`)."""
 
-    def __init__(self, batch: _StreamBatch, row: int) -> None:
+    def __init__(self, batch: _StreamBatch) -> None:
         super().__init__()
         self._batch = batch
-        self._row = row
 
     def put(self, name: str, gen: np.random.Generator) -> None:
         """Set stream ``name`` unless this episode already holds one."""

@@ -303,11 +303,15 @@ class LeadScrewVectorEnv(VectorEnv):
             rngs=rngs,
         )
         h, w = self._hist, self._width
-        rec_mm = np.clip(received * MM_PER_M, -POSITION_BOUND_MM, POSITION_BOUND_MM)
+        rec_mm = np.multiply(received, MM_PER_M, out=received)  # a new array: ours
+        np.clip(rec_mm, -POSITION_BOUND_MM, POSITION_BOUND_MM, out=rec_mm)
+        # ``rows`` are distinct and sorted: all of them is every row (a slice copies
+        # faster than a gather).
+        at = slice(None) if rows.size == self.num_envs else rows
         for flat, trace in ((self._surgeon, surgeon), (self._received_mm, rec_mm)):
             table = flat.reshape(self.num_envs, w)
-            table[rows, :h] = trace[:, :1]
-            table[rows, h:] = trace
+            table[at, :h] = trace[:, :1]
+            table[at, h:] = trace
         self.sim.reset_many(rows, rngs, 0.0)
         self._k[rows] = 0
         self._last_action[rows] = 0.0
