@@ -297,8 +297,10 @@ def _profile(u: Any) -> Any:
     return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
 
-_clip_unit_compiled = numba.njit(cache=True)(_clip_unit)
-_profile_compiled = numba.njit(cache=True)(_profile)
+# numpy's error model: a division by zero gives inf or nan, as numpy's does (a time at
+# infinity meets the padding's zero durations), instead of raising.
+_clip_unit_compiled = numba.njit(cache=True, error_model="numpy")(_clip_unit)
+_profile_compiled = numba.njit(cache=True, error_model="numpy")(_profile)
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -313,7 +315,7 @@ def min_jerk(tau: np.ndarray) -> np.ndarray:
     return _profile(_unit(tau))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _voluntary_rows(
     onset: np.ndarray,
     start: np.ndarray,
@@ -329,22 +331,23 @@ def _voluntary_rows(
     """``out[j, k]``: the reaches of episode ``rows[j]`` (the :class:`Reaches` columns,
     one table row per episode) at ``t[k]``, 0 before the first onset; each sample is
     the reach in progress (the last onset ``<= t[k]``), found by walking forward
-    while ``t`` increases and by bisection when it does not."""
+    from the last one found while ``t`` increases, and by bisection otherwise."""
     width = onset.shape[1]
     for j in range(rows.size):
         r = rows[j]
         first = onset[r, 0]
-        i = 0
+        i, found_at = 0, first  # reach 0 is the one in progress at its onset
         for k in range(t.size):
             tk = t[k]
             if tk < first:
                 out[j, k] = 0.0
                 continue
-            if k == 0 or not tk >= t[k - 1]:
-                i = np.searchsorted(onset[r], tk, side="right") - 1
-            else:
+            if tk >= found_at:
                 while i + 1 < width and onset[r, i + 1] <= tk:
                     i += 1
+            else:  # earlier than the last sample placed, or nan
+                i = np.searchsorted(onset[r], tk, side="right") - 1
+            found_at = tk
             u1 = _clip_unit_compiled((tk - onset[r, i]) / primary_s[r, i])
             u2 = _clip_unit_compiled((tk - correction_onset[r, i]) / correction_s[r, i])
             out[j, k] = (
@@ -512,6 +515,8 @@ class _Reaching:
 
     def cover(self, t_max: float) -> None:
         """Draw, per episode, blocks of reaches until one starts after ``t_max`` (s)."""
+        if t_max == np.inf:
+            raise ValueError("the surgeon's motion is drawn at finite times only, got t = inf")
         need = (self._t <= t_max) | (self.count == 0)
         while need.any():
             rows = np.flatnonzero(need)

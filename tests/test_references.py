@@ -399,3 +399,32 @@ def test_reaches_drawn_together_equal_each_drawn_alone() -> None:
         assert n >= 16 and mine.onset_s.size >= n and mine.onset_s[n - 1] < 50.0
         for name in ("onset_s", "start_m", "primary_m", "primary_s", "correction_m", "end_s"):
             np.testing.assert_array_equal(getattr(mine, name)[:n], getattr(alone, name))
+
+
+def test_surgeon_at_times_in_any_order_is_the_same_motion() -> None:
+    """The compiled reach lookup walks forward while the times increase and bisects
+    otherwise: times in any order (with some before the first reach between them,
+    and a batch of episodes at once) give each time exactly its sorted value; nan
+    stays nan, and an infinite time is a clear error (not an endless draw)."""
+    from telesurg_env.references import _Reaching
+
+    sorted_t = np.linspace(0.0, 30.0, 1500)
+    order = np.random.default_rng(5).permutation(sorted_t.size)
+    m = Surgeon(correction_prob=0.7).realize(rng(8))
+    first = m.reaches(30.0).onset_s[0]
+    assert np.any(sorted_t < first)  # some times fall before the first reach
+    np.testing.assert_array_equal(m.voluntary(sorted_t[order]), m.voluntary(sorted_t)[order])
+    np.testing.assert_array_equal(
+        m(sorted_t[order].reshape(3, -1)), m(sorted_t)[order].reshape(3, -1)
+    )
+    together = _Reaching(Surgeon(), [rng(s) for s in range(4)])
+    together.cover(30.0)
+    np.testing.assert_array_equal(
+        together.voluntary(slice(None), sorted_t[order]),
+        together.voluntary(slice(None), sorted_t)[:, order],
+    )
+    odd = m.voluntary(np.array([5.0, np.nan, 2.0, -np.inf, 3.0]))
+    assert np.isnan(odd[1]) and odd[3] == 0.0
+    np.testing.assert_array_equal(odd[[0, 2, 4]], m.voluntary(np.array([5.0, 2.0, 3.0])))
+    with pytest.raises(ValueError, match="finite"):
+        m.voluntary(np.array([1.0, np.inf]))  # reaches drawn up to infinity: refused
