@@ -137,9 +137,11 @@ def _gymnax(num_envs: int, n_steps: int, repeats: int) -> dict[str, Any]:
     keys, compile time excluded, ``block_until_ready`` before the clock stops, the
     best of ``repeats``: env-steps/s of the whole rollout compiled as one
     ``jax.lax.scan`` that keeps each step's observation, reward, terminated and
-    truncated (``env_steps_per_s``), and of the jitted step called once per step from
-    a Python loop, as our env is driven (``step_loop_env_steps_per_s``). Or why it
-    was skipped."""
+    truncated (``env_steps_per_s``, what our env returns each step), of the same scan
+    keeping only the reward (``reward_only_env_steps_per_s``: XLA then drops the
+    work nothing reads), and of the jitted step called once per step from a Python
+    loop, as our env is driven (``step_loop_env_steps_per_s``); with each, the cores
+    jax kept busy. Or why it was skipped."""
     try:
         import gymnax
         import jax
@@ -166,29 +168,44 @@ def _gymnax(num_envs: int, n_steps: int, repeats: int) -> dict[str, Any]:
         obs, state, reward, terminated, truncated, _ = vstep(key, state, action, params)
         return state, (obs, reward, terminated, truncated)
 
-    rollout = jax.jit(lambda state, keys, acts: jax.lax.scan(body, state, (keys, acts)))
+    def reward_body(state: Any, xs: Any) -> tuple[Any, Any]:
+        key, action = xs
+        _, state, reward, _, _, _ = vstep(key, state, action, params)
+        return state, reward
 
-    def scan_run(seed: int) -> float:
-        state, keys = start(seed)
-        t0 = time.perf_counter()
-        jax.block_until_ready(rollout(state, keys, actions))
-        return time.perf_counter() - t0
+    def scan(step_body: Any) -> Any:
+        rollout = jax.jit(lambda state, keys, acts: jax.lax.scan(step_body, state, (keys, acts)))
 
-    def loop_run(seed: int) -> float:
+        def run(seed: int) -> tuple[float, float]:
+            state, keys = start(seed)
+            t0, cpu0 = time.perf_counter(), time.process_time()
+            jax.block_until_ready(rollout(state, keys, actions))
+            return time.perf_counter() - t0, time.process_time() - cpu0
+
+        return run
+
+    def loop_run(seed: int) -> tuple[float, float]:
         state, keys = start(seed)
         per_step_keys = jax.block_until_ready(list(keys))
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         for key, action in zip(per_step_keys, per_step_actions, strict=True):
             out = step(key, state, action, params)
             state = out[1]
         jax.block_until_ready(out)
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - cpu0
 
     result: dict[str, Any] = {"jax": jax.__version__, "devices": str(jax.devices())}
-    for name, run in (("env_steps_per_s", scan_run), ("step_loop_env_steps_per_s", loop_run)):
+    runs = (
+        ("env_steps_per_s", scan(body)),
+        ("reward_only_env_steps_per_s", scan(reward_body)),
+        ("step_loop_env_steps_per_s", loop_run),
+    )
+    for name, run in runs:
         run(repeats)  # compiles (not timed)
-        best = min(run(r) for r in range(repeats))
-        result[name] = round(n_steps * num_envs / best)
+        wall, cpu = min(run(r) for r in range(repeats))
+        result[name] = round(n_steps * num_envs / wall)
+        # The cores jax kept busy (process CPU time over wall time of the best run).
+        result[name.replace("env_steps_per_s", "cores_used")] = round(cpu / wall, 2)
     return result
 
 
