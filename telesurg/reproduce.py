@@ -740,6 +740,9 @@ def reproduce(
                 )
             )
             bar.update()
+            # What is done so far, written as it finishes (an interrupted run keeps its
+            # finished models); the plots once, at the end.
+            _write(out_dir, evaluations, plots=False)
     return _write(out_dir, evaluations)
 
 
@@ -764,7 +767,9 @@ def _kind(fig: str) -> str:
     return "model_input" if fig in MODEL_INPUTS else "text"
 
 
-def _write(out_dir: Path, evaluations: list[Evaluation]) -> ReproductionResult:
+def _write(
+    out_dir: Path, evaluations: list[Evaluation], *, plots: bool = True
+) -> ReproductionResult:
     nominal = next(e for e in evaluations if e.label == "nominal@none")
     header = ["figure", "axis", "paper", "simulation", "difference_pct", "hit_end_stop"]
     header += ["simulation_std", "scored_in"]
@@ -829,7 +834,7 @@ def _write(out_dir: Path, evaluations: list[Evaluation]) -> ReproductionResult:
     md_path = out_dir / "reproduction.md"
     best = _best(evaluations)
     atomic_write_text(md_path, _markdown(evaluations, best))
-    figures = _plots(out_dir, best)
+    figures = _plots(out_dir, best) if plots else []
     return ReproductionResult(rows, header, evaluations, csv_path, scores_path, md_path, figures)
 
 

@@ -458,3 +458,28 @@ def test_cli_demo_bad_duration_returns_2(
     assert main(["demo", "--out", str(out), "--duration-s", "-1"]) == 2
     assert "duration_s" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_an_interrupted_run_keeps_the_models_it_finished(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each model's figures are written as it finishes: a run stopped in the second
+    model leaves the first one's CSV, scores and Markdown (the plots come at the end)."""
+    import telesurg.reproduce as rp
+
+    real, calls = rp.evaluate, {"n": 0}
+
+    def evaluate_then_stop(*args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rp, "evaluate", evaluate_then_stop)
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        rp.reproduce(out, quick=True, variants=["nominal"], progress=False)
+    header, _ = read_csv(out / "reproduction.csv")
+    assert "nominal@none" in header
+    assert "| nominal | none |" in (out / "reproduction.md").read_text()
+    assert (out / "scores.csv").exists() and not list(out.glob("*.png"))
