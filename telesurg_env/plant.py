@@ -757,19 +757,18 @@ def _table_period(
     enc_hist: np.ndarray,
     probe: np.ndarray,
     n_probe: int,
+    volts: np.ndarray,
 ) -> tuple[float, float, float, float, float, float, float, float, float, float, int]:
     """Period ``k`` of an axis whose links were drawn at reset: ``dur[k]`` and
     ``src[k]`` give each piece's length and the command it applies (-1: none yet);
-    records the command and the encoder's reading."""
+    records the command and the encoder's reading. ``volts`` is scratch space of
+    ``dur.shape[1]`` (the caller's, allocated once rather than per period)."""
     cmd[k] = v_cmd
     n_p = dur.shape[1]
-    hs = np.empty(n_p)
-    volts = np.empty(n_p)
     for p in range(n_p):
-        hs[p] = dur[k, p]
         s = src[k, p]
         volts[p] = cmd[s] if s >= 0 else 0.0
-    out = _period(c, e, x, v, direction, count, hs, volts, n_p, probe, n_probe)
+    out = _period(c, e, x, v, direction, count, dur[k], volts, n_p, probe, n_probe)
     enc_hist[k + 1] = out[3] * c[C_RESOLUTION]
     return out
 
@@ -791,7 +790,21 @@ def step_one(
 ) -> tuple[float, float, float, float, float, float, float, float, float, float, int]:
     """Period ``k`` of one axis (the single env's step): see :func:`_period`."""
     return _table_period(
-        c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, np.empty((0, 8)), 0
+        c,
+        e,
+        x,
+        v,
+        direction,
+        count,
+        k,
+        v_cmd,
+        dur,
+        src,
+        cmd,
+        enc_hist,
+        np.empty((0, 8)),
+        0,
+        np.empty(dur.shape[1]),
     )
 
 
@@ -833,6 +846,7 @@ def _table_axes(
 ) -> None:
     """Axes ``first`` to ``stop - 1`` of :func:`step_many`."""
     empty = np.empty((0, 8))
+    volts = np.empty(dur.shape[2])
     for b in range(first, stop):
         r = _table_period(
             c[b],
@@ -849,6 +863,7 @@ def _table_axes(
             enc_hist[b],
             empty,
             0,
+            volts,
         )
         x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
         k[b] += 1
@@ -1047,6 +1062,7 @@ def replay(
     vs = np.empty(n + 1)
     reading = np.empty(n + 1)
     starts = np.empty(n + 1, dtype=np.int64)
+    volts = np.empty(dur.shape[1])
     x, v, direction = x0, 0.0, 1.0
     count = _count(x0, res)
     n_probe = 0
@@ -1058,7 +1074,7 @@ def replay(
             count = _count(x, res)
         starts[k] = n_probe
         r = _table_period(
-            c, e, x, v, direction, count, k, u[k], dur, src, cmd, enc_hist, probe, n_probe
+            c, e, x, v, direction, count, k, u[k], dur, src, cmd, enc_hist, probe, n_probe, volts
         )
         x, v, direction, count, n_probe = r[0], r[1], r[2], r[3], r[10]
     xs[n], vs[n] = x, v
