@@ -46,6 +46,7 @@ from baselines.ridge import (
     received_traces,
     refit_paths,
 )
+from telesurg_env.references import REFERENCES
 
 __all__ = [
     "FORMAT",
@@ -412,7 +413,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--latency-ms", type=float, nargs="+", default=[0, 100, 250, 500], help="latencies (ms)"
     )
-    ap.add_argument("--reference", default="surgeon", help="reference kind (default surgeon)")
+    ap.add_argument(
+        "--reference",
+        default="surgeon",
+        choices=sorted(REFERENCES),
+        help="reference kind (default surgeon)",
+    )
     ap.add_argument(
         "--train-seeds", type=parse_training_seeds, default=range(0, 400), help="START:STOP (0:400)"
     )

@@ -39,6 +39,7 @@ from telesurg_env.command import episode_command_trace
 from telesurg_env.config import AxisConfig
 from telesurg_env.io import check_writable
 from telesurg_env.observation import ERROR, MM_PER_M, POSITION_BOUND_MM, REFERENCE
+from telesurg_env.references import REFERENCES
 
 __all__ = [
     "FIT_ENV",
@@ -571,7 +572,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--latency-ms", type=float, nargs="+", default=[0, 100, 250, 500], help="latencies (ms)"
     )
-    ap.add_argument("--reference", default="surgeon", help="reference kind (default surgeon)")
+    ap.add_argument(
+        "--reference",
+        default="surgeon",
+        choices=sorted(REFERENCES),
+        help="reference kind (default surgeon)",
+    )
     ap.add_argument(
         "--train-seeds", type=parse_training_seeds, default=range(0, 300), help="START:STOP (0:300)"
     )

@@ -220,6 +220,13 @@ def _leaderboard(args: argparse.Namespace) -> int:
     if args.list:
         print("\n".join(available_controllers(agent_dir)))
         return 0
+    # The library's own checks, named by their flags here.
+    if not 2 <= args.seeds <= 1000:
+        raise ValueError(
+            f"--seeds must be in [2, 1000] (a 95 % interval needs two), got {args.seeds}"
+        )
+    if not args.duration_s > 1.0:
+        raise ValueError(f"--duration-s must be > 1 s, got {args.duration_s!r}")
     for a in args.agent:
         # An agent asked for by name is checked before any cell runs (a committed one
         # that fails to load is skipped with a warning, the board runs on).
@@ -593,9 +600,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="what the simulation gets wrong about a recording, why, and the gain of fixing it",
         description="Fit the nominal model to a recording of one axis (CSV with t in s, u in "
         "V, x in m and optional ref in m; or an EMPS .mat file), fit every candidate physical "
-        "effect the data can decide, judge each by the simulator's own motion against the last "
-        "30 % of the record (or --validate), and report the best one only if it lowers that "
-        "held-out error by 5 % with a 95 % block-bootstrap interval over held-out segments "
+        "effect the data can decide, judge each by the simulator's own motion against held-out "
+        "data (the last 30 % of each of 10 cycles of the record, or --validate), and report "
+        "the best one only if it lowers that held-out (absolute) error by 5 % with a 95 % "
+        "block-bootstrap interval over held-out segments "
         "above zero and no parameter at the edge of its search range. Effects the data cannot "
         "decide are listed with the reason. The input u[k] is taken as held over [t_k, t_k+1). "
         "Unit errors (t in ms, u in mV, x in mm, absurd cells) stop before any fitting.",
@@ -610,7 +618,8 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument(
         "--validate",
         default=None,
-        help="a second recording held out for judging (default: the last 30 %%)",
+        help="a second recording held out whole for judging (default: the last 30 %% of "
+        "each of 10 cycles of the record, interleaved with the fitted data)",
     )
     dg.add_argument(
         "--nominal",

@@ -20,7 +20,14 @@ import numpy as np
 
 from telesurg_env.io import atomic_write_csv
 
-__all__ = ["DataError", "Recording", "Undecidable", "check_plausible", "load_recording"]
+__all__ = [
+    "DataError",
+    "Recording",
+    "Undecidable",
+    "check_plausible",
+    "load_recording",
+    "validate",
+]
 
 MIN_SAMPLES = 200
 #: No column of a recording of a lead-screw axis in SI units comes near this: a cell
@@ -108,7 +115,13 @@ class Recording:
 
 
 def _validate(
-    t: np.ndarray, u: np.ndarray, x: np.ndarray, ref: np.ndarray | None, name: str
+    t: np.ndarray,
+    u: np.ndarray,
+    x: np.ndarray,
+    ref: np.ndarray | None,
+    name: str,
+    *,
+    require_motion: bool = True,
 ) -> None:
     cols = {"t": t, "u": u, "x": x}
     if ref is not None:
@@ -146,8 +159,23 @@ def _validate(
             f"{name}: column 't' is irregularly sampled at data row {int(bad[0]) + 2}: step "
             f"{dt[bad[0]]:g} s against a median of {med:g} s (tolerance {SAMPLING_TOLERANCE:.0%})"
         )
-    if float(np.ptp(x)) <= 0:
+    if require_motion and float(np.ptp(x)) <= 0:
         raise DataError(f"{name}: column 'x' never moves: the data cannot identify a plant")
+
+
+def validate(rec: Recording) -> None:
+    """The checks every loaded file gets (finite, plausible cells, enough samples, a
+    strictly increasing and regular t), for a :class:`Recording` built in Python: a
+    :class:`DataError` naming the column and the row. (An x that never moves is left to
+    the fit, whose answer is that the data cannot decide anything.)"""
+    _validate(
+        np.asarray(rec.t, dtype=np.float64),
+        np.asarray(rec.u, dtype=np.float64),
+        np.asarray(rec.x, dtype=np.float64),
+        None if rec.ref is None else np.asarray(rec.ref, dtype=np.float64),
+        rec.name,
+        require_motion=False,
+    )
 
 
 def check_plausible(rec: Recording, *, supply_v: float, travel_m: tuple[float, float]) -> list[str]:
@@ -183,9 +211,22 @@ def check_plausible(rec: Recording, *, supply_v: float, travel_m: tuple[float, f
         raise DataError(
             f"{where}: column 'x' lies in [{x_lo:g}, {x_hi:g}] m, outside the axis's travel "
             f"[{travel_m[0]:g}, {travel_m[1]:g}] m between its end stops: is x zeroed "
-            "elsewhere (shift it), in other units, or from another axis (--axis)?"
+            "elsewhere (shift it), in other units, or from another axis (the command line's "
+            "--axis, the API's base_params)?"
         )
     warnings = []
+    if rec.ref is not None:
+        r_lo, r_hi = float(np.min(rec.ref)), float(np.max(rec.ref))
+        if r_hi - r_lo > 2 * span:
+            raise DataError(
+                f"{where}: column 'ref' spans {r_hi - r_lo:g} m on a {span:g} m travel: is ref "
+                "in mm?"
+            )
+        if r_lo < travel_m[0] - margin or r_hi > travel_m[1] + margin:
+            warnings.append(
+                f"column 'ref' reaches [{r_lo:.3g}, {r_hi:.3g}] m, beyond the axis's travel "
+                f"[{travel_m[0]:g}, {travel_m[1]:g}] m: is it zeroed like x?"
+            )
     if u_max > 1.05 * supply_v:
         warnings.append(
             f"column 'u' reaches {u_max:.3g} V, above the {supply_v:g} V supply: the driver "

@@ -44,7 +44,7 @@ from scipy.optimize import minimize
 from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.simulator import AxisSimulator, Replay
-from telesurg_ident.data import DataError, Recording, Undecidable, check_plausible
+from telesurg_ident.data import DataError, Recording, Undecidable, check_plausible, validate
 from telesurg_ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg_ident.models import (
     CANDIDATES,
@@ -163,6 +163,8 @@ def _check_recording(recording: Any, where: str) -> None:
             "in m, optional ref in m: Recording(t=..., u=..., x=...) or "
             f"load_recording(path)), got {got}"
         )
+    # The same checks a loaded file gets (a Recording built in Python skips the loader).
+    validate(recording)
 
 
 def _same(a: Any, b: Any) -> bool:

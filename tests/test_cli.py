@@ -290,3 +290,15 @@ def test_leaderboard_latencies_flag(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--latencies" in err and "300" in err
     assert main(["leaderboard", "--help"]) == 0
     assert "--latencies" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("flag", "value"), [("--seeds", "0"), ("--seeds", "1001"), ("--duration-s", "-1")]
+)
+def test_leaderboard_numbers_are_checked_under_their_flags(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str, value: str
+) -> None:
+    out = tmp_path / "board"
+    assert main(["leaderboard", flag, value, "--out", str(out)]) == 2
+    assert flag in one_error_line(capsys, "leaderboard")
+    assert not out.exists()

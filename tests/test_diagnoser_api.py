@@ -124,3 +124,28 @@ def test_predict_on_a_bare_array_says_what_it_expects(
     with pytest.raises(ValueError, match=r"model must be one of \('extended', 'nominal'\)"):
         d.predict(rec, model="best")
     assert d.predict(rec).shape == d.predict(rec, model="nominal").shape
+
+
+def test_fit_checks_a_recording_built_in_python_like_a_loaded_file() -> None:
+    """The API gets the command line's checks: clock time stamps, an absurd cell (named
+    by its row), a reference in mm stop before any fit; a reference beyond the stops is
+    a warning."""
+    from telesurg_ident.data import DataError
+
+    t = np.arange(3001) / 100.0
+    u = 6.0 * np.sin(t)
+    x = 0.05 * np.sin(t)
+    with pytest.raises(DataError, match=r"column 't' is 1.7e\+09 .*t - t\[0\]"):
+        Diagnoser().fit(Recording(t + 1.7e9, u, x, name="epoch"))
+    bad = x.copy()
+    bad[1234] = 1e300
+    with pytest.raises(DataError, match=r"column 'x' is 1e\+300 at data row 1235"):
+        Diagnoser().fit(Recording(t, u, bad, name="cell"))
+    with pytest.raises(DataError, match=r"column 'ref' spans .* is ref in mm"):
+        Diagnoser().fit(Recording(t, u, x, ref=1000.0 * x, name="mm"))
+    from telesurg_ident.data import check_plausible
+
+    warned = check_plausible(
+        Recording(t, u, x, ref=x + 0.5, name="off"), supply_v=13.8, travel_m=(-0.2, 0.2)
+    )
+    assert any("column 'ref' reaches" in w and "zeroed like x" in w for w in warned)
