@@ -286,6 +286,14 @@ def _diagnose(args: argparse.Namespace) -> int:
         for name, gain in (("--kp", args.kp), ("--ki", args.ki)):
             if not gain >= 0:
                 raise ValueError(f"{name} must be a gain >= 0, got {gain!r}")
+        if rec.ref is None:
+            # The gains serve the loop law and the closed-loop re-simulation, both of which
+            # need the reference the loop tracked.
+            print(
+                f"telesurg diagnose: warning: {rec.name}: --kp/--ki are not used: the record "
+                "has no 'ref' column (the loop law needs the reference it tracked)",
+                file=sys.stderr,
+            )
         ctrl = {"kind": "pi", "kp_v_m": args.kp, "ki_v_m_s": args.ki}
         rec = replace(rec, controller=ctrl)
         val = None if val is None else replace(val, controller=ctrl)

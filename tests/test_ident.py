@@ -484,3 +484,12 @@ def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
     assert not ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.03})
     assert not ok({"oracle_gain": 0.02, "oracle_bump_gain": 0.5})
     assert not ok({"oracle_gain": None})
+
+
+def test_cli_says_gains_without_a_reference_are_not_used(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = write_csv(tmp_path / "noref.csv", "t,u,x", good_rows())
+    main(["diagnose", str(path), "--kp", "55", "--ki", "150", "--json", str(tmp_path / "o.json")])
+    err = capsys.readouterr().err
+    assert "warning" in err and "--kp/--ki are not used" in err and "'ref'" in err
