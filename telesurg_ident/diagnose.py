@@ -1026,7 +1026,13 @@ class Diagnoser:
             return InputEstimate(rec.u, "recorded", input_noise_v(rec.u), reason="as asked")
         est = reconstruct_input(rec, supply_v=self.base_params.supply_v)
         if self.input_model == "loop_law" and est.method != "loop_law":
-            raise DataError(f"{rec.name}: input_model='loop_law' but {est.reason}")
+            # (The reason is written for 'auto', which then goes on with u as recorded.)
+            why = est.reason.split(": the recorded input is used")[0].split(": used as")[0]
+            raise DataError(
+                f"{rec.name}: input_model='loop_law' (--input-model loop_law) needs a PI law "
+                f"that explains u down to white noise, but {why}; 'auto' or 'recorded' fits "
+                "on u as recorded"
+            )
         return est
 
     def _with_model(self, sig: Signals, fit: Fit | None = None) -> Signals:

@@ -149,3 +149,13 @@ def test_fit_checks_a_recording_built_in_python_like_a_loaded_file() -> None:
         Recording(t, u, x, ref=x + 0.5, name="off"), supply_v=13.8, travel_m=(-0.2, 0.2)
     )
     assert any("column 'ref' reaches" in w and "zeroed like x" in w for w in warned)
+
+
+def test_a_required_loop_law_that_is_not_there_is_one_clear_error() -> None:
+    from telesurg_ident.data import DataError
+
+    t = np.arange(3001) / 100.0
+    rec = Recording(t, 6.0 * np.sin(t), 0.05 * np.sin(t), name="noref")
+    with pytest.raises(DataError, match=r"--input-model loop_law\) needs a PI law") as err:
+        Diagnoser(input_model="loop_law").fit(rec)
+    assert "no reference column" in str(err.value) and "used as it is" not in str(err.value)
