@@ -60,6 +60,16 @@ def write_json(path: Path, report: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(report, indent=2, default=float) + "\n")
 
 
+def break_gaps(t: np.ndarray, *curves: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``t`` and ``curves`` with a NaN inserted wherever ``t`` jumps by more than 1.5
+    of its median step, so that a plot breaks there instead of drawing a line across."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 3:
+        return (t, *(np.asarray(c, dtype=float) for c in curves))
+    gaps = np.flatnonzero(np.diff(t) > 1.5 * float(np.median(np.diff(t)))) + 1
+    return tuple(np.insert(np.asarray(a, dtype=float), gaps, np.nan) for a in (t, *curves))
+
+
 def _comparison(
     t: np.ndarray,
     curves: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -68,9 +78,13 @@ def _comparison(
     title: str,
     path: Path,
 ) -> Path:
-    """A PNG of measured vs. nominal vs. extended (their errors in the legend)."""
+    """A PNG of measured vs. nominal vs. extended (their errors in the legend). Where
+    ``t`` jumps by more than 1.5 of its usual step (between interleaved held-out blocks)
+    the curves break instead of joining the blocks with a line."""
     import matplotlib.pyplot as plt
 
+    t, *broken = break_gaps(t, *curves)
+    curves = (broken[0], broken[1], broken[2])
     fig, ax = plt.subplots(figsize=(10, 4))
     ax.plot(t, curves[0], "k-", lw=1, label="measured")
     ax.plot(t, curves[1], "b--", lw=1, label=f"nominal ({errors[0]})")
@@ -184,9 +198,18 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
         summary(d, report),
         "```",
         "",
-        "| structure | held-out gain | 95 % interval over segments | at edge | significant |",
-        "|---|---|---|---|---|",
+        "The candidates by BIC on the held-out error. Significant: physical, no parameter "
+        "at an edge, a gain of 5 % with its interval above zero. The first significant one "
+        "is reported, except that a pair or a bigger member of a friction family (Stribeck "
+        "and asymmetric friction over Coulomb) must also beat its smaller model by 5 % of "
+        "the nominal's error with an interval above zero, else the smaller one is reported.",
+        "",
+        "| structure | held-out gain | 95 % interval over segments | at edge | significant "
+        "| reported |",
+        "|---|---|---|---|---|---|",
     ]
+    # The fitted effects reported (the encoder error is decided on counts, not ranked).
+    reported = {e["name"] for e in report["effects"] if "heldout_gain" in e}
     for row in report["ranking"]:
         lo, hi = row["heldout_gain_ci95"]
         cells = (
@@ -195,6 +218,7 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
             f"{lo:+.3f} to {hi:+.3f}",
             ", ".join(row["at_edge"]) or "-",
             row["significant"],
+            "yes" if reported and set(row["structure"].split("+")) == reported else "",
         )
         md.append("| " + " | ".join(map(str, cells)) + " |")
     md += ["", "![residuals](residuals.png)", "", "![held-out](heldout.png)", ""]

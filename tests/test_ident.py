@@ -493,3 +493,14 @@ def test_cli_says_gains_without_a_reference_are_not_used(
     main(["diagnose", str(path), "--kp", "55", "--ki", "150", "--json", str(tmp_path / "o.json")])
     err = capsys.readouterr().err
     assert "warning" in err and "--kp/--ki are not used" in err and "'ref'" in err
+
+
+def test_the_held_out_plot_breaks_between_blocks() -> None:
+    from telesurg_ident.report import break_gaps
+
+    t = np.r_[0.0, 0.05, 0.1, 1.0, 1.05]
+    tb, yb = break_gaps(t, np.arange(5.0))
+    assert np.isnan(tb[3]) and np.isnan(yb[3]) and tb.size == 6
+    assert np.array_equal(tb[[0, 1, 2, 4, 5]], t) and np.array_equal(yb[[4, 5]], [3.0, 4.0])
+    same, _ = break_gaps(np.arange(5) * 0.05, np.zeros(5))
+    assert not np.isnan(same).any()
