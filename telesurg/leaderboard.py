@@ -951,7 +951,11 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
         ]
         lats = sorted({int(r["latency_ms"]) for r in sub})
         ctrls = list(dict.fromkeys(r["controller"] for r in sorted(sub, key=_kind_order)))
+        # The evaluation behind the intervals: seeds per cell and episode length.
+        runs = sorted({(r["n_seeds"], r["duration_s"]) for r in sub if r.get("kind") != "floor"})
+        over = "; ".join(f"{n} seeds of {float(d):g} s" for n, d in runs) or "-"
         lines += [f"## track = {track}, reference = {ref}, IR noise = {noise}", ""]
+        lines += [f"Each cell: {over} per entry.", ""]
         lines.append("| controller | kind | " + " | ".join(f"{lat} ms" for lat in lats) + " |")
         lines.append("|---|---|" + "---|" * len(lats))
         for c in ctrls:

@@ -59,6 +59,7 @@ def test_csv_has_one_row_per_cell_with_the_documented_columns(board: Path) -> No
         assert float(r["tracking_rms_mm_mean"]) > 0
     md = (board / "leaderboard.md").read_text()
     assert "reference = surgeon" in md and "| paper_pi | controller |" in md
+    assert "Each cell: 3 seeds of" in md
     assert (board / "leaderboard.png").stat().st_size > 1000
 
 
