@@ -22,9 +22,12 @@ The friction effects act on top of the paper's deadzone, which stays in place.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from telesurg_env.params import AxisParams
 
 __all__ = [
     "CANDIDATES",
@@ -154,6 +157,12 @@ class Effect:
         """The fields searched on a grid or in a range (not fitted linearly)."""
         probe = ((0.0, 0.0), 1e-3)
         return list(dict.fromkeys([*cls.search_ranges(*probe), *cls.grid(*probe)]))
+
+    @classmethod
+    def hint(cls, params: dict[str, float], axis: AxisParams) -> str:
+        """A one-line warning when this effect, found with ``params`` on ``axis``, is
+        more likely a sign of something else (a wrong axis, a unit); "" otherwise."""
+        return ""
 
     @classmethod
     def cannot_decide(cls, excitation: Any, settings: Any) -> str:
@@ -352,6 +361,19 @@ class AsymmetricFriction(Effect):
     @classmethod
     def nested_levels(cls, level_v: float) -> dict[str, float]:
         return {"positive": level_v, "negative": level_v}
+
+    @classmethod
+    def hint(cls, params: dict[str, float], axis: AxisParams) -> str:
+        # On a horizontal axis a friction one way only is what a carriage's weight looks
+        # like: a z record diagnosed as x gave 0.20 V up and 0 down.
+        lo, hi = sorted((params["positive_v"], params["negative_v"]))
+        if axis.gravity_v == 0.0 and lo < 0.1 * hi:
+            return (
+                f"asymmetric friction of {hi:.3g} V one way and {lo:.2g} V the other on a "
+                "horizontal axis is what the weight of a vertical one looks like: is this "
+                "record from the z axis (--axis z)?"
+            )
+        return ""
 
     @classmethod
     def sample(cls, rng: np.random.Generator, center_range_m: tuple[float, float]) -> Effect:

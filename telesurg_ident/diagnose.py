@@ -681,6 +681,12 @@ class Diagnoser:
         self.signals_ = {"fit": raw_f, "heldout": raw_h}
         self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
         self.effects_ = self._effects_list()
+        for e in self.effects_:
+            if e["name"] in EFFECTS and (
+                why := EFFECTS[e["name"]].hint(e["params"], self.base_params)
+            ):
+                self.warnings_.append(f"{recording.name}: {why}")
+                warnings.warn(f"{recording.name}: {why}", UserWarning, stacklevel=2)
         self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
         return self
 

@@ -504,3 +504,15 @@ def test_the_held_out_plot_breaks_between_blocks() -> None:
     assert np.array_equal(tb[[0, 1, 2, 4, 5]], t) and np.array_equal(yb[[4, 5]], [3.0, 4.0])
     same, _ = break_gaps(np.arange(5) * 0.05, np.zeros(5))
     assert not np.isnan(same).any()
+
+
+def test_a_one_sided_friction_on_a_horizontal_axis_hints_at_the_axis() -> None:
+    """Asymmetric friction with one side at zero on x or y is what z's weight looks like
+    (a new user's z record diagnosed with --axis x); on z, or with both sides, no hint."""
+    from telesurg_env.effects import AsymmetricFriction
+    from telesurg_env.params import paper_axis
+
+    one_way = {"positive_v": 0.2, "negative_v": 1e-4}
+    assert "--axis z" in AsymmetricFriction.hint(one_way, paper_axis("x"))
+    assert AsymmetricFriction.hint(one_way, paper_axis("z")) == ""
+    assert AsymmetricFriction.hint({"positive_v": 1.2, "negative_v": 0.6}, paper_axis("y")) == ""
