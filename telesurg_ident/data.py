@@ -12,6 +12,7 @@ the header).
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -239,13 +240,33 @@ def check_plausible(rec: Recording, *, supply_v: float, travel_m: tuple[float, f
     return warnings
 
 
+#: The unit each column must be in, when its header states one ("t [s]").
+SI_UNITS = {"t": "s", "u": "v", "x": "m", "ref": "m"}
+
+
+def _column_name(cell: str, where: str = "") -> str:
+    """A header cell as a column name: trimmed, lower case, a trailing unit in brackets
+    or parentheses dropped ("T", "t [s]", "u (V)"). A stated unit other than the SI one
+    of a known column is a :class:`DataError` (the values are not converted)."""
+    m = re.fullmatch(r"\s*(.*?)\s*[\[(]\s*([^\])]*?)\s*[\])]\s*", cell)
+    name = (m.group(1) if m else cell.strip()).lower()
+    unit = m.group(2).lower() if m else None
+    if unit is not None and name in SI_UNITS and unit != SI_UNITS[name]:
+        raise DataError(
+            f"{where}: column {cell.strip()!r} is in {m.group(2)!r}; give {name} in "
+            f"{SI_UNITS[name].replace('v', 'V')} (the values are read as such, not converted)"
+        )
+    return name
+
+
 def load_csv(path: Path) -> Recording:
     """Read and validate a CSV recording (``t``, ``u``, ``x``, optional ``ref``)."""
     try:
         with path.open(newline="", errors="strict") as f:
             reader = csv.reader(f)
             try:
-                header = [h.strip() for h in next(reader)]
+                # Column names as loggers write them too: "T", "t [s]", "u (V)".
+                header = [_column_name(h, str(path)) for h in next(reader)]
             except StopIteration:
                 raise DataError(f"{path}: empty file") from None
             missing = [c for c in ("t", "u", "x") if c not in header]

@@ -516,3 +516,16 @@ def test_a_one_sided_friction_on_a_horizontal_axis_hints_at_the_axis() -> None:
     assert "--axis z" in AsymmetricFriction.hint(one_way, paper_axis("x"))
     assert AsymmetricFriction.hint(one_way, paper_axis("z")) == ""
     assert AsymmetricFriction.hint({"positive_v": 1.2, "negative_v": 0.6}, paper_axis("y")) == ""
+
+
+def test_headers_with_units_and_capitals_are_read_and_wrong_units_stopped(
+    tmp_path: Path,
+) -> None:
+    """A logger's header ("T [s]", "u (V)") names the columns; a unit other than the SI
+    one is an error naming the column (the values are not converted)."""
+    from telesurg_ident.data import load_recording
+
+    rec = load_recording(write_csv(tmp_path / "a.csv", "T [s],u (V),X(m)", good_rows()))
+    assert rec.n == 300 and rec.dt == pytest.approx(1e-3)
+    with pytest.raises(DataError, match=r"column 'x \[mm\]' is in 'mm'; give x in m"):
+        load_recording(write_csv(tmp_path / "b.csv", "t [s],u [V],x [mm]", good_rows()))
