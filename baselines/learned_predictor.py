@@ -22,7 +22,6 @@ numpy's, in float64, on the stored float32 weights). Refit them with::
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -37,16 +36,16 @@ import numpy as np
 from baselines.ridge import (
     FIT_ENV,
     _features,
+    check_refit_args,
     check_training_seeds,
     existing_fit,
     fitted_path,
     load_predictor,
-    parse_training_seeds,
     predictor_path,
     received_traces,
+    refit_parser,
     refit_paths,
 )
-from telesurg_env.references import REFERENCES
 
 __all__ = [
     "FORMAT",
@@ -403,40 +402,19 @@ def load_mlp_predictor(latency_ms: float, reference: str = "surgeon") -> MLPPred
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m baselines.learned_predictor --fit ...``: refit the committed networks."""
-    ap = argparse.ArgumentParser(
-        prog="python -m baselines.learned_predictor",
-        description="Fit the learned (MLP) predictor of the surgeon's position across the "
-        "command latency by supervised regression, on training seeds only, on the committed "
-        "ridge predictor's features, and write it as .npz.",
-    )
-    ap.add_argument("--fit", action="store_true", help="fit and write the networks")
-    ap.add_argument(
-        "--latency-ms", type=float, nargs="+", default=[0, 100, 250, 500], help="latencies (ms)"
-    )
-    ap.add_argument(
-        "--reference",
-        default="surgeon",
-        choices=sorted(REFERENCES),
-        help="reference kind (default surgeon)",
-    )
-    ap.add_argument(
-        "--train-seeds", type=parse_training_seeds, default=range(0, 400), help="START:STOP (0:400)"
-    )
-    ap.add_argument(
-        "--validation-seeds",
-        type=parse_training_seeds,
-        default=range(400, 450),
-        help="START:STOP (400:450), scored only; disjoint from the training seeds",
+    ap = refit_parser(
+        "python -m baselines.learned_predictor",
+        "Fit the learned (MLP) predictor of the surgeon's position across the command latency "
+        "by supervised regression, on training seeds only, on the committed ridge "
+        "predictor's features, and write it as .npz.",
+        what="the networks",
+        train=range(0, 400),
+        validation=range(400, 450),
     )
     ap.add_argument("--epochs", type=int, default=8, help="passes over the data (8), >= 1")
     ap.add_argument("--torch-seed", type=int, default=0, help="seed of init and order (0)")
-    ap.add_argument("--duration-s", type=float, default=10.0, help="episode length (s)")
-    ap.add_argument(
-        "--out", type=Path, default=None, help="output folder (default: baselines/data)"
-    )
     args = ap.parse_args(argv)
-    if not args.fit:
-        ap.error("nothing to do: pass --fit")
+    check_refit_args(ap, args)
     for lat in args.latency_ms:
         if not predictor_path(args.reference, lat).is_file():
             ap.error(
@@ -445,10 +423,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
     if args.epochs < 1:
         ap.error(f"--epochs must be >= 1, got {args.epochs}")
-    if not args.duration_s > 0:
-        ap.error(f"--duration-s must be > 0, got {args.duration_s:g}")
-    if set(args.train_seeds) & set(args.validation_seeds):
-        ap.error("--train-seeds and --validation-seeds must be disjoint")
     lats = " ".join(f"{v:g}" for v in args.latency_ms)
     command = (
         f"python -m baselines.learned_predictor --fit --latency-ms {lats} "

@@ -49,6 +49,7 @@ __all__ = [
     "RidgeFit",
     "RidgePredictiveController",
     "RidgePredictor",
+    "check_refit_args",
     "check_training_seeds",
     "existing_fit",
     "fit_ridge",
@@ -57,6 +58,7 @@ __all__ = [
     "load_predictor",
     "predictor_path",
     "received_traces",
+    "refit_parser",
     "refit_paths",
 ]
 
@@ -538,6 +540,54 @@ def parse_training_seeds(text: str) -> range:
     return range(lo, hi)
 
 
+def refit_parser(
+    prog: str, description: str, *, what: str, train: range, validation: range
+) -> argparse.ArgumentParser:
+    """The options every refit CLI of a committed fit shares (``--fit``,
+    ``--latency-ms``, ``--reference``, the seed ranges, ``--duration-s``, ``--out``)."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap.add_argument("--fit", action="store_true", help=f"fit and write {what}")
+    ap.add_argument(
+        "--latency-ms", type=float, nargs="+", default=[0, 100, 250, 500], help="latencies (ms)"
+    )
+    ap.add_argument(
+        "--reference",
+        default="surgeon",
+        choices=sorted(REFERENCES),
+        help="reference kind (default surgeon)",
+    )
+    ap.add_argument(
+        "--train-seeds",
+        type=parse_training_seeds,
+        default=train,
+        help=f"START:STOP ({train.start}:{train.stop})",
+    )
+    ap.add_argument(
+        "--validation-seeds",
+        type=parse_training_seeds,
+        default=validation,
+        help=f"START:STOP ({validation.start}:{validation.stop}), disjoint from the training seeds",
+    )
+    ap.add_argument("--duration-s", type=float, default=10.0, help="episode length (s)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: the package's baselines/data)",
+    )
+    return ap
+
+
+def check_refit_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The checks of :func:`refit_parser`'s options (``ap.error`` naming the option)."""
+    if not args.fit:
+        ap.error("nothing to do: pass --fit")
+    if not args.duration_s > 0:
+        ap.error(f"--duration-s must be > 0, got {args.duration_s:g}")
+    if set(args.train_seeds) & set(args.validation_seeds):
+        ap.error("--train-seeds and --validation-seeds must be disjoint")
+
+
 def refit_paths(
     ap: argparse.ArgumentParser,
     path_of: Callable[[str, float], Path],
@@ -563,47 +613,19 @@ def refit_paths(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m baselines.ridge --fit ...``: refit and write the committed predictors."""
-    ap = argparse.ArgumentParser(
-        prog="python -m baselines.ridge",
-        description="Fit the ridge (Wiener) predictor of the surgeon's position across the "
-        "command latency, on training seeds only, and write it as JSON.",
-    )
-    ap.add_argument("--fit", action="store_true", help="fit and write the predictors")
-    ap.add_argument(
-        "--latency-ms", type=float, nargs="+", default=[0, 100, 250, 500], help="latencies (ms)"
-    )
-    ap.add_argument(
-        "--reference",
-        default="surgeon",
-        choices=sorted(REFERENCES),
-        help="reference kind (default surgeon)",
-    )
-    ap.add_argument(
-        "--train-seeds", type=parse_training_seeds, default=range(0, 300), help="START:STOP (0:300)"
-    )
-    ap.add_argument(
-        "--validation-seeds",
-        type=parse_training_seeds,
-        default=range(300, 400),
-        help="START:STOP (300:400), disjoint from the training seeds",
-    )
-    ap.add_argument("--duration-s", type=float, default=10.0, help="episode length (s)")
-    ap.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        help="output folder (default: the package's baselines/data)",
+    ap = refit_parser(
+        "python -m baselines.ridge",
+        "Fit the ridge (Wiener) predictor of the surgeon's position across the command "
+        "latency, on training seeds only, and write it as JSON.",
+        what="the predictors",
+        train=range(0, 300),
+        validation=range(300, 400),
     )
     args = ap.parse_args(argv)
-    if not args.fit:
-        ap.error("nothing to do: pass --fit")
+    check_refit_args(ap, args)
     for lat in args.latency_ms:
         if not 0 <= lat <= 10_000:
             ap.error(f"--latency-ms must be in [0, 10000], got {lat:g}")
-    if not args.duration_s > 0:
-        ap.error(f"--duration-s must be > 0, got {args.duration_s:g}")
-    if set(args.train_seeds) & set(args.validation_seeds):
-        ap.error("--train-seeds and --validation-seeds must be disjoint")
     paths = refit_paths(ap, predictor_path, args.reference, args.latency_ms, args.out)
     for lat, path in zip(args.latency_ms, paths, strict=True):
         pred = fit_ridge(
