@@ -30,7 +30,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
 
@@ -540,12 +540,20 @@ def parse_training_seeds(text: str) -> range:
     return range(lo, hi)
 
 
+class _OneLineErrors(argparse.ArgumentParser):
+    """Bad input ends in one line ``PROG: error: ...`` and exit status 2 (argparse
+    prints its usage block first; ``--help`` still shows it)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def refit_parser(
     prog: str, description: str, *, what: str, train: range, validation: range
 ) -> argparse.ArgumentParser:
     """The options every refit CLI of a committed fit shares (``--fit``,
     ``--latency-ms``, ``--reference``, the seed ranges, ``--duration-s``, ``--out``)."""
-    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap = _OneLineErrors(prog=prog, description=description)
     ap.add_argument("--fit", action="store_true", help=f"fit and write {what}")
     ap.add_argument(
         "--latency-ms", type=float, nargs="+", default=[0, 100, 250, 500], help="latencies (ms)"

@@ -178,7 +178,8 @@ def test_cli_refits_into_a_folder_and_validates_its_arguments(
     blocker.write_text("")
     with pytest.raises(SystemExit):
         main([*args, "--out", str(blocker / "sub")])
-    assert "--out" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("python -m baselines.ridge: error: --out")
     blocker.unlink()
     assert main([*args, "--duration-s", "4", "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "ridge_surgeon_L100.json").read_text())
