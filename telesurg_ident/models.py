@@ -32,8 +32,9 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numba import njit
 from scipy.optimize import lsq_linear, minimize, minimize_scalar
-from scipy.signal import butter, lfilter, sosfiltfilt
+from scipy.signal import butter, sosfiltfilt
 
 from telesurg_env.effects import CANDIDATES, EFFECTS, Effect, TransportDelay, make_effect
 from telesurg_env.simulator import Replay
@@ -182,6 +183,115 @@ def signals(
     return sig
 
 
+def _lag_weights(sig: Signals, tau_s: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(a, own, tail)`` of :func:`lag_increments`: the lag's decay per sample and the
+    weight of a window's ``p``-th sample in its own travel and in the next start."""
+    a = math.exp(-sig.dt / max(tau_s, 1e-9))
+    tail = a ** (sig.window - 1 - np.arange(sig.window))
+    return a, sig.dt - tau_s * (1.0 - a) * tail, tail
+
+
+@njit(cache=True)
+def _lag_combine(
+    own: np.ndarray, into_next: np.ndarray, v_first: np.ndarray, a: float, w: int, tau_s: float
+) -> np.ndarray:
+    """The window increments from their sums: the lag's state at each window start by
+    the recursion ``v[j+1] = a^W v[j] + (1 - a) into_next[j]`` from ``v_first``."""
+    n_w, k = own.shape
+    a_w = a**w
+    out = np.empty((n_w, k))
+    for i in range(k):
+        v = (1.0 - a) * v_first[i]
+        for j in range(n_w):
+            out[j, i] = own[j, i] + tau_s * (1.0 - a_w) * v
+            v = a_w * v + (1.0 - a) * into_next[j, i]
+    return out
+
+
+@njit(cache=True)
+def _lag_columns(
+    cols: np.ndarray, first: int, n_w: int, w: int, a: float, own_w: np.ndarray,
+    tail: np.ndarray, tau_s: float,
+) -> np.ndarray:  # fmt: skip
+    k = cols.shape[1]
+    own, into_next, v_first = np.zeros((n_w, k)), np.zeros((n_w, k)), np.zeros(k)
+    for s in range(first):
+        for i in range(k):
+            v_first[i] += a ** (first - 1 - s) * cols[s, i]
+    for j in range(n_w):
+        for p in range(w):
+            s = first + j * w + p
+            for i in range(k):
+                own[j, i] += cols[s, i] * own_w[p]
+                into_next[j, i] += cols[s, i] * tail[p]
+    return _lag_combine(own, into_next, v_first, a, w, tau_s)
+
+
+@njit(cache=True, inline="always")
+def _drive(
+    u0: float, u1: float, dz: float, phi: float, emf: float, span: float, free: float,
+    back: float,
+) -> float:  # fmt: skip
+    """One sample's drive of :func:`_lag_drives` (``u0``, ``u1``: the input as many
+    samples back as the dead time's whole samples, and one more)."""
+    g = u0 if abs(u0) >= dz else 0.0
+    if phi > 0.0:
+        g = (1.0 - phi) * g + phi * (u1 if abs(u1) >= dz else 0.0)
+    if span < math.inf:
+        over = g - emf
+        g = g - np.sign(over) * max(abs(over) - span, 0.0)
+    return g * free + back
+
+
+@njit(cache=True)
+def _lag_drives(
+    u_pad: np.ndarray, dz: np.ndarray, phi: float, emf: np.ndarray, span: float,
+    free: np.ndarray, back: np.ndarray, first: int, n_w: int, w: int, a: float,
+    own_w: np.ndarray, tail: np.ndarray, tau_s: float,
+) -> np.ndarray:  # fmt: skip
+    """:func:`lag_increments` of the drive at each deadzone threshold ``dz[i]``,
+    without its columns: sample ``k``'s drive is ``delayed(u * (|u| >= dz[i]))[k]``
+    (the dead time's whole samples are the zeros that ``u_pad`` starts with, less
+    one; ``phi`` its fraction of a sample, as :func:`delayed`), less what exceeds
+    ``emf[k] +- span`` (a current limit's constant-current mode; ``span = inf``:
+    none), times ``free[k]``, plus ``back[k]``."""
+    m = dz.size
+    out = np.empty((n_w, m))
+    # Each window's sums run over its samples in order, whatever the loop nest: the
+    # thresholds innermost when there are several (one pass over the input).
+    v = np.zeros(m)  # the lag's state at the next window start
+    acc_own, acc_next = np.zeros(m), np.zeros(m)
+    for s in range(first):
+        for i in range(m):
+            g = _drive(u_pad[s + 1], u_pad[s], dz[i], phi, emf[s], span, free[s], back[s])
+            v[i] += a ** (first - 1 - s) * g
+    v *= 1.0 - a
+    a_w = a**w
+    for j in range(n_w):
+        lo = first + j * w
+        acc_own[:] = 0.0
+        acc_next[:] = 0.0
+        for p in range(w):
+            s = lo + p
+            u0, u1, e, f, bk, wo, wt = (
+                u_pad[s + 1],
+                u_pad[s],
+                emf[s],
+                free[s],
+                back[s],
+                own_w[p],
+                tail[p],
+            )
+            for i in range(m):
+                g = _drive(u0, u1, dz[i], phi, e, span, f, bk)
+                acc_own[i] += g * wo
+                acc_next[i] += g * wt
+        for i in range(m):
+            out[j, i] = acc_own[i] + tau_s * (1.0 - a_w) * v[i]
+            v[i] = a_w * v[i] + (1.0 - a) * acc_next[i]
+    return out
+
+
 def lag_increments(sig: Signals, tau_s: float, cols: np.ndarray) -> np.ndarray:
     """Window position increments of ``v`` where ``tau v' + v = c`` (per column of
     ``cols``, held over each sample: zero-order hold, integrated exactly).
@@ -195,24 +305,12 @@ def lag_increments(sig: Signals, tau_s: float, cols: np.ndarray) -> np.ndarray:
     and the lag's state at the window starts obeys ``v[s + W] = a^W v[s] + (1 - a)
     sum_p a^(W-1-p) c[s + p]``: two weighted sums per window and a recursion over the
     windows, instead of a filter over every sample (the regression calls this
-    thousands of times per fit).
+    thousands of times per fit), in one compiled pass.
     """
-    dt, w = sig.dt, sig.window
-    a = math.exp(-dt / max(tau_s, 1e-9))
+    a, own_w, tail = _lag_weights(sig, tau_s)
     b = sig.bounds
-    first, n_w = int(b[0]), b.size - 1
-    k = cols.shape[1]
-    block = cols[first : first + n_w * w].reshape(n_w, w, k)
-    p = np.arange(w)
-    tail = a ** (w - 1 - p)
-    own = block.transpose(0, 2, 1) @ (dt - tau_s * (1.0 - a) * tail)
-    into_next = block.transpose(0, 2, 1) @ tail
-    # The state at the first window's start, from the samples before it.
-    v_first = (1.0 - a) * (a ** (first - 1 - np.arange(first))) @ cols[:first] if first else 0.0
-    a_w = a**w
-    v_start = lfilter([0.0, 1.0 - a], [1.0, -a_w], into_next, axis=0)
-    v_start = v_start + np.outer(a_w ** np.arange(n_w), np.broadcast_to(v_first, (k,)))
-    return own + tau_s * (1.0 - a_w) * v_start
+    cols = np.ascontiguousarray(cols, dtype=float)
+    return _lag_columns(cols, int(b[0]), b.size - 1, sig.window, a, own_w, tail, tau_s)
 
 
 def _sgn(v: np.ndarray) -> np.ndarray:
@@ -339,27 +437,26 @@ def design_thresholds(
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """:func:`_design_increments` at each of several deadzone thresholds, the rest of
     ``theta`` held: ``(y, X[i], names)`` with ``X[i]`` the design at
-    ``thresholds_v[i]``. Only the drive column depends on the threshold, and the window
-    integrals are linear in the columns, so every threshold's drive goes through one
-    :func:`lag_increments` call with the shared columns (the threshold searches try
-    dozens of values on every fit)."""
+    ``thresholds_v[i]``. Only the drive column depends on the threshold: the shared
+    columns' window integrals are kept per time constant and friction, and every
+    threshold's drive is integrated in one compiled pass over the input
+    (:func:`_lag_drives`; the threshold searches try dozens of values on every fit)."""
     dz = np.asarray(thresholds_v, dtype=float)
     u = sig.u
-    on = (np.abs(u)[:, None] >= dz[None, :]) * 1.0
-    v_m = delayed(u[:, None] * on, d)  # d: the dead time in samples; one column per dz
     motion = sig.motion
+    v_m: np.ndarray | None = None  # the drive when it is the same at every threshold
+    zeros = sig.column_cache.setdefault("zeros", [np.zeros(u.size)])[0]
+    span, emf = math.inf, zeros
     if any(EFFECTS[e].acts_on_terminal_voltage for e in spec.effects):
         # Constant-current mode: the voltage beyond R_a I_max + the back-EMF does not
         # drive the carriage. The armature voltage the simulator applied, per piece and
-        # substep (the limited mode changes the speed fast, ~80 m/s^2 at 10 A); without
-        # the model's motion, at the measured speed.
+        # substep (the limited mode changes the speed fast, ~80 m/s^2 at 10 A), the same
+        # whatever the threshold; without the model's motion, at the measured speed.
         if motion is not None:
-            v_m = np.repeat(_cached(sig, "drive_v", motion.drive_v)[:, None], dz.size, axis=1)
+            v_m = _cached(sig, "drive_v", motion.drive_v)
         else:
             span = theta["limit_a"] * base["armature_resistance_ohm"]
-            over = v_m - base["back_emf_v_s_m"] * sig.v[:, None]
-            v_m = v_m - np.sign(over) * np.maximum(np.abs(over) - span, 0.0)
-    v_state = sig.v if motion is None else 0.5 * (motion.v[:-1] + motion.v[1:])
+            emf = base["back_emf_v_s_m"] * sig.v
     # The weight acts while the carriage moves: fully raising, by ``gamma_b / gamma``
     # (< 0 on a self-locking screw) while the load back-drives the screw. The model's
     # own share per period; before there is a model, by the measured direction.
@@ -370,7 +467,8 @@ def design_thresholds(
             else np.where(sig.v > 0.0, 1.0, np.where(sig.v < 0.0, base["weight_back"], 0.0))
         ]
     weight = sig.column_cache["weight"][0]
-    fcols, fnames = _friction_columns(spec, theta, v_state, sig.x, motion, cache=sig.column_cache)
+    # (The measured velocity switches the friction only without the model's motion.)
+    fcols, fnames = _friction_columns(spec, theta, sig.v, sig.x, motion, cache=sig.column_cache)
     if fcols:
         # Static friction: while the carriage sticks, the friction cancels the drive
         # (up to the breakaway level), so the drive acts only for the time it moves. A
@@ -385,11 +483,11 @@ def design_thresholds(
                 else np.abs(sig.column_cache.setdefault("sgn", [_sgn(sig.v)])[0])
             ]
         free = sig.column_cache["free"][0]
-        v_m = v_m * free[:, None]
-    if motion is not None:
-        # Where the load back-drives the screw the model's K1 and K2 are its
-        # back-driven ones; in the raising mode's equation that is a known extra drive.
-        v_m = v_m + _cached(sig, "back_v", motion.back_v)[:, None]
+    else:
+        free = sig.column_cache.setdefault("ones", [np.ones(u.size)])[0]
+    # Where the load back-drives the screw the model's K1 and K2 are its back-driven
+    # ones; in the raising mode's equation that is a known extra drive.
+    back = zeros if motion is None else _cached(sig, "back_v", motion.back_v)
     tau = theta["tau_s"]
     # The weight's and the friction's columns do not depend on the threshold or the
     # dead time: their window integrals are kept for each time constant and friction.
@@ -397,7 +495,25 @@ def design_thresholds(
     if key not in sig.column_cache:
         sig.column_cache[key] = [lag_increments(sig, tau, np.column_stack([weight, *fcols]))]
     shared = sig.column_cache[key][0]
-    drive = lag_increments(sig, tau, v_m)
+    if v_m is None:
+        # Compiled, one pass for every threshold (the threshold searches try dozens).
+        a, own_w, tail = _lag_weights(sig, tau)
+        shift = int(math.floor(d)) if d > 0 else 0
+        phi = d - shift if d > 0 and d - shift >= 1e-9 else 0.0
+        shift = min(shift, u.size)
+        if ("u_pad", shift) not in sig.column_cache:
+            sig.column_cache[("u_pad", shift)] = [
+                np.concatenate([np.zeros(shift + 1), u[: u.size - shift]])
+            ]
+        u_pad = sig.column_cache[("u_pad", shift)][0]
+        b0 = sig.bounds
+        drive = _lag_drives(
+            u_pad, dz, phi, emf, span, free, back, int(b0[0]), b0.size - 1, sig.window, a,
+            own_w, tail, tau,
+        )  # fmt: skip
+    else:
+        drive = lag_increments(sig, tau, (v_m * free + back)[:, None])
+        drive = np.repeat(drive, dz.size, axis=1)
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
         drive = drive - theta["gravity_v"] * shared[:, :1]
@@ -673,8 +789,29 @@ def sse_thresholds(
     for i in range(0, len(thresholds_v), THRESHOLD_BATCH):
         chunk = thresholds_v[i : i + THRESHOLD_BATCH]
         y, xs, _ = design_thresholds(sig, spec, theta, base, d, chunk)
-        out += [_lstsq(y, x)[1] for x in xs]
+        out += list(_sse_shared(y, xs[:, :, 0].T, xs[0, :, 1:]))
     return np.array(out)
+
+
+def _sse_shared(y: np.ndarray, drives: np.ndarray, shared: np.ndarray) -> np.ndarray:
+    """The least-squares error of ``y`` on ``[drives[:, i], shared]`` for each column
+    ``i`` at once: ``y`` and the drives projected off the shared columns' span (their
+    SVD, rank as :func:`numpy.linalg.lstsq` counts it), then one column each; a drive
+    with nothing left of it (a threshold above every sample) adds nothing."""
+    ry, rd = y, drives
+    if shared.shape[1]:
+        u, sv, _ = np.linalg.svd(shared, full_matrices=False)
+        tol = np.finfo(float).eps * max(shared.shape) * (sv[0] if sv.size else 0.0)
+        u = u[:, sv > tol]
+        ry = y - u @ (u.T @ y)
+        rd = drives - u @ (u.T @ drives)
+    yy = float(ry @ ry)
+    dd = np.einsum("ij,ij->j", rd, rd)
+    dy = rd.T @ ry
+    scale = np.einsum("ij,ij->j", drives, drives)
+    ok = dd > (np.finfo(float).eps * max(drives.shape)) ** 2 * np.maximum(scale, 1e-300)
+    gain = np.where(ok, dy**2 / np.where(ok, dd, 1.0), 0.0)
+    return np.maximum(yy - gain, 0.0)
 
 
 def fit_model(

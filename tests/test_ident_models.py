@@ -25,6 +25,7 @@ from telesurg_ident.models import (
     Fit,
     ModelSpec,
     _lstsq,
+    _sse_shared,
     delayed,
     design,
     design_thresholds,
@@ -138,6 +139,65 @@ def test_lag_increments_of_a_constant_drive_are_the_analytic_travel(tau_s: float
 
     got = lag_increments(sig, tau_s, cols)[:, 0]
     np.testing.assert_allclose(got, x(b[1:]) - x(b[:-1]), rtol=1e-10)
+
+
+def lag_by_sample(sig, tau_s: float, c: np.ndarray) -> np.ndarray:
+    """The windows' travel of ``tau v' + v = c`` sample by sample (the reference for
+    the window sums): ``v[k+1] = a v[k] + (1 - a) c[k]``, each sample travelling
+    ``c dt + (v - c) tau (1 - a)``, from rest at sample 0."""
+    a = math.exp(-sig.dt / tau_s)
+    v, x = 0.0, np.zeros(c.size + 1)
+    for k in range(c.size):
+        x[k + 1] = x[k] + c[k] * sig.dt + (v - c[k]) * tau_s * (1.0 - a)
+        v = a * v + (1.0 - a) * c[k]
+    b = sig.bounds
+    return x[b[1:]] - x[b[:-1]]
+
+
+def test_lag_increments_of_any_column_are_the_sample_by_sample_lag() -> None:
+    rec = ramp_recording()
+    sig = signals(rec, window_s=0.05)
+    cols = np.random.default_rng(3).normal(size=(sig.u.size, 3))
+    got = lag_increments(sig, 4e-3, cols)
+    for i in range(3):
+        np.testing.assert_allclose(got[:, i], lag_by_sample(sig, 4e-3, cols[:, i]), rtol=1e-9)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.006, 0.0234])
+def test_the_compiled_drive_is_the_masked_delayed_input_through_the_lag(delay_s: float) -> None:
+    """The drive column of :func:`design_thresholds` (compiled, all thresholds in one
+    pass) against its definition written out: ``delayed(u * (|u| >= dz))`` through the
+    sample-by-sample lag, for thresholds below, inside and above the input's range and
+    with a dead time of whole and fractional samples."""
+    rec = ramp_recording()
+    sig = signals(rec, window_s=0.05)
+    rng = np.random.default_rng(5)
+    sig = replace(sig, u=rng.uniform(-6.0, 6.0, sig.u.size))
+    spec = ModelSpec("paper", ("transport_delay",))
+    theta = {"tau_s": 3e-3, "delay_s": delay_s, "deadzone_v": 0.0}
+    dzs = [0.0, 1.3, 4.99, 7.0]
+    d = delay_s / sig.dt
+    _, xs, names = design_thresholds(sig, spec, theta, {"weight_back": 0.5}, d, dzs)
+    assert names[0] == "inv_k1"
+    for dz, x in zip(dzs, xs, strict=True):
+        want = lag_by_sample(sig, 3e-3, delayed(sig.u * (np.abs(sig.u) >= dz), d))
+        np.testing.assert_allclose(x[:, 0], want, rtol=1e-9, atol=1e-15)
+    assert np.all(xs[-1][:, 0] == 0.0)  # above every sample: no drive at all
+
+
+def test_the_shared_column_errors_are_least_squares_per_drive() -> None:
+    """:func:`_sse_shared` (one projection for all drives) against one least-squares
+    solve per drive, with a drive that is all zeros, a shared column that is all
+    zeros (rank below its width) and no shared columns."""
+    rng = np.random.default_rng(7)
+    y = rng.normal(size=200)
+    drives = rng.normal(size=(200, 3))
+    drives[:, 1] = 0.0
+    shared = rng.normal(size=(200, 3))
+    shared[:, 2] = 0.0
+    for sh in (shared, shared[:, :2], shared[:, :0]):
+        want = [_lstsq(y, np.column_stack([drives[:, i], sh]))[1] for i in range(3)]
+        np.testing.assert_allclose(_sse_shared(y, drives, sh), want, rtol=1e-10)
 
 
 # ------------------------------------------------- the regression, on the plant
