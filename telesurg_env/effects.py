@@ -90,6 +90,10 @@ class Effect:
     #: Regression amplitudes, ``(column name, field)``: friction levels (V) that enter
     #: the model linearly, each with the column :meth:`columns` returns.
     amplitudes: ClassVar[tuple[tuple[str, str], ...]] = ()
+    #: Amplitude columns that must each be a measurable level for a fit to be this
+    #: effect (at least the identification's ``min_level_v``; below it a level sits at
+    #: the bottom of its range, 0 V): empty, any one of :attr:`amplitudes` suffices.
+    essential: ClassVar[tuple[str, ...]] = ()
     #: Effects of one family are nested in its simplest member (a constant friction
     #: level is Stribeck friction without the bump, asymmetric friction with equal
     #: sides): pairs within a family say nothing new, and a bigger member must beat
@@ -348,6 +352,10 @@ class AsymmetricFriction(Effect):
         ("positive", "positive_v"),
         ("negative", "negative_v"),
     )
+    #: Both sides: friction one way only is not a friction that differs by direction
+    #: but an offset of the drive, which the weight's term (on z) or the deadzone
+    #: stands in for (:meth:`hint`).
+    essential: ClassVar[tuple[str, ...]] = ("positive", "negative")
     family: ClassVar[str | None] = "level"
     direction_dependent: ClassVar[bool] = True
     polish_on_motion: ClassVar[bool] = True

@@ -220,13 +220,19 @@ def segment_gain(
 
 def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
     """The fit's nonlinear parameters that sit at an end of their search range, and
-    ``"level"`` when its friction levels all sit at the bottom of theirs (a friction
-    under ``min_level_v`` is a stand-in for some other misfit, not a measurement)."""
+    ``"level"`` when its friction levels all sit at the bottom of theirs, or one of
+    those an effect declares :attr:`~telesurg_env.effects.Effect.essential` does (a
+    friction under ``min_level_v`` is a stand-in for some other misfit, not a
+    measurement)."""
     out = []
     cols = [col for e in fit.spec.effects for col, _ in EFFECTS[e].amplitudes]
     if cols and fit.spec.nominal == "paper":
         k1 = 1.0 / fit.beta["inv_k1"] if fit.beta.get("inv_k1") else math.inf
-        if max(-fit.beta[c] * k1 for c in cols) < settings.min_level_v:
+        need = [c for e in fit.spec.effects for c in EFFECTS[e].essential]
+        level = {c: -fit.beta[c] * k1 for c in cols}
+        if max(level.values()) < settings.min_level_v or any(
+            level[c] < settings.min_level_v for c in need
+        ):
             out.append("level")
     for key, (lo, hi) in search_ranges(fit.spec, sig).items():
         if key not in fit.theta:

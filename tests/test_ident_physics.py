@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from telesurg_env.effects import (
+    AsymmetricFriction,
     CoulombFriction,
     CurrentLimit,
     Effect,
@@ -317,6 +318,11 @@ def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
     assert at_edge(true_fit(CoulombFriction(level_v=0.5)), sig, Settings()) == []
     stribeck = StribeckFriction(running_v=0.1, breakaway_excess_v=2.0, stribeck_velocity_m_s=2.5e-3)
     assert at_edge(true_fit(stribeck), sig, Settings()) == []
+    # Friction that differs by direction needs both sides: one way only is an offset.
+    one_way = AsymmetricFriction(positive_v=0.2, negative_v=0.0)
+    assert at_edge(true_fit(one_way), sig, Settings()) == ["level"]
+    both = AsymmetricFriction(positive_v=1.2, negative_v=0.15)
+    assert at_edge(true_fit(both), sig, Settings()) == []
 
 
 def test_too_little_motion_cannot_decide_anything() -> None:
