@@ -28,7 +28,7 @@ __all__ = ["CommandTrace", "command_trace", "command_traces", "episode_command_t
 _TIME_TOL = 1e-9
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _hold_newest_sent(
     values: np.ndarray, sent: np.ndarray, due: np.ndarray, initial: np.ndarray, out: np.ndarray
 ) -> None:

@@ -315,7 +315,7 @@ def min_jerk(tau: np.ndarray) -> np.ndarray:
     return _profile(_unit(tau))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def _voluntary_rows(
     onset: np.ndarray,
     start: np.ndarray,

@@ -40,7 +40,7 @@ from telesurg_env.params import AxisParams
 from telesurg_env.sensors import ENCODER_MODES, encoder_count
 from telesurg_env.streams import Streams
 
-__all__ = ["AxisSimulator", "BatchedAxisSimulator", "Replay", "StepResult"]
+__all__ = ["AxisSimulator", "BatchedAxisSimulator", "Replay", "StepResult", "on_threads"]
 
 #: Tolerance, as a fraction of a period, when mapping a time to a control step.
 _TIME_TOL = 1e-9
@@ -454,6 +454,20 @@ class AxisSimulator(_AxisLinks):
         return t
 
 
+def on_threads(threads: int, run: Any, *args: Any) -> Any:
+    """``run(*args, threads)`` with numba's thread count set to ``threads`` for the
+    call and restored after it (a compiled ``prange`` over ``threads`` chunks then has
+    one thread per chunk, whatever the caller's setting)."""
+    outer = numba.get_num_threads()
+    if outer == threads:
+        return run(*args, threads)
+    numba.set_num_threads(threads)
+    try:
+        return run(*args, threads)
+    finally:
+        numba.set_num_threads(outer)
+
+
 class BatchedAxisSimulator(_AxisLinks):
     """N axes of the lead-screw plant, with their links: arrays in, arrays out.
 
@@ -646,18 +660,10 @@ class BatchedAxisSimulator(_AxisLinks):
         # A new block each period, one row per quantity: its rows are the result's
         # arrays, never overwritten by a later period.
         out = np.empty((8, self.n))
-        threads = self.threads
-        if threads == 1:
+        if self.threads == 1:
             self._step(volts, out)
         else:
-            outer = numba.get_num_threads()
-            if outer != threads:
-                numba.set_num_threads(threads)
-            try:
-                self._step(volts, out, threads)
-            finally:
-                if outer != threads:
-                    numba.set_num_threads(outer)
+            on_threads(self.threads, self._step, volts, out)
         if self._ring:
             self._g += 1
             self.k += 1

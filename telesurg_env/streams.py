@@ -71,7 +71,7 @@ def _mix(x: np.uint64, y: np.uint64) -> np.uint64:
     return result ^ (result >> _XSHIFT)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _mix_pools(words: np.ndarray, starts: np.ndarray, pool_size: int) -> np.ndarray:
     """The entropy pools of ``starts.size - 1`` seed sequences: row ``r`` mixes the
     assembled entropy ``words[starts[r]:starts[r + 1]]`` (uint32) as
@@ -100,7 +100,7 @@ def _mix_pools(words: np.ndarray, starts: np.ndarray, pool_size: int) -> np.ndar
     return pools
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _state_words(pools: np.ndarray, n_words: int) -> np.ndarray:
     """``SeedSequence.generate_state(n_words, np.uint32)`` of each pool (one per row)."""
     out = np.empty((pools.shape[0], n_words), dtype=np.uint32)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba
@@ -10,6 +12,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import prange
 
 from telesurg_env.command import command_traces
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
@@ -23,7 +26,7 @@ from telesurg_env.observation import (
     REFERENCE,
     ObservationLayout,
 )
-from telesurg_env.simulator import BatchedAxisSimulator
+from telesurg_env.simulator import BatchedAxisSimulator, on_threads
 from telesurg_env.streams import Streams, fresh_many
 
 __all__ = ["INFO_KEYS", "LeadScrewVectorEnv"]
@@ -65,19 +68,37 @@ def _fill_obs(
     received_mm: np.ndarray,
     at: np.ndarray,
     hist: int,
+    stride: int,
     last_action: np.ndarray,
 ) -> None:
     """Each copy's observation (:mod:`telesurg_env.observation`'s layout, as the single
-    env builds it): ``at[b]`` is copy ``b``'s index in the flat received trace."""
+    env builds it): ``at[b]`` is copy ``b``'s index in the flat received trace, whose
+    consecutive steps are ``stride`` apart."""
+    _obs_rows(0, obs.shape[0], obs, encoder_m, received_mm, at, hist, stride, last_action)
+
+
+@numba.njit(cache=True)
+def _obs_rows(
+    first: int,
+    stop: int,
+    obs: np.ndarray,
+    encoder_m: np.ndarray,
+    received_mm: np.ndarray,
+    at: np.ndarray,
+    hist: int,
+    stride: int,
+    last_action: np.ndarray,
+) -> None:
+    """Copies ``first`` to ``stop - 1`` of :func:`_fill_obs`."""
     bound = POSITION_BOUND_MM
-    for b in range(obs.shape[0]):
+    for b in range(first, stop):
         enc_mm = min(max(encoder_m[b] * MM_PER_M, -bound), bound)
         ref = received_mm[at[b]]
         obs[b, ENCODER] = enc_mm
         obs[b, REFERENCE] = ref
         obs[b, ERROR] = ref - enc_mm
         for j in range(hist):
-            obs[b, HISTORY_START + j] = received_mm[at[b] - 1 - j]
+            obs[b, HISTORY_START + j] = received_mm[at[b] - (1 + j) * stride]
         obs[b, HISTORY_START + hist] = last_action[b]
 
 
@@ -99,7 +120,9 @@ _SURGEON, _RECEIVED, _TRUE_ERROR, _RECEIVED_ERROR, _POWER, _REWARD, _TIME = rang
 
 
 @numba.njit(cache=True)
-def _fill_step(
+def _step_rows(
+    first: int,
+    stop: int,
     x: np.ndarray,
     electrical_j: np.ndarray,
     k: np.ndarray,
@@ -114,23 +137,19 @@ def _fill_step(
     horizon: int,
     encoder_m: np.ndarray,
     hist: int,
+    stride: int,
     last_action: np.ndarray,
     hit: np.ndarray,
     block: np.ndarray,
     truncated: np.ndarray,
     done: np.ndarray,
     obs: np.ndarray,
+    at: np.ndarray,
 ) -> bool:
-    """What a step reports for each copy ``b`` at its step ``k[b]``, in one pass: the
-    rows of ``block`` (the surgeon, the received reference, both errors, the power,
-    the reward, the time), ``truncated``, ``done`` (``hit`` or truncated; returns
-    whether any is) and the observations (:func:`_fill_obs`).
-    The reward is the single env's: ``-(e / error_scale)^2 - power_penalty
-    max(P, 0) / power_scale``, ``e`` the error to the surgeon or to the received
-    reference (``use_surgeon``)."""
-    at = row + k
+    """Copies ``first`` to ``stop - 1`` of :func:`_fill_step` (``at``: scratch of N)."""
     any_done = False
-    for b in range(x.size):
+    for b in range(first, stop):
+        at[b] = row[b] + k[b] * stride
         surgeon = surgeon_m[at[b]]
         received = received_mm[at[b]] * M_PER_MM
         err = surgeon - x[b]
@@ -147,8 +166,135 @@ def _fill_step(
         truncated[b] = k[b] >= horizon
         done[b] = hit[b] or truncated[b]
         any_done = any_done or done[b]
-    _fill_obs(obs, encoder_m, received_mm, at, hist, last_action)
+    _obs_rows(first, stop, obs, encoder_m, received_mm, at, hist, stride, last_action)
     return any_done
+
+
+@numba.njit(cache=True)
+def _fill_step(
+    x: np.ndarray,
+    electrical_j: np.ndarray,
+    k: np.ndarray,
+    row: np.ndarray,
+    surgeon_m: np.ndarray,
+    received_mm: np.ndarray,
+    dt: float,
+    inv_dt: float,
+    inv_err2: float,
+    power_w: float,
+    use_surgeon: bool,
+    horizon: int,
+    encoder_m: np.ndarray,
+    hist: int,
+    stride: int,
+    last_action: np.ndarray,
+    hit: np.ndarray,
+    block: np.ndarray,
+    truncated: np.ndarray,
+    done: np.ndarray,
+    obs: np.ndarray,
+) -> bool:
+    """What a step reports for each copy ``b`` at its step ``k[b]``, in one pass: the
+    rows of ``block`` (the surgeon, the received reference, both errors, the power,
+    the reward, the time), ``truncated``, ``done`` (``hit`` or truncated; returns
+    whether any is) and the observations (:func:`_fill_obs`).
+    The reward is the single env's: ``-(e / error_scale)^2 - power_penalty
+    max(P, 0) / power_scale``, ``e`` the error to the surgeon or to the received
+    reference (``use_surgeon``)."""
+    return _step_rows(
+        0,
+        x.size,
+        x,
+        electrical_j,
+        k,
+        row,
+        surgeon_m,
+        received_mm,
+        dt,
+        inv_dt,
+        inv_err2,
+        power_w,
+        use_surgeon,
+        horizon,
+        encoder_m,
+        hist,
+        stride,
+        last_action,
+        hit,
+        block,
+        truncated,
+        done,
+        obs,
+        np.empty(x.size, dtype=np.int64),
+    )
+
+
+@numba.njit(cache=True, parallel=True)
+def _fill_step_threads(
+    x: np.ndarray,
+    electrical_j: np.ndarray,
+    k: np.ndarray,
+    row: np.ndarray,
+    surgeon_m: np.ndarray,
+    received_mm: np.ndarray,
+    dt: float,
+    inv_dt: float,
+    inv_err2: float,
+    power_w: float,
+    use_surgeon: bool,
+    horizon: int,
+    encoder_m: np.ndarray,
+    hist: int,
+    stride: int,
+    last_action: np.ndarray,
+    hit: np.ndarray,
+    block: np.ndarray,
+    truncated: np.ndarray,
+    done: np.ndarray,
+    obs: np.ndarray,
+    n_threads: int,
+) -> bool:
+    """:func:`_fill_step` with the copies split into ``n_threads`` contiguous chunks,
+    one per thread (numba's ``prange``; each copy's numbers are the same)."""
+    n = x.size
+    chunk = (n + n_threads - 1) // n_threads
+    at = np.empty(n, dtype=np.int64)
+    ended = np.zeros(n_threads, dtype=np.bool_)
+    for j in prange(n_threads):
+        ended[j] = _step_rows(
+            j * chunk,
+            min(n, (j + 1) * chunk),
+            x,
+            electrical_j,
+            k,
+            row,
+            surgeon_m,
+            received_mm,
+            dt,
+            inv_dt,
+            inv_err2,
+            power_w,
+            use_surgeon,
+            horizon,
+            encoder_m,
+            hist,
+            stride,
+            last_action,
+            hit,
+            block,
+            truncated,
+            done,
+            obs,
+            at,
+        )
+    return bool(ended.any())
+
+
+@functools.cache
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """The worker threads that draw parts of a reset wave beside the caller's thread
+    (one pool per size, shared by the envs, started on first use)."""
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="telesurg-reset")
 
 
 def _where(mask: np.ndarray, chosen: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
@@ -264,12 +410,15 @@ class LeadScrewVectorEnv(VectorEnv):
         self._use_surgeon = cfg.reward_target == "surgeon"
         self._supply_v = self.params.supply_v
         n, w = self.horizon, self.horizon + 1
-        # Per-copy traces, flattened row by row so that a copy's value at its own step
-        # is one np.take (copies step in lockstep only until their first autoreset).
+        # Per-copy traces in one flat array, step by step: copy b's value at its step
+        # k is at row[b] + k N. Copies in lockstep (all of them until their first
+        # autoreset, and a wave's restarts) then read consecutive numbers each step, not
+        # one number from each of N rows of a copy-by-copy table (where each copy's read
+        # falls on its own page of memory: 2.5 times as slow at N = 1024).
         self._width = w + self._hist
         self._surgeon = np.zeros(num_envs * self._width)
         self._received_mm = np.zeros(num_envs * self._width)
-        self._row = np.arange(num_envs) * self._width + self._hist
+        self._row = self._hist * num_envs + np.arange(num_envs)
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._last_action = np.zeros(num_envs)
         self._autoreset = np.zeros(num_envs, dtype=bool)
@@ -290,10 +439,29 @@ class LeadScrewVectorEnv(VectorEnv):
     def _reset_many(self, rows: np.ndarray) -> None:
         """Start a new episode of the copies ``rows``: their command channels drawn
         together (:func:`~telesurg_env.command.command_traces`), each from its own
-        streams (built together: :func:`~telesurg_env.streams.fresh_many`)."""
+        streams (built together: :func:`~telesurg_env.streams.fresh_many`). On
+        ``num_threads`` threads the rows are split into that many contiguous parts,
+        each drawn by one thread (the rows are independent: the same numbers; numpy's
+        array work and the compiled loops release Python's lock)."""
+        threads = max(1, min(self.sim.threads, rows.size))
+        if threads == 1:
+            rngs = self._draw_rows(rows)
+        else:
+            parts = np.array_split(rows, threads)
+            later = [_pool(threads - 1).submit(self._draw_rows, part) for part in parts[1:]]
+            rngs = self._draw_rows(parts[0])
+            for job in later:
+                rngs += job.result()
+        self._episodes[rows] += 1
+        self.sim.reset_many(rows, rngs, 0.0)
+        self._k[rows] = 0
+        self._last_action[rows] = 0.0
+
+    def _draw_rows(self, rows: np.ndarray) -> list[Any]:
+        """The new episodes' command traces of the copies ``rows`` (distinct, sorted),
+        written into their rows of the flat traces; returns their streams."""
         episodes = self._episodes
         rngs = fresh_many([Streams.child(self._rngs[b], int(episodes[b])) for b in rows])
-        episodes[rows] += 1
         surgeon, received = command_traces(
             self.config.reference,
             n_steps=self.horizon,
@@ -305,16 +473,16 @@ class LeadScrewVectorEnv(VectorEnv):
         h, w = self._hist, self._width
         rec_mm = np.multiply(received, MM_PER_M, out=received)  # a new array: ours
         np.clip(rec_mm, -POSITION_BOUND_MM, POSITION_BOUND_MM, out=rec_mm)
-        # ``rows`` are distinct and sorted: all of them is every row (a slice copies
-        # faster than a gather).
-        at = slice(None) if rows.size == self.num_envs else rows
+        # Consecutive rows (every row, or a thread's part) are a slice: it copies
+        # faster than a gather.
+        at: slice | np.ndarray = rows
+        if rows.size and int(rows[-1]) - int(rows[0]) + 1 == rows.size:
+            at = slice(int(rows[0]), int(rows[-1]) + 1)
         for flat, trace in ((self._surgeon, surgeon), (self._received_mm, rec_mm)):
-            table = flat.reshape(self.num_envs, w)
-            table[at, :h] = trace[:, :1]
-            table[at, h:] = trace
-        self.sim.reset_many(rows, rngs, 0.0)
-        self._k[rows] = 0
-        self._last_action[rows] = 0.0
+            table = flat.reshape(w, self.num_envs)
+            table[:h, at] = trace[:, :1].T
+            table[h:, at] = trace.T
+        return rngs
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -342,7 +510,7 @@ class LeadScrewVectorEnv(VectorEnv):
         that have just been reset."""
         x = self.sim.x.copy()
         zeros = np.zeros(self.num_envs)
-        at = self._row + self._k
+        at = self._row + self._k * self.num_envs
         surgeon = np.take(self._surgeon, at)
         received = np.take(self._received_mm, at) * M_PER_MM
         return {
@@ -371,10 +539,10 @@ class LeadScrewVectorEnv(VectorEnv):
         return {**info, **{names[key]: mask.copy() for key in info}}
 
     def _obs(self, at: np.ndarray | None = None) -> np.ndarray:
-        """The observations; ``at``: each copy's index in the flat traces (its row's
-        start plus its step), when the caller has it."""
+        """The observations; ``at``: each copy's index in the flat traces (its start
+        plus its step times N), when the caller has it."""
         if at is None:
-            at = self._row + self._k
+            at = self._row + self._k * self.num_envs
         obs = np.empty((self.num_envs, self.layout.size), dtype=np.float32)
         _fill_obs(
             obs,
@@ -382,6 +550,7 @@ class LeadScrewVectorEnv(VectorEnv):
             self._received_mm,
             at,
             self._hist,
+            self.num_envs,
             self._last_action,
         )
         return obs
@@ -421,7 +590,7 @@ class LeadScrewVectorEnv(VectorEnv):
         block = np.empty((7, n))
         truncated, done = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         obs = np.empty((n, self.layout.size), dtype=np.float32)
-        any_done = _fill_step(
+        fill_args = (
             x,
             e_el,
             k,
@@ -436,6 +605,7 @@ class LeadScrewVectorEnv(VectorEnv):
             self.horizon,
             np.ascontiguousarray(self.sim.encoder_reading()),
             self._hist,
+            self.num_envs,
             a,
             hit,
             block,
@@ -443,6 +613,10 @@ class LeadScrewVectorEnv(VectorEnv):
             done,
             obs,
         )
+        if self.sim.threads == 1:
+            any_done = _fill_step(*fill_args)
+        else:
+            any_done = on_threads(self.sim.threads, _fill_step_threads, *fill_args)
         rewards = block[_REWARD]
         terminated = hit
         if restarting:
