@@ -7,9 +7,10 @@ step splits the copies over numba's threads). Each figure is the best of ``--rep
 runs. The batched run is ``--batched-steps`` steps from a reset: by default one whole
 1000-step episode and the wave of autoresets that ends it.
 
-``--breakdown`` adds where the batched run's time goes (one thread): one reset wave of
-all copies, the compiled kernel alone over the run's steps, and the rest (the env's
-own bookkeeping around the kernel).
+``--breakdown`` adds where the batched run's time goes, on one thread (``breakdown``)
+and on ``--threads`` (``breakdown_threads``): one reset wave of all copies, the
+compiled kernel alone over the run's steps, and the rest (the env's own bookkeeping
+around the kernel).
 
 SB3's ``VecEnv`` over the batched env (``agents.vec_env.TeleSurgVecEnv``) is measured
 the same way, with every info key in each copy's info dict and with ``info_keys=()``.
@@ -93,10 +94,10 @@ def _sb3_adapter(num_envs: int, n_steps: int, repeats: int, info_keys: Any) -> f
     return best
 
 
-def _breakdown(num_envs: int, n_steps: int, repeats: int) -> dict[str, float]:
-    """Seconds of one batched run (one thread): the whole run, one reset wave of every
-    copy, the compiled kernel alone over the run's steps, and the rest."""
-    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs)
+def _breakdown(num_envs: int, n_steps: int, repeats: int, threads: int = 1) -> dict[str, float]:
+    """Seconds of one batched run on ``threads``: the whole run, one reset wave of
+    every copy, the compiled kernel alone over the run's steps, and the rest."""
+    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs, num_threads=threads)
     venv = envs.unwrapped
     actions = _actions(num_envs, n_steps)
     volts = actions[:, :, 0].astype(np.float64) * venv.params.supply_v
@@ -263,6 +264,10 @@ def main() -> None:
         result["batched_threads_over_single"] = round(threaded / telesurg, 1)
     if args.breakdown:
         result["breakdown"] = _breakdown(args.num_envs, args.batched_steps, args.repeats)
+        if args.threads > 1:
+            result["breakdown_threads"] = _breakdown(
+                args.num_envs, args.batched_steps, args.repeats, args.threads
+            )
     for name, keys in (("sb3_adapter", None), ("sb3_adapter_no_info", ())):
         speed = _sb3_adapter(args.num_envs, args.batched_steps, args.repeats, keys)
         result[f"{name}_env_steps_per_s"] = round(speed)

@@ -162,8 +162,9 @@ def test_batched_reset_waves_draw_each_copys_trace_to_the_bit(kwargs: dict[str, 
     hist, width = env._hist, env._width
 
     def check(episode: int) -> None:
-        surgeon = env._surgeon.reshape(n_envs, width)[:, hist:]
-        received_mm = env._received_mm.reshape(n_envs, width)[:, hist:]
+        # The flat traces are stored step by step (copy b's step k at (hist + k) N + b).
+        surgeon = env._surgeon.reshape(width, n_envs)[hist:].T
+        received_mm = env._received_mm.reshape(width, n_envs)[hist:].T
         single = gym.make("TeleSurg/LeadScrew-v0", max_episode_steps=horizon, **kwargs)
         for i in range(n_envs):
             single.reset(seed=seed + i)

@@ -326,10 +326,13 @@ class LeadScrewVectorEnv(VectorEnv):
     autoreset_mode : AutoresetMode or str
         ``"NextStep"`` (default) or ``"SameStep"``.
     num_threads : int
-        Threads the compiled step splits the copies over (1 to
-        ``numba.config.NUMBA_NUM_THREADS``, default 1: see
-        :class:`~telesurg_env.simulator.BatchedAxisSimulator`); the results do not
-        depend on it.
+        Threads the copies are split over (1 to ``numba.config.NUMBA_NUM_THREADS``,
+        default 1): in the compiled step (see
+        :class:`~telesurg_env.simulator.BatchedAxisSimulator`), the compiled
+        bookkeeping pass and the reset wave's draws. The results do not depend on it.
+        Two threads help only on idle cores: each step's parallel passes end at a
+        barrier, so a thread that another process holds off its core stalls every
+        step.
     **kwargs
         The single env's keyword arguments (validated the same way).
 
