@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -290,10 +291,15 @@ def _fill_step_threads(
     return bool(ended.any())
 
 
-@functools.cache
 def _pool(workers: int) -> ThreadPoolExecutor:
     """The worker threads that draw parts of a reset wave beside the caller's thread
-    (one pool per size, shared by the envs, started on first use)."""
+    (one pool per size and process, shared by the envs, started on first use: a
+    forked child gets its own, as its parent's threads are not in it)."""
+    return _pool_of(workers, os.getpid())
+
+
+@functools.cache
+def _pool_of(workers: int, pid: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="telesurg-reset")
 
 
