@@ -4,8 +4,10 @@ Measures env steps per second through ``gym.make`` for ``TeleSurg/LeadScrew-v0``
 Gymnasium's ``Pendulum-v1`` with the same loop and pre-drawn actions, and the batched
 ``LeadScrewVectorEnv`` at N copies, on one thread and on ``--threads`` (its compiled
 step splits the copies over numba's threads). Each figure is the best of ``--repeats``
-runs. The batched run is ``--batched-steps`` steps from a reset: by default one whole
-1000-step episode and the wave of autoresets that ends it.
+runs; these four are taken in interleaved rounds (one run of each per round), so that
+a ratio compares runs made under the same load. The batched run is ``--batched-steps``
+steps from a reset: by default one whole 1000-step episode and the wave of autoresets
+that ends it.
 
 ``--breakdown`` adds where the batched run's time goes, on one thread (``breakdown``)
 and on ``--threads`` (``breakdown_threads``): one reset wave of all copies, the
@@ -38,11 +40,11 @@ import numpy as np
 import telesurg_env  # noqa: F401
 
 
-def _single(env_id: str, n_steps: int, repeats: int, **kwargs: Any) -> float:
+def _single(env_id: str, n_steps: int, repeats: int, seed: int = 0, **kwargs: Any) -> float:
     env = gym.make(env_id, **kwargs)
     actions = np.random.default_rng(0).uniform(-1, 1, size=(n_steps, 1)).astype(np.float32)
     best = 0.0
-    for r in range(repeats):
+    for r in range(seed, seed + repeats):
         env.reset(seed=r)
         t0 = time.perf_counter()
         for a in actions:
@@ -59,11 +61,11 @@ def _actions(num_envs: int, n_steps: int) -> np.ndarray:
     return actions.astype(np.float32)
 
 
-def _batched(num_envs: int, n_steps: int, repeats: int, threads: int) -> float:
+def _batched(num_envs: int, n_steps: int, repeats: int, threads: int, seed: int = 0) -> float:
     envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs, num_threads=threads)
     actions = _actions(num_envs, n_steps)
     best = 0.0
-    for r in range(repeats):
+    for r in range(seed, seed + repeats):
         envs.reset(seed=r)
         t0 = time.perf_counter()
         for a in actions:
@@ -234,7 +236,11 @@ def main() -> None:
         "numba's NUMBA_NUM_THREADS)",
     )
     p.add_argument(
-        "--repeats", type=int, default=3, help="runs per figure; the best counts (default: 3)"
+        "--repeats",
+        type=int,
+        default=5,
+        help="runs per figure, the headline figures in interleaved rounds; the best "
+        "counts (default: 5)",
     )
     p.add_argument("--breakdown", action="store_true", help="add where the batched run's time goes")
     p.add_argument("--json", action="store_true", help="print one JSON object only")
@@ -245,9 +251,24 @@ def main() -> None:
     if not 1 <= args.threads <= most:
         p.error(f"--threads must be in [1, {most}], got {args.threads}")
     load_before = os.getloadavg()[0]
-    telesurg = _single("TeleSurg/LeadScrew-v0", args.steps, args.repeats)
-    pendulum = _single("Pendulum-v1", args.steps, args.repeats)
-    batched = _batched(args.num_envs, args.batched_steps, args.repeats, 1)
+    # The headline figures in rounds, each round one run of every figure, the best of
+    # each over the rounds: on a shared machine the speed swings by 2x over tens of
+    # seconds, and figures measured one after another would be taken in different
+    # swings (a ratio of a fast single-env run to a slow batched one, or the reverse).
+    runs: dict[str, Any] = {
+        "telesurg": lambda r: _single("TeleSurg/LeadScrew-v0", args.steps, 1, seed=r),
+        "pendulum": lambda r: _single("Pendulum-v1", args.steps, 1, seed=r),
+        "batched": lambda r: _batched(args.num_envs, args.batched_steps, 1, 1, seed=r),
+    }
+    if args.threads > 1:
+        runs["threaded"] = lambda r: _batched(
+            args.num_envs, args.batched_steps, 1, args.threads, seed=r
+        )
+    best = {name: 0.0 for name in runs}
+    for r in range(args.repeats):
+        for name, run in runs.items():
+            best[name] = max(best[name], run(r))
+    telesurg, pendulum, batched = best["telesurg"], best["pendulum"], best["batched"]
     result: dict[str, Any] = {
         "telesurg_steps_per_s": round(telesurg),
         "pendulum_steps_per_s": round(pendulum),
@@ -258,7 +279,7 @@ def main() -> None:
         "batched_over_single": round(batched / telesurg, 1),
     }
     if args.threads > 1:
-        threaded = _batched(args.num_envs, args.batched_steps, args.repeats, args.threads)
+        threaded = best["threaded"]
         result["batched_threads"] = args.threads
         result["batched_threads_env_steps_per_s"] = round(threaded)
         result["batched_threads_over_single"] = round(threaded / telesurg, 1)
