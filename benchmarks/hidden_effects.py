@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -372,12 +373,26 @@ def timing_case(seed: int, effect: str | None) -> dict:
         found = rep["effects"][0]["name"] if rep["effects"] else None
     except Undecidable:
         found = "cannot decide"
+    seconds = time.process_time() - t0
+    # The yardstick, in the same process: one simulation of the record by the env's
+    # kernel (the axis with a Coulomb friction, so with the substeps most candidates
+    # take), the best of three. The CPU seconds swing with the machine (by a third
+    # here between runs); the workflow's cost in such simulations does not.
+    rec = case.recording
+    sim = AxisSimulator(paper_axis(nz.axis), dt=rec.dt, effects=[CoulombFriction(level_v=1.0)])
+    one = math.inf
+    for _ in range(3):
+        t1 = time.process_time()
+        sim.replay(rec.u, x0_m=float(rec.x[0]))
+        one = min(one, time.process_time() - t1)
     return {
         "seed": seed,
         "truth": effect,
         "found": found,
-        "samples": case.recording.n,
-        "seconds": time.process_time() - t0,
+        "samples": rec.n,
+        "seconds": seconds,
+        "replay_seconds": one,
+        "replays_worth": seconds / one,
     }
 
 
@@ -419,8 +434,8 @@ def main() -> None:
         type=int,
         default=0,
         help="instead of the benchmark, time the workflow on this many cases made exactly "
-        "60 s at 1 kHz (one per effect in turn, then no effect; one worker, CPU seconds) "
-        "and exit",
+        "60 s at 1 kHz (one per effect in turn, then no effect; one worker, CPU seconds, "
+        "and the same in simulations of the record by the env's kernel) and exit",
     )
     args = p.parse_args()
     if args.first_seed < 0:
@@ -433,9 +448,12 @@ def main() -> None:
         for i in tqdm(range(args.timing), disable=args.quiet, desc="60 s at 1 kHz"):
             timed.append(timing_case(args.first_seed + i, kinds[i % len(kinds)]))
         secs = [r["seconds"] for r in timed]
+        worth = [r["replays_worth"] for r in timed]
         out_t = {
             "median_seconds_60s_1khz": float(np.median(secs)),
             "max_seconds_60s_1khz": float(np.max(secs)),
+            "median_replays_worth": float(np.median(worth)),
+            "median_replay_seconds": float(np.median([r["replay_seconds"] for r in timed])),
             "cases": timed,
         }
         text_t = json.dumps(out_t, indent=1)
