@@ -256,17 +256,14 @@ def _lag_drives(
     ``emf[k] +- span`` (a current limit's constant-current mode; ``span = inf``:
     none), times ``free[k]``, plus ``back[k]``."""
     m = dz.size
-    out = np.empty((n_w, m))
-    # Each window's sums run over its samples in order, whatever the loop nest: the
-    # thresholds innermost when there are several (one pass over the input).
-    v = np.zeros(m)  # the lag's state at the next window start
-    acc_own, acc_next = np.zeros(m), np.zeros(m)
+    # Each window's sums run over its samples in order, the thresholds innermost (one
+    # pass over the input for all of them).
+    own, into_next, v_first = np.zeros((n_w, m)), np.zeros((n_w, m)), np.zeros(m)
     for s in range(first):
         for i in range(m):
             g = _drive(u_pad[s + 1], u_pad[s], dz[i], phi, emf[s], span, free[s], back[s])
-            v[i] += a ** (first - 1 - s) * g
-    v *= 1.0 - a
-    a_w = a**w
+            v_first[i] += a ** (first - 1 - s) * g
+    acc_own, acc_next = np.zeros(m), np.zeros(m)
     for j in range(n_w):
         lo = first + j * w
         acc_own[:] = 0.0
@@ -286,10 +283,9 @@ def _lag_drives(
                 g = _drive(u0, u1, dz[i], phi, e, span, f, bk)
                 acc_own[i] += g * wo
                 acc_next[i] += g * wt
-        for i in range(m):
-            out[j, i] = acc_own[i] + tau_s * (1.0 - a_w) * v[i]
-            v[i] = a_w * v[i] + (1.0 - a) * acc_next[i]
-    return out
+        own[j, :] = acc_own
+        into_next[j, :] = acc_next
+    return _lag_combine(own, into_next, v_first, a, w, tau_s)
 
 
 def lag_increments(sig: Signals, tau_s: float, cols: np.ndarray) -> np.ndarray:
