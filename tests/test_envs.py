@@ -596,12 +596,14 @@ def test_vector_env_info_has_the_keys_and_masks_of_gymnasiums_sync_vector_env() 
     ("kwargs", "biased"),
     [
         ({}, False),
+        ({"actuation_latency_s": 0.013, "sensor_latency_s": 0.02}, False),
         ({"loop_jitter_s": 0.004, "loop_loss_prob": 0.05}, False),
         ({"params": SHORT_TRAVEL}, True),
         ({"params": SHORT_TRAVEL, "autoreset_mode": "SameStep"}, True),
     ],
     ids=[
         "fixed_links_ring_kernel",
+        "fixed_links_with_latencies",
         "random_links_table_kernel",
         "end_stops_next_step",
         "end_stops_same_step",
@@ -612,9 +614,9 @@ def test_batched_env_steps_the_same_on_one_thread_or_two(
 ) -> None:
     """The compiled step, the bookkeeping pass and the reset wave split the copies over
     threads (``num_threads``): the copies are independent, so the rollout is the same
-    to the bit, autoresets included (a whole wave, and copies that end at their own
-    times at the end stops, restarted in parts that are not one slice), and numba's
-    own thread setting is left as it was."""
+    to the bit, every ``info`` entry and autoresets included (a whole wave, and copies
+    that end at their own times at the end stops, restarted in parts that are not one
+    slice), and numba's own thread setting is left as it was."""
     import numba
 
     from telesurg_env.envs.vector import LeadScrewVectorEnv
@@ -627,7 +629,7 @@ def test_batched_env_steps_the_same_on_one_thread_or_two(
         venv = LeadScrewVectorEnv(7, max_episode_steps=40, num_threads=threads, **kwargs)
         obs, _ = venv.reset(seed=9)
         rng = np.random.default_rng(2)
-        seen, terminated_steps = [obs], 0
+        seen, positions, terminated_steps = [obs], [], 0
         for t in range(90):
             action = (
                 biased_actions(t, rng, 7)
@@ -635,14 +637,15 @@ def test_batched_env_steps_the_same_on_one_thread_or_two(
                 else rng.uniform(-1, 1, (7, 1)).astype(np.float32)
             )
             obs, reward, terminated, truncated, info = venv.step(action)
-            seen += [obs, reward, terminated, truncated, info["true_position_m"]]
+            seen += [obs, reward, terminated, truncated, *(info[k] for k in STEP_INFO_KEYS)]
+            positions.append(info["true_position_m"])
             terminated_steps += int(0 < terminated.sum() < 7)
         runs.append(seen)
         ended.append(terminated_steps)
         assert numba.get_num_threads() == before
     for mine, theirs in zip(*runs, strict=True):
         np.testing.assert_array_equal(mine, theirs)
-    assert np.ptp(np.concatenate([r for r in runs[0][5::5]])) > 1e-3  # the copies moved
+    assert np.ptp(np.concatenate(positions)) > 1e-3  # the copies moved
     if biased:
         assert ended[0] >= 3  # some copies, not all, ended in several steps
     with pytest.raises(ValueError, match="num_threads must be an int in"):
