@@ -614,11 +614,49 @@ class Diagnoser:
         if paper:
             nominal_row = self._best_nominal(nominal_row, results, raw_f, raw_h)
         for r in results:
+            r["valid"] = physically_valid(r["fit"])
+            r["at_edge"] = at_edge(r["fit"], raw_f, settings) if paper else []
+        chosen = self._choose(results, singles, nominal_row)
+        self.undecidable_ = undecidable
+        self.nominal_ = nominal_row
+        self._singles = singles
+        self.ranking_ = results
+        self.chosen_ = chosen
+        self.extended_ = chosen if chosen is not None else nominal_row
+        # The encoder test fits nothing, so it reads all the data.
+        recs = [recording] if self._shared else [fit_rec, ho_rec]
+        self.encoder_ = (
+            self._encoder_test(recs, self.extended_["fit"]) if self.nominal == "paper" else None
+        )
+        self.signals_ = {"fit": raw_f, "heldout": raw_h}
+        self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
+        self.effects_ = self._effects_list()
+        for e in self.effects_:
+            if e["name"] in EFFECTS and (
+                why := EFFECTS[e["name"]].hint(e["params"], self.base_params)
+            ):
+                self.warnings_.append(f"{recording.name}: {why}")
+                warnings.warn(f"{recording.name}: {why}", UserWarning, stacklevel=2)
+        self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
+        return self
+
+    def _choose(
+        self,
+        results: list[dict[str, Any]],
+        singles: list[dict[str, Any]],
+        nominal_row: dict[str, Any],
+    ) -> dict[str, Any] | None:
+        """The verdict from the judged rows (each with its held-out window losses,
+        ``valid`` and ``at_edge``), best BIC first: the first significant row, kept over
+        a smaller one only if it explains clearly more, and checked against the weight.
+        A pure function of the rows and the settings (it fits and simulates nothing), so
+        a rule can be tried on rows already judged. Sets each row's ``heldout_gain``,
+        ``gain_ci`` and ``significant``."""
+        settings = self.settings
+        for r in results:
             r["heldout_gain"], r["gain_ci"] = segment_gain(
                 nominal_row["loss_heldout"], r["loss_heldout"], settings
             )
-            r["valid"] = physically_valid(r["fit"])
-            r["at_edge"] = at_edge(r["fit"], raw_f, settings) if paper else []
             r["significant"] = bool(
                 r["valid"]
                 and not r["at_edge"]
@@ -666,29 +704,7 @@ class Diagnoser:
                 # (A bigger member whose fit is its simplest one under another name,
                 # equal sides or no bump, is the simplest member.)
                 chosen = simplest
-        self.undecidable_ = undecidable
-        chosen = self._weight_check(chosen, singles)
-        self.nominal_ = nominal_row
-        self._singles = singles
-        self.ranking_ = results
-        self.chosen_ = chosen
-        self.extended_ = chosen if chosen is not None else nominal_row
-        # The encoder test fits nothing, so it reads all the data.
-        recs = [recording] if self._shared else [fit_rec, ho_rec]
-        self.encoder_ = (
-            self._encoder_test(recs, self.extended_["fit"]) if self.nominal == "paper" else None
-        )
-        self.signals_ = {"fit": raw_f, "heldout": raw_h}
-        self.recordings_ = {"fit": fit_rec, "heldout": ho_rec}
-        self.effects_ = self._effects_list()
-        for e in self.effects_:
-            if e["name"] in EFFECTS and (
-                why := EFFECTS[e["name"]].hint(e["params"], self.base_params)
-            ):
-                self.warnings_.append(f"{recording.name}: {why}")
-                warnings.warn(f"{recording.name}: {why}", UserWarning, stacklevel=2)
-        self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
-        return self
+        return self._weight_check(chosen, singles)
 
     def model_params(self, model: str = "extended") -> tuple[AxisParams, list[Effect]]:
         """The fitted model as the simulator takes it: axis parameters (``base_params``

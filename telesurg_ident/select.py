@@ -218,22 +218,33 @@ def segment_gain(
     return gain, (float(lo), float(hi))
 
 
+def absent_levels(fit: Fit, settings: Settings) -> list[str]:
+    """The fit's friction effects that are not there: all their levels under
+    ``min_level_v``, or one that the effect declares
+    :attr:`~telesurg_env.effects.Effect.essential` (a friction under ``min_level_v`` is
+    a stand-in for some other misfit, not a measurement). Each member of a pair is
+    judged on its own: a pair whose one member has no level is the other member under
+    another name (benchmark seed 2134: a position band at 0 V beside a breakaway)."""
+    if fit.spec.nominal != "paper":
+        return []
+    k1 = 1.0 / fit.beta["inv_k1"] if fit.beta.get("inv_k1") else math.inf
+    out = []
+    for e in fit.spec.effects:
+        cls = EFFECTS[e]
+        if not cls.amplitudes:
+            continue
+        level = {col: -fit.beta[col] * k1 for col, _ in cls.amplitudes}
+        if max(level.values()) < settings.min_level_v or any(
+            level[c] < settings.min_level_v for c in cls.essential
+        ):
+            out.append(e)
+    return out
+
+
 def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
     """The fit's nonlinear parameters that sit at an end of their search range, and
-    ``"level"`` when its friction levels all sit at the bottom of theirs, or one of
-    those an effect declares :attr:`~telesurg_env.effects.Effect.essential` does (a
-    friction under ``min_level_v`` is a stand-in for some other misfit, not a
-    measurement)."""
-    out = []
-    cols = [col for e in fit.spec.effects for col, _ in EFFECTS[e].amplitudes]
-    if cols and fit.spec.nominal == "paper":
-        k1 = 1.0 / fit.beta["inv_k1"] if fit.beta.get("inv_k1") else math.inf
-        need = [c for e in fit.spec.effects for c in EFFECTS[e].essential]
-        level = {c: -fit.beta[c] * k1 for c in cols}
-        if max(level.values()) < settings.min_level_v or any(
-            level[c] < settings.min_level_v for c in need
-        ):
-            out.append("level")
+    ``"level"`` when one of its friction effects is absent (:func:`absent_levels`)."""
+    out = ["level"] if absent_levels(fit, settings) else []
     for key, (lo, hi) in search_ranges(fit.spec, sig).items():
         if key not in fit.theta:
             continue

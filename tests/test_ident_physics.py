@@ -40,7 +40,7 @@ from telesurg_ident.models import (
     simulated_travel,
 )
 from telesurg_ident.resim import axis_params, closed_loop
-from telesurg_ident.select import Settings, at_edge, segment_gain, window_loss
+from telesurg_ident.select import Settings, absent_levels, at_edge, segment_gain, window_loss
 
 EFFECTS = [
     None,
@@ -323,6 +323,20 @@ def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
     assert at_edge(true_fit(one_way), sig, Settings()) == ["level"]
     both = AsymmetricFriction(positive_v=1.2, negative_v=0.15)
     assert at_edge(true_fit(both), sig, Settings()) == []
+    # Each member of a pair on its own: a position band at 0 V beside a 1.2 V breakaway
+    # is the breakaway alone under another name (benchmark seed 2134's false effect).
+    bump = true_fit(StribeckFriction(running_v=0.0, breakaway_excess_v=1.2))
+    band = true_fit(PositionDependentFriction(extra_v=0.0))
+    pair = replace(
+        bump,
+        spec=ModelSpec("paper", ("position_dependent_friction", "stribeck_friction")),
+        theta={**band.theta, **bump.theta},
+        beta={**band.beta, **bump.beta},
+    )
+    assert absent_levels(pair, Settings()) == ["position_dependent_friction"]
+    assert at_edge(pair, sig, Settings())[:1] == ["level"]
+    present = replace(pair, beta={**pair.beta, "extra": -0.5 / paper_axis("z").k1_v_s_m})
+    assert absent_levels(present, Settings()) == []
 
 
 def test_too_little_motion_cannot_decide_anything() -> None:
@@ -409,3 +423,46 @@ def test_a_record_that_never_leaves_the_deadzone_is_undecidable() -> None:
     assert np.abs(case.recording.u).max() < paper_axis("z").deadzone_v
     with pytest.raises(Undecidable, match="cannot decide any effect"):
         Diagnoser(resimulate_closed_loop=False).fit(case.recording)
+
+
+def _row(effect: Effect, loss: np.ndarray, bic: float) -> dict:
+    """A judged row as :meth:`Diagnoser.fit` hands it to ``_choose``."""
+    return {
+        "spec": ModelSpec("paper", (effect.name,)),
+        "fit": true_fit(effect),
+        "loss_heldout": loss,
+        "bic": bic,
+        "valid": True,
+        "at_edge": [],
+    }
+
+
+@pytest.mark.parametrize("everywhere", [True, False])
+def test_a_bigger_friction_is_kept_only_if_it_explains_more_in_every_segment(
+    everywhere: bool,
+) -> None:
+    """The verdict from judged rows alone (``Diagnoser._choose``, which fits nothing):
+    a Stribeck curve that beats Coulomb's level by a third in every held-out segment is
+    kept; one whose whole advantage sits in one window is not, though its total and its
+    BIC are better, and the family's simplest member is named."""
+    rng = np.random.default_rng(1)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = 0.5 * nominal
+    if everywhere:
+        stribeck = 0.6 * coulomb
+    else:
+        # Coulomb misses one window badly (40 % of its total) that the Stribeck curve
+        # fits exactly; everywhere else the two are the same.
+        coulomb[17] += 0.4 * coulomb.sum()
+        nominal[17] += 2.0 * coulomb[17]
+        stribeck = coulomb.copy()
+        stribeck[17] = 0.0
+    rows = [
+        _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), stribeck, -120.0),
+        _row(CoulombFriction(level_v=0.6), coulomb, -100.0),
+    ]
+    d = Diagnoser()
+    chosen = d._choose(rows, rows, {"loss_heldout": nominal})
+    assert all(r["significant"] for r in rows)
+    want = "stribeck_friction" if everywhere else "coulomb_friction"
+    assert chosen is not None and chosen["spec"].effects == (want,)
