@@ -1044,6 +1044,7 @@ def replay(
     dur: np.ndarray,
     src: np.ndarray,
     max_rows: int,
+    skip: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One axis driven by a recorded input ``u`` (one command per period, saturated),
     from rest at ``x0``; where ``anchor[k]`` the position is set to ``x_meas[k]`` at
@@ -1052,7 +1053,12 @@ def replay(
     encoder reading at each sample time (``n + 1``; the reading counts the way the
     axis's encoder does, so a single-channel one counts the coasting after a reversal
     backwards), the first probe row of each period (``n + 1``) and the record of every
-    piece and substep (see :func:`_record`)."""
+    piece and substep (see :func:`_record`).
+
+    Periods where ``skip[k]`` are not simulated: the state is held as it was (their
+    commands are still recorded, for the links' and a dead time's later pieces). A
+    caller that scores only some stretches of a record skips the rest and starts each
+    stretch early enough, at an anchor, for the held velocity to have died out."""
     n = u.size
     res = c[C_RESOLUTION]
     cmd = np.zeros(n + 1)
@@ -1073,6 +1079,10 @@ def replay(
             x = x_meas[k]
             count = _count(x, res)
         starts[k] = n_probe
+        if skip[k]:
+            cmd[k] = u[k]
+            enc_hist[k + 1] = count * res
+            continue
         r = _table_period(
             c, e, x, v, direction, count, k, u[k], dur, src, cmd, enc_hist, probe, n_probe, volts
         )

@@ -348,6 +348,7 @@ class AxisSimulator(_AxisLinks):
         x0_m: float = 0.0,
         x_meas_m: np.ndarray | None = None,
         anchors: np.ndarray | None = None,
+        skip: np.ndarray | None = None,
     ) -> Replay:
         """Drive the axis with a recorded input, one sample per period.
 
@@ -356,7 +357,9 @@ class AxisSimulator(_AxisLinks):
         runs the env's own period). At the sample indices ``anchors`` the position is
         set to the measured ``x_meas_m`` (the velocity carries on): the identification
         compares the travel over windows that start where the record says the carriage
-        is. Starts at rest at ``x0_m``. Returns a :class:`Replay`.
+        is. Starts at rest at ``x0_m``. Periods where the boolean ``skip`` is set are
+        not simulated (the state is held; see :func:`telesurg_env.plant.replay`).
+        Returns a :class:`Replay`.
         """
         if self._chatter_on:
             raise ValueError(
@@ -377,6 +380,12 @@ class AxisSimulator(_AxisLinks):
             idx = np.asarray(anchors, dtype=np.int64)
             at[idx[idx < n]] = True
             xm = np.asarray(x_meas_m, dtype=np.float64)[:n]
+        if skip is None:
+            skip_k = np.zeros(n, dtype=bool)
+        else:
+            skip_k = np.asarray(skip, dtype=bool)
+            if skip_k.shape != (n,):
+                raise ValueError(f"skip must have one entry per sample ({n}), got {skip_k.shape}")
         per_period = dur.shape[1]
         if self.use_substeps:
             per_period += math.ceil(self.dt / self.substep_s) + 1
@@ -390,6 +399,7 @@ class AxisSimulator(_AxisLinks):
             dur,
             src,
             n * per_period,
+            skip_k,
         )
         sample = np.repeat(np.arange(n), np.diff(starts))
         return Replay(

@@ -71,6 +71,7 @@ from telesurg_ident.select import (
     cannot_decide,
     excitation,
     heldout_windows,
+    scored_only,
     segment_gain,
     window_loss,
 )
@@ -971,16 +972,19 @@ class Diagnoser:
             }
             return replace(fit, beta=beta, theta=theta)
 
-        seen: dict[bytes, tuple[float, Replay | None]] = {z0.tobytes(): (fit.sse, motion)}
+        # The polish scores the fit windows only: the held-out blocks are not simulated
+        # (a window's lead-in before each fit block lets the held velocity die out), and
+        # the polished model is replayed whole once at the end.
+        skip = scored_only(raw)
+        seen: dict[bytes, float] = {}
 
         def cost(z: np.ndarray) -> float:
             z = np.clip(z, lo, hi)
             key = z.tobytes()
             if key not in seen:
-                sig = self._with_model(raw, trial(z))
-                y, y_sim = simulated_travel(sig)
-                seen[key] = (float(np.sum((y - y_sim) ** 2)), sig.motion)
-            return seen[key][0]
+                y, y_sim = simulated_travel(self._with_model(raw, trial(z), skip=skip))
+                seen[key] = float(np.sum((y - y_sim) ** 2))
+            return seen[key]
 
         grid: dict[int, tuple[float, ...]] = {}
         for e in spec.effects:
@@ -1022,10 +1026,12 @@ class Diagnoser:
             },
         )
         z = np.clip(res.x, lo, hi)
-        sse = cost(z)
+        whole = self._with_model(raw, trial(z))
+        y, y_sim = simulated_travel(whole)
+        sse = float(np.sum((y - y_sim) ** 2))
         if sse >= fit.sse:
             return fit, motion
-        best, best_motion = replace(trial(z), sse=sse), seen[z.tobytes()][1]
+        best, best_motion = replace(trial(z), sse=sse), whole.motion
         # The amplitudes and the lag once more by regression, on the polished model's
         # own motion, with its breakaway and threshold held.
         again = fit_model(
@@ -1057,16 +1063,23 @@ class Diagnoser:
             )
         return est
 
-    def _with_model(self, sig: Signals, fit: Fit | None = None) -> Signals:
+    def _with_model(
+        self, sig: Signals, fit: Fit | None = None, skip: np.ndarray | None = None
+    ) -> Signals:
         """Add a fitted model's motion under the recorded input (paper model; default
         the nominal's), computed by the simulator itself and anchored at each window's
-        start (:meth:`~telesurg_env.simulator.AxisSimulator.replay`)."""
+        start (:meth:`~telesurg_env.simulator.AxisSimulator.replay`), not simulated
+        where ``skip`` (:func:`~telesurg_ident.select.scored_only`)."""
         if self.nominal != "paper":
             return sig
         fit = fit or self._nominal_fit
         assert sig.x_raw is not None
         motion = self._simulator(fit, sig.dt).replay(
-            sig.u, x0_m=float(sig.x_raw[0]), x_meas_m=sig.x_raw, anchors=sig.bounds[:-1]
+            sig.u,
+            x0_m=float(sig.x_raw[0]),
+            x_meas_m=sig.x_raw,
+            anchors=sig.bounds[:-1],
+            skip=skip,
         )
         return replace(sig, motion=motion)
 

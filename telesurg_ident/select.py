@@ -143,6 +143,24 @@ def heldout_windows(n_windows: int, settings: Settings) -> np.ndarray:
     return out
 
 
+def scored_only(sig: Signals) -> np.ndarray | None:
+    """The samples a replay scored on ``sig``'s kept windows need not simulate (for
+    :meth:`~telesurg_env.simulator.AxisSimulator.replay`'s ``skip``): those of the
+    windows it does not keep, but the last one before each kept stretch, which leads
+    the motion in (the replay anchors the position at every window; the velocity held
+    over the gap dies out with the lag's time constant, a few ms, well inside a
+    window), and those after the last window. ``None`` when every window is kept."""
+    if sig.keep is None or bool(np.all(sig.keep)):
+        return None
+    b = sig.bounds
+    run = sig.keep.copy()
+    run[:-1] |= sig.keep[1:]
+    skip = np.zeros(sig.u.size, dtype=bool)
+    skip[b[0] : b[-1]] = np.repeat(~run, np.diff(b))
+    skip[b[-1] :] = True
+    return skip
+
+
 def excitation(sig: Signals, base: dict[str, float], settings: Settings) -> Excitation:
     """Motion, reversals, starts from rest, travel covered and the peak current (from
     the input less the back-EMF at the measured speed) of windowed signals, over the

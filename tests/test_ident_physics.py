@@ -40,7 +40,15 @@ from telesurg_ident.models import (
     simulated_travel,
 )
 from telesurg_ident.resim import axis_params, closed_loop
-from telesurg_ident.select import Settings, absent_levels, at_edge, segment_gain, window_loss
+from telesurg_ident.select import (
+    Settings,
+    absent_levels,
+    at_edge,
+    heldout_windows,
+    scored_only,
+    segment_gain,
+    window_loss,
+)
 
 EFFECTS = [
     None,
@@ -466,3 +474,42 @@ def test_a_bigger_friction_is_kept_only_if_it_explains_more_in_every_segment(
     assert all(r["significant"] for r in rows)
     want = "stribeck_friction" if everywhere else "coulomb_friction"
     assert chosen is not None and chosen["spec"].effects == (want,)
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
+@pytest.mark.parametrize("effect", EFFECTS, ids=lambda e: "nominal" if e is None else e.name)
+def test_a_replay_that_skips_the_held_out_blocks_scores_the_fit_windows_the_same(
+    effect: Effect | None, rate_hz: float
+) -> None:
+    """The polish replays only the fit windows (``skip``, with a window's lead-in before
+    each fit block): their travel equals the whole replay's to under half a micrometre,
+    for every effect, a dead time's commands carried over the gap included, while about
+    30 % of the record is not simulated. Skipping nothing is the whole replay, bit for
+    bit."""
+    case = make_case(
+        11,
+        effect=effect,
+        reference="point_to_point",
+        nuisances=Nuisances(duration_s=20.0, rate_hz=rate_hz, resolution_m=1e-6),
+    )
+    raw = signals(case.recording, window_s=0.05)
+    keep = ~heldout_windows(raw.bounds.size - 1, Settings())
+    raw = replace(raw, keep=keep)
+    skip = scored_only(raw)
+    assert skip is not None and 0.2 < skip.mean() < 0.35
+    sim = Diagnoser()._simulator(true_fit(effect), raw.dt)
+    kw = {"x0_m": float(raw.x_raw[0]), "x_meas_m": raw.x_raw, "anchors": raw.bounds[:-1]}
+    whole = sim.replay(raw.u, **kw)
+    assert np.array_equal(sim.replay(raw.u, **kw, skip=np.zeros(raw.u.size, bool)).x, whole.x)
+    part = sim.replay(raw.u, **kw, skip=skip)
+    y, y_whole = simulated_travel(replace(raw, motion=whole))
+    _, y_part = simulated_travel(replace(raw, motion=part))
+    # (Under a current limit a held velocity dies out more slowly, the constant current
+    # does not pull it in as the lag does: 0.13 um at 1 kHz, half a count of the finest
+    # encoder the generator draws is 0.5 um.)
+    assert np.max(np.abs(y_part - y_whole)) < 5e-7
+    assert np.max(np.abs(y)) > 1e-3  # the carriage moves millimetres a window
+    # Where it skipped, it did not move (but for the anchors, set to the record).
+    held = np.setdiff1d(np.flatnonzero(skip), raw.bounds[:-1])
+    assert held.size > 0.15 * raw.u.size
+    assert np.array_equal(part.x[held + 1], part.x[held])
