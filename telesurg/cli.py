@@ -256,6 +256,13 @@ def _leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The largest PI gains ``--kp`` / ``--ki`` take: 1e5 V/m puts the 13.8 V supply on
+#: 0.14 mm of error, stiffer than any loop on a 0.3125 mm encoder; 1e6 V/(m.s) winds it
+#: up over 1 um in 10 ms. Beyond them a gain is a unit slip (um, mm) or a typo.
+MAX_KP_V_M = 1e5
+MAX_KI_V_M_S = 1e6
+
+
 def _diagnose(args: argparse.Namespace) -> int:
     from telesurg_env.params import paper_axis
     from telesurg_ident.data import check_plausible, load_recording
@@ -266,6 +273,13 @@ def _diagnose(args: argparse.Namespace) -> int:
     # unwritable path.
     if args.json:
         check_writable(Path(args.json), "--json", directory=False)
+        for name, given in (("DATA", args.data), ("--validate", args.validate)):
+            if (
+                given
+                and Path(given).exists()
+                and Path(args.json).resolve() == Path(given).resolve()
+            ):
+                raise ValueError(f"--json {args.json} is the {name} file: it would overwrite it")
     if args.report:
         check_writable(Path(args.report), "--report", directory=True)
     axis = paper_axis(args.axis)
@@ -283,9 +297,9 @@ def _diagnose(args: argparse.Namespace) -> int:
     if (args.kp is None) != (args.ki is None):
         raise ValueError("--kp and --ki go together (the recorded loop's PI gains)")
     if args.kp is not None:
-        for name, gain in (("--kp", args.kp), ("--ki", args.ki)):
-            if not gain >= 0:
-                raise ValueError(f"{name} must be a gain >= 0, got {gain!r}")
+        for name, gain, top in (("--kp", args.kp, MAX_KP_V_M), ("--ki", args.ki, MAX_KI_V_M_S)):
+            if not 0 <= gain <= top:
+                raise ValueError(f"{name} must be a gain in [0, {top:g}], got {gain!r}")
         if rec.ref is None:
             # The gains serve the loop law and the closed-loop re-simulation, both of which
             # need the reference the loop tracked.
@@ -640,11 +654,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--kp",
         type=float,
         default=None,
-        help="proportional gain (V/m) of the PI that recorded the data; with --ki and a 'ref' "
-        "column, the held-out data are also re-simulated in closed loop",
+        help="proportional gain (V/m, 0-1e5) of the PI that recorded the data, with --ki; "
+        "used only with a 'ref' column: --input-model's loop law then takes these gains "
+        "instead of fitting them, and the held-out data are also re-simulated in closed loop",
     )
     dg.add_argument(
-        "--ki", type=float, default=None, help="integral gain (V/(m.s)) of that PI (with --kp)"
+        "--ki",
+        type=float,
+        default=None,
+        help="integral gain (V/(m.s), 0-1e6) of that PI (with --kp)",
     )
     dg.add_argument(
         "--input-model",

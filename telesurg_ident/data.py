@@ -78,6 +78,16 @@ class Recording:
     name: str = "recording"
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # Lists or integer arrays as given in Python: float arrays, as a loaded file has.
+        for col in ("t", "u", "x", "ref"):
+            v = getattr(self, col)
+            if v is not None and not (isinstance(v, np.ndarray) and v.dtype == np.float64):
+                try:
+                    object.__setattr__(self, col, np.asarray(v, dtype=np.float64))
+                except (TypeError, ValueError) as err:
+                    raise DataError(f"{self.name}: column '{col}' is not numbers ({err})") from None
+
     @property
     def dt(self) -> float:
         """Sampling period (s), the median step."""
@@ -127,6 +137,12 @@ def _validate(
     cols = {"t": t, "u": u, "x": x}
     if ref is not None:
         cols["ref"] = ref
+    shapes = {col: np.shape(v) for col, v in cols.items()}
+    if any(len(sh) != 1 for sh in shapes.values()) or len(set(shapes.values())) > 1:
+        raise DataError(
+            f"{name}: the columns must be 1-D and of one length, got shapes "
+            + ", ".join(f"{col} {sh}" for col, sh in shapes.items())
+        )
     for col, v in cols.items():
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
@@ -271,12 +287,22 @@ def load_csv(path: Path) -> Recording:
                 raise DataError(f"{path}: empty file") from None
             missing = [c for c in ("t", "u", "x") if c not in header]
             if missing:
-                raise DataError(f"{path}: missing column(s) {missing}; the header is {header}")
+                raise DataError(
+                    f"{path}: missing column(s) {missing}; the header is {header} (a "
+                    "comma-separated file whose first line names its columns: t,u,x[,ref])"
+                )
+            twice = sorted({c for c in ("t", "u", "x", "ref") if header.count(c) > 1})
+            if twice:
+                raise DataError(f"{path}: column(s) {twice} named more than once in {header}")
             idx = {c: header.index(c) for c in ("t", "u", "x", "ref") if c in header}
             data: dict[str, list[float]] = {c: [] for c in idx}
             for row_no, row in enumerate(reader, start=1):  # data rows, after the header
                 if not row:
                     continue
+                if len(row) != len(header):
+                    raise DataError(
+                        f"{path}: data row {row_no} has {len(row)} cells, the header {len(header)}"
+                    )
                 for col, i in idx.items():
                     try:
                         data[col].append(float(row[i]))
@@ -322,6 +348,8 @@ def load_emps(path: Path) -> Recording:
 def load_recording(path: str | Path) -> Recording:
     """A recording from a CSV or an EMPS ``.mat`` file (recognised by its suffix)."""
     p = Path(path)
+    if p.is_dir():
+        raise DataError(f"{p}: is a folder, not a recording (a .csv or an EMPS .mat file)")
     if not p.is_file():
         raise DataError(f"{p}: no such file")
     if p.suffix.lower() == ".mat":

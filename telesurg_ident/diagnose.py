@@ -390,23 +390,18 @@ class Diagnoser:
         }
 
     def fit(self, recording: Recording, validation: Recording | None = None) -> Diagnoser:
-        """Fit on ``recording`` (its first 70 % if no ``validation`` is given) and
-        judge on the held-out data."""
+        """Fit on ``recording`` and judge on held-out data: ``validation`` if given,
+        else (the paper's model) the last 30 % of each of ``settings.n_segments`` cycles
+        of the record's windows, or (the linear model) its last 30 %."""
         _check_recording(recording, "fit")
         if validation is not None:
             _check_recording(validation, "fit (validation)")
         self.warnings_: list[str] = []
         if self.nominal == "paper":
             # Unit errors stop here, before any fitting (the command line says so too).
-            p = self.base_params
             for rec in (recording, validation):
-                if rec is None:
-                    continue
-                for w in check_plausible(
-                    rec, supply_v=p.supply_v, travel_m=(p.travel_min_m, p.travel_max_m)
-                ):
-                    self.warnings_.append(f"{rec.name}: {w}")
-                    warnings.warn(f"{rec.name}: {w}", UserWarning, stacklevel=2)
+                if rec is not None:
+                    self.warnings_ += self._implausible(rec, stacklevel=3)
             # The recorded input is a measurement: denoise it through the loop law that
             # made it, when there is one (telesurg_ident.inputs).
             self.input_ = self._input(recording)
@@ -617,7 +612,11 @@ class Diagnoser:
         for r in results:
             r["valid"] = physically_valid(r["fit"])
             r["at_edge"] = at_edge(r["fit"], raw_f, settings) if paper else []
+        self.weight_note_: str | None = None
         chosen = self._choose(results, singles, nominal_row)
+        if self.weight_note_:
+            self.warnings_.append(f"{recording.name}: {self.weight_note_}")
+            warnings.warn(self.warnings_[-1], UserWarning, stacklevel=2)
         self.undecidable_ = undecidable
         self.nominal_ = nominal_row
         self._singles = singles
@@ -779,6 +778,14 @@ class Diagnoser:
             and abs(g_fit - g0) > max(0.5 * g0, 0.05)
             and _nested_gap(asym) >= self.settings.nested_v
         ):
+            self.weight_note_ = (
+                f"{chosen['spec'].effects[0]} fits best with a weight term K3g = "
+                f"{g_fit + 0.0:.3g} V, where the {self.base_params.name} axis's carriage gives "
+                f"{g0:.3g} V: with the "
+                f"carriage's weight that is {asym['spec'].effects[0]}, which is reported. If "
+                "this axis carries no weight (or another one), give its axis (--axis x / y) "
+                "or its parameters"
+            )
             return asym
         return chosen
 
@@ -1207,10 +1214,29 @@ class Diagnoser:
         if not hasattr(self, "extended_"):
             raise NotFittedError("this Diagnoser is not fitted yet: call fit(recording) first")
 
+    def _implausible(self, rec: Recording, stacklevel: int) -> list[str]:
+        """Stop on what in ``rec`` is a wrong unit for the paper's axis (u in mV, t in ms:
+        a :class:`~telesurg_ident.data.DataError` from
+        :func:`~telesurg_ident.data.check_plausible`) and warn of what only looks like
+        one; returns the warnings."""
+        if self.nominal != "paper":
+            return []
+        p = self.base_params
+        out = []
+        for w in check_plausible(
+            rec, supply_v=p.supply_v, travel_m=(p.travel_min_m, p.travel_max_m)
+        ):
+            out.append(f"{rec.name}: {w}")
+            warnings.warn(out[-1], UserWarning, stacklevel=stacklevel)
+        return out
+
     def predict(self, recording: Recording, *, model: str = "extended") -> np.ndarray:
-        """The channel (V or N) the fitted model predicts for ``recording``'s motion."""
+        """The channel (V or N) the fitted model predicts for ``recording``'s motion: for
+        the paper's model one value per window of ``recording`` (its input over the
+        window, from the measured travel), for the linear model one per sample."""
         self._require()
         _check_recording(recording, "predict")
+        self._implausible(recording, stacklevel=2)
         _check_model(model)
         row = self.extended_ if model == "extended" else self.nominal_
         r, y = channel_residual(self._signals(recording, row["fit"]), row["fit"], self._base())
@@ -1220,6 +1246,7 @@ class Diagnoser:
         """Relative channel error ``100 ||y - y_hat|| / ||y||`` (the EMPS measure)."""
         self._require()
         _check_recording(recording, "error_pct")
+        self._implausible(recording, stacklevel=2)
         _check_model(model)
         row = self.extended_ if model == "extended" else self.nominal_
         return self._error_pct(self._signals(recording, row["fit"]), row["fit"])
@@ -1235,6 +1262,7 @@ class Diagnoser:
         """Coefficient of determination R^2 of the extended model on the channel."""
         self._require()
         _check_recording(recording, "score")
+        self._implausible(recording, stacklevel=2)
         fit = self.extended_["fit"]
         r, y = channel_residual(self._signals(recording, fit), fit, self._base())
         return float(1 - np.sum(r**2) / np.sum((y - np.mean(y)) ** 2))
@@ -1297,4 +1325,5 @@ class Diagnoser:
             ],
             "excitation": None if self.excitation_ is None else self.excitation_.summary(),
             "encoder_test": self.encoder_,
+            "warnings": list(self.warnings_),
         }

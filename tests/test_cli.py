@@ -32,6 +32,16 @@ def test_version_is_the_distribution_version(capsys: pytest.CaptureFixture[str])
     assert capsys.readouterr().out.strip().startswith(f"telesurg {version}")
 
 
+def test_python_dash_m_telesurg_is_the_command() -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "telesurg", "--version"], capture_output=True, text=True
+    )
+    assert done.returncode == 0 and "telesurg" in done.stdout + done.stderr
+
+
 @pytest.mark.parametrize("command", ["demo", "reproduce"])
 def test_a_negative_seed_is_one_line_and_writes_nothing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str
@@ -143,14 +153,24 @@ def test_diagnose_outputs_and_binary_files_fail_before_the_fit(
     csv_path = rec.to_csv(tmp_path / "r.csv")
     report_onto = tmp_path / "existing.md"
     report_onto.write_text("keep me")
+    data = csv_path.read_text()
     for flags, named in (
         (["--json", "/proc/x.json"], "--json /proc/x.json"),
         (["--json", str(tmp_path)], "is a folder"),
         (["--report", str(report_onto)], "--report"),
+        # The recording itself is not an output.
+        (["--json", str(csv_path)], "is the DATA file: it would overwrite it"),
+        (["--validate", str(csv_path), "--json", str(csv_path)], "is the DATA file"),
+        # Gains that no loop has: a unit slip or a typo, said before the fit.
+        (["--kp", "inf", "--ki", "150"], "--kp must be a gain in [0, 100000]"),
+        (["--kp", "55", "--ki", "1e300"], "--ki must be a gain in [0, 1e+06]"),
     ):
         assert main(["diagnose", str(csv_path), *flags]) == 2
         assert named in one_error_line(capsys, "diagnose")
     assert report_onto.read_text() == "keep me"
+    assert csv_path.read_text() == data
+    assert main(["diagnose", str(tmp_path)]) == 2
+    assert "is a folder, not a recording" in one_error_line(capsys, "diagnose")
     binary = tmp_path / "b.csv"
     binary.write_bytes(bytes(range(256)) * 8)
     assert main(["diagnose", str(binary)]) == 2

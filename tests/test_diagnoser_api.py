@@ -126,6 +126,22 @@ def test_predict_on_a_bare_array_says_what_it_expects(
     assert d.predict(rec).shape == d.predict(rec, model="nominal").shape
 
 
+def test_predict_and_score_stop_on_a_unit_slip_as_fit_does(
+    fitted: tuple[Diagnoser, Recording],
+) -> None:
+    """u in millivolts stops predict, score and error_pct as it stops fit (they would
+    otherwise score it, better than the data in volts)."""
+    from dataclasses import replace
+
+    from telesurg_ident.data import DataError
+
+    d, rec = fitted
+    mv = replace(rec, u=1000.0 * rec.u, name="in_mV")
+    for method in (d.predict, d.score, d.error_pct):
+        with pytest.raises(DataError, match=r"in_mV: column 'u' reaches .* is u in mV"):
+            method(mv)
+
+
 def test_fit_checks_a_recording_built_in_python_like_a_loaded_file() -> None:
     """The API gets the command line's checks: clock time stamps, an absurd cell (named
     by its row), a reference in mm stop before any fit; a reference beyond the stops is

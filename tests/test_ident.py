@@ -51,6 +51,8 @@ def test_a_valid_csv_loads(tmp_path: Path) -> None:
         ("t,u,x", (9, "0.009,1.0,inf"), r"column 'x' has a NaN or infinite value at data row 10"),
         ("t,u,x", (10, "0.009,1.0,0.0"), r"column 't' is not strictly increasing at data row 11"),
         ("t,u,x", (10, "0.0105,1.0,0.0"), r"irregularly sampled at data row 11"),
+        ("t,u,x,x", None, r"column\(s\) \['x'\] named more than once"),
+        ("t,u,x", (7, "0.007,1.0,0.0,5.0"), r"data row 8 has 4 cells, the header 3"),
     ],
 )
 def test_bad_csvs_name_the_column_and_row(
@@ -59,6 +61,8 @@ def test_bad_csvs_name_the_column_and_row(
     rows = good_rows()
     if header == "t,u":
         rows = [",".join(r.split(",")[:2]) for r in rows]
+    if header == "t,u,x,x":
+        rows = [f"{r},0.0" for r in rows]
     if edit is not None:
         rows[edit[0]] = edit[1]
     with pytest.raises(DataError, match=match):
@@ -89,6 +93,8 @@ def test_too_few_samples_no_motion_and_no_reversal(tmp_path: Path) -> None:
 def test_missing_file_and_not_fitted(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no such file"):
         load_recording(tmp_path / "nope.csv")
+    with pytest.raises(DataError, match="is a folder"):
+        load_recording(tmp_path)
     with pytest.raises(NotFittedError, match="not fitted"):
         Diagnoser().report()
     with pytest.raises(ValueError, match="nominal"):
@@ -529,3 +535,16 @@ def test_headers_with_units_and_capitals_are_read_and_wrong_units_stopped(
     assert rec.n == 300 and rec.dt == pytest.approx(1e-3)
     with pytest.raises(DataError, match=r"column 'x \[mm\]' is in 'mm'; give x in m"):
         load_recording(write_csv(tmp_path / "b.csv", "t [s],u [V],x [mm]", good_rows()))
+
+
+def test_a_recording_built_in_python_gets_arrays_and_one_length() -> None:
+    """Lists become float arrays, as a loaded file's columns are; columns of different
+    lengths are a DataError naming their shapes, before any fitting."""
+    t = [k * 1e-3 for k in range(300)]
+    rec = Recording(t, [6.0] * 300, [k * 1e-5 for k in range(300)])
+    assert isinstance(rec.u, np.ndarray) and rec.u.dtype == np.float64
+    short = Recording(np.array(t), np.full(295, 6.0), np.zeros(300))
+    with pytest.raises(DataError, match=r"one length.*u \(295,\)"):
+        Diagnoser().fit(short)
+    with pytest.raises(DataError, match="column 'x' is not numbers"):
+        Recording(t, [6.0] * 300, ["a"] * 300)

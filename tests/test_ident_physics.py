@@ -513,3 +513,23 @@ def test_a_replay_that_skips_the_held_out_blocks_scores_the_fit_windows_the_same
     held = np.setdiff1d(np.flatnonzero(skip), raw.bounds[:-1])
     assert held.size > 0.15 * raw.u.size
     assert np.array_equal(part.x[held + 1], part.x[held])
+
+
+def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
+    """On z, Coulomb friction fitted with no weight at all is friction that differs by
+    direction with the carriage's weight: the verdict becomes the asymmetric friction,
+    and the diagnoser says why (users with an axis that carries no weight see it)."""
+    rng = np.random.default_rng(2)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = _row(CoulombFriction(level_v=1.2), 0.4 * nominal, -120.0)
+    coulomb["fit"] = replace(coulomb["fit"], beta={**coulomb["fit"].beta, "gravity_over_k1": 0.0})
+    asym = _row(AsymmetricFriction(positive_v=1.8, negative_v=0.6), 0.45 * nominal, -110.0)
+    d = Diagnoser()
+    chosen = d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal})
+    assert chosen is asym
+    assert "weight term K3g = 0 V" in d.weight_note_ and "--axis" in d.weight_note_
+    # With the carriage's own weight the level stands, and nothing is said.
+    coulomb["fit"] = true_fit(CoulombFriction(level_v=1.2))
+    d = Diagnoser()
+    assert d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal}) is coulomb
+    assert getattr(d, "weight_note_", None) is None
