@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import pickle
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -43,7 +44,7 @@ from telesurg_ident.data import Undecidable
 from telesurg_ident.diagnose import Diagnoser
 from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
 from telesurg_ident.models import CANDIDATES, simulated_travel
-from telesurg_ident.select import window_loss
+from telesurg_ident.select import Settings, window_loss
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0
@@ -127,11 +128,75 @@ def oracle_bump_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     return float(1.0 - loss / loss_level)
 
 
-def one_case(seed: int, effect: str | None) -> dict:
+def judged(d: Diagnoser) -> dict:
+    """What :meth:`Diagnoser._choose` decides from, for a fitted diagnoser: every judged
+    row (its fit and held-out window losses; not its signals), which are the singles,
+    the baseline nominal, the axis and whether the encoder test found its error."""
+    index = {id(r): i for i, r in enumerate(d.ranking_)}
+
+    def strip(row: dict) -> dict:
+        return {k: v for k, v in row.items() if k != "heldout"}
+
+    return {
+        "results": [strip(r) for r in d.ranking_],
+        "singles": [index[id(r)] for r in d._singles],
+        "nominal": strip(d.nominal_),
+        "axis": d.base_params.name,
+        "encoder_error": bool(d.encoder_ and d.encoder_.get("present")),
+    }
+
+
+def named(rows: dict | None, settings: Settings | None = None) -> str | None:
+    """The effect named first from :func:`judged` rows by the selection as the code
+    stands (``Diagnoser._choose``, with ``settings``), as the report would name it: a
+    pair's member with the larger gain alone, else the encoder's error, else none."""
+    if rows is None:  # the record hardly moves: nothing can be decided
+        return None
+    d = Diagnoser(base_params=paper_axis(rows["axis"]), settings=settings or Settings())
+    results = [dict(r) for r in rows["results"]]
+    singles = [results[i] for i in rows["singles"]]
+    chosen = d._choose(results, singles, dict(rows["nominal"]))
+    if chosen is None:
+        return "encoder_direction_error" if rows["encoder_error"] else None
+    gain = {r["spec"].effects[0]: r["heldout_gain"] for r in singles}
+    return sorted(chosen["spec"].effects, key=lambda e: -gain.get(e, 0.0))[0]
+
+
+def rescore(folder: Path, settings: Settings | None = None) -> dict:
+    """Re-run the selection on the rows :func:`main`'s ``--rows`` kept: the hit rate on
+    the decidable cases, the effects reported on no-effect cases, and every case whose
+    answer differs from the one the run gave."""
+    hits = decidable = false = none = 0
+    changed = []
+    for path in sorted(folder.glob("*.pkl")):
+        with path.open("rb") as f:
+            case = pickle.load(f)
+        found = named(case["rows"], settings)
+        if case["truth"] is None:
+            none += 1
+            false += found is not None
+        elif case["decidable"]:
+            decidable += 1
+            hits += found == case["truth"]
+        if found != case["found"]:
+            changed.append(
+                {"seed": case["seed"], "truth": case["truth"], "was": case["found"], "now": found}
+            )
+    return {
+        "hit_rate_decidable": hits / decidable if decidable else None,
+        "decidable_cases": decidable,
+        "effects_on_no_effect_cases": false,
+        "no_effect_cases": none,
+        "changed": changed,
+    }
+
+
+def one_case(seed: int, effect: str | None, rows_dir: Path | None = None) -> dict:
     """Diagnose one generated case; the truth and the twin test beside what was found
-    (a case the workflow fails on with an error is a miss, with the error kept)."""
+    (a case the workflow fails on with an error is a miss, with the error kept). With
+    ``rows_dir``, its judged rows are kept there as ``SEED.pkl`` (:func:`judged`)."""
     try:
-        return _one_case(seed, effect)
+        return _one_case(seed, effect, rows_dir)
     except Exception as err:  # the benchmark reports failures, it does not stop on one
         nz = nuisances_of(seed)
         try:
@@ -158,7 +223,7 @@ def one_case(seed: int, effect: str | None) -> dict:
         }
 
 
-def _one_case(seed: int, effect: str | None) -> dict:
+def _one_case(seed: int, effect: str | None, rows_dir: Path | None = None) -> dict:
     nz = nuisances_of(seed)
     case = make_case(seed, effect=effect, nuisances=nz)
     d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
@@ -184,6 +249,16 @@ def _one_case(seed: int, effect: str | None) -> dict:
     change = twin_change(seed, truth, nz)
     decidable = change["counts"] >= TWIN_COUNTS or change["u_rms_v"] >= TWIN_U_RMS_V
     undecided = [row["effect"] for row in rep["cannot_decide"]]
+    if rows_dir is not None:
+        kept = {
+            "seed": seed,
+            "truth": truth,
+            "decidable": bool(decidable) if truth is not None else True,
+            "found": found,
+            "rows": judged(d) if hasattr(d, "ranking_") else None,
+        }
+        with (rows_dir / f"{seed}.pkl").open("wb") as f:
+            pickle.dump(kept, f)
     return {
         "seed": seed,
         "truth": truth,
@@ -437,7 +512,30 @@ def main() -> None:
         "60 s at 1 kHz (one per effect in turn, then no effect; one worker, CPU seconds, "
         "and the same in simulations of the record by the env's kernel) and exit",
     )
+    p.add_argument(
+        "--rows",
+        type=Path,
+        default=None,
+        help="also keep each case's judged rows (its candidates' fits and held-out window "
+        "losses) in this folder, one SEED.pkl a case, for --rescore",
+    )
+    p.add_argument(
+        "--rescore",
+        type=Path,
+        default=None,
+        help="re-run only the selection (Diagnoser._choose, as the code stands) on the rows "
+        "an earlier --rows run kept in this folder, print the hit rate, the effects on "
+        "no-effect cases and every changed answer, and exit: a selection rule tried on "
+        "all cases in seconds, without fitting one",
+    )
     args = p.parse_args()
+    if args.rescore is not None:
+        if not args.rescore.is_dir() or not any(args.rescore.glob("*.pkl")):
+            p.error(f"--rescore: {args.rescore} holds no SEED.pkl rows of a --rows run")
+        print(json.dumps(rescore(args.rescore), indent=1))
+        return
+    if args.rows is not None:
+        args.rows.mkdir(parents=True, exist_ok=True)
     if args.first_seed < 0:
         p.error(f"--first-seed must be >= 0, got {args.first_seed}")
     if args.timing < 0:
@@ -483,7 +581,7 @@ def main() -> None:
     if partial is not None:
         partial.write_text("")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(one_case, s, e) for s, e in zip(seeds, plan, strict=True)]
+        futures = [pool.submit(one_case, s, e, args.rows) for s, e in zip(seeds, plan, strict=True)]
         for fut in tqdm(as_completed(futures), total=len(plan), disable=args.quiet, desc="cases"):
             row = fut.result()
             rows.append(row)

@@ -548,3 +548,42 @@ def test_a_recording_built_in_python_gets_arrays_and_one_length() -> None:
         Diagnoser().fit(short)
     with pytest.raises(DataError, match="column 'x' is not numbers"):
         Recording(t, [6.0] * 300, ["a"] * 300)
+
+
+def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> None:
+    """``hidden_effects.py --rows`` keeps what the selection decides from, and
+    ``--rescore`` re-runs the selection on it: on rows kept from a fit it names what
+    the fit named, and a stricter setting changes the answer where it should."""
+    import importlib.util
+    import pickle
+
+    from telesurg_ident.select import Settings
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hidden_effects.py"
+    spec = importlib.util.spec_from_file_location("hidden_effects_rows", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    case = make_case(
+        7,
+        effect="coulomb_friction",
+        reference="multisine",
+        nuisances=Nuisances(duration_s=12.0, rate_hz=250.0, resolution_m=1e-5),
+    )
+    d = Diagnoser(candidates=("coulomb_friction", "transport_delay"), resimulate_closed_loop=False)
+    found = d.fit(case.recording).report()["effects"][0]["name"]
+    assert found == "coulomb_friction"
+    rows = bench.judged(d)
+    assert bench.named(rows) == found
+    kept = {"seed": 7, "truth": found, "decidable": True, "found": found, "rows": rows}
+    (tmp_path / "7.pkl").write_bytes(pickle.dumps(kept))
+    assert bench.rescore(tmp_path) == {
+        "hit_rate_decidable": 1.0,
+        "decidable_cases": 1,
+        "effects_on_no_effect_cases": 0,
+        "no_effect_cases": 0,
+        "changed": [],
+    }
+    strict = bench.rescore(tmp_path, Settings(min_gain=0.999))
+    assert strict["hit_rate_decidable"] == 0.0
+    assert strict["changed"] == [{"seed": 7, "truth": found, "was": found, "now": None}]
