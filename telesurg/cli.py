@@ -327,7 +327,7 @@ def _diagnose(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also documents every option in ``--help``)."""
     from agents.config import ALGOS
-    from telesurg.leaderboard import LATENCIES_MS, REFERENCES, TRACKS
+    from telesurg.scenarios import LATENCIES_MS, REFERENCES, TRACKS
 
     p = _Parser(
         prog="telesurg",

@@ -47,6 +47,7 @@ import numpy as np
 
 from agents import trained_dir
 from baselines.registry import LEARNED_SUPERVISED as _LEARNED_SUPERVISED
+from telesurg.scenarios import LATENCIES_MS, REFERENCES, TRACKS
 
 __all__ = [
     "COLUMNS",
@@ -67,8 +68,6 @@ __all__ = [
 
 #: The committed agents (package data, found by ``importlib.resources``).
 AGENT_DIR = trained_dir()
-LATENCIES_MS = (0, 100, 250, 500)
-REFERENCES = ("step", "sine", "triangle", "surgeon", "surgeon_sines")
 #: The references with floor rows (surgeon-type: a committed ridge predictor each).
 FLOOR_REFERENCES = ("surgeon", "surgeon_sines")
 EVAL_SEED_BASE = 20_000
@@ -88,19 +87,6 @@ CLASSIC = (
 #: The registry's controllers with a part learned offline by supervised regression
 #: (not RL), :data:`baselines.registry.LEARNED_SUPERVISED`: kind ``learned_supervised``.
 LEARNED_SUPERVISED = _LEARNED_SUPERVISED
-#: Tracks: what else a scenario changes besides the command latency, IR noise and
-#: reference (env kwargs; ``random_plant`` also wraps the env). ``command`` is the
-#: default, latency on the command channel only.
-TRACKS: dict[str, dict[str, Any]] = {
-    "command": {},
-    # 30 ms from controller to armature and 20 ms from encoder to controller (whole
-    # periods at the default dt = 10 ms): a delay inside the loop, not only on the command.
-    "loop_latency": {"actuation_latency_s": 0.03, "sensor_latency_s": 0.02},
-    # An unknown plant per episode (telesurg_env.wrappers.RandomPlant).
-    "random_plant": {},
-    # The IR camera locks onto a stray source in 2 % of its frames.
-    "ir_outliers": {"ir_camera": {"outlier_prob": 0.02}},
-}
 #: Tracks whose floors are computed (the command channel and the plant are the env's:
 #: the floors' received traces equal the cell's). ``random_plant`` has none.
 FLOOR_TRACKS = ("command", "loop_latency", "ir_outliers")
