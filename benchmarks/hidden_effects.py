@@ -41,7 +41,7 @@ from telesurg_env.effects import CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
 from telesurg_env.simulator import AxisSimulator
 from telesurg_ident.data import Undecidable
-from telesurg_ident.diagnose import Diagnoser
+from telesurg_ident.diagnose import Diagnoser, members_by_gain
 from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
 from telesurg_ident.models import CANDIDATES, simulated_travel
 from telesurg_ident.select import Settings, window_loss
@@ -158,8 +158,7 @@ def named(rows: dict | None, settings: Settings | None = None) -> str | None:
     chosen = d._choose(results, singles, dict(rows["nominal"]))
     if chosen is None:
         return "encoder_direction_error" if rows["encoder_error"] else None
-    gain = {r["spec"].effects[0]: r["heldout_gain"] for r in singles}
-    return sorted(chosen["spec"].effects, key=lambda e: -gain.get(e, 0.0))[0]
+    return members_by_gain(chosen, singles)[0]
 
 
 def rescore(folder: Path, settings: Settings | None = None) -> dict:

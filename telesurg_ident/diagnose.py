@@ -194,6 +194,13 @@ def _nested_gap(row: dict[str, Any]) -> float:
     return max(abs(levels[c] - nested[c]) for c in levels)
 
 
+def members_by_gain(chosen: dict[str, Any], singles: list[dict[str, Any]]) -> list[str]:
+    """The chosen row's effects, best first: a pair's members by their own held-out gain
+    as singles (the order the report names them in)."""
+    gain = {r["spec"].effects[0]: r["heldout_gain"] for r in singles}
+    return sorted(chosen["spec"].effects, key=lambda e: -gain.get(e, 0.0))
+
+
 def _bic(sse: float, n: int, k: int, n_eff_factor: float) -> float:
     ne = max(n * n_eff_factor, k + 2.0)
     return ne * math.log(max(sse, 1e-300) / n) + k * math.log(ne)
@@ -1182,8 +1189,7 @@ class Diagnoser:
         out: list[dict[str, Any]] = []
         if self.chosen_ is not None:
             f = self.chosen_["fit"]
-            gain = {r["spec"].effects[0]: r["heldout_gain"] for r in self._singles}
-            for name in sorted(f.spec.effects, key=lambda e: -gain.get(e, 0.0)):
+            for name in members_by_gain(self.chosen_, self._singles):
                 out.append(
                     {
                         "name": name,
