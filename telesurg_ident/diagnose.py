@@ -656,9 +656,10 @@ class Diagnoser:
         """The verdict from the judged rows (each with its held-out window losses,
         ``valid`` and ``at_edge``), best BIC first: the first significant row, kept over
         a smaller one only if it explains clearly more, and checked against the weight.
-        A pure function of the rows and the settings (it fits and simulates nothing), so
-        a rule can be tried on rows already judged. Sets each row's ``heldout_gain``,
-        ``gain_ci`` and ``significant``."""
+        It fits and simulates nothing: it reads the rows and the settings, so a rule can
+        be tried on rows already judged. Sets each row's ``heldout_gain``, ``gain_ci``
+        and ``significant``, and ``weight_note_`` when the weight check changes the
+        verdict (:meth:`_weight_check`)."""
         settings = self.settings
         for r in results:
             r["heldout_gain"], r["gain_ci"] = segment_gain(
