@@ -55,6 +55,14 @@ from numba import njit, prange
 
 from telesurg_env.params import AxisParams
 
+#: The integrator's compiled functions that allocate nothing (every array is the
+#: caller's): compiled without numba's reference counting (``_nrt=False``). With it,
+#: each array passed down or sliced per period (``c[b]``, ``dur[k]``) cost an atomic
+#: increment and decrement of the array's count, the kernel's hot spot (the at-rest
+#: period spent most of its 150 ns there; on two threads the axes' counts of the one
+#: shared ``c`` also bounced between the cores). Allocating here is a compile error.
+kernel = njit(cache=True, _nrt=False)
+
 __all__ = [
     "FRICTION_TERMS",
     "constants",
@@ -205,18 +213,18 @@ def effect_terms(
 
 
 # ------------------------------------------------------------------ physics
-@njit(cache=True)
+@kernel
 def _sign(x: float) -> float:
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(cache=True)
+@kernel
 def _count(x: float, res: float) -> float:
     """The encoder count at ``x`` (nearest count, the reading of a quantiser)."""
     return math.floor(x / res + 0.5)
 
 
-@njit(cache=True)
+@kernel
 def free_segment(
     x0: float, v0: float, u_v: float, h_s: float, decay: float, k1: float, tau: float
 ) -> tuple[float, float, float]:
@@ -240,7 +248,7 @@ def free_segment(
     return x1, v1, v2_int
 
 
-@njit(cache=True)
+@kernel
 def friction_v(e: np.ndarray, speed: float, direction: float, x: float) -> float:
     """The friction magnitude (V equivalent, >= 0) of the effects in ``e`` at ``speed``
     >= 0 moving in ``direction`` (+1 / -1) at position ``x``: the level of that
@@ -255,7 +263,7 @@ def friction_v(e: np.ndarray, speed: float, direction: float, x: float) -> float
     return f
 
 
-@njit(cache=True)
+@kernel
 def _record(
     probe: np.ndarray,
     n: int,
@@ -287,7 +295,7 @@ def _record(
     return n
 
 
-@njit(cache=True)
+@kernel
 def _at_rest(c: np.ndarray, src: float, f_pos: float, f_neg: float) -> float:
     """The direction a carriage at rest breaks away in (+1, -1), or 0: it stays.
 
@@ -306,7 +314,7 @@ def _at_rest(c: np.ndarray, src: float, f_pos: float, f_neg: float) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@kernel
 def _motion(
     x0: float, v0: float, u_v: float, k1: float, k2: float, t: float
 ) -> tuple[float, float, float]:
@@ -343,7 +351,7 @@ def _motion(
     )
 
 
-@njit(cache=True)
+@kernel
 def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float, t_min: float) -> float:
     """When ``K2 v' + k1 v = u`` takes the velocity from ``v0`` to ``target`` (inf if
     never, or not later than ``t_min``): ``E1(t) = (target - v0) / a0``, i.e. ``t =
@@ -364,7 +372,7 @@ def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float, t_min: 
     return t if t > t_min else math.inf
 
 
-@njit(cache=True)
+@kernel
 def _impact_time(
     x0: float, v0: float, u_v: float, t_max: float, k1: float, k2: float, wall: float
 ) -> float:
@@ -381,7 +389,7 @@ def _impact_time(
     return hi
 
 
-@njit(cache=True)
+@kernel
 def _advance(
     c: np.ndarray,
     e: np.ndarray,
@@ -553,7 +561,7 @@ def _advance(
     return x, v, e_el, e_cu, e_fr, peak, edges, moving, first, hit, w_grav, back
 
 
-@njit(cache=True)
+@kernel
 def _substeps(
     c: np.ndarray,
     e: np.ndarray,
@@ -593,21 +601,24 @@ def _substeps(
             src, volt = 0.0, False
         else:
             src, volt = v_m, True
-        f_run = 0.0
         s_f, x_f = abs(v0), x0
         if has_friction and v0 != 0.0:
             # The friction held at the substep's mid speed and position (a predictor
             # step at the start's): second order in the substep, where the start's
             # friction is first order (stick-slip under a PI moved a 50 mm step by 2
-            # counts per halving).
+            # counts per halving). Where the mid friction is the start's (a constant
+            # level; a band not crossed), the predictor was the step itself.
             f_run = friction_v(e, s_f, _sign(v0), x0)
-            x_p, v_p = _advance(c, e, x0, v0, src, volt, hs, f_run, has_friction, clamp)[:2]
-            if v_p * v0 > 0.0:
-                s_f, x_f = 0.5 * (abs(v0) + abs(v_p)), 0.5 * (x0 + x_p)
-                f_run = friction_v(e, s_f, _sign(v0), x_f)
-        x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav, back = _advance(
-            c, e, x0, v0, src, volt, hs, f_run, has_friction, clamp
-        )
+            step = _advance(c, e, x0, v0, src, volt, hs, f_run, has_friction, clamp)
+            f_mid = f_run
+            if step[1] * v0 > 0.0:
+                s_f, x_f = 0.5 * (abs(v0) + abs(step[1])), 0.5 * (x0 + step[0])
+                f_mid = friction_v(e, s_f, _sign(v0), x_f)
+            if f_mid != f_run:
+                step = _advance(c, e, x0, v0, src, volt, hs, f_mid, has_friction, clamp)
+        else:
+            step = _advance(c, e, x0, v0, src, volt, hs, 0.0, has_friction, clamp)
+        x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav, back = step
         e_el += de_el
         e_cu += de_cu
         e_fr += de_fr
@@ -629,7 +640,7 @@ def _substeps(
     return x, v, e_el, e_cu, e_fr, peak, v_term, ticks, hit, n_probe
 
 
-@njit(cache=True)
+@kernel
 def _piece(
     c: np.ndarray,
     e: np.ndarray,
@@ -693,7 +704,7 @@ def piece(
     return out[0], out[1], out[7], out[8]
 
 
-@njit(cache=True)
+@kernel
 def _period(
     c: np.ndarray,
     e: np.ndarray,
@@ -741,7 +752,7 @@ def _period(
     return x, v, direction, count, e_el, e_cu, e_fr, peak, current, hit, n_probe
 
 
-@njit(cache=True)
+@kernel
 def _table_period(
     c: np.ndarray,
     e: np.ndarray,
@@ -808,7 +819,7 @@ def step_one(
     )
 
 
-@njit(cache=True)
+@kernel
 def _store(
     out: np.ndarray,
     b: int,
@@ -826,7 +837,7 @@ def _store(
     out[7, b] = r[9]
 
 
-@njit(cache=True)
+@kernel
 def _table_axes(
     first: int,
     stop: int,
@@ -843,10 +854,11 @@ def _table_axes(
     cmd: np.ndarray,
     enc_hist: np.ndarray,
     out: np.ndarray,
+    empty: np.ndarray,
+    volts: np.ndarray,
 ) -> None:
-    """Axes ``first`` to ``stop - 1`` of :func:`step_many`."""
-    empty = np.empty((0, 8))
-    volts = np.empty(dur.shape[2])
+    """Axes ``first`` to ``stop - 1`` of :func:`step_many` (``empty``: a probe without
+    rows; ``volts``: scratch of ``dur.shape[2]``, the caller's)."""
     for b in range(first, stop):
         r = _table_period(
             c[b],
@@ -890,7 +902,25 @@ def step_many(
     the state arrays are updated in place, column ``out[:, b]`` gets ``(x, v,
     electrical_j, copper_j, friction_j, peak_w, current_a, hit_stop)``. On threads:
     :func:`step_many_threads`."""
-    _table_axes(0, x.size, c, e, x, v, direction, count, k, v_cmd, dur, src, cmd, enc_hist, out)
+    _table_axes(
+        0,
+        x.size,
+        c,
+        e,
+        x,
+        v,
+        direction,
+        count,
+        k,
+        v_cmd,
+        dur,
+        src,
+        cmd,
+        enc_hist,
+        out,
+        np.empty((0, 8)),
+        np.empty(dur.shape[2]),
+    )
 
 
 @njit(cache=True, parallel=True)
@@ -914,6 +944,8 @@ def step_many_threads(
     per thread (numba's ``prange``; the axes are independent, the result the same)."""
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
+    empty = np.empty((0, 8))
+    scratch = np.empty((n_threads, dur.shape[2]))
     for j in prange(n_threads):
         _table_axes(
             j * chunk,
@@ -931,10 +963,12 @@ def step_many_threads(
             cmd,
             enc_hist,
             out,
+            empty,
+            scratch[j],
         )
 
 
-@njit(cache=True)
+@kernel
 def _fixed_axes(
     first: int,
     stop: int,
@@ -951,12 +985,13 @@ def _fixed_axes(
     cmd_ring: np.ndarray,
     enc_ring: np.ndarray,
     out: np.ndarray,
+    empty: np.ndarray,
+    volts: np.ndarray,
 ) -> None:
-    """Axes ``first`` to ``stop - 1`` of :func:`step_many_fixed`."""
+    """Axes ``first`` to ``stop - 1`` of :func:`step_many_fixed` (``empty``, ``volts``:
+    as :func:`_table_axes`, ``volts`` of ``hs.size``)."""
     n_ring = cmd_ring.shape[0]
     n_p = hs.size
-    volts = np.empty(n_p)
-    empty = np.empty((0, 8))
     for b in range(first, stop):
         cmd_ring[g % n_ring, b] = v_cmd[b]
         for p in range(n_p):
@@ -988,7 +1023,23 @@ def step_many_fixed(
     buffers indexed by the global step ``g`` (so long episodes need no tables). On
     threads: :func:`step_many_fixed_threads`."""
     _fixed_axes(
-        0, x.size, c, e, x, v, direction, count, g, v_cmd, hs, lags, cmd_ring, enc_ring, out
+        0,
+        x.size,
+        c,
+        e,
+        x,
+        v,
+        direction,
+        count,
+        g,
+        v_cmd,
+        hs,
+        lags,
+        cmd_ring,
+        enc_ring,
+        out,
+        np.empty((0, 8)),
+        np.empty(hs.size),
     )
 
 
@@ -1013,6 +1064,8 @@ def step_many_fixed_threads(
     one per thread (the result the same)."""
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
+    empty = np.empty((0, 8))
+    scratch = np.empty((n_threads, hs.size))
     for j in prange(n_threads):
         _fixed_axes(
             j * chunk,
@@ -1030,6 +1083,8 @@ def step_many_fixed_threads(
             cmd_ring,
             enc_ring,
             out,
+            empty,
+            scratch[j],
         )
 
 
@@ -1060,15 +1115,57 @@ def replay(
     caller that scores only some stretches of a record skips the rest and starts each
     stretch early enough, at an anchor, for the held velocity to have died out."""
     n = u.size
-    res = c[C_RESOLUTION]
-    cmd = np.zeros(n + 1)
-    enc_hist = np.zeros(n + 1)
     probe = np.empty((max_rows, 8))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
     reading = np.empty(n + 1)
     starts = np.empty(n + 1, dtype=np.int64)
-    volts = np.empty(dur.shape[1])
+    n_probe = _replay_periods(
+        c,
+        e,
+        x0,
+        u,
+        anchor,
+        x_meas,
+        dur,
+        src,
+        skip,
+        np.zeros(n + 1),
+        np.zeros(n + 1),
+        np.empty(dur.shape[1]),
+        probe,
+        xs,
+        vs,
+        reading,
+        starts,
+    )
+    return xs, vs, reading, starts, probe[:n_probe]
+
+
+@kernel
+def _replay_periods(
+    c: np.ndarray,
+    e: np.ndarray,
+    x0: float,
+    u: np.ndarray,
+    anchor: np.ndarray,
+    x_meas: np.ndarray,
+    dur: np.ndarray,
+    src: np.ndarray,
+    skip: np.ndarray,
+    cmd: np.ndarray,
+    enc_hist: np.ndarray,
+    volts: np.ndarray,
+    probe: np.ndarray,
+    xs: np.ndarray,
+    vs: np.ndarray,
+    reading: np.ndarray,
+    starts: np.ndarray,
+) -> int:
+    """:func:`replay`'s periods, into its arrays (``cmd``, ``enc_hist``: zeros of ``n +
+    1``; ``volts``: scratch); returns the probe rows written."""
+    n = u.size
+    res = c[C_RESOLUTION]
     x, v, direction = x0, 0.0, 1.0
     count = _count(x0, res)
     n_probe = 0
@@ -1090,7 +1187,7 @@ def replay(
     xs[n], vs[n] = x, v
     reading[n] = count * res
     starts[n] = n_probe
-    return xs, vs, reading, starts, probe[:n_probe]
+    return n_probe
 
 
 # ------------------------------------------------------ the deadzone's inverse
