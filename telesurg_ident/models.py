@@ -503,13 +503,25 @@ def design_thresholds(
             ]
         u_pad = sig.column_cache[("u_pad", shift)][0]
         b0 = sig.bounds
-        drive = _lag_drives(
-            u_pad, dz, phi, emf, span, free, back, int(b0[0]), b0.size - 1, sig.window, a,
-            own_w, tail, tau,
-        )  # fmt: skip
+        # The same drives are asked for again by every friction shape of a grid (a
+        # band's centres and widths, a Stribeck velocity): they depend only on these.
+        emf_k = base["back_emf_v_s_m"] if span < math.inf else 0.0
+        dkey = ("drive", tau, shift, phi, span, emf_k, bool(fcols), dz.tobytes())
+        if dkey not in sig.column_cache:
+            drive = _lag_drives(
+                u_pad, dz, phi, emf, span, free, back, int(b0[0]), b0.size - 1, sig.window,
+                a, own_w, tail, tau,
+            )  # fmt: skip
+            drive.flags.writeable = False
+            sig.column_cache[dkey] = [drive]
+        drive = sig.column_cache[dkey][0]
     else:
-        drive = lag_increments(sig, tau, (v_m * free + back)[:, None])
-        drive = np.repeat(drive, dz.size, axis=1)
+        dkey = ("drive_v", tau, bool(fcols))
+        if dkey not in sig.column_cache:
+            lagged = lag_increments(sig, tau, (v_m * free + back)[:, None])
+            lagged.flags.writeable = False
+            sig.column_cache[dkey] = [lagged]
+        drive = np.repeat(sig.column_cache[dkey][0], dz.size, axis=1)
     if "gravity_v" in theta:
         # The weight pinned at its known value (see :func:`pins_gravity`).
         drive = drive - theta["gravity_v"] * shared[:, :1]

@@ -337,6 +337,41 @@ def test_the_threshold_batch_is_the_design_at_each_threshold(delay_s: float, pin
         assert np.allclose(errs, one, rtol=1e-10)
 
 
+def test_designs_from_a_signals_cache_are_those_of_fresh_signals() -> None:
+    """A signals' cached pieces (the drives kept per time constant, dead time,
+    thresholds, current limit and friction) give, call after call, exactly the design
+    that the same signals with an empty cache give: each key holds everything its
+    entry depends on. With and without the model's motion, through friction shapes that
+    share drives (a band's centres and widths), a current limit and a dead time."""
+    p = one_mode("z")
+    rec = plant_recording(p, "z")
+    sig = signals(rec, window_s=0.02)
+    base = base_of(p)
+    sim = AxisSimulator(p, dt=rec.dt, effects=[CoulombFriction(level_v=1.0)])
+    moving = replace(sig, motion=sim.replay(sig.u, x0_m=float(rec.x[0])))
+    band = ModelSpec("paper", ("position_dependent_friction",))
+    calls = [
+        (ModelSpec("paper"), {"tau_s": 3e-3}, 0.0, [4.9, 5.0]),
+        (band, {"tau_s": 3e-3, "center_m": 0.01, "width_m": 0.02}, 0.0, [4.9, 5.0]),
+        (band, {"tau_s": 3e-3, "center_m": 0.02, "width_m": 0.02}, 0.0, [4.9, 5.0]),
+        (band, {"tau_s": 3e-3, "center_m": 0.02, "width_m": 0.04}, 0.0, [5.0]),
+        (band, {"tau_s": 3.5e-3, "center_m": 0.02, "width_m": 0.04}, 0.0, [5.0]),
+        (band, {"tau_s": 3.5e-3, "center_m": 0.02, "width_m": 0.04}, 12.0, [5.0]),
+        (band, {"tau_s": 3.5e-3, "center_m": 0.02, "width_m": 0.04}, 12.4, [5.0]),
+        (ModelSpec("paper", ("current_limit",)), {"tau_s": 3e-3, "limit_a": 4.0}, 0.0, [5.0]),
+        (ModelSpec("paper", ("current_limit",)), {"tau_s": 3e-3, "limit_a": 6.0}, 0.0, [5.0]),
+        (ModelSpec("paper"), {"tau_s": 3e-3}, 0.0, [4.9, 5.0]),
+    ]
+    for s_ in (sig, moving):
+        for spec, theta, d, dzs in calls:
+            th = {**theta, "deadzone_v": dzs[0]}
+            y, xs, names = design_thresholds(s_, spec, th, base, d, dzs)
+            y0, xs0, names0 = design_thresholds(replace(s_), spec, th, base, d, dzs)
+            assert names == names0
+            assert np.array_equal(y, y0)
+            assert np.array_equal(xs, xs0), (spec.name, theta, d)
+
+
 def test_the_paper_model_needs_windows_and_the_motion_for_simulated_travel() -> None:
     sig = signals(ramp_recording())
     with pytest.raises(ValueError, match="needs windowed signals"):
