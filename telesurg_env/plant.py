@@ -61,6 +61,9 @@ from telesurg_env.params import AxisParams
 #: increment and decrement of the array's count, the kernel's hot spot (the at-rest
 #: period spent most of its 150 ns there; on two threads the axes' counts of the one
 #: shared ``c`` also bounced between the cores). Allocating here is a compile error.
+#: ``_nrt`` is an underscored flag of numba's (its own tests use it); should a release
+#: drop it, this line is the one place to change (``njit(cache=True)`` computes the
+#: same numbers, more slowly).
 kernel = njit(cache=True, _nrt=False)
 
 __all__ = [
