@@ -1103,11 +1103,16 @@ def replay(
     src: np.ndarray,
     max_rows: int,
     skip: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    checks: np.ndarray,
+    origins: np.ndarray,
+    targets: np.ndarray,
+    budget: float,
+    use_reading: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """One axis driven by a recorded input ``u`` (one command per period, saturated),
     from rest at ``x0``; where ``anchor[k]`` the position is set to ``x_meas[k]`` at
     the period's start (the velocity carries on), and the encoder's count to that
-    position's. Returns ``(x, v, reading, starts, probe)``: the position, velocity and
+    position's. Returns ``(x, v, reading, starts, probe, stop)``: the position, velocity and
     encoder reading at each sample time (``n + 1``; the reading counts the way the
     axis's encoder does, so a single-channel one counts the coasting after a reversal
     backwards), the first probe row of each period (``n + 1``) and the record of every
@@ -1116,14 +1121,24 @@ def replay(
     Periods where ``skip[k]`` are not simulated: the state is held as it was (their
     commands are still recorded, for the links' and a dead time's later pieces). A
     caller that scores only some stretches of a record skips the rest and starts each
-    stretch early enough, at an anchor, for the held velocity to have died out."""
+    stretch early enough, at an anchor, for the held velocity to have died out.
+
+    A caller that only needs to know whether the motion misses the record by more than
+    ``budget`` gives the sample indices ``checks`` (increasing), and the measured
+    positions ``targets`` there and ``origins`` where each travel starts: the replay
+    sums the squared error of the model's travel ``(x - origin) - (target - origin)``
+    (``x`` its reading if ``use_reading``, else its position) as it goes, and stops at
+    the first sample where that sum exceeds ``budget`` (``inf``: never). The last value
+    returned is that sample, ``m`` (``n`` if it ran to the end): the arrays then hold
+    the first ``m`` periods (``x``, ``v``, ``reading`` and ``starts`` up to index
+    ``m``), nothing after."""
     n = u.size
     probe = np.empty((max_rows, 8))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
     reading = np.empty(n + 1)
     starts = np.empty(n + 1, dtype=np.int64)
-    n_probe = _replay_periods(
+    n_probe, stop = _replay_periods(
         c,
         e,
         x0,
@@ -1133,6 +1148,11 @@ def replay(
         dur,
         src,
         skip,
+        checks,
+        origins,
+        targets,
+        budget,
+        use_reading,
         np.zeros(n + 1),
         np.zeros(n + 1),
         np.empty(dur.shape[1]),
@@ -1142,7 +1162,7 @@ def replay(
         reading,
         starts,
     )
-    return xs, vs, reading, starts, probe[:n_probe]
+    return xs, vs, reading, starts, probe[:n_probe], stop
 
 
 @kernel
@@ -1156,6 +1176,11 @@ def _replay_periods(
     dur: np.ndarray,
     src: np.ndarray,
     skip: np.ndarray,
+    checks: np.ndarray,
+    origins: np.ndarray,
+    targets: np.ndarray,
+    budget: float,
+    use_reading: bool,
     cmd: np.ndarray,
     enc_hist: np.ndarray,
     volts: np.ndarray,
@@ -1164,17 +1189,27 @@ def _replay_periods(
     vs: np.ndarray,
     reading: np.ndarray,
     starts: np.ndarray,
-) -> int:
+) -> tuple[int, int]:
     """:func:`replay`'s periods, into its arrays (``cmd``, ``enc_hist``: zeros of ``n +
-    1``; ``volts``: scratch); returns the probe rows written."""
+    1``; ``volts``: scratch); returns the probe rows written and the sample it stopped
+    at (``n``: the end)."""
     n = u.size
     res = c[C_RESOLUTION]
     x, v, direction = x0, 0.0, 1.0
     count = _count(x0, res)
     n_probe = 0
+    j, missed = 0, 0.0  # the next check; the squared deviation summed so far
     for k in range(n):
         xs[k], vs[k] = x, v  # where the model arrives at t_k
         reading[k] = count * res
+        while j < checks.size and checks[j] == k:
+            # (The identification's travel error, term for term.)
+            d = ((reading[k] if use_reading else x) - origins[j]) - (targets[j] - origins[j])
+            missed += d * d
+            j += 1
+        if missed > budget:
+            starts[k] = n_probe
+            return n_probe, k
         if anchor[k]:
             x = x_meas[k]
             count = _count(x, res)
@@ -1190,7 +1225,7 @@ def _replay_periods(
     xs[n], vs[n] = x, v
     reading[n] = count * res
     starts[n] = n_probe
-    return n_probe
+    return n_probe, n
 
 
 # ------------------------------------------------------ the deadzone's inverse

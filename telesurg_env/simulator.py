@@ -95,15 +95,51 @@ class Replay:
     #: Whether that encoder is the single-channel one (its reading then departs from
     #: ``x`` wherever the carriage coasts on after the command reversed).
     single_channel: bool
-    sample: np.ndarray
-    h_s: np.ndarray
-    speed_m_s: np.ndarray
-    moving: np.ndarray
-    x_m: np.ndarray
-    drive_v: np.ndarray
-    driven: np.ndarray
-    weight: np.ndarray
-    back_v: np.ndarray
+    #: The first piece of each period (``n + 1``: the last one past the end).
+    starts: np.ndarray
+    #: The kernel's record, one row per piece or substep (see
+    #: :func:`telesurg_env.plant._record`); the arrays below are its columns, made when
+    #: first read (a replay that is only scored never reads them).
+    probe: np.ndarray
+    #: Where a replay given a ``budget`` stopped (the sample index; ``None``: it ran to
+    #: the end). A stopped replay holds its first ``stopped_at`` periods only.
+    stopped_at: int | None = None
+
+    @cached_property
+    def sample(self) -> np.ndarray:
+        return np.repeat(np.arange(self.starts.size - 1), np.diff(self.starts))
+
+    @property
+    def h_s(self) -> np.ndarray:
+        return self.probe[:, 0]
+
+    @cached_property
+    def speed_m_s(self) -> np.ndarray:
+        return np.abs(self.probe[:, 1])
+
+    @property
+    def moving(self) -> np.ndarray:
+        return self.probe[:, 2]
+
+    @property
+    def x_m(self) -> np.ndarray:
+        return self.probe[:, 3]
+
+    @property
+    def drive_v(self) -> np.ndarray:
+        return self.probe[:, 4]
+
+    @property
+    def driven(self) -> np.ndarray:
+        return self.probe[:, 5]
+
+    @property
+    def weight(self) -> np.ndarray:
+        return self.probe[:, 6]
+
+    @property
+    def back_v(self) -> np.ndarray:
+        return self.probe[:, 7]
 
     @cached_property
     def _period_s(self) -> np.ndarray:
@@ -349,6 +385,8 @@ class AxisSimulator(_AxisLinks):
         x_meas_m: np.ndarray | None = None,
         anchors: np.ndarray | None = None,
         skip: np.ndarray | None = None,
+        windows: np.ndarray | None = None,
+        budget: float = math.inf,
     ) -> Replay:
         """Drive the axis with a recorded input, one sample per period.
 
@@ -360,6 +398,16 @@ class AxisSimulator(_AxisLinks):
         is. Starts at rest at ``x0_m``. Periods where the boolean ``skip`` is set are
         not simulated (the state is held; see :func:`telesurg_env.plant.replay`).
         Returns a :class:`Replay`.
+
+        With ``windows`` (rows of start and end sample indices, the ends increasing)
+        and a finite ``budget`` (m^2), the replay stops at the first window end where
+        the squared error of its travel over the windows so far, summed, exceeds
+        ``budget``: ``(x[end] - x_meas_m[start]) - (x_meas_m[end] - x_meas_m[start])``,
+        with ``x`` read the encoder's way (the position, or a single-channel encoder's
+        count). A caller that only needs to know whether a model beats a score does
+        not simulate the rest of a record that already lost (see
+        :attr:`Replay.stopped_at`). The periods it simulates are those of the whole
+        replay, to the bit.
         """
         if self._chatter_on:
             raise ValueError(
@@ -386,10 +434,21 @@ class AxisSimulator(_AxisLinks):
             skip_k = np.asarray(skip, dtype=bool)
             if skip_k.shape != (n,):
                 raise ValueError(f"skip must have one entry per sample ({n}), got {skip_k.shape}")
+        if windows is None or not budget < math.inf:
+            ends, origin, target = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+        else:
+            if x_meas_m is None:
+                raise ValueError("windows need x_meas_m")
+            w = np.asarray(windows, dtype=np.int64).reshape(-1, 2)
+            if w.size and (np.any(np.diff(w[:, 1]) <= 0) or np.any(w < 0)):
+                raise ValueError("windows must be sample indices with increasing ends")
+            w = w[w[:, 1] < n]  # (the replay cannot stop after its last period)
+            x_meas = np.asarray(x_meas_m, dtype=np.float64)
+            ends, origin, target = w[:, 1], x_meas[w[:, 0]], x_meas[w[:, 1]]
         per_period = dur.shape[1]
         if self.use_substeps:
             per_period += math.ceil(self.dt / self.substep_s) + 1
-        xs, vs, reading, starts, arr = plant.replay(
+        xs, vs, reading, starts, arr, stop = plant.replay(
             self._c,
             self._e,
             float(x0_m),
@@ -400,22 +459,28 @@ class AxisSimulator(_AxisLinks):
             src,
             n * per_period,
             skip_k,
+            ends,
+            origin,
+            target,
+            float(budget),
+            self.single_channel,
         )
-        sample = np.repeat(np.arange(n), np.diff(starts))
+        stopped = stop < n
+        if stopped:
+            xs, vs, reading, starts = (
+                xs[: stop + 1],
+                vs[: stop + 1],
+                reading[: stop + 1],
+                starts[: stop + 1],
+            )
         return Replay(
             x=xs,
             v=vs,
             reading=reading,
             single_channel=self.single_channel,
-            sample=sample,
-            h_s=arr[:, 0],
-            speed_m_s=np.abs(arr[:, 1]),
-            moving=arr[:, 2],
-            x_m=arr[:, 3],
-            drive_v=arr[:, 4],
-            driven=arr[:, 5],
-            weight=arr[:, 6],
-            back_v=arr[:, 7],
+            starts=starts,
+            probe=arr,
+            stopped_at=stop if stopped else None,
         )
 
     def home(self, volts: float, max_time_s: float = 30.0) -> float:

@@ -39,7 +39,6 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
-from scipy.optimize import minimize
 
 from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
@@ -65,6 +64,7 @@ from telesurg_ident.models import (
     simulated_travel,
 )
 from telesurg_ident.resim import axis_params, encoder_resolution, resimulate
+from telesurg_ident.search import nelder_mead
 from telesurg_ident.select import (
     Settings,
     at_edge,
@@ -831,9 +831,7 @@ class Diagnoser:
             )
             if not physically_valid(bare):
                 continue
-            sig = self._with_model(raw_f, bare)
-            y, y_sim = simulated_travel(sig)
-            sse = float(np.sum((y - y_sim) ** 2))
+            sse, sig = self._scored(raw_f, bare, budget=best_sse)
             if not sse < best_sse:
                 continue
             held = (
@@ -856,23 +854,31 @@ class Diagnoser:
         return any(EFFECTS[e].needs_substeps for e in spec.effects)
 
     def _refine(
-        self, raw: Signals, fit: Fit, fixed: dict[str, float], f_eff: float
+        self,
+        raw: Signals,
+        fit: Fit,
+        fixed: dict[str, float],
+        f_eff: float,
+        budget: float = math.inf,
     ) -> tuple[Fit, Replay | None]:
         """Re-fit a state-dependent candidate on its own motion: the simulator runs the
         fitted model under the recorded input, the regression re-fits the amplitudes
         with the friction switched where that model's carriage moves, and so on for
         ``refine`` passes. The regression is only the step; each pass is scored by the
         simulator's own travel against the record, and the best is kept (with that
-        score as its ``sse``), with its motion."""
+        score as its ``sse``), with its motion. A caller that keeps the result only if
+        it scores under ``budget`` lets the last pass stop simulating once it cannot
+        be kept (were it the refinement's best, it would score over ``budget``, and so
+        would the passes it beat)."""
         base = self._base()
         best: tuple[float, Fit, Replay | None] | None = None
         current = fit
         for i in range(self.refine + 1):
             if not physically_valid(current):
                 break  # not what it claims to be: nothing to simulate
-            sig = self._with_model(raw, current)
-            y, y_sim = simulated_travel(sig)
-            sse = float(np.sum((y - y_sim) ** 2))
+            # The last pass's motion is wanted only if it is the best.
+            last = i == self.refine and best is not None
+            sse, sig = self._scored(raw, current, budget=min(best[0], budget) if last else math.inf)
             if best is None or sse < best[0]:
                 best = (sse, current, sig.motion)
             if i == self.refine:
@@ -910,7 +916,7 @@ class Diagnoser:
             trial = fit_model(raw, fit.spec, base, fixed=held, n_eff_factor=f_eff, free_tau=True)
             if not physically_valid(trial):
                 continue
-            trial, trial_motion = self._refine(raw, trial, held, f_eff)
+            trial, trial_motion = self._refine(raw, trial, held, f_eff, budget=fit.sse)
             if trial_motion is not None and trial.sse < fit.sse:
                 fit, motion = trial, trial_motion
         return fit, motion
@@ -930,9 +936,7 @@ class Diagnoser:
         start = replace(fit, beta=beta, theta=theta, beta_std={**fit.beta_std})
         if not physically_valid(start):
             return fit, motion
-        sig = self._with_model(raw, start)
-        y, y_sim = simulated_travel(sig)
-        sse = float(np.sum((y - y_sim) ** 2))
+        sse, sig = self._scored(raw, start, budget=fit.sse)
         if sse < fit.sse:
             return replace(start, sse=sse), sig.motion
         return fit, motion
@@ -991,15 +995,19 @@ class Diagnoser:
         # (a window's lead-in before each fit block lets the held velocity die out), and
         # the polished model is replayed whole once at the end.
         skip = scored_only(raw)
-        seen: dict[bytes, float] = {}
+        # Each point's value, or a value it is known to exceed (a replay stopped once
+        # its error passed what the trial had to beat: see telesurg_ident.search).
+        seen: dict[bytes, tuple[float, bool]] = {}
 
-        def cost(z: np.ndarray) -> float:
+        def cost(z: np.ndarray, bound: float = math.inf) -> float:
             z = np.clip(z, lo, hi)
             key = z.tobytes()
-            if key not in seen:
-                y, y_sim = simulated_travel(self._with_model(raw, trial(z), skip=skip))
-                seen[key] = float(np.sum((y - y_sim) ** 2))
-            return seen[key]
+            known = seen.get(key)  # (its value, exact) or (a value it exceeds, False)
+            if known is not None and (known[1] or known[0] >= bound):
+                return known[0] if known[1] else math.inf
+            sse = self._scored(raw, trial(z), skip=skip, budget=bound)[0]
+            seen[key] = (sse, True) if sse < math.inf else (bound, False)
+            return sse
 
         grid: dict[int, tuple[float, ...]] = {}
         for e in spec.effects:
@@ -1013,7 +1021,13 @@ class Diagnoser:
                 z = zb.copy()
                 z[list(grid)] = combo
                 starts.append(np.clip(z, lo, hi))
-        start = min(starts, key=cost)
+        # The best start (the first of equals, as min() would pick): each start need
+        # only be simulated while it can still beat the best so far.
+        start, best_start = starts[0], math.inf
+        for z in starts:
+            value = cost(z, best_start)
+            if value < best_start:
+                start, best_start = z, value
         # The first simplex: a quarter volt, a fifth of a nonlinear range, 50 mV.
         steps = [0.25] * len(levels) + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
         steps.append(0.05)
@@ -1025,25 +1039,20 @@ class Diagnoser:
             )
             for i, s_i in enumerate(steps)
         ]
-        res = minimize(
+        res = nelder_mead(
             cost,
-            start,
-            method="Nelder-Mead",
-            bounds=bounds,
-            options={
-                "initial_simplex": np.array(simplex),
-                "maxfev": min(
-                    self.settings.polish_evaluations,
-                    self.settings.polish_per_vertex * (start.size + 1),
-                ),
-                "xatol": 1e-3,
-                "fatol": 1e-3 * fit.sse,
-            },
+            np.array(simplex),
+            lo,
+            hi,
+            maxfev=min(
+                self.settings.polish_evaluations,
+                self.settings.polish_per_vertex * (start.size + 1),
+            ),
+            xatol=1e-3,
+            fatol=1e-3 * fit.sse,
         )
         z = np.clip(res.x, lo, hi)
-        whole = self._with_model(raw, trial(z))
-        y, y_sim = simulated_travel(whole)
-        sse = float(np.sum((y - y_sim) ** 2))
+        sse, whole = self._scored(raw, trial(z), budget=fit.sse)
         if sse >= fit.sse:
             return fit, motion
         best, best_motion = replace(trial(z), sse=sse), whole.motion
@@ -1057,9 +1066,7 @@ class Diagnoser:
             free_tau=False,
         )
         if physically_valid(again):
-            sig = self._with_model(raw, again)
-            y, y_sim = simulated_travel(sig)
-            sse_again = float(np.sum((y - y_sim) ** 2))
+            sse_again, sig = self._scored(raw, again, budget=sse)
             if sse_again < sse:
                 return replace(again, sse=sse_again), sig.motion
         return best, best_motion
@@ -1079,24 +1086,56 @@ class Diagnoser:
         return est
 
     def _with_model(
-        self, sig: Signals, fit: Fit | None = None, skip: np.ndarray | None = None
+        self,
+        sig: Signals,
+        fit: Fit | None = None,
+        skip: np.ndarray | None = None,
+        budget: float = math.inf,
     ) -> Signals:
         """Add a fitted model's motion under the recorded input (paper model; default
         the nominal's), computed by the simulator itself and anchored at each window's
         start (:meth:`~telesurg_env.simulator.AxisSimulator.replay`), not simulated
-        where ``skip`` (:func:`~telesurg_ident.select.scored_only`)."""
+        where ``skip`` (:func:`~telesurg_ident.select.scored_only`), and stopped once
+        the squared travel error of the kept windows exceeds ``budget`` (m^2)."""
         if self.nominal != "paper":
             return sig
         fit = fit or self._nominal_fit
         assert sig.x_raw is not None
+        b = sig.bounds
+        windows = np.column_stack([b[:-1], b[1:]])
+        if sig.keep is not None:
+            windows = windows[sig.keep]
         motion = self._simulator(fit, sig.dt).replay(
             sig.u,
             x0_m=float(sig.x_raw[0]),
             x_meas_m=sig.x_raw,
             anchors=sig.bounds[:-1],
             skip=skip,
+            windows=windows,
+            # The replay sums the same squares in another order than np.sum: a
+            # relative margin far above the rounding of either (about 1e-12 over 1e4
+            # windows) makes every stop one that the exact sum would make too.
+            budget=budget * (1.0 + 1e-9),
         )
         return replace(sig, motion=motion)
+
+    def _scored(
+        self,
+        raw: Signals,
+        fit: Fit,
+        skip: np.ndarray | None = None,
+        budget: float = math.inf,
+    ) -> tuple[float, Signals]:
+        """The squared travel error of ``fit``'s simulated motion over ``raw``'s kept
+        windows (:func:`~telesurg_ident.models.simulated_travel`), and the signals with
+        that motion; ``inf`` (the motion stopped part way) once it is known to exceed
+        ``budget``: a trial that must beat a score is not simulated past losing."""
+        sig = self._with_model(raw, fit, skip=skip, budget=budget)
+        assert sig.motion is not None
+        if sig.motion.stopped_at is not None:
+            return math.inf, sig
+        y, y_sim = simulated_travel(sig)
+        return float(np.sum((y - y_sim) ** 2)), sig
 
     def _simulator(self, fit: Fit, dt: float) -> AxisSimulator:
         """The simulator of a fitted model: the axis parameters and effect plug-ins that

@@ -533,3 +533,49 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     d = Diagnoser()
     assert d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal}) is coulomb
     assert getattr(d, "weight_note_", None) is None
+
+
+@pytest.mark.parametrize("encoder", ["quadrature", "single_channel"])
+@pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
+@pytest.mark.parametrize("skipping", [False, True], ids=["whole", "fit-windows"])
+def test_a_scored_replay_stops_exactly_when_it_has_lost(
+    encoder: str, rate_hz: float, skipping: bool
+) -> None:
+    """A trial that must beat a score is simulated only until its summed squared travel
+    error passes that score (``budget``): given the score it reaches, it runs to the end
+    with the whole replay's error and motion to the bit; given less, it stops at the
+    first window whose error takes the sum past the budget, its motion until there is
+    the whole replay's to the bit, and it reports ``inf``."""
+    case = make_case(
+        12,
+        effect=CoulombFriction(level_v=1.2),
+        reference="point_to_point",
+        nuisances=Nuisances(duration_s=20.0, rate_hz=rate_hz, resolution_m=2e-5),
+    )
+    raw = signals(case.recording, window_s=0.05)
+    raw = replace(raw, keep=~heldout_windows(raw.bounds.size - 1, Settings()))
+    skip = scored_only(raw) if skipping else None
+    d = Diagnoser()
+    if encoder == "single_channel":
+        d._single_channel_res = 2e-5
+    fit = true_fit(None)  # the nominal, which misses the friction
+    sse, whole = d._scored(raw, fit, skip=skip)
+    assert whole.motion is not None and whole.motion.stopped_at is None
+    assert whole.motion.single_channel == (encoder == "single_channel")
+    y, y_sim = simulated_travel(whole)
+    assert sse == float(np.sum((y - y_sim) ** 2)) > 1e-6
+    # Enough budget: the whole replay, bit for bit.
+    same, sig = d._scored(raw, fit, skip=skip, budget=sse)
+    assert same == sse and np.array_equal(sig.motion.x, whole.motion.x)
+    assert np.array_equal(sig.motion.probe, whole.motion.probe)
+    # Half of it: stopped at the window that crossed it.
+    lost, sig = d._scored(raw, fit, skip=skip, budget=0.5 * sse)
+    m = sig.motion
+    assert lost == math.inf and m.stopped_at is not None
+    ends = raw.bounds[1:][raw.keep]
+    crossed = ends[np.searchsorted(np.cumsum((y - y_sim) ** 2), 0.5 * sse, side="right")]
+    assert m.stopped_at == crossed < raw.u.size
+    assert np.array_equal(m.x, whole.motion.x[: crossed + 1])
+    assert np.array_equal(m.reading, whole.motion.reading[: crossed + 1])
+    assert np.array_equal(m.probe, whole.motion.probe[: m.starts[-1]])
+    assert m.sample.size == m.probe.shape[0] and m.sample.max() < crossed
