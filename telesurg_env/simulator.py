@@ -144,12 +144,30 @@ class Replay:
     @cached_property
     def _period_s(self) -> np.ndarray:
         """Length of each period (the sum of its pieces), computed once."""
-        return np.bincount(self.sample, weights=self.h_s, minlength=self.x.size - 1)
+        return _period_sums(self.starts, self.h_s, np.ones(1), False)
 
     def per_sample(self, values: np.ndarray) -> np.ndarray:
-        """Time-weighted mean over each period of a per-piece quantity."""
-        n = self.x.size - 1
-        return np.bincount(self.sample, weights=self.h_s * values, minlength=n) / self._period_s
+        """Time-weighted mean over each period of a per-piece quantity (NaN over a
+        skipped period, which has no pieces)."""
+        return _period_sums(self.starts, self.h_s, values, True) / self._period_s
+
+
+@numba.njit(cache=True)
+def _period_sums(
+    starts: np.ndarray, h: np.ndarray, values: np.ndarray, weighted: bool
+) -> np.ndarray:
+    """Per period ``k``, the sum of ``h * values`` (``h`` alone unless ``weighted``)
+    over its pieces ``starts[k]:starts[k + 1]``, in their order: what
+    ``np.bincount(sample, weights=h * values)`` sums, to the bit, without the per-piece
+    product and period index arrays."""
+    n = starts.size - 1
+    out = np.zeros(n)
+    for k in range(n):
+        acc = 0.0
+        for r in range(starts[k], starts[k + 1]):
+            acc += h[r] * values[r] if weighted else h[r]
+        out[k] = acc
+    return out
 
 
 class _AxisLinks:
