@@ -109,37 +109,18 @@ class Replay:
     def sample(self) -> np.ndarray:
         return np.repeat(np.arange(self.starts.size - 1), np.diff(self.starts))
 
-    @property
-    def h_s(self) -> np.ndarray:
-        return self.probe[:, 0]
-
     @cached_property
     def speed_m_s(self) -> np.ndarray:
         return np.abs(self.probe[:, 1])
 
-    @property
-    def moving(self) -> np.ndarray:
-        return self.probe[:, 2]
-
-    @property
-    def x_m(self) -> np.ndarray:
-        return self.probe[:, 3]
-
-    @property
-    def drive_v(self) -> np.ndarray:
-        return self.probe[:, 4]
-
-    @property
-    def driven(self) -> np.ndarray:
-        return self.probe[:, 5]
-
-    @property
-    def weight(self) -> np.ndarray:
-        return self.probe[:, 6]
-
-    @property
-    def back_v(self) -> np.ndarray:
-        return self.probe[:, 7]
+    # The record's other columns, as views (the order of plant._record's row).
+    h_s = property(lambda self: self.probe[:, 0])
+    moving = property(lambda self: self.probe[:, 2])
+    x_m = property(lambda self: self.probe[:, 3])
+    drive_v = property(lambda self: self.probe[:, 4])
+    driven = property(lambda self: self.probe[:, 5])
+    weight = property(lambda self: self.probe[:, 6])
+    back_v = property(lambda self: self.probe[:, 7])
 
     @cached_property
     def _period_s(self) -> np.ndarray:

@@ -36,6 +36,12 @@ CASES = [
 ]
 
 
+def _ours(cost, simplex, box, maxfev):  # type: ignore[no-untyped-def]
+    n = simplex.shape[1]
+    lower, upper = np.full(n, box[0], dtype=float), np.full(n, box[1], dtype=float)
+    return nelder_mead(cost, simplex, lower, upper, maxfev=maxfev, xatol=1e-6, fatol=1e-9)
+
+
 def _scipy(f, simplex, box, maxfev):  # type: ignore[no-untyped-def]
     n = simplex.shape[1]
     return minimize(
@@ -53,7 +59,6 @@ def test_nelder_mead_takes_scipys_steps(case: int) -> None:
     :func:`scipy.optimize.minimize` (bounded Nelder-Mead from a given simplex), up to
     a budget that runs out in the middle of a shrink."""
     f, simplex, box, maxfev = CASES[case]
-    n = simplex.shape[1]
     ours_points: list[np.ndarray] = []
     theirs_points: list[np.ndarray] = []
 
@@ -65,15 +70,7 @@ def test_nelder_mead_takes_scipys_steps(case: int) -> None:
         theirs_points.append(z.copy())
         return f(z)
 
-    ours = nelder_mead(
-        ours_f,
-        simplex,
-        np.full(n, box[0], dtype=float),
-        np.full(n, box[1], dtype=float),
-        maxfev=maxfev,
-        xatol=1e-6,
-        fatol=1e-9,
-    )
+    ours = _ours(ours_f, simplex, box, maxfev)
     theirs = _scipy(theirs_f, simplex, box, maxfev)
     assert np.array_equal(np.array(ours_points), np.array(theirs_points))
     assert np.array_equal(ours.x, theirs.x)
@@ -86,7 +83,6 @@ def test_a_trial_stopped_once_it_has_lost_changes_nothing(case: int) -> None:
     trial is known to exceed it (here: whenever it does) leaves the search scipy's; and
     the bound it is told is never one the trial would have beaten."""
     f, simplex, box, maxfev = CASES[case]
-    n = simplex.shape[1]
     stopped = 0
 
     def bounded(z: np.ndarray, bound: float) -> float:
@@ -97,15 +93,7 @@ def test_a_trial_stopped_once_it_has_lost_changes_nothing(case: int) -> None:
             return math.inf
         return value
 
-    ours = nelder_mead(
-        bounded,
-        simplex,
-        np.full(n, box[0], dtype=float),
-        np.full(n, box[1], dtype=float),
-        maxfev=maxfev,
-        xatol=1e-6,
-        fatol=1e-9,
-    )
+    ours = _ours(bounded, simplex, box, maxfev)
     theirs = _scipy(f, simplex, box, maxfev)
     assert np.array_equal(ours.x, theirs.x)
     assert ours.fun == theirs.fun and ours.nfev == theirs.nfev
