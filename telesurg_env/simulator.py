@@ -130,6 +130,11 @@ class Replay:
     def per_sample(self, values: np.ndarray) -> np.ndarray:
         """Time-weighted mean over each period of a per-piece quantity (NaN over a
         skipped period, which has no pieces)."""
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape != self.h_s.shape:
+            raise ValueError(
+                f"per_sample needs one value per piece, shape {self.h_s.shape}; got {values.shape}"
+            )
         return _period_sums(self.starts, self.h_s, values, True) / self._period_s
 
 
@@ -433,16 +438,33 @@ class AxisSimulator(_AxisLinks):
             skip_k = np.asarray(skip, dtype=bool)
             if skip_k.shape != (n,):
                 raise ValueError(f"skip must have one entry per sample ({n}), got {skip_k.shape}")
-        if windows is None or not budget < math.inf:
+        if not budget >= 0.0:  # (NaN too)
+            raise ValueError(f"budget must be >= 0 (m^2; inf: never stop), got {budget}")
+        if windows is None or budget == math.inf:
             ends, origin, target = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+            budget = math.inf  # (nothing to check: never stop)
         else:
             if x_meas_m is None:
                 raise ValueError("windows need x_meas_m")
-            w = np.asarray(windows, dtype=np.int64).reshape(-1, 2)
-            if w.size and (np.any(np.diff(w[:, 1]) <= 0) or np.any(w < 0)):
-                raise ValueError("windows must be sample indices with increasing ends")
-            w = w[w[:, 1] < n]  # (the replay cannot stop after its last period)
+            w = np.asarray(windows)
+            if w.ndim != 2 or w.shape[1] != 2 or (w.size and w.dtype.kind not in "iu"):
+                raise ValueError(
+                    "windows must be an integer array of (start, end) sample index rows, "
+                    f"shape (k, 2); got {w.dtype} of shape {w.shape}"
+                )
+            w = w.astype(np.int64)
             x_meas = np.asarray(x_meas_m, dtype=np.float64)
+            if w.size and (
+                np.any(np.diff(w[:, 1]) <= 0)
+                or np.any(w < 0)
+                or np.any(w[:, 0] > w[:, 1])
+                or int(w.max()) >= x_meas.size
+            ):
+                raise ValueError(
+                    "windows must be sample indices into x_meas_m "
+                    f"(0 to {x_meas.size - 1}) with start <= end and increasing ends"
+                )
+            w = w[w[:, 1] < n]  # (the replay cannot stop after its last period)
             ends, origin, target = w[:, 1], x_meas[w[:, 0]], x_meas[w[:, 1]]
         per_period = dur.shape[1]
         if self.use_substeps:

@@ -1006,7 +1006,7 @@ class Diagnoser:
             if known is not None and (known[1] or known[0] >= bound):
                 return known[0] if known[1] else math.inf
             sse = self._scored(raw, trial(z), skip=skip, budget=bound)[0]
-            seen[key] = (sse, True) if sse < math.inf else (bound, False)
+            seen[key] = (bound, False) if sse == math.inf else (sse, True)
             return sse
 
         grid: dict[int, tuple[float, ...]] = {}
@@ -1023,8 +1023,8 @@ class Diagnoser:
                 starts.append(np.clip(z, lo, hi))
         # The best start (the first of equals, as min() would pick): each start need
         # only be simulated while it can still beat the best so far.
-        start, best_start = starts[0], math.inf
-        for z in starts:
+        start, best_start = starts[0], cost(starts[0])
+        for z in starts[1:]:
             value = cost(z, best_start)
             if value < best_start:
                 start, best_start = z, value
@@ -1130,6 +1130,8 @@ class Diagnoser:
         windows (:func:`~telesurg_ident.models.simulated_travel`), and the signals with
         that motion; ``inf`` (the motion stopped part way) once it is known to exceed
         ``budget``: a trial that must beat a score is not simulated past losing."""
+        # (A NaN score to beat, were a replay ever to give one, stops nothing.)
+        budget = budget if budget >= 0.0 else math.inf
         sig = self._with_model(raw, fit, skip=skip, budget=budget)
         assert sig.motion is not None
         if sig.motion.stopped_at is not None:

@@ -62,9 +62,14 @@ def nelder_mead(
     the true value would, so the search is scipy's whatever the objective answers.
     """
     sim = np.array(simplex, dtype=np.float64)
-    n = sim.shape[1]
+    n = sim.shape[1] if sim.ndim == 2 else -1
     if sim.shape != (n + 1, n):
         raise ValueError(f"simplex must have shape (N + 1, N), got {sim.shape}")
+    if np.any(lower > upper):
+        raise ValueError("nelder_mead: a lower bound is greater than its upper bound")
+    if not math.isfinite(maxfev):
+        # (scipy then caps the iterations at 200 N; the polish always gives a budget.)
+        raise ValueError(f"nelder_mead needs a finite maxfev, got {maxfev}")
     # As scipy: vertices beyond the upper bound reflected into it, then clipped.
     sim = np.clip(np.where(sim > upper, 2 * upper - sim, sim), lower, upper)
     calls = 0

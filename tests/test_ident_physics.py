@@ -579,3 +579,33 @@ def test_a_scored_replay_stops_exactly_when_it_has_lost(
     assert np.array_equal(m.reading, whole.motion.reading[: crossed + 1])
     assert np.array_equal(m.probe, whole.motion.probe[: m.starts[-1]])
     assert m.sample.size == m.probe.shape[0] and m.sample.max() < crossed
+
+
+def test_a_replay_budget_and_windows_are_checked() -> None:
+    """Bad ``windows`` and ``budget`` are errors that say what is allowed, and a
+    budget without windows stops nothing; ``per_sample`` wants one value per piece."""
+    from telesurg_env.simulator import AxisSimulator
+
+    sim = AxisSimulator(paper_axis("z"), dt=1e-3, effects=[CoulombFriction(level_v=1.0)])
+    u = 8.0 * np.sin(np.arange(2000) * 2e-3)
+    x = np.zeros(2000)
+    w = np.array([[0, 50], [50, 100]])
+    assert sim.replay(u, budget=0.0).stopped_at is None  # no windows: nothing to check
+    for budget in (-1.0, math.nan):
+        with pytest.raises(ValueError, match="budget must be >= 0"):
+            sim.replay(u, x_meas_m=x, windows=w, budget=budget)
+    bad = {
+        "shape": np.array([0, 50, 50, 100]),
+        "float": w.astype(float),
+        "decreasing": w[::-1],
+        "start after end": np.array([[60, 50]]),
+        "beyond x_meas_m": np.array([[0, 2500]]),
+    }
+    for windows in bad.values():
+        with pytest.raises(ValueError, match="windows must"):
+            sim.replay(u, x_meas_m=x, windows=windows, budget=1.0)
+    with pytest.raises(ValueError, match="windows need x_meas_m"):
+        sim.replay(u, windows=w, budget=1.0)
+    r = sim.replay(u)
+    with pytest.raises(ValueError, match="one value per piece"):
+        r.per_sample(np.ones(3))

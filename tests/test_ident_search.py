@@ -112,3 +112,11 @@ def test_the_simplex_must_have_one_more_row_than_columns() -> None:
             xatol=1e-3,
             fatol=1e-3,
         )
+
+
+def test_bounds_and_budget_are_checked() -> None:
+    simplex = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]])
+    with pytest.raises(ValueError, match="lower bound is greater"):
+        nelder_mead(lambda z, b: 0.0, simplex, np.ones(2), np.zeros(2), maxfev=5, xatol=0, fatol=0)
+    with pytest.raises(ValueError, match="finite maxfev"):
+        _ours(lambda z, b: 0.0, simplex, (0.0, 1.0), math.inf)
