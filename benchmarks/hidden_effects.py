@@ -20,6 +20,10 @@ same broken down by each nuisance, and every case.
 
     python benchmarks/hidden_effects.py --cases 112 --no-effect-cases 24 \
         --out docs/hidden/benchmark.json
+
+``--timing N`` times the workflow on N records of exactly 60 s at 1 kHz instead, and
+``--paper-encoder-stribeck N`` runs N Stribeck cases in the setting of the first
+measurement (the paper's 0.3125 mm encoder) with each bump's Coulomb twin test.
 """
 
 from __future__ import annotations
@@ -67,13 +71,15 @@ def _change(a: HiddenCase, b: HiddenCase, nz: Nuisances) -> tuple[float, float]:
     return float(dx), float(du)
 
 
-def twin_change(seed: int, effect: str | None, nz: Nuisances) -> dict[str, float]:
+def twin_change(
+    seed: int, effect: str | None, nz: Nuisances, reference: str | None = None
+) -> dict[str, float]:
     """How much the effect changes the recording against its no-effect twin; for a
     Stribeck curve also against its Coulomb twin (the running level alone): how much
     the breakaway bump itself shows."""
     if effect is None:
         return {"counts": 0.0, "u_rms_v": 0.0}
-    case = make_case(seed, effect=effect, nuisances=nz)
+    case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
     twin = make_case(seed, effect=None, nuisances=nz, reference=case.reference)
     dx, du = _change(case, twin, nz)
     out = {"counts": dx, "u_rms_v": du}
@@ -222,9 +228,15 @@ def one_case(seed: int, effect: str | None, rows_dir: Path | None = None) -> dic
         }
 
 
-def _one_case(seed: int, effect: str | None, rows_dir: Path | None = None) -> dict:
-    nz = nuisances_of(seed)
-    case = make_case(seed, effect=effect, nuisances=nz)
+def _one_case(
+    seed: int,
+    effect: str | None,
+    rows_dir: Path | None = None,
+    nz: Nuisances | None = None,
+    reference: str | None = None,
+) -> dict:
+    nz = nuisances_of(seed) if nz is None else nz
+    case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
     d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
     t0 = time.process_time()
     try:
@@ -245,7 +257,7 @@ def _one_case(seed: int, effect: str | None, rows_dir: Path | None = None) -> di
     bump = oracle_bump_gain(d, case) if hasattr(d, "nominal_") else None
     found = rep["effects"][0]["name"] if rep["effects"] else None
     truth = None if case.effect is None else case.effect.name
-    change = twin_change(seed, truth, nz)
+    change = twin_change(seed, truth, nz, reference)
     decidable = change["counts"] >= TWIN_COUNTS or change["u_rms_v"] >= TWIN_U_RMS_V
     undecided = [row["effect"] for row in rep["cannot_decide"]]
     if rows_dir is not None:
@@ -435,6 +447,74 @@ def markdown(out: dict, peer: dict | None = None) -> str:
     return "\n".join(lines)
 
 
+#: The issue's first measurement: the independent plant's z axis under the paper's PI
+#: (gains stated) at 1 kHz for 60 s, the paper's 0.3125 mm encoder, 0.02 V RMS of noise
+#: on the recorded input.
+PAPER_ENCODER = Nuisances(plant="independent", input_noise_v=0.02)
+
+
+def paper_encoder_case(seed: int, reference: str) -> dict:
+    """One Stribeck case in the :data:`PAPER_ENCODER` setting: the diagnosis's answer,
+    and how much the breakaway bump shows against the same record's Coulomb twin (the
+    running level alone): in closed loop (``twin``'s ``bump_counts`` of the encoder and
+    ``bump_u_rms_v``) and on the replay the diagnosis judges on
+    (``oracle_bump_gain``). A bump under 2 counts and 0.2 V RMS is below what the data
+    can show, and Coulomb friction is then the data's answer."""
+    row = _one_case(seed, "stribeck_friction", nz=PAPER_ENCODER, reference=reference)
+    bump = row["twin"]
+    shows = bump["bump_counts"] >= TWIN_COUNTS or bump["bump_u_rms_v"] >= TWIN_U_RMS_V
+    row["bump_shows"] = bool(shows)
+    row["verdict"] = (
+        "found"
+        if row["hit"]
+        else "missed, the bump shows"
+        if shows
+        else f"{row['found'] or 'no effect'}: the bump is below what the data can show"
+    )
+    return row
+
+
+def paper_encoder_study(n: int, first_seed: int, jobs: int, quiet: bool) -> dict:
+    """:func:`paper_encoder_case` on ``n`` seeds, the point-to-point and multi-sine
+    references in turn (the issue's two)."""
+    refs = ("point_to_point", "multisine")
+    cases = [(first_seed + i, refs[i % 2]) for i in range(n)]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(paper_encoder_case, s, r) for s, r in cases]
+        rows = [f.result() for f in tqdm(futures, disable=quiet, desc="paper encoder")]
+    return {
+        "setting": PAPER_ENCODER.summary(),
+        "cases": len(rows),
+        "found": sum(r["hit"] for r in rows),
+        "bump_below_what_the_data_can_show": sum(not r["bump_shows"] for r in rows),
+        "missed_although_the_bump_shows": sum((not r["hit"]) and r["bump_shows"] for r in rows),
+        "rows": rows,
+    }
+
+
+def paper_encoder_markdown(study: dict) -> str:
+    """The table of a :func:`paper_encoder_study` JSON."""
+    lines = [
+        "| seed | reference | named | effect: counts | effect: V RMS | bump: counts | "
+        "bump: V RMS | bump: held-out gain on the replay | verdict |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in study["rows"]:
+        t, g = r["twin"], r["oracle_bump_gain"]
+        lines.append(
+            f"| {r['seed']} | {r['reference']} | {r['found'] or 'none'} | {t['counts']:.0f} | "
+            f"{t['u_rms_v']:.3f} | {t['bump_counts']:.0f} | {t['bump_u_rms_v']:.3f} | "
+            f"{'-' if g is None else f'{round(100 * g) + 0} %'} | {r['verdict']} |"
+        )
+    lines += [
+        "",
+        f"Found {study['found']} of {study['cases']}; the bump below what the data can "
+        f"show in {study['bump_below_what_the_data_can_show']}; missed although it shows "
+        f"in {study['missed_although_the_bump_shows']}.",
+    ]
+    return "\n".join(lines)
+
+
 def timing_case(seed: int, effect: str | None) -> dict:
     """CPU time of the whole workflow on case ``seed``'s nuisances made exactly 60 s
     at 1 kHz (the issue's yardstick, measured rather than scaled from other lengths)."""
@@ -492,7 +572,8 @@ def main() -> None:
         "--markdown",
         type=Path,
         default=None,
-        help="render the tables of an earlier --out JSON (and --peer's) as Markdown and exit",
+        help="render the tables of an earlier --out JSON (and --peer's) as Markdown and exit "
+        "(a --paper-encoder-stribeck JSON: its table)",
     )
     p.add_argument("--peer", type=Path, default=None, help="the peer's JSON, for --markdown")
     p.add_argument(
@@ -510,6 +591,15 @@ def main() -> None:
         help="instead of the benchmark, time the workflow on this many cases made exactly "
         "60 s at 1 kHz (one per effect in turn, then no effect; one worker, CPU seconds, "
         "and the same in simulations of the record by the env's kernel) and exit",
+    )
+    p.add_argument(
+        "--paper-encoder-stribeck",
+        type=int,
+        default=0,
+        help="instead of the benchmark, run this many Stribeck cases in the issue's first "
+        "setting (the independent plant's z axis, the paper's PI at 1 kHz for 60 s, the "
+        "paper's 0.3125 mm encoder, 0.02 V RMS of input noise; point-to-point and "
+        "multi-sine references in turn), each with its Coulomb twin test, and exit",
     )
     p.add_argument(
         "--rows",
@@ -539,6 +629,18 @@ def main() -> None:
         p.error(f"--first-seed must be >= 0, got {args.first_seed}")
     if args.timing < 0:
         p.error(f"--timing must be >= 0, got {args.timing}")
+    if args.paper_encoder_stribeck < 0:
+        p.error(f"--paper-encoder-stribeck must be >= 0, got {args.paper_encoder_stribeck}")
+    if args.paper_encoder_stribeck:
+        study = paper_encoder_study(
+            args.paper_encoder_stribeck, args.first_seed, args.jobs, args.quiet
+        )
+        text_s = json.dumps(study, indent=1)
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(text_s + "\n")
+        print(text_s)
+        return
     if args.timing:
         kinds = [*HIDDEN_EFFECTS, None]
         timed = []
@@ -561,6 +663,9 @@ def main() -> None:
         return
     if args.markdown is not None:
         out = json.loads(args.markdown.read_text())
+        if "bump_below_what_the_data_can_show" in out:
+            print(paper_encoder_markdown(out))
+            return
         peer = json.loads(args.peer.read_text()) if args.peer else None
         print(markdown(out, peer))
         return
