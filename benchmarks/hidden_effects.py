@@ -550,6 +550,15 @@ def timing_case(seed: int, effect: str | None) -> dict:
     }
 
 
+def _emit(result: dict, out: Path | None) -> None:
+    """Print ``result`` as JSON, and write it to ``out`` too if given."""
+    text = json.dumps(result, indent=1)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+    print(text)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -635,11 +644,7 @@ def main() -> None:
         study = paper_encoder_study(
             args.paper_encoder_stribeck, args.first_seed, args.jobs, args.quiet
         )
-        text_s = json.dumps(study, indent=1)
-        if args.out is not None:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(text_s + "\n")
-        print(text_s)
+        _emit(study, args.out)
         return
     if args.timing:
         kinds = [*HIDDEN_EFFECTS, None]
@@ -655,11 +660,7 @@ def main() -> None:
             "median_replay_seconds": float(np.median([r["replay_seconds"] for r in timed])),
             "cases": timed,
         }
-        text_t = json.dumps(out_t, indent=1)
-        if args.out is not None:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(text_t + "\n")
-        print(text_t)
+        _emit(out_t, args.out)
         return
     if args.markdown is not None:
         out = json.loads(args.markdown.read_text())
