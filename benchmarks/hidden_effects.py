@@ -196,16 +196,23 @@ def rescore(folder: Path, settings: Settings | None = None) -> dict:
     }
 
 
-def one_case(seed: int, effect: str | None, rows_dir: Path | None = None) -> dict:
+def one_case(
+    seed: int,
+    effect: str | None,
+    rows_dir: Path | None = None,
+    nz: Nuisances | None = None,
+    reference: str | None = None,
+) -> dict:
     """Diagnose one generated case; the truth and the twin test beside what was found
     (a case the workflow fails on with an error is a miss, with the error kept). With
-    ``rows_dir``, its judged rows are kept there as ``SEED.pkl`` (:func:`judged`)."""
+    ``rows_dir``, its judged rows are kept there as ``SEED.pkl`` (:func:`judged`).
+    ``nz`` and ``reference``: the case's setting and reference, if not its seed's."""
     try:
-        return _one_case(seed, effect, rows_dir)
+        return _one_case(seed, effect, rows_dir, nz, reference)
     except Exception as err:  # the benchmark reports failures, it does not stop on one
-        nz = nuisances_of(seed)
+        nz = nuisances_of(seed) if nz is None else nz
         try:
-            twin = twin_change(seed, effect, nz)
+            twin = twin_change(seed, effect, nz, reference)
         except Exception:  # the generator itself failed: nothing to compare
             twin = {"counts": float("nan"), "u_rms_v": float("nan")}
         return {
@@ -460,12 +467,18 @@ def paper_encoder_case(seed: int, reference: str) -> dict:
     ``bump_u_rms_v``) and on the replay the diagnosis judges on
     (``oracle_bump_gain``). A bump under 2 counts and 0.2 V RMS is below what the data
     can show, and Coulomb friction is then the data's answer."""
-    row = _one_case(seed, "stribeck_friction", nz=PAPER_ENCODER, reference=reference)
+    row = one_case(seed, "stribeck_friction", nz=PAPER_ENCODER, reference=reference)
     bump = row["twin"]
-    shows = bump["bump_counts"] >= TWIN_COUNTS or bump["bump_u_rms_v"] >= TWIN_U_RMS_V
+    nan = float("nan")
+    shows = (
+        bump.get("bump_counts", nan) >= TWIN_COUNTS or bump.get("bump_u_rms_v", nan) >= TWIN_U_RMS_V
+    )
     row["bump_shows"] = bool(shows)
+    row.setdefault("oracle_bump_gain", None)
     row["verdict"] = (
-        "found"
+        f"error: {row['error']}"
+        if "error" in row
+        else "found"
         if row["hit"]
         else "missed, the bump shows"
         if shows
@@ -500,7 +513,10 @@ def paper_encoder_markdown(study: dict) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in study["rows"]:
-        t, g = r["twin"], r["oracle_bump_gain"]
+        t, g = (
+            {"bump_counts": math.nan, "bump_u_rms_v": math.nan, **r["twin"]},
+            r["oracle_bump_gain"],
+        )
         lines.append(
             f"| {r['seed']} | {r['reference']} | {r['found'] or 'none'} | {t['counts']:.0f} | "
             f"{t['u_rms_v']:.3f} | {t['bump_counts']:.0f} | {t['bump_u_rms_v']:.3f} | "
