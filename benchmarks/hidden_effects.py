@@ -24,6 +24,9 @@ same broken down by each nuisance, and every case.
 ``--timing N`` times the workflow on N records of exactly 60 s at 1 kHz instead, and
 ``--paper-encoder-stribeck N`` runs N Stribeck cases in the setting of the first
 measurement (the paper's 0.3125 mm encoder) with each bump's Coulomb twin test.
+``--setting NAME=VALUE`` (repeatable) runs any of these, or ``--rescore``, with a field
+of :class:`telesurg_ident.select.Settings` changed, e.g. ``--setting
+fit_loss_power=1``; the JSON says which.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ import pickle
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -202,13 +205,15 @@ def one_case(
     rows_dir: Path | None = None,
     nz: Nuisances | None = None,
     reference: str | None = None,
+    settings: Settings | None = None,
 ) -> dict:
     """Diagnose one generated case; the truth and the twin test beside what was found
     (a case the workflow fails on with an error is a miss, with the error kept). With
     ``rows_dir``, its judged rows are kept there as ``SEED.pkl`` (:func:`judged`).
-    ``nz`` and ``reference``: the case's setting and reference, if not its seed's."""
+    ``nz`` and ``reference``: the case's setting and reference, if not its seed's;
+    ``settings``: the diagnosis's (default :class:`Settings`)."""
     try:
-        return _one_case(seed, effect, rows_dir, nz, reference)
+        return _one_case(seed, effect, rows_dir, nz, reference, settings)
     except Exception as err:  # the benchmark reports failures, it does not stop on one
         nz = nuisances_of(seed) if nz is None else nz
         try:
@@ -241,10 +246,15 @@ def _one_case(
     rows_dir: Path | None = None,
     nz: Nuisances | None = None,
     reference: str | None = None,
+    settings: Settings | None = None,
 ) -> dict:
     nz = nuisances_of(seed) if nz is None else nz
     case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
-    d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
+    d = Diagnoser(
+        base_params=paper_axis(nz.axis),
+        resimulate_closed_loop=False,
+        settings=settings or Settings(),
+    )
     t0 = time.process_time()
     try:
         rep = d.fit(case.recording).report()
@@ -460,14 +470,16 @@ def markdown(out: dict, peer: dict | None = None) -> str:
 PAPER_ENCODER = Nuisances(plant="independent", input_noise_v=0.02)
 
 
-def paper_encoder_case(seed: int, reference: str) -> dict:
+def paper_encoder_case(seed: int, reference: str, settings: Settings | None = None) -> dict:
     """One Stribeck case in the :data:`PAPER_ENCODER` setting: the diagnosis's answer,
     and how much the breakaway bump shows against the same record's Coulomb twin (the
     running level alone): in closed loop (``twin``'s ``bump_counts`` of the encoder and
     ``bump_u_rms_v``) and on the replay the diagnosis judges on
     (``oracle_bump_gain``). A bump under 2 counts and 0.2 V RMS is below what the data
     can show, and Coulomb friction is then the data's answer."""
-    row = one_case(seed, "stribeck_friction", nz=PAPER_ENCODER, reference=reference)
+    row = one_case(
+        seed, "stribeck_friction", nz=PAPER_ENCODER, reference=reference, settings=settings
+    )
     bump = row["twin"]
     nan = float("nan")
     shows = (
@@ -487,13 +499,15 @@ def paper_encoder_case(seed: int, reference: str) -> dict:
     return row
 
 
-def paper_encoder_study(n: int, first_seed: int, jobs: int, quiet: bool) -> dict:
+def paper_encoder_study(
+    n: int, first_seed: int, jobs: int, quiet: bool, settings: Settings | None = None
+) -> dict:
     """:func:`paper_encoder_case` on ``n`` seeds, the point-to-point and multi-sine
     references in turn (the issue's two)."""
     refs = ("point_to_point", "multisine")
     cases = [(first_seed + i, refs[i % 2]) for i in range(n)]
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(paper_encoder_case, s, r) for s, r in cases]
+        futures = [pool.submit(paper_encoder_case, s, r, settings) for s, r in cases]
         rows = [f.result() for f in tqdm(futures, disable=quiet, desc="paper encoder")]
     return {
         "setting": PAPER_ENCODER.summary(),
@@ -531,12 +545,16 @@ def paper_encoder_markdown(study: dict) -> str:
     return "\n".join(lines)
 
 
-def timing_case(seed: int, effect: str | None) -> dict:
+def timing_case(seed: int, effect: str | None, settings: Settings | None = None) -> dict:
     """CPU time of the whole workflow on case ``seed``'s nuisances made exactly 60 s
     at 1 kHz (the issue's yardstick, measured rather than scaled from other lengths)."""
     nz = replace(nuisances_of(seed), rate_hz=1000.0, duration_s=60.0)
     case = make_case(seed, effect=effect, nuisances=nz)
-    d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
+    d = Diagnoser(
+        base_params=paper_axis(nz.axis),
+        resimulate_closed_loop=False,
+        settings=settings or Settings(),
+    )
     t0 = time.process_time()
     try:
         rep = d.fit(case.recording).report()
@@ -564,6 +582,35 @@ def timing_case(seed: int, effect: str | None) -> dict:
         "replay_seconds": one,
         "replays_worth": seconds / one,
     }
+
+
+def parse_settings(items: list[str]) -> tuple[Settings, dict[str, float]]:
+    """``Settings`` with the ``NAME=VALUE`` items changed, and those changes; raises
+    ``ValueError`` naming the item and what is allowed (a field of Settings, a number in
+    the field's range)."""
+    kinds = {f.name: type(getattr(Settings(), f.name)) for f in fields(Settings)}
+    changed: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in kinds:
+            raise ValueError(
+                f"--setting {item!r}: expected NAME=VALUE with NAME one of "
+                f"{', '.join(sorted(kinds))}"
+            )
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--setting {item!r}: {value!r} is not a number") from None
+        if kinds[name] is int:
+            if not number.is_integer():
+                raise ValueError(f"--setting {item!r}: {name} is a whole number")
+            changed[name] = int(number)
+        else:
+            changed[name] = number
+    settings = replace(Settings(), **changed)
+    Diagnoser(settings=settings)  # checks each field's range, before any case runs
+    return settings, changed
 
 
 def _emit(result: dict, out: Path | None) -> None:
@@ -634,6 +681,14 @@ def main() -> None:
         "losses) in this folder, one SEED.pkl a case, for --rescore",
     )
     p.add_argument(
+        "--setting",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="run with this field of telesurg_ident.select.Settings changed (repeatable; "
+        "e.g. fit_loss_power=1, min_gain=0.1); the JSON's 'settings' lists the changes",
+    )
+    p.add_argument(
         "--rescore",
         type=Path,
         default=None,
@@ -643,10 +698,14 @@ def main() -> None:
         "all cases in seconds, without fitting one",
     )
     args = p.parse_args()
+    try:
+        settings, changed = parse_settings(args.setting)
+    except ValueError as err:
+        p.error(str(err))
     if args.rescore is not None:
         if not args.rescore.is_dir() or not any(args.rescore.glob("*.pkl")):
             p.error(f"--rescore: {args.rescore} holds no SEED.pkl rows of a --rows run")
-        print(json.dumps(rescore(args.rescore), indent=1))
+        print(json.dumps({"settings": changed, **rescore(args.rescore, settings)}, indent=1))
         return
     if args.rows is not None:
         args.rows.mkdir(parents=True, exist_ok=True)
@@ -658,18 +717,19 @@ def main() -> None:
         p.error(f"--paper-encoder-stribeck must be >= 0, got {args.paper_encoder_stribeck}")
     if args.paper_encoder_stribeck:
         study = paper_encoder_study(
-            args.paper_encoder_stribeck, args.first_seed, args.jobs, args.quiet
+            args.paper_encoder_stribeck, args.first_seed, args.jobs, args.quiet, settings
         )
-        _emit(study, args.out)
+        _emit({"settings": changed, **study}, args.out)
         return
     if args.timing:
         kinds = [*HIDDEN_EFFECTS, None]
         timed = []
         for i in tqdm(range(args.timing), disable=args.quiet, desc="60 s at 1 kHz"):
-            timed.append(timing_case(args.first_seed + i, kinds[i % len(kinds)]))
+            timed.append(timing_case(args.first_seed + i, kinds[i % len(kinds)], settings))
         secs = [r["seconds"] for r in timed]
         worth = [r["replays_worth"] for r in timed]
         out_t = {
+            "settings": changed,
             "median_seconds_60s_1khz": float(np.median(secs)),
             "max_seconds_60s_1khz": float(np.max(secs)),
             "median_replays_worth": float(np.median(worth)),
@@ -702,7 +762,10 @@ def main() -> None:
     if partial is not None:
         partial.write_text("")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(one_case, s, e, args.rows) for s, e in zip(seeds, plan, strict=True)]
+        futures = [
+            pool.submit(one_case, s, e, args.rows, settings=settings)
+            for s, e in zip(seeds, plan, strict=True)
+        ]
         for fut in tqdm(as_completed(futures), total=len(plan), disable=args.quiet, desc="cases"):
             row = fut.result()
             rows.append(row)
@@ -710,7 +773,7 @@ def main() -> None:
                 with partial.open("a") as f:
                     f.write(json.dumps(row) + "\n")
     rows.sort(key=lambda r: r["seed"])
-    out = summarize(rows)
+    out = {"settings": changed, **summarize(rows)}
     text = json.dumps(out, indent=1)
     if args.out is not None:
         args.out.write_text(text + "\n")

@@ -1107,6 +1107,7 @@ def replay(
     origins: np.ndarray,
     targets: np.ndarray,
     budget: float,
+    power: float,
     use_reading: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """One axis driven by a recorded input ``u`` (one command per period, saturated),
@@ -1126,8 +1127,9 @@ def replay(
     A caller that only needs to know whether the motion misses the record by more than
     ``budget`` gives the sample indices ``checks`` (increasing), and the measured
     positions ``targets`` there and ``origins`` where each travel starts: the replay
-    sums the squared error of the model's travel ``(x - origin) - (target - origin)``
-    (``x`` its reading if ``use_reading``, else its position) as it goes, and stops at
+    sums the error of the model's travel ``d = (x - origin) - (target - origin)`` as
+    ``|d| ** power`` (2 the squared error, 1 the absolute; ``x`` its reading if
+    ``use_reading``, else its position) as it goes, and stops at
     the first sample where that sum exceeds ``budget`` (``inf``: never). The last value
     returned is that sample, ``m`` (``n`` if it ran to the end): the arrays then hold
     the first ``m`` periods (``x``, ``v``, ``reading`` and ``starts`` up to index
@@ -1152,6 +1154,7 @@ def replay(
         origins,
         targets,
         budget,
+        power,
         use_reading,
         np.zeros(n + 1),
         np.zeros(n + 1),
@@ -1180,6 +1183,7 @@ def _replay_periods(
     origins: np.ndarray,
     targets: np.ndarray,
     budget: float,
+    power: float,
     use_reading: bool,
     cmd: np.ndarray,
     enc_hist: np.ndarray,
@@ -1198,14 +1202,14 @@ def _replay_periods(
     x, v, direction = x0, 0.0, 1.0
     count = _count(x0, res)
     n_probe = 0
-    j, missed = 0, 0.0  # the next check; the squared deviation summed so far
+    j, missed = 0, 0.0  # the next check; the deviation's loss summed so far
     for k in range(n):
         xs[k], vs[k] = x, v  # where the model arrives at t_k
         reading[k] = count * res
         while j < checks.size and checks[j] == k:
             # (The identification's travel error, term for term.)
-            d = ((reading[k] if use_reading else x) - origins[j]) - (targets[j] - origins[j])
-            missed += d * d
+            d = abs(((reading[k] if use_reading else x) - origins[j]) - (targets[j] - origins[j]))
+            missed += d * d if power == 2.0 else (d if power == 1.0 else d**power)
             j += 1
         if missed > budget:
             starts[k] = n_probe

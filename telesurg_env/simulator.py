@@ -391,6 +391,7 @@ class AxisSimulator(_AxisLinks):
         skip: np.ndarray | None = None,
         windows: np.ndarray | None = None,
         budget: float = math.inf,
+        power: float = 2.0,
     ) -> Replay:
         """Drive the axis with a recorded input, one sample per period.
 
@@ -404,14 +405,14 @@ class AxisSimulator(_AxisLinks):
         Returns a :class:`Replay`.
 
         With ``windows`` (rows of start and end sample indices, the ends increasing)
-        and a finite ``budget`` (m^2), the replay stops at the first window end where
-        the squared error of its travel over the windows so far, summed, exceeds
-        ``budget``: ``(x[end] - x_meas_m[start]) - (x_meas_m[end] - x_meas_m[start])``,
-        with ``x`` read the encoder's way (the position, or a single-channel encoder's
-        count). A caller that only needs to know whether a model beats a score does
-        not simulate the rest of a record that already lost (see
-        :attr:`Replay.stopped_at`). The periods it simulates are those of the whole
-        replay, to the bit.
+        and a finite ``budget`` (m^power), the replay stops at the first window end
+        where the error of its travel over the windows so far, ``|d| ** power`` summed
+        (``power`` 2: squared errors, 1: absolute), exceeds ``budget``: ``d = (x[end] -
+        x_meas_m[start]) - (x_meas_m[end] - x_meas_m[start])``, with ``x`` read the
+        encoder's way (the position, or a single-channel encoder's count). A caller
+        that only needs to know whether a model beats a score does not simulate the
+        rest of a record that already lost (see :attr:`Replay.stopped_at`). The
+        periods it simulates are those of the whole replay, to the bit.
         """
         if self._chatter_on:
             raise ValueError(
@@ -439,7 +440,9 @@ class AxisSimulator(_AxisLinks):
             if skip_k.shape != (n,):
                 raise ValueError(f"skip must have one entry per sample ({n}), got {skip_k.shape}")
         if not budget >= 0.0:  # (NaN too)
-            raise ValueError(f"budget must be >= 0 (m^2; inf: never stop), got {budget}")
+            raise ValueError(f"budget must be >= 0 (m^power; inf: never stop), got {budget}")
+        if not 0.0 < power < math.inf:
+            raise ValueError(f"power must be > 0 and finite (2: squared errors), got {power}")
         if windows is None or budget == math.inf:
             ends, origin, target = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
             budget = math.inf  # (nothing to check: never stop)
@@ -484,6 +487,7 @@ class AxisSimulator(_AxisLinks):
             origin,
             target,
             float(budget),
+            float(power),
             self.single_channel,
         )
         stopped = stop < n

@@ -117,6 +117,7 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "polish_per_vertex": (1, math.inf, True, False, True),
     # between the absolute and the squared error
     "heldout_loss_power": (1.0, 2.0, True, True, False),
+    "fit_loss_power": (1.0, 2.0, True, True, False),
     # a probability
     "encoder_p_value": (0.0, 1.0, True, True, False),
     "still_m_s": (0.0, math.inf, True, False, False),
@@ -1096,7 +1097,8 @@ class Diagnoser:
         the nominal's), computed by the simulator itself and anchored at each window's
         start (:meth:`~telesurg_env.simulator.AxisSimulator.replay`), not simulated
         where ``skip`` (:func:`~telesurg_ident.select.scored_only`), and stopped once
-        the squared travel error of the kept windows exceeds ``budget`` (m^2)."""
+        the kept windows' travel error, ``|e| ** settings.fit_loss_power`` summed,
+        exceeds ``budget``."""
         if self.nominal != "paper":
             return sig
         fit = fit or self._nominal_fit
@@ -1112,10 +1114,11 @@ class Diagnoser:
             anchors=sig.bounds[:-1],
             skip=skip,
             windows=windows,
-            # The replay sums the same squares in another order than np.sum: a
+            # The replay sums the same terms in another order than np.sum: a
             # relative margin far above the rounding of either (about 1e-12 over 1e4
             # windows) makes every stop one that the exact sum would make too.
             budget=budget * (1.0 + 1e-9),
+            power=self.settings.fit_loss_power,
         )
         return replace(sig, motion=motion)
 
@@ -1126,8 +1129,9 @@ class Diagnoser:
         skip: np.ndarray | None = None,
         budget: float = math.inf,
     ) -> tuple[float, Signals]:
-        """The squared travel error of ``fit``'s simulated motion over ``raw``'s kept
-        windows (:func:`~telesurg_ident.models.simulated_travel`), and the signals with
+        """The travel error of ``fit``'s simulated motion over ``raw``'s kept windows
+        (:func:`~telesurg_ident.models.simulated_travel`), ``|e| **
+        settings.fit_loss_power`` summed (the fit's ``sse``), and the signals with
         that motion; ``inf`` (the motion stopped part way) once it is known to exceed
         ``budget``: a trial that must beat a score is not simulated past losing."""
         # (A NaN score to beat, were a replay ever to give one, stops nothing.)
@@ -1137,7 +1141,7 @@ class Diagnoser:
         if sig.motion.stopped_at is not None:
             return math.inf, sig
         y, y_sim = simulated_travel(sig)
-        return float(np.sum((y - y_sim) ** 2)), sig
+        return float(np.sum(np.abs(y - y_sim) ** self.settings.fit_loss_power)), sig
 
     def _simulator(self, fit: Fit, dt: float) -> AxisSimulator:
         """The simulator of a fitted model: the axis parameters and effect plug-ins that

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -472,19 +473,23 @@ def test_benchmark_subset_the_right_effect_or_none(
         assert 0.0 < lo <= rep["effects"][0]["heldout_gain"] <= hi
 
 
-def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
-    """The benchmark's stricter (oracle) test: a Stribeck case counts only if the truth
-    beats its own running level by the workflow's 5 % on the replay (else Coulomb is
-    the data's answer); other effects need only beat the re-fitted nominal."""
+def _bench() -> ModuleType:
+    """``benchmarks/hidden_effects.py`` as a module (it is a script, not a package)."""
     import importlib.util
-    from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "hidden_effects.py"
     spec = importlib.util.spec_from_file_location("hidden_effects_bench", path)
     assert spec is not None and spec.loader is not None
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    ok = bench._oracle_decidable
+    return bench
+
+
+def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
+    """The benchmark's stricter (oracle) test: a Stribeck case counts only if the truth
+    beats its own running level by the workflow's 5 % on the replay (else Coulomb is
+    the data's answer); other effects need only beat the re-fitted nominal."""
+    ok = _bench()._oracle_decidable
     assert ok({"oracle_gain": 0.6, "oracle_bump_gain": None})
     assert ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.2})
     assert not ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.03})
@@ -554,16 +559,11 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     """``hidden_effects.py --rows`` keeps what the selection decides from, and
     ``--rescore`` re-runs the selection on it: on rows kept from a fit it names what
     the fit named, and a stricter setting changes the answer where it should."""
-    import importlib.util
     import pickle
 
     from telesurg_ident.select import Settings
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hidden_effects.py"
-    spec = importlib.util.spec_from_file_location("hidden_effects_rows", path)
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _bench()
     case = make_case(
         7,
         effect="coulomb_friction",
@@ -587,3 +587,27 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     strict = bench.rescore(tmp_path, Settings(min_gain=0.999))
     assert strict["hit_rate_decidable"] == 0.0
     assert strict["changed"] == [{"seed": 7, "truth": found, "was": found, "now": None}]
+
+
+def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() -> None:
+    """``hidden_effects.py --setting NAME=VALUE``: the named fields of Settings changed
+    (a whole number stays one), and a clear error for an unknown name, a value that is
+    not a number, a fraction for a count, or a value out of the field's range."""
+    from telesurg_ident.select import Settings
+
+    parse = _bench().parse_settings
+    settings, changed = parse(["fit_loss_power=1", "min_starts=7", " min_gain=0.1"])
+    assert changed == {"fit_loss_power": 1.0, "min_starts": 7, "min_gain": 0.1}
+    assert settings == Settings(fit_loss_power=1.0, min_starts=7, min_gain=0.1)
+    assert isinstance(settings.min_starts, int)
+    assert parse([]) == (Settings(), {})
+    bad = {
+        "bogus=1": "NAME one of .*fit_loss_power",
+        "fit_loss_power": "expected NAME=VALUE",
+        "min_gain=abc": "'abc' is not a number",
+        "min_starts=2.5": "min_starts is a whole number",
+        "fit_loss_power=3": r"settings.fit_loss_power must be a number in \[1, 2\], got 3.0",
+    }
+    for item, message in bad.items():
+        with pytest.raises(ValueError, match=message):
+            parse([item])

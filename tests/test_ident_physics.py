@@ -538,14 +538,15 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
 @pytest.mark.parametrize("encoder", ["quadrature", "single_channel"])
 @pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
 @pytest.mark.parametrize("skipping", [False, True], ids=["whole", "fit-windows"])
+@pytest.mark.parametrize("power", [1.0, 2.0], ids=["absolute", "squared"])
 def test_a_scored_replay_stops_exactly_when_it_has_lost(
-    encoder: str, rate_hz: float, skipping: bool
+    encoder: str, rate_hz: float, skipping: bool, power: float
 ) -> None:
-    """A trial that must beat a score is simulated only until its summed squared travel
-    error passes that score (``budget``): given the score it reaches, it runs to the end
-    with the whole replay's error and motion to the bit; given less, it stops at the
-    first window whose error takes the sum past the budget, its motion until there is
-    the whole replay's to the bit, and it reports ``inf``."""
+    """A trial that must beat a score is simulated only until its summed travel error
+    (``|e| ** fit_loss_power``) passes that score (``budget``): given the score it
+    reaches, it runs to the end with the whole replay's error and motion to the bit;
+    given less, it stops at the first window whose error takes the sum past the budget,
+    its motion until there is the whole replay's to the bit, and it reports ``inf``."""
     case = make_case(
         12,
         effect=CoulombFriction(level_v=1.2),
@@ -555,7 +556,7 @@ def test_a_scored_replay_stops_exactly_when_it_has_lost(
     raw = signals(case.recording, window_s=0.05)
     raw = replace(raw, keep=~heldout_windows(raw.bounds.size - 1, Settings()))
     skip = scored_only(raw) if skipping else None
-    d = Diagnoser()
+    d = Diagnoser(settings=replace(Settings(), fit_loss_power=power))
     if encoder == "single_channel":
         d._single_channel_res = 2e-5
     fit = true_fit(None)  # the nominal, which misses the friction
@@ -563,7 +564,8 @@ def test_a_scored_replay_stops_exactly_when_it_has_lost(
     assert whole.motion is not None and whole.motion.stopped_at is None
     assert whole.motion.single_channel == (encoder == "single_channel")
     y, y_sim = simulated_travel(whole)
-    assert sse == float(np.sum((y - y_sim) ** 2)) > 1e-6
+    loss = np.abs(y - y_sim) ** power
+    assert sse == float(np.sum(loss)) > 1e-6**power
     # Enough budget: the whole replay, bit for bit.
     same, sig = d._scored(raw, fit, skip=skip, budget=sse)
     assert same == sse and np.array_equal(sig.motion.x, whole.motion.x)
@@ -573,7 +575,7 @@ def test_a_scored_replay_stops_exactly_when_it_has_lost(
     m = sig.motion
     assert lost == math.inf and m.stopped_at is not None
     ends = raw.bounds[1:][raw.keep]
-    crossed = ends[np.searchsorted(np.cumsum((y - y_sim) ** 2), 0.5 * sse, side="right")]
+    crossed = ends[np.searchsorted(np.cumsum(loss), 0.5 * sse, side="right")]
     assert m.stopped_at == crossed < raw.u.size
     assert np.array_equal(m.x, whole.motion.x[: crossed + 1])
     assert np.array_equal(m.reading, whole.motion.reading[: crossed + 1])
@@ -594,6 +596,9 @@ def test_a_replay_budget_and_windows_are_checked() -> None:
     for budget in (-1.0, math.nan):
         with pytest.raises(ValueError, match="budget must be >= 0"):
             sim.replay(u, x_meas_m=x, windows=w, budget=budget)
+    for power in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="power must be > 0"):
+            sim.replay(u, x_meas_m=x, windows=w, budget=1.0, power=power)
     bad = {
         "shape": np.array([0, 50, 50, 100]),
         "float": w.astype(float),
