@@ -536,13 +536,13 @@ class Diagnoser:
                 if spec == nominal_spec or (
                     len(spec.effects) == 1 and EFFECTS[spec.effects[0]].polish_on_motion
                 ):
-                    fit, motion = self._output_error(raw_f, fit, motion, first)
                     family = EFFECTS[spec.effects[0]].family if spec.effects else None
                     if family is not None and family in simplest and not pins_gravity(spec):
-                        # Never worse than the family's simplest member, which it nests
-                        # (a floor only: polished from there, the bump stays at zero; not
-                        # for a member that pins the weight, which Coulomb leaves free).
+                        # Never worse than the family's simplest member, which it nests,
+                        # and polished from there if that simulates better (not for a
+                        # member that pins the weight, which Coulomb leaves free).
                         fit, motion = self._nested_start(raw_f, fit, motion, simplest[family])
+                    fit, motion = self._output_error(raw_f, fit, motion, first)
             if len(spec.effects) == 1:
                 cls = EFFECTS[spec.effects[0]]
                 if cls.family is not None and len(cls.amplitudes) == 1 and physically_valid(fit):

@@ -614,3 +614,28 @@ def test_a_replay_budget_and_windows_are_checked() -> None:
     r = sim.replay(u)
     with pytest.raises(ValueError, match="one value per piece"):
         r.per_sample(np.ones(3))
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_bump_is_polished_from_its_family_s_simplest_member(seed: int) -> None:
+    """A bigger friction family member starts its polish from the simplest member's fit
+    when that simulates better (Coulomb friction written as a Stribeck curve without a
+    bump), so it is never worse than Coulomb on the fit data and finds a breakaway the
+    data hold: a 2 V bump at 8 mm/s on 20 s of point-to-point moves is fitted at over
+    0.3 V, and simulates the fit windows at under half of Coulomb's error. (Polished
+    from the regression's own Stribeck fit, and only then floored at Coulomb's, both
+    seeds kept the bump at 0 V: exactly Coulomb's error.)"""
+    case = make_case(
+        seed,
+        effect=StribeckFriction(running_v=0.5, breakaway_excess_v=2.0, stribeck_velocity_m_s=8e-3),
+        reference="point_to_point",
+        nuisances=Nuisances(duration_s=20.0, rate_hz=200.0, resolution_m=1e-5, input_noise_v=0.02),
+    )
+    d = Diagnoser(
+        candidates=("coulomb_friction", "stribeck_friction"), resimulate_closed_loop=False
+    ).fit(case.recording)
+    fits = {r["spec"].name: r["fit"] for r in d._singles}
+    stribeck, coulomb = fits["stribeck_friction"], fits["coulomb_friction"]
+    bump = -stribeck.beta["breakaway_excess"] / stribeck.beta["inv_k1"]
+    assert stribeck.sse < 0.5 * coulomb.sse
+    assert bump > 0.3
