@@ -212,10 +212,67 @@ def one_case(
     ``rows_dir``, its judged rows are kept there as ``SEED.pkl`` (:func:`judged`).
     ``nz`` and ``reference``: the case's setting and reference, if not its seed's;
     ``settings``: the diagnosis's (default :class:`Settings`)."""
+    nz = nuisances_of(seed) if nz is None else nz
     try:
-        return _one_case(seed, effect, rows_dir, nz, reference, settings)
+        case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
+        d = Diagnoser(
+            base_params=paper_axis(nz.axis),
+            resimulate_closed_loop=False,
+            settings=settings or Settings(),
+        )
+        t0 = time.process_time()
+        try:
+            rep = d.fit(case.recording).report()
+        except Undecidable as err:
+            # The workflow's answer for a record that hardly moves: nothing can be decided.
+            reason = str(err)
+            rep = {
+                "effects": [],
+                "cannot_decide": [
+                    {"effect": c, "reason": reason}
+                    for c in (*CANDIDATES, "encoder_direction_error")
+                ],
+                "input": {"method": "none"},
+                "gain": {"ratio": None},
+            }
+        seconds = time.process_time() - t0
+        oracle = oracle_gain(d, case) if hasattr(d, "nominal_") else None
+        bump = oracle_bump_gain(d, case) if hasattr(d, "nominal_") else None
+        found = rep["effects"][0]["name"] if rep["effects"] else None
+        truth = None if case.effect is None else case.effect.name
+        change = twin_change(seed, truth, nz, reference)
+        decidable = change["counts"] >= TWIN_COUNTS or change["u_rms_v"] >= TWIN_U_RMS_V
+        undecided = [row["effect"] for row in rep["cannot_decide"]]
+        if rows_dir is not None:
+            kept = {
+                "seed": seed,
+                "truth": truth,
+                "decidable": bool(decidable) if truth is not None else True,
+                "found": found,
+                "rows": judged(d) if hasattr(d, "ranking_") else None,
+            }
+            with (rows_dir / f"{seed}.pkl").open("wb") as f:
+                pickle.dump(kept, f)
+        return {
+            "seed": seed,
+            "truth": truth,
+            "found": found,
+            "hit": found == truth,
+            "cannot_decide": undecided,
+            "twin": change,
+            "decidable": bool(decidable) if truth is not None else True,
+            "reference": case.reference,
+            "nuisances": nz.summary(),
+            "input_method": rep["input"]["method"],
+            "seconds": seconds,
+            "samples": case.recording.n,
+            "heldout_ratio": rep["gain"]["ratio"],
+            "oracle_gain": oracle,
+            "oracle_bump_gain": bump,
+            "params_true": None if case.effect is None else case.effect.params,
+            "params_found": rep["effects"][0]["params"] if rep["effects"] else None,
+        }
     except Exception as err:  # the benchmark reports failures, it does not stop on one
-        nz = nuisances_of(seed) if nz is None else nz
         try:
             twin = twin_change(seed, effect, nz, reference)
         except Exception:  # the generator itself failed: nothing to compare
@@ -238,74 +295,6 @@ def one_case(
             "params_found": None,
             "error": f"{type(err).__name__}: {err}",
         }
-
-
-def _one_case(
-    seed: int,
-    effect: str | None,
-    rows_dir: Path | None = None,
-    nz: Nuisances | None = None,
-    reference: str | None = None,
-    settings: Settings | None = None,
-) -> dict:
-    nz = nuisances_of(seed) if nz is None else nz
-    case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
-    d = Diagnoser(
-        base_params=paper_axis(nz.axis),
-        resimulate_closed_loop=False,
-        settings=settings or Settings(),
-    )
-    t0 = time.process_time()
-    try:
-        rep = d.fit(case.recording).report()
-    except Undecidable as err:
-        # The workflow's answer for a record that hardly moves: nothing can be decided.
-        reason = str(err)
-        rep = {
-            "effects": [],
-            "cannot_decide": [
-                {"effect": c, "reason": reason} for c in (*CANDIDATES, "encoder_direction_error")
-            ],
-            "input": {"method": "none"},
-            "gain": {"ratio": None},
-        }
-    seconds = time.process_time() - t0
-    oracle = oracle_gain(d, case) if hasattr(d, "nominal_") else None
-    bump = oracle_bump_gain(d, case) if hasattr(d, "nominal_") else None
-    found = rep["effects"][0]["name"] if rep["effects"] else None
-    truth = None if case.effect is None else case.effect.name
-    change = twin_change(seed, truth, nz, reference)
-    decidable = change["counts"] >= TWIN_COUNTS or change["u_rms_v"] >= TWIN_U_RMS_V
-    undecided = [row["effect"] for row in rep["cannot_decide"]]
-    if rows_dir is not None:
-        kept = {
-            "seed": seed,
-            "truth": truth,
-            "decidable": bool(decidable) if truth is not None else True,
-            "found": found,
-            "rows": judged(d) if hasattr(d, "ranking_") else None,
-        }
-        with (rows_dir / f"{seed}.pkl").open("wb") as f:
-            pickle.dump(kept, f)
-    return {
-        "seed": seed,
-        "truth": truth,
-        "found": found,
-        "hit": found == truth,
-        "cannot_decide": undecided,
-        "twin": change,
-        "decidable": bool(decidable) if truth is not None else True,
-        "reference": case.reference,
-        "nuisances": nz.summary(),
-        "input_method": rep["input"]["method"],
-        "seconds": seconds,
-        "samples": case.recording.n,
-        "heldout_ratio": rep["gain"]["ratio"],
-        "oracle_gain": oracle,
-        "oracle_bump_gain": bump,
-        "params_true": None if case.effect is None else case.effect.params,
-        "params_found": rep["effects"][0]["params"] if rep["effects"] else None,
-    }
 
 
 def _bins(row: dict) -> dict[str, str]:
