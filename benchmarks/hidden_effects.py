@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import pickle
 import time
 from collections import defaultdict
@@ -170,15 +171,30 @@ def named(rows: dict | None, settings: Settings | None = None) -> str | None:
     return members_by_gain(chosen, singles)[0]
 
 
+def changed_settings(settings: Settings) -> dict[str, float]:
+    """The fields of ``settings`` that differ from the defaults."""
+    default = Settings()
+    return {
+        f.name: getattr(settings, f.name)
+        for f in fields(Settings)
+        if getattr(settings, f.name) != getattr(default, f.name)
+    }
+
+
 def rescore(folder: Path, settings: Settings | None = None) -> dict:
     """Re-run the selection on the rows :func:`main`'s ``--rows`` kept: the hit rate on
-    the decidable cases, the effects reported on no-effect cases, and every case whose
-    answer differs from the one the run gave."""
+    the decidable cases, the effects reported on no-effect cases, every case whose
+    answer differs from the one the run gave, and the settings the rows were fitted
+    with (``rows_made_with``: each distinct set of changed fields; only the selection's
+    own fields, :data:`RESCORE_FIELDS`, can be changed afterwards)."""
     hits = decidable = false = none = 0
     changed = []
+    made_with: list[dict[str, float]] = []
     for path in sorted(folder.glob("*.pkl")):
         with path.open("rb") as f:
             case = pickle.load(f)
+        if case.get("settings", {}) not in made_with:
+            made_with.append(case.get("settings", {}))
         found = named(case["rows"], settings)
         if case["truth"] is None:
             none += 1
@@ -196,6 +212,7 @@ def rescore(folder: Path, settings: Settings | None = None) -> dict:
         "effects_on_no_effect_cases": false,
         "no_effect_cases": none,
         "changed": changed,
+        "rows_made_with": made_with,
     }
 
 
@@ -246,6 +263,7 @@ def one_case(
         if rows_dir is not None:
             kept = {
                 "seed": seed,
+                "settings": changed_settings(settings or Settings()),
                 "truth": truth,
                 "decidable": bool(decidable) if truth is not None else True,
                 "found": found,
@@ -382,8 +400,19 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f} %"
 
 
+def _settings_lines(out: dict) -> list[str]:
+    """A run's changed settings (``--setting``) as a line before its tables, if any."""
+    made = ", ".join(f"{k}={v:g}" for k, v in (out.get("settings") or {}).items())
+    return [f"Run with these settings changed: {made}.", ""] if made else []
+
+
 def markdown(out: dict, peer: dict | None = None) -> str:
     """The README's tables, from the benchmark's JSON (and the peer's, if given)."""
+    if "per_effect" not in out:
+        raise ValueError(
+            "not a benchmark JSON (no 'per_effect'): --markdown renders a benchmark's or a "
+            "--paper-encoder-stribeck run's --out file"
+        )
 
     def row(name: str, s: dict) -> str:
         return (
@@ -401,14 +430,17 @@ def markdown(out: dict, peer: dict | None = None) -> str:
         "(a Stribeck curve its own running level too) (cases) |\n|---|---|---|---|---|---|---|---|"
     )
     lines = [
+        *_settings_lines(out),
         "Overall, and per hidden effect:",
         "",
         head,
         row("all", out),
         *(row(k, v) for k, v in out["per_effect"].items()),
         "",
-        f"Median CPU time per case: {out['median_seconds_per_case']:.1f} s; per 60 s of "
-        f"1 kHz data: {out['median_seconds_per_60s_at_1khz']:.1f} s.",
+        f"Median CPU time per case: {out['median_seconds_per_case']:.1f} s; each case's "
+        "time scaled linearly to 60 s of 1 kHz data: "
+        f"{out['median_seconds_per_60s_at_1khz']:.1f} s (a short or slow record's fixed "
+        "costs scale up with it: `--timing` measures records of that length).",
         "",
     ]
     for nuisance, bins in out["per_nuisance"].items():
@@ -511,6 +543,7 @@ def paper_encoder_study(
 def paper_encoder_markdown(study: dict) -> str:
     """The table of a :func:`paper_encoder_study` JSON."""
     lines = [
+        *_settings_lines(study),
         "| seed | reference | named | effect: counts | effect: V RMS | bump: counts | "
         "bump: V RMS | bump: held-out gain on the replay | verdict |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -573,10 +606,16 @@ def timing_case(seed: int, effect: str | None, settings: Settings | None = None)
     }
 
 
+#: The fields of Settings that the selection alone reads (``Diagnoser._choose``): the
+#: only ones ``--rescore`` can apply to rows already judged. Every other field acts
+#: while the candidates are fitted and judged, and is baked into the rows.
+RESCORE_FIELDS = ("min_gain", "nested_v", "n_bootstrap", "bootstrap_segments", "confidence")
+
+
 def parse_settings(items: list[str]) -> tuple[Settings, dict[str, float]]:
     """``Settings`` with the ``NAME=VALUE`` items changed, and those changes; raises
-    ``ValueError`` naming the item and what is allowed (a field of Settings, a number in
-    the field's range)."""
+    ``ValueError`` naming the item and what is allowed (a field of Settings, given once,
+    a number in the field's range)."""
     kinds = {f.name: type(getattr(Settings(), f.name)) for f in fields(Settings)}
     changed: dict[str, float] = {}
     for item in items:
@@ -587,19 +626,20 @@ def parse_settings(items: list[str]) -> tuple[Settings, dict[str, float]]:
                 f"--setting {item!r}: expected NAME=VALUE with NAME one of "
                 f"{', '.join(sorted(kinds))}"
             )
+        if name in changed:
+            raise ValueError(f"--setting {item!r}: {name} is given twice")
         try:
+            if "_" in value:  # (float() would read 1_5 as 15)
+                raise ValueError
             number = float(value)
         except ValueError:
-            raise ValueError(f"--setting {item!r}: {value!r} is not a number") from None
-        if kinds[name] is int:
-            if not number.is_integer():
-                raise ValueError(f"--setting {item!r}: {name} is a whole number")
-            changed[name] = int(number)
-        else:
-            changed[name] = number
-    settings = replace(Settings(), **changed)
-    Diagnoser(settings=settings)  # checks each field's range, before any case runs
-    return settings, changed
+            raise ValueError(f"--setting {item!r}: {value.strip()!r} is not a number") from None
+        changed[name] = int(number) if kinds[name] is int and number.is_integer() else number
+        try:  # each field's range, before any case runs
+            Diagnoser(settings=replace(Settings(), **{name: changed[name]}))
+        except ValueError as err:
+            raise ValueError(f"--setting {item!r}: {err}") from None
+    return replace(Settings(), **changed), changed
 
 
 def _emit(result: dict, out: Path | None) -> None:
@@ -674,8 +714,10 @@ def main() -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="run with this field of telesurg_ident.select.Settings changed (repeatable; "
-        "e.g. fit_loss_power=1, min_gain=0.1); the JSON's 'settings' lists the changes",
+        help="run with this field of telesurg_ident.select.Settings changed (repeatable, "
+        "each field once; e.g. fit_loss_power=1, min_gain=0.1); the JSON's 'settings' lists "
+        "the changes and --rows keeps them with the rows. With --rescore only the "
+        f"selection's own fields apply: {', '.join(RESCORE_FIELDS)}",
     )
     p.add_argument(
         "--rescore",
@@ -691,19 +733,70 @@ def main() -> None:
         settings, changed = parse_settings(args.setting)
     except ValueError as err:
         p.error(str(err))
+    # Every check before anything runs or is written.
+    modes = [
+        flag
+        for flag, on in (
+            ("--rescore", args.rescore is not None),
+            ("--markdown", args.markdown is not None),
+            ("--timing", args.timing != 0),
+            ("--paper-encoder-stribeck", args.paper_encoder_stribeck != 0),
+        )
+        if on
+    ]
+    if len(modes) > 1:
+        p.error(f"{' and '.join(modes)}: give one of them")
+    for flag, value in (
+        ("--first-seed", args.first_seed),
+        ("--timing", args.timing),
+        ("--paper-encoder-stribeck", args.paper_encoder_stribeck),
+        ("--cases", args.cases),
+        ("--no-effect-cases", args.no_effect_cases),
+    ):
+        if value < 0:
+            p.error(f"{flag} must be >= 0, got {value}")
+    if args.jobs < 1:
+        p.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.rows is not None and modes:
+        p.error(f"--rows: only the benchmark keeps rows, not {modes[0]}")
+    if args.rows is not None and args.rows.exists() and not args.rows.is_dir():
+        p.error(f"--rows: {args.rows} exists and is not a folder")
+    if args.peer is not None and args.markdown is None:
+        p.error("--peer: only --markdown reads a peer's JSON")
+    if args.out is not None:
+        if args.out.is_dir():
+            p.error(f"--out: {args.out} is a folder; give a file name")
+        there = args.out.parent
+        while not there.exists():
+            there = there.parent
+        if not there.is_dir() or not os.access(there, os.W_OK):
+            p.error(f"--out: cannot write into {args.out.parent}")
+    if args.markdown is not None:
+        if changed or args.out is not None:
+            p.error("--markdown only renders a JSON: --setting and --out do not apply")
+        try:
+            out = json.loads(args.markdown.read_text())
+            peer = json.loads(args.peer.read_text()) if args.peer else None
+            text = (
+                paper_encoder_markdown(out)
+                if "bump_below_what_the_data_can_show" in out
+                else markdown(out, peer)
+            )
+        except (OSError, ValueError) as err:
+            p.error(f"--markdown: {err}")
+        print(text)
+        return
     if args.rescore is not None:
         if not args.rescore.is_dir() or not any(args.rescore.glob("*.pkl")):
             p.error(f"--rescore: {args.rescore} holds no SEED.pkl rows of a --rows run")
-        print(json.dumps({"settings": changed, **rescore(args.rescore, settings)}, indent=1))
+        fitting = [k for k in changed if k not in RESCORE_FIELDS]
+        if fitting:
+            p.error(
+                f"--rescore re-runs the selection only; {', '.join(fitting)} acts in the fit "
+                f"(re-run the benchmark with it). With --rescore: {', '.join(RESCORE_FIELDS)}"
+            )
+        _emit({"settings": changed, **rescore(args.rescore, settings)}, args.out)
         return
-    if args.rows is not None:
-        args.rows.mkdir(parents=True, exist_ok=True)
-    if args.first_seed < 0:
-        p.error(f"--first-seed must be >= 0, got {args.first_seed}")
-    if args.timing < 0:
-        p.error(f"--timing must be >= 0, got {args.timing}")
-    if args.paper_encoder_stribeck < 0:
-        p.error(f"--paper-encoder-stribeck must be >= 0, got {args.paper_encoder_stribeck}")
     if args.paper_encoder_stribeck:
         study = paper_encoder_study(
             args.paper_encoder_stribeck, args.first_seed, args.jobs, args.quiet, settings
@@ -727,20 +820,12 @@ def main() -> None:
         }
         _emit(out_t, args.out)
         return
-    if args.markdown is not None:
-        out = json.loads(args.markdown.read_text())
-        if "bump_below_what_the_data_can_show" in out:
-            print(paper_encoder_markdown(out))
-            return
-        peer = json.loads(args.peer.read_text()) if args.peer else None
-        print(markdown(out, peer))
-        return
-    if args.cases < 0 or args.no_effect_cases < 0 or args.jobs < 1:
-        p.error("--cases and --no-effect-cases must be >= 0 and --jobs >= 1")
+    if args.cases + args.no_effect_cases == 0:
+        p.error("--cases and --no-effect-cases are both 0: no case to run")
+    if args.rows is not None:
+        args.rows.mkdir(parents=True, exist_ok=True)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        if not args.out.parent.is_dir():
-            p.error(f"--out: cannot write into {args.out.parent}")
     plan = [HIDDEN_EFFECTS[i % len(HIDDEN_EFFECTS)] for i in range(args.cases)]
     plan += [None] * args.no_effect_cases
     seeds = [args.first_seed + i for i in range(len(plan))]

@@ -25,6 +25,7 @@ happens in one control period:
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -407,7 +408,7 @@ class AxisSimulator(_AxisLinks):
         With ``windows`` (rows of start and end sample indices, the ends increasing)
         and a finite ``budget`` (m^power), the replay stops at the first window end
         where the error of its travel over the windows so far, ``|d| ** power`` summed
-        (``power`` 2: squared errors, 1: absolute), exceeds ``budget``: ``d = (x[end] -
+        (``power`` in [1, 2]; 2: squared errors, 1: absolute), exceeds ``budget``: ``d = (x[end] -
         x_meas_m[start]) - (x_meas_m[end] - x_meas_m[start])``, with ``x`` read the
         encoder's way (the position, or a single-channel encoder's count). A caller
         that only needs to know whether a model beats a score does not simulate the
@@ -441,8 +442,10 @@ class AxisSimulator(_AxisLinks):
                 raise ValueError(f"skip must have one entry per sample ({n}), got {skip_k.shape}")
         if not budget >= 0.0:  # (NaN too)
             raise ValueError(f"budget must be >= 0 (m^power; inf: never stop), got {budget}")
-        if not 0.0 < power < math.inf:
-            raise ValueError(f"power must be > 0 and finite (2: squared errors), got {power}")
+        if isinstance(power, bool) or not isinstance(power, numbers.Real) or not 1 <= power <= 2:
+            raise ValueError(
+                f"power must be a number in [1, 2] (1: absolute, 2: squared errors), got {power!r}"
+            )
         if windows is None or budget == math.inf:
             ends, origin, target = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
             budget = math.inf  # (nothing to check: never stop)

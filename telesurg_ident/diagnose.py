@@ -100,7 +100,8 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "n_segments": (2, math.inf, True, False, True),
     # something must be fitted and something held out in every cycle
     "heldout_fraction": (0.0, 1.0, False, False, False),
-    "n_bootstrap": (1, math.inf, True, False, True),
+    # (the interval's ends move by < 0.01 beyond 2000; each resample costs memory)
+    "n_bootstrap": (1, 100_000, True, True, True),
     "bootstrap_segments": (2, math.inf, True, False, True),
     # a two-sided interval's confidence ("alpha" = 1 - confidence)
     "confidence": (0.0, 1.0, False, False, False),
@@ -137,7 +138,9 @@ def _check_range(
     if not inside:
         kind = "an integer" if integer else "a number"
         if math.isinf(high):
-            where = f"{'>=' if low_in else '>'} {low:g}"
+            where = f"{'>=' if low_in else '>'} {low:g}" + (
+                "" if high_in or integer else " and finite"
+            )
         else:
             where = f"in {'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
         raise ValueError(f"{name} must be {kind} {where}, got {value!r}")

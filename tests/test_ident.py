@@ -5,6 +5,7 @@ generated recordings (a seeded subset; the full 40-case run is
 from __future__ import annotations
 
 import json
+from dataclasses import fields, replace
 from pathlib import Path
 from types import ModuleType
 
@@ -583,10 +584,41 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
         "effects_on_no_effect_cases": 0,
         "no_effect_cases": 0,
         "changed": [],
+        "rows_made_with": [{}],
     }
     strict = bench.rescore(tmp_path, Settings(min_gain=0.999))
     assert strict["hit_rate_decidable"] == 0.0
     assert strict["changed"] == [{"seed": 7, "truth": found, "was": found, "now": None}]
+    # The fields --rescore refuses are those the selection does not read: at their
+    # ends of range they leave the answer as it was (a field missing from
+    # RESCORE_FIELDS that the selection reads would change it here).
+    extreme = {
+        "heldout_loss_power": 2.0,
+        "fit_loss_power": 1.0,
+        "n_segments": 2,
+        "heldout_fraction": 0.9,
+        "edge_fraction": 0.49,
+        "min_level_v": 100.0,
+        "min_moving_fraction": 1.0,
+        "min_reversals": 10**6,
+        "min_reversals_level": 10**6,
+        "min_starts": 10**6,
+        "min_span_m": 10.0,
+        "polish_per_vertex": 1,
+        "polish_evaluations": 1,
+        "encoder_p_value": 1.0,
+        "still_m_s": 10.0,
+    }
+    assert set(extreme) | set(bench.RESCORE_FIELDS) == {f.name for f in fields(Settings)}
+    for name, value in extreme.items():
+        assert bench.named(rows, replace(Settings(), **{name: value})) == found, name
+    # And kept rows say what they were fitted with.
+    case_rows = tmp_path / "rows"
+    case_rows.mkdir()
+    bench.one_case(2015, None, case_rows, settings=Settings(min_gain=0.2, fit_loss_power=1.0))
+    kept = pickle.loads((case_rows / "2015.pkl").read_bytes())
+    assert kept["settings"] == {"min_gain": 0.2, "fit_loss_power": 1.0}
+    assert bench.rescore(case_rows)["rows_made_with"] == [kept["settings"]]
 
 
 def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() -> None:
@@ -605,9 +637,48 @@ def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() ->
         "bogus=1": "NAME one of .*fit_loss_power",
         "fit_loss_power": "expected NAME=VALUE",
         "min_gain=abc": "'abc' is not a number",
-        "min_starts=2.5": "min_starts is a whole number",
-        "fit_loss_power=3": r"settings.fit_loss_power must be a number in \[1, 2\], got 3.0",
+        "min_gain=1_5": "'1_5' is not a number",
+        "min_starts=2.5": r"'min_starts=2.5': settings.min_starts must be an integer >= 0, got 2.5",
+        "n_bootstrap=1e9": r"settings.n_bootstrap must be an integer in \[1, 100000\]",
+        "min_level_v=inf": r"settings.min_level_v must be a number >= 0 and finite, got inf",
+        "fit_loss_power=3": r"'fit_loss_power=3': settings.fit_loss_power must be a number in "
+        r"\[1, 2\], got 3.0",
     }
     for item, message in bad.items():
         with pytest.raises(ValueError, match=message):
             parse([item])
+    with pytest.raises(ValueError, match="fit_loss_power is given twice"):
+        parse(["fit_loss_power=1", "fit_loss_power=2"])
+
+
+def test_benchmark_command_line_stops_before_it_runs_or_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The benchmark's flags that cannot go together, or that point where nothing can
+    be written, are one-line errors before any case runs and before any folder or file
+    is made."""
+    import sys
+
+    bench = _bench()
+    rows, out = tmp_path / "rows", tmp_path / "out.json"
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "kept" / "1.pkl").write_bytes(b"")
+    bad = {
+        ("--timing", "1", "--rows", str(rows)): "--rows: only the benchmark keeps rows",
+        ("--rescore", str(tmp_path / "kept"), "--setting", "min_starts=3"): (
+            "min_starts acts in the fit"
+        ),
+        ("--out", str(tmp_path)): "is a folder",
+        ("--cases", "0", "--no-effect-cases", "0", "--rows", str(rows)): "no case to run",
+        ("--cases", "-1", "--rows", str(rows)): "--cases must be >= 0, got -1",
+        ("--markdown", str(out), "--setting", "min_gain=0.1"): "--setting and --out do not",
+        ("--timing", "1", "--paper-encoder-stribeck", "1"): "give one of them",
+        ("--markdown", str(tmp_path / "missing.json")): "--markdown: ",
+    }
+    for argv, message in bad.items():
+        monkeypatch.setattr(sys, "argv", ["hidden_effects.py", *argv])
+        with pytest.raises(SystemExit):
+            bench.main()
+        err = capsys.readouterr().err
+        assert message in err, (argv, err)
+        assert not rows.exists() and not out.exists()

@@ -596,8 +596,8 @@ def test_a_replay_budget_and_windows_are_checked() -> None:
     for budget in (-1.0, math.nan):
         with pytest.raises(ValueError, match="budget must be >= 0"):
             sim.replay(u, x_meas_m=x, windows=w, budget=budget)
-    for power in (0.0, -1.0, math.inf, math.nan):
-        with pytest.raises(ValueError, match="power must be > 0"):
+    for power in (0.0, 0.5, 3.0, -1.0, math.inf, math.nan, True, "2", None, np.ones(2)):
+        with pytest.raises(ValueError, match=r"power must be a number in \[1, 2\]"):
             sim.replay(u, x_meas_m=x, windows=w, budget=1.0, power=power)
     bad = {
         "shape": np.array([0, 50, 50, 100]),
