@@ -61,10 +61,10 @@ class Settings:
     #: steps are least squares whatever it is. Judged by one loss and fitted by another,
     #: a fit can miss what the judge would reward: on seed 2001 the truth's Stribeck
     #: bump lowers the fit windows' squared error by 0.7 % only, and the absolute error
-    #: by 12 % of the nominal's. Yet fitting by the absolute error (1) names as many of
-    #: the benchmark's 95 decidable cases right as least squares (75), trades 2
-    #: Stribeck curves found for a band and an encoder error lost, and adds a false
-    #: effect (seed 2116), so least squares (2) stays (docs/identification.md).
+    #: by 12 % of the nominal's. Yet fitting by the absolute error (1) names 73 of the
+    #: benchmark's 95 decidable cases right against least squares' 76, and reports an
+    #: effect on one of its 38 no-effect cases (seed 2116), so least squares (2) stays
+    #: (``docs/hidden/fit_loss_power_1.json``, docs/identification.md).
     fit_loss_power: float = 2.0
     #: Held-out blocks, interleaved with the fit data, and the block bootstrap's
     #: segments: ten keep each one several moves long on a 60 s record's 18 s held out,
