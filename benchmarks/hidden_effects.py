@@ -216,6 +216,16 @@ def rescore(folder: Path, settings: Settings | None = None) -> dict:
     }
 
 
+def _diagnoser(nz: Nuisances, settings: Settings | None) -> Diagnoser:
+    """The diagnosis as the benchmark runs it: the case's axis, the given settings
+    (default :class:`Settings`), no closed-loop re-simulation."""
+    return Diagnoser(
+        base_params=paper_axis(nz.axis),
+        resimulate_closed_loop=False,
+        settings=settings or Settings(),
+    )
+
+
 def one_case(
     seed: int,
     effect: str | None,
@@ -232,11 +242,7 @@ def one_case(
     nz = nuisances_of(seed) if nz is None else nz
     try:
         case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
-        d = Diagnoser(
-            base_params=paper_axis(nz.axis),
-            resimulate_closed_loop=False,
-            settings=settings or Settings(),
-        )
+        d = _diagnoser(nz, settings)
         t0 = time.process_time()
         try:
             rep = d.fit(case.recording).report()
@@ -572,11 +578,7 @@ def timing_case(seed: int, effect: str | None, settings: Settings | None = None)
     at 1 kHz (the issue's yardstick, measured rather than scaled from other lengths)."""
     nz = replace(nuisances_of(seed), rate_hz=1000.0, duration_s=60.0)
     case = make_case(seed, effect=effect, nuisances=nz)
-    d = Diagnoser(
-        base_params=paper_axis(nz.axis),
-        resimulate_closed_loop=False,
-        settings=settings or Settings(),
-    )
+    d = _diagnoser(nz, settings)
     t0 = time.process_time()
     try:
         rep = d.fit(case.recording).report()
