@@ -614,10 +614,10 @@ def timing_case(seed: int, effect: str | None, settings: Settings | None = None)
 RESCORE_FIELDS = ("min_gain", "nested_v", "n_bootstrap", "bootstrap_segments", "confidence")
 
 
-def parse_settings(items: list[str]) -> tuple[Settings, dict[str, float]]:
-    """``Settings`` with the ``NAME=VALUE`` items changed, and those changes; raises
-    ``ValueError`` naming the item and what is allowed (a field of Settings, given once,
-    a number in the field's range)."""
+def parse_settings(items: list[str]) -> Settings:
+    """``Settings`` with the ``NAME=VALUE`` items changed; raises ``ValueError`` naming
+    the item and what is allowed (a field of Settings, given once, a number in the
+    field's range). What differs from the defaults: :func:`changed_settings`."""
     kinds = {f.name: type(getattr(Settings(), f.name)) for f in fields(Settings)}
     changed: dict[str, float] = {}
     for item in items:
@@ -641,7 +641,7 @@ def parse_settings(items: list[str]) -> tuple[Settings, dict[str, float]]:
             Diagnoser(settings=replace(Settings(), **{name: changed[name]}))
         except ValueError as err:
             raise ValueError(f"--setting {item!r}: {err}") from None
-    return replace(Settings(), **changed), changed
+    return replace(Settings(), **changed)
 
 
 def _emit(result: dict, out: Path | None) -> None:
@@ -732,9 +732,10 @@ def main() -> None:
     )
     args = p.parse_args()
     try:
-        settings, changed = parse_settings(args.setting)
+        settings = parse_settings(args.setting)
     except ValueError as err:
         p.error(str(err))
+    changed = changed_settings(settings)  # (what the JSON and the kept rows record)
     # Every check before anything runs or is written.
     modes = [
         flag
@@ -771,8 +772,13 @@ def main() -> None:
         there = args.out.parent
         while not there.exists():
             there = there.parent
-        if not there.is_dir() or not os.access(there, os.W_OK):
-            p.error(f"--out: cannot write into {args.out.parent}")
+        writable = (
+            os.access(args.out, os.W_OK)
+            if args.out.exists()
+            else there.is_dir() and os.access(there, os.W_OK)
+        )
+        if not writable:
+            p.error(f"--out: cannot write {args.out}")
     if args.markdown is not None:
         if changed or args.out is not None:
             p.error("--markdown only renders a JSON: --setting and --out do not apply")

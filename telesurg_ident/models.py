@@ -339,6 +339,8 @@ class Fit:
     columns: list[str] = field(default_factory=list)
 
     def rms(self) -> float:
+        """``sqrt(sse / n)``: the RMS error when ``sse`` is a sum of squares (a
+        regression's, or a simulated score with ``Settings.fit_loss_power`` 2)."""
         return math.sqrt(self.sse / self.n)
 
 

@@ -589,9 +589,10 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     strict = bench.rescore(tmp_path, Settings(min_gain=0.999))
     assert strict["hit_rate_decidable"] == 0.0
     assert strict["changed"] == [{"seed": 7, "truth": found, "was": found, "now": None}]
-    # The fields --rescore refuses are those the selection does not read: at their
-    # ends of range they leave the answer as it was (a field missing from
-    # RESCORE_FIELDS that the selection reads would change it here).
+    # Every field is either one --rescore applies or one it refuses, and the refused
+    # ones, at the ends of their ranges, leave the selection's answer as it was: they
+    # act only in the fit, so refusing them loses nothing. (Whether a rescore field
+    # moves the answer depends on the rows; min_gain's does above.)
     extreme = {
         "heldout_loss_power": 2.0,
         "fit_loss_power": 1.0,
@@ -627,12 +628,16 @@ def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() ->
     not a number, a fraction for a count, or a value out of the field's range."""
     from telesurg_ident.select import Settings
 
-    parse = _bench().parse_settings
-    settings, changed = parse(["fit_loss_power=1", "min_starts=7", " min_gain=0.1"])
-    assert changed == {"fit_loss_power": 1.0, "min_starts": 7, "min_gain": 0.1}
+    bench = _bench()
+    parse = bench.parse_settings
+    settings = parse(["fit_loss_power=1", "min_starts=7", " min_gain=0.1"])
     assert settings == Settings(fit_loss_power=1.0, min_starts=7, min_gain=0.1)
     assert isinstance(settings.min_starts, int)
-    assert parse([]) == (Settings(), {})
+    changed = {"fit_loss_power": 1.0, "min_starts": 7, "min_gain": 0.1}
+    assert bench.changed_settings(settings) == changed
+    assert parse([]) == Settings()
+    # A default given explicitly is no change (the run's JSON and its rows agree).
+    assert bench.changed_settings(parse([f"min_gain={Settings().min_gain}"])) == {}
     bad = {
         "bogus=1": "NAME one of .*fit_loss_power",
         "fit_loss_power": "expected NAME=VALUE",
