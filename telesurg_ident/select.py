@@ -59,9 +59,10 @@ class Settings:
     #: profiles, the output-error polish and the re-fitted nominals): ``|e| **
     #: fit_loss_power`` summed over the fit windows' travel errors; the regression's
     #: steps are least squares whatever it is. Judged by one loss and fitted by another,
-    #: a fit can miss what the judge would reward: on seed 2001 the truth's Stribeck
-    #: bump lowers the fit windows' squared error by 0.7 % only, and the absolute error
-    #: by 12 % of the nominal's. Yet fitting by the absolute error (1) names 73 of the
+    #: a fit can miss what the judge would reward: on seed 2001, on the re-fitted
+    #: Coulomb model's parameters, the truth's Stribeck bump lowers the fit windows'
+    #: squared error by 0.7 % only, and the held-out absolute error by 12 % of the
+    #: nominal's. Yet fitting by the absolute error (1) names 73 of the
     #: benchmark's 95 decidable cases right against least squares' 76, and reports an
     #: effect on one of its 38 no-effect cases (seed 2116), so least squares (2) stays
     #: (``docs/hidden/fit_loss_power_1.json``, docs/identification.md).
