@@ -219,11 +219,18 @@ def _lag_columns(
         for i in range(k):
             v_first[i] += a ** (first - 1 - s) * cols[s, i]
     for j in range(n_w):
-        for p in range(w):
-            s = first + j * w + p
-            for i in range(k):
-                own[j, i] += cols[s, i] * own_w[p]
-                into_next[j, i] += cols[s, i] * tail[p]
+        lo = first + j * w
+        for i in range(k):
+            # Each window's sums in sample order, in registers (adding into the arrays,
+            # the compiler must store and reload them at every sample: 1.6-4 times as
+            # slow); the same sums to the bit.
+            acc_own = acc_next = 0.0
+            for p in range(w):
+                col = cols[lo + p, i]
+                acc_own += col * own_w[p]
+                acc_next += col * tail[p]
+            own[j, i] = acc_own
+            into_next[j, i] = acc_next
     return _lag_combine(own, into_next, v_first, a, w, tau_s)
 
 
@@ -256,13 +263,28 @@ def _lag_drives(
     ``emf[k] +- span`` (a current limit's constant-current mode; ``span = inf``:
     none), times ``free[k]``, plus ``back[k]``."""
     m = dz.size
-    # Each window's sums run over its samples in order, the thresholds innermost (one
-    # pass over the input for all of them).
+    # Each window's sums run over its samples in order.
     own, into_next, v_first = np.zeros((n_w, m)), np.zeros((n_w, m)), np.zeros(m)
     for s in range(first):
         for i in range(m):
             g = _drive(u_pad[s + 1], u_pad[s], dz[i], phi, emf[s], span, free[s], back[s])
             v_first[i] += a ** (first - 1 - s) * g
+    if m <= 2:
+        # A threshold at a time, its sums in registers (most calls ask for one: 2-3
+        # times as fast); from three on, one pass over the input for all of them.
+        for j in range(n_w):
+            lo = first + j * w
+            for i in range(m):
+                d_i = dz[i]
+                acc_o = acc_n = 0.0
+                for p in range(w):
+                    s = lo + p
+                    g = _drive(u_pad[s + 1], u_pad[s], d_i, phi, emf[s], span, free[s], back[s])
+                    acc_o += g * own_w[p]
+                    acc_n += g * tail[p]
+                own[j, i] = acc_o
+                into_next[j, i] = acc_n
+        return _lag_combine(own, into_next, v_first, a, w, tau_s)
     acc_own, acc_next = np.zeros(m), np.zeros(m)
     for j in range(n_w):
         lo = first + j * w
@@ -491,7 +513,11 @@ def design_thresholds(
     # dead time: their window integrals are kept for each time constant and friction.
     key = ("lagged", tau, *_friction_key(spec, theta))
     if key not in sig.column_cache:
-        sig.column_cache[key] = [lag_increments(sig, tau, np.column_stack([weight, *fcols]))]
+        # (The columns stacked once per friction, for every time constant tried.)
+        skey = ("stacked", *_friction_key(spec, theta))
+        if skey not in sig.column_cache:
+            sig.column_cache[skey] = [np.column_stack([weight, *fcols])]
+        sig.column_cache[key] = [lag_increments(sig, tau, sig.column_cache[skey][0])]
     shared = sig.column_cache[key][0]
     if v_m is None:
         # Compiled, one pass for every threshold (the threshold searches try dozens).
@@ -531,18 +557,23 @@ def design_thresholds(
         dnames = ["inv_k1"]
     else:
         dnames = ["inv_k1", "gravity_over_k1"]
-    x_raw = sig.x_raw
-    assert x_raw is not None
-    b = sig.bounds
-    y = x_raw[b[1:]] - x_raw[b[:-1]]
-    if motion is not None and motion.single_channel:
-        # The record's single-channel encoder counted its coasting after reversals
-        # backwards: the target is the travel less what the model's own encoder
-        # miscounted over the window (its reading against its position at the window's
-        # end; both start at the record's reading).
-        y = y - (motion.reading[b[1:]] - motion.x[b[1:]])
+    if "travel" not in sig.column_cache:
+        x_raw = sig.x_raw
+        assert x_raw is not None
+        b = sig.bounds
+        y = x_raw[b[1:]] - x_raw[b[:-1]]
+        if motion is not None and motion.single_channel:
+            # The record's single-channel encoder counted its coasting after reversals
+            # backwards: the target is the travel less what the model's own encoder
+            # miscounted over the window (its reading against its position at the
+            # window's end; both start at the record's reading).
+            y = y - (motion.reading[b[1:]] - motion.x[b[1:]])
+        y = y if sig.keep is None else y[sig.keep]
+        y.flags.writeable = False
+        sig.column_cache["travel"] = [y]
+    y = sig.column_cache["travel"][0]
     if sig.keep is not None:
-        y, drive, shared = y[sig.keep], drive[sig.keep], shared[sig.keep]
+        drive, shared = drive[sig.keep], shared[sig.keep]
     xs = np.empty((dz.size, y.size, 1 + shared.shape[1]))
     xs[:, :, 0] = drive.T
     xs[:, :, 1:] = shared[None, :, :]
