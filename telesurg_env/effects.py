@@ -21,6 +21,7 @@ The friction effects act on top of the paper's deadzone, which stays in place.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -159,8 +160,7 @@ class Effect:
     @classmethod
     def nonlinear_fields(cls) -> list[str]:
         """The fields searched on a grid or in a range (not fitted linearly)."""
-        probe = ((0.0, 0.0), 1e-3)
-        return list(dict.fromkeys([*cls.search_ranges(*probe), *cls.grid(*probe)]))
+        return list(_nonlinear_fields(cls))
 
     @classmethod
     def hint(cls, params: dict[str, float], axis: AxisParams) -> str:
@@ -199,6 +199,15 @@ class Effect:
             raise ValueError(
                 f"{type(self).__name__}.{field_name} must be in [{lo}, {hi}], got {value!r}"
             )
+
+
+@functools.cache
+def _nonlinear_fields(cls: type[Effect]) -> tuple[str, ...]:
+    """:meth:`Effect.nonlinear_fields`, worked out once per class (the identification
+    asks tens of thousands of times a fit; the answer is the declared ranges' and
+    grids' names, whatever the record)."""
+    probe = ((0.0, 0.0), 1e-3)
+    return tuple(dict.fromkeys([*cls.search_ranges(*probe), *cls.grid(*probe)]))
 
 
 @dataclass(frozen=True)

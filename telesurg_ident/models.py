@@ -25,6 +25,7 @@ motion for ``"paper"`` (computed by the simulator, :class:`Signals.motion`), or 
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Mapping, Sequence
@@ -89,6 +90,8 @@ class Signals:
     column_cache: dict[Any, list[np.ndarray]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
+    #: :func:`positions_range` of ``x``, when already worked out.
+    positions_m: tuple[float, float] | None = field(default=None, repr=False, compare=False)
 
     def filt(self, s: np.ndarray) -> np.ndarray:
         return sosfiltfilt(self.sos, s)
@@ -175,6 +178,7 @@ def signals(
         x_raw=rec.x.copy(),
         window=window,
     )
+    sig = replace(sig, positions_m=positions_range(sig))
     if window and travel_m is not None:
         b = sig.bounds
         lo = np.array([rec.x[i : j + 1].min() for i, j in itertools.pairwise(b)])
@@ -186,9 +190,18 @@ def signals(
 def _lag_weights(sig: Signals, tau_s: float) -> tuple[float, np.ndarray, np.ndarray]:
     """``(a, own, tail)`` of :func:`lag_increments`: the lag's decay per sample and the
     weight of a window's ``p``-th sample in its own travel and in the next start."""
-    a = math.exp(-sig.dt / max(tau_s, 1e-9))
-    tail = a ** (sig.window - 1 - np.arange(sig.window))
-    return a, sig.dt - tau_s * (1.0 - a) * tail, tail
+    return _lag_weights_at(sig.dt, sig.window, tau_s)
+
+
+@functools.lru_cache(maxsize=1024)
+def _lag_weights_at(dt: float, window: int, tau_s: float) -> tuple[float, np.ndarray, np.ndarray]:
+    # (Kept: every design and its shared columns ask for the same time constant's.)
+    a = math.exp(-dt / max(tau_s, 1e-9))
+    tail = a ** (window - 1 - np.arange(window))
+    own = dt - tau_s * (1.0 - a) * tail
+    tail.flags.writeable = False
+    own.flags.writeable = False
+    return a, own, tail
 
 
 @njit(cache=True)
@@ -696,7 +709,10 @@ DELAY_RANGE_S = TransportDelay.RANGE_S
 
 
 def positions_range(sig: Signals) -> tuple[float, float]:
-    """Where the record's carriage was (1st to 99th percentile of the position)."""
+    """Where the record's carriage was (1st to 99th percentile of the position; kept by
+    :func:`signals`, which every stage's copy of the signals inherits)."""
+    if sig.positions_m is not None:
+        return sig.positions_m
     lo, hi = np.percentile(sig.x, [1, 99])
     return float(lo), float(hi)
 
