@@ -286,21 +286,21 @@ def _record(
     weight: float,
     back_v: float,
 ) -> int:
-    """One row of a replay's record (``h``, start speed, moving, start position,
+    """One column of a replay's record (``h``, start speed, moving, start position,
     terminal voltage, driven, weight: the share of ``K3 g`` that acted, 1 raising and
     ``gamma_b / gamma`` back-driven, time-weighted; back_v: the mean of ``(K2 - K2_b)
     a + (K1 - K1_b) v`` over the back-driven time, the voltage by which the raising
     mode's equation misses the back-driven one), if ``probe`` has room (the env's steps
     pass none)."""
-    if n < probe.shape[0]:
-        probe[n, 0] = h
-        probe[n, 1] = v0
-        probe[n, 2] = moving
-        probe[n, 3] = x0
-        probe[n, 4] = drive_v
-        probe[n, 5] = driven
-        probe[n, 6] = weight
-        probe[n, 7] = back_v
+    if n < probe.shape[1]:
+        probe[0, n] = h
+        probe[1, n] = v0
+        probe[2, n] = moving
+        probe[3, n] = x0
+        probe[4, n] = drive_v
+        probe[5, n] = driven
+        probe[6, n] = weight
+        probe[7, n] = back_v
         return n + 1
     return n
 
@@ -710,7 +710,7 @@ def piece(
 ) -> tuple[float, float, float, float]:
     """One constant-command piece, outside any period (the homing run): ``(x, v,
     encoder_ticks, direction)``."""
-    out = _piece(c, e, x, v, volts, h, direction, np.empty((0, 8)), 0)
+    out = _piece(c, e, x, v, volts, h, direction, np.empty((8, 0)), 0)
     return out[0], out[1], out[7], out[8]
 
 
@@ -823,7 +823,7 @@ def step_one(
         src,
         cmd,
         enc_hist,
-        np.empty((0, 8)),
+        np.empty((8, 0)),
         0,
         np.empty(dur.shape[1]),
     )
@@ -928,7 +928,7 @@ def step_many(
         cmd,
         enc_hist,
         out,
-        np.empty((0, 8)),
+        np.empty((8, 0)),
         np.empty(dur.shape[2]),
     )
 
@@ -954,7 +954,7 @@ def step_many_threads(
     per thread (numba's ``prange``; the axes are independent, the result the same)."""
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
-    empty = np.empty((0, 8))
+    empty = np.empty((8, 0))
     scratch = np.empty((n_threads, dur.shape[2]))
     for j in prange(n_threads):
         _table_axes(
@@ -1048,7 +1048,7 @@ def step_many_fixed(
         cmd_ring,
         enc_ring,
         out,
-        np.empty((0, 8)),
+        np.empty((8, 0)),
         np.empty(hs.size),
     )
 
@@ -1074,7 +1074,7 @@ def step_many_fixed_threads(
     one per thread (the result the same)."""
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
-    empty = np.empty((0, 8))
+    empty = np.empty((8, 0))
     scratch = np.empty((n_threads, hs.size))
     for j in prange(n_threads):
         _fixed_axes(
@@ -1123,7 +1123,7 @@ def replay(
     position's. Returns ``(x, v, reading, starts, probe, stop)``: the position, velocity and
     encoder reading at each sample time (``n + 1``; the reading counts the way the
     axis's encoder does, so a single-channel one counts the coasting after a reversal
-    backwards), the first probe row of each period (``n + 1``) and the record of every
+    backwards), the first probe column of each period (``n + 1``) and the record of every
     piece and substep (see :func:`_record`).
 
     Periods where ``skip[k]`` are not simulated: the state is held as it was (their
@@ -1142,7 +1142,7 @@ def replay(
     the first ``m`` periods (``x``, ``v``, ``reading`` and ``starts`` up to index
     ``m``), nothing after."""
     n = u.size
-    probe = np.empty((max_rows, 8))
+    probe = np.empty((8, max_rows))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
     reading = np.empty(n + 1)
@@ -1172,7 +1172,7 @@ def replay(
         reading,
         starts,
     )
-    return xs, vs, reading, starts, probe[:n_probe], stop
+    return xs, vs, reading, starts, probe[:, :n_probe], stop
 
 
 @kernel
@@ -1202,7 +1202,7 @@ def _replay_periods(
     starts: np.ndarray,
 ) -> tuple[int, int]:
     """:func:`replay`'s periods, into its arrays (``cmd``, ``enc_hist``: zeros of ``n +
-    1``; ``volts``: scratch); returns the probe rows written and the sample it stopped
+    1``; ``volts``: scratch); returns the probe columns written and the sample it stopped
     at (``n``: the end)."""
     n = u.size
     res = c[C_RESOLUTION]

@@ -98,9 +98,9 @@ class Replay:
     single_channel: bool
     #: The first piece of each period (``n + 1``: the last one past the end).
     starts: np.ndarray
-    #: The kernel's record, one row per piece or substep (see
-    #: :func:`telesurg_env.plant._record`); the arrays below are its columns, made when
-    #: first read (a replay that is only scored never reads them).
+    #: The kernel's record, one column per piece or substep (see
+    #: :func:`telesurg_env.plant._record`): shape ``(8, pieces)``, so that each quantity
+    #: below (a row) is contiguous for the identification's column arithmetic.
     probe: np.ndarray
     #: Where a replay given a ``budget`` stopped (the sample index; ``None``: it ran to
     #: the end). A stopped replay holds its first ``stopped_at`` periods only.
@@ -112,16 +112,16 @@ class Replay:
 
     @cached_property
     def speed_m_s(self) -> np.ndarray:
-        return np.abs(self.probe[:, 1])
+        return np.abs(self.probe[1])
 
-    # The record's other columns, as views (the order of plant._record's row).
-    h_s = property(lambda self: self.probe[:, 0])
-    moving = property(lambda self: self.probe[:, 2])
-    x_m = property(lambda self: self.probe[:, 3])
-    drive_v = property(lambda self: self.probe[:, 4])
-    driven = property(lambda self: self.probe[:, 5])
-    weight = property(lambda self: self.probe[:, 6])
-    back_v = property(lambda self: self.probe[:, 7])
+    # The record's other columns, as views (the order of plant._record's column).
+    h_s = property(lambda self: self.probe[0])
+    moving = property(lambda self: self.probe[2])
+    x_m = property(lambda self: self.probe[3])
+    drive_v = property(lambda self: self.probe[4])
+    driven = property(lambda self: self.probe[5])
+    weight = property(lambda self: self.probe[6])
+    back_v = property(lambda self: self.probe[7])
 
     @cached_property
     def _period_s(self) -> np.ndarray:

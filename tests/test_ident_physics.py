@@ -579,8 +579,8 @@ def test_a_scored_replay_stops_exactly_when_it_has_lost(
     assert m.stopped_at == crossed < raw.u.size
     assert np.array_equal(m.x, whole.motion.x[: crossed + 1])
     assert np.array_equal(m.reading, whole.motion.reading[: crossed + 1])
-    assert np.array_equal(m.probe, whole.motion.probe[: m.starts[-1]])
-    assert m.sample.size == m.probe.shape[0] and m.sample.max() < crossed
+    assert np.array_equal(m.probe, whole.motion.probe[:, : m.starts[-1]])
+    assert m.sample.size == m.probe.shape[1] and m.sample.max() < crossed
 
 
 def test_a_replay_budget_and_windows_are_checked() -> None:
