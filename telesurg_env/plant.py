@@ -73,6 +73,14 @@ kernel = njit(cache=True, _nrt=False)
 #: compile instead of 4-12 s, for about 15 % more.
 inlined = njit(cache=True, _nrt=False, inline="always")
 
+
+def _in_replay(expr: object, caller: object, callee: object) -> bool:
+    """numba's inlining decision for :func:`_advance`: compiled into the replay's loop
+    (the identification runs hundreds of replays a record: 15 % faster), a call
+    everywhere else (the env's steps compile in seconds, not half a minute)."""
+    return getattr(getattr(caller, "func_id", None), "func_name", "") == "_replay_periods"
+
+
 __all__ = [
     "FRICTION_TERMS",
     "constants",
@@ -399,7 +407,7 @@ def _impact_time(
     return hi
 
 
-@kernel
+@njit(cache=True, _nrt=False, inline=_in_replay)
 def _advance(
     c: np.ndarray,
     e: np.ndarray,
@@ -612,22 +620,26 @@ def _substeps(
         else:
             src, volt = v_m, True
         s_f, x_f = abs(v0), x0
-        if has_friction and v0 != 0.0:
-            # The friction held at the substep's mid speed and position (a predictor
-            # step at the start's): second order in the substep, where the start's
-            # friction is first order (stick-slip under a PI moved a 50 mm step by 2
-            # counts per halving). Where the mid friction is the start's (a constant
-            # level; a band not crossed), the predictor was the step itself.
-            f_run = friction_v(e, s_f, _sign(v0), x0)
+        # The friction held at the substep's mid speed and position (a predictor step
+        # at the start's): second order in the substep, where the start's friction is
+        # first order (stick-slip under a PI moved a 50 mm step by 2 counts per
+        # halving). Where the mid friction is the start's (a constant level; a band
+        # not crossed), the predictor was the step itself. (One call of
+        # :func:`_advance` in the loop: the replay compiles it in once.)
+        predict = has_friction and v0 != 0.0
+        f_run = friction_v(e, s_f, _sign(v0), x0) if predict else 0.0
+        while True:
             step = _advance(c, e, x0, v0, src, volt, hs, f_run, has_friction, clamp)
+            if not predict:
+                break
+            predict = False
             f_mid = f_run
             if step[1] * v0 > 0.0:
                 s_f, x_f = 0.5 * (abs(v0) + abs(step[1])), 0.5 * (x0 + step[0])
                 f_mid = friction_v(e, s_f, _sign(v0), x_f)
-            if f_mid != f_run:
-                step = _advance(c, e, x0, v0, src, volt, hs, f_mid, has_friction, clamp)
-        else:
-            step = _advance(c, e, x0, v0, src, volt, hs, 0.0, has_friction, clamp)
+            if f_mid == f_run:
+                break
+            f_run = f_mid
         x, v, de_el, de_cu, de_fr, p_peak, edges, t_mov, first, dhit, w_grav, back = step
         e_el += de_el
         e_cu += de_cu
