@@ -48,6 +48,7 @@ References
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -77,8 +78,18 @@ inlined = njit(cache=True, _nrt=False, inline="always")
 def _in_replay(expr: object, caller: object, callee: object) -> bool:
     """numba's inlining decision for :func:`_advance`: compiled into the replay's loop
     (the identification runs hundreds of replays a record: 15 % faster), a call
-    everywhere else (the env's steps compile in seconds, not half a minute)."""
-    return getattr(getattr(caller, "func_id", None), "func_name", "") == "_replay_periods"
+    everywhere else (the env's steps compile in seconds, not half a minute). ``caller``
+    is the IR of the function being compiled, whatever was inlined into it already."""
+    func_id = getattr(caller, "func_id", None)
+    if func_id is None:
+        warnings.warn(
+            "numba's inlining cost model got a caller without func_id: the replay is "
+            "compiled without _advance inlined (the same numbers, about 15 % slower)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    return bool(func_id.func_name == _replay_periods.py_func.__name__)
 
 
 __all__ = [
@@ -1120,7 +1131,7 @@ def replay(
     x_meas: np.ndarray,
     dur: np.ndarray,
     src: np.ndarray,
-    max_rows: int,
+    max_pieces: int,
     skip: np.ndarray,
     checks: np.ndarray,
     origins: np.ndarray,
@@ -1154,7 +1165,7 @@ def replay(
     the first ``m`` periods (``x``, ``v``, ``reading`` and ``starts`` up to index
     ``m``), nothing after."""
     n = u.size
-    probe = np.empty((8, max_rows))
+    probe = np.empty((8, max_pieces))
     xs = np.empty(n + 1)
     vs = np.empty(n + 1)
     reading = np.empty(n + 1)

@@ -114,7 +114,7 @@ class Replay:
     def speed_m_s(self) -> np.ndarray:
         return np.abs(self.probe[1])
 
-    # The record's other columns, as views (the order of plant._record's column).
+    # The record's other quantities, as views of its rows (in plant._record's order).
     h_s = property(lambda self: self.probe[0])
     moving = property(lambda self: self.probe[2])
     x_m = property(lambda self: self.probe[3])
@@ -471,7 +471,9 @@ class AxisSimulator(_AxisLinks):
                     f"(0 to {x_meas.size - 1}) with start <= end and increasing ends"
                 )
             w = w[w[:, 1] < n]  # (the replay cannot stop after its last period)
-            ends, origin, target = w[:, 1], x_meas[w[:, 0]], x_meas[w[:, 1]]
+            # (Contiguous, as the unchecked case's: one compiled replay serves both.)
+            ends = np.ascontiguousarray(w[:, 1])
+            origin, target = x_meas[w[:, 0]], x_meas[w[:, 1]]
         per_period = dur.shape[1]
         if self.use_substeps:
             per_period += math.ceil(self.dt / self.substep_s) + 1

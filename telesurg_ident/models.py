@@ -90,7 +90,8 @@ class Signals:
     column_cache: dict[Any, list[np.ndarray]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
-    #: :func:`positions_range` of ``x``, when already worked out.
+    #: :func:`positions_range` of ``x``, when already worked out (set by
+    #: :func:`signals`; a copy made with another ``x`` must reset it to ``None``).
     positions_m: tuple[float, float] | None = field(default=None, repr=False, compare=False)
 
     def filt(self, s: np.ndarray) -> np.ndarray:
@@ -526,11 +527,7 @@ def design_thresholds(
     # dead time: their window integrals are kept for each time constant and friction.
     key = ("lagged", tau, *_friction_key(spec, theta))
     if key not in sig.column_cache:
-        # (The columns stacked once per friction, for every time constant tried.)
-        skey = ("stacked", *_friction_key(spec, theta))
-        if skey not in sig.column_cache:
-            sig.column_cache[skey] = [np.column_stack([weight, *fcols])]
-        sig.column_cache[key] = [lag_increments(sig, tau, sig.column_cache[skey][0])]
+        sig.column_cache[key] = [lag_increments(sig, tau, np.column_stack([weight, *fcols]))]
     shared = sig.column_cache[key][0]
     if v_m is None:
         # Compiled, one pass for every threshold (the threshold searches try dozens).

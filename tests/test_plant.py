@@ -785,3 +785,22 @@ def test_both_simulators_return_a_named_step_result(links: dict[str, Any]) -> No
     assert rn.current_a.shape == (3,) and rn.hit_stop.dtype == bool
     assert rn.x[0] == pytest.approx(r1.x, rel=1e-12)
     assert rn.peak_power_w[0] == pytest.approx(r1.peak_power_w, rel=1e-12)
+
+
+def test_the_integrators_step_is_compiled_into_the_replay_and_nowhere_else() -> None:
+    """numba's inlining decision for ``_advance`` (``plant._in_replay``): yes when the
+    function being compiled is the replay's loop, named as that function is named now
+    (a rename cannot silently turn it off), no for the env's steps and the layers in
+    between, and a warning, not an error, when numba hands it a caller it cannot read."""
+    from types import SimpleNamespace
+
+    from telesurg_env import plant
+
+    def caller(name: str) -> SimpleNamespace:
+        return SimpleNamespace(func_id=SimpleNamespace(func_name=name))
+
+    assert plant._in_replay(None, caller(plant._replay_periods.py_func.__name__), None)
+    for other in ("step_one", "_table_axes", "_fixed_axes", "_substeps", "_piece", "piece"):
+        assert not plant._in_replay(None, caller(other), None)
+    with pytest.warns(RuntimeWarning, match="without _advance inlined"):
+        assert not plant._in_replay(None, object(), None)
