@@ -611,7 +611,15 @@ def timing_case(seed: int, effect: str | None, settings: Settings | None = None)
 #: The fields of Settings that the selection alone reads (``Diagnoser._choose``): the
 #: only ones ``--rescore`` can apply to rows already judged. Every other field acts
 #: while the candidates are fitted and judged, and is baked into the rows.
-RESCORE_FIELDS = ("min_gain", "nested_v", "n_bootstrap", "bootstrap_segments", "confidence")
+RESCORE_FIELDS = (
+    "min_gain",
+    "nested_v",
+    "nested_fraction",
+    "nested_gain",
+    "n_bootstrap",
+    "bootstrap_segments",
+    "confidence",
+)
 
 
 def parse_settings(items: list[str]) -> Settings:

@@ -71,6 +71,7 @@ from telesurg_ident.select import (
     cannot_decide,
     excitation,
     heldout_windows,
+    is_nested,
     scored_only,
     segment_gain,
     window_loss,
@@ -109,6 +110,10 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "edge_fraction": (0.0, 0.5, True, False, False),
     "min_level_v": (0.0, math.inf, True, False, False),
     "nested_v": (0.0, math.inf, True, False, False),
+    # a share of the level; 1 or more would call every member its simplest one
+    "nested_fraction": (0.0, 1.0, True, False, False),
+    # a share of the simplest member's held-out error; 1 or more could never be gained
+    "nested_gain": (0.0, 1.0, True, False, False),
     "min_moving_fraction": (0.0, 1.0, True, True, False),
     "min_reversals": (0, math.inf, True, False, True),
     "min_reversals_level": (0, math.inf, True, False, True),
@@ -183,19 +188,6 @@ def _same(a: Any, b: Any) -> bool:
 def _check_model(model: Any) -> None:
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
-
-
-def _nested_gap(row: dict[str, Any]) -> float:
-    """How far a friction family member's fit is from its simplest member (V): the
-    largest difference between its levels and the nested ones at its first level."""
-    fit: Fit = row["fit"]
-    cls = EFFECTS[fit.spec.effects[0]]
-    if cls.family is None:
-        return math.inf
-    phys = physical(fit.beta, fit.spec.nominal, fit.theta)
-    levels = {col: phys.friction[col] for col, _ in cls.amplitudes}
-    nested = cls.nested_levels(levels[cls.amplitudes[0][0]])
-    return max(abs(levels[c] - nested[c]) for c in levels)
 
 
 def members_by_gain(chosen: dict[str, Any], singles: list[dict[str, Any]]) -> list[str]:
@@ -677,16 +669,18 @@ class Diagnoser:
             )
         chosen = next((r for r in results if r["significant"]), None)
         # A bigger model is kept over a smaller one only if, held out, it explains
-        # min_gain more of the nominal's error or halves the smaller one's, and the
-        # improvement holds across the held-out segments (its lower confidence bound is
-        # above zero): a fine encoder leaves Coulomb friction's residual of a Stribeck
-        # curve far under 5 % of the nominal's error, but far above its noise.
+        # ``share`` of the smaller one's error (a pair: min_gain of the nominal's, or
+        # half the smaller one's; a friction family's bigger member: nested_gain of its
+        # simplest member's), and the improvement holds across the held-out segments
+        # (its lower confidence bound is above zero): a fine encoder leaves Coulomb
+        # friction's residual of a Stribeck curve far under 5 % of the nominal's error,
+        # but far above its noise.
         loss_nominal = float(np.sum(nominal_row["loss_heldout"]))
 
-        def explains_more(small: dict[str, Any], big: dict[str, Any]) -> bool:
+        def explains_more(small: dict[str, Any], big: dict[str, Any], share: float) -> bool:
             loss_small = float(np.sum(small["loss_heldout"]))
             gained = loss_small - float(np.sum(big["loss_heldout"]))
-            enough = gained >= self.min_gain * loss_nominal or gained >= 0.5 * loss_small
+            enough = gained >= min(self.min_gain * loss_nominal, share * loss_small)
             _, ci = segment_gain(small["loss_heldout"], big["loss_heldout"], settings)
             return bool(enough and ci[0] > 0.0)
 
@@ -696,7 +690,7 @@ class Diagnoser:
                 (r for r in singles if r["spec"].effects[0] in chosen["spec"].effects),
                 key=lambda r: r["bic"],
             )
-            if single["significant"] and not explains_more(single, chosen):
+            if single["significant"] and not explains_more(single, chosen, 0.5):
                 chosen = single
         # Nested frictions: within a family (Coulomb is Stribeck without the bump and
         # asymmetric friction with equal sides) keep a bigger member only if it beats the
@@ -711,7 +705,10 @@ class Diagnoser:
                 family is not None
                 and simplest is not chosen
                 and simplest["significant"]
-                and (not explains_more(simplest, chosen) or _nested_gap(chosen) < settings.nested_v)
+                and (
+                    not explains_more(simplest, chosen, settings.nested_gain)
+                    or is_nested(chosen, settings)
+                )
             ):
                 # (A bigger member whose fit is its simplest one under another name,
                 # equal sides or no bump, is the simplest member.)
@@ -788,7 +785,7 @@ class Diagnoser:
             asym is not None
             and asym["significant"]
             and abs(g_fit - g0) > max(0.5 * g0, 0.05)
-            and _nested_gap(asym) >= self.settings.nested_v
+            and not is_nested(asym, self.settings)
         ):
             self.weight_note_ = (
                 f"{chosen['spec'].effects[0]} fits best with a weight term K3g = "

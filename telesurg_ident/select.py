@@ -19,11 +19,12 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
 from telesurg_env.effects import EFFECTS
-from telesurg_ident.models import Fit, Signals, search_ranges
+from telesurg_ident.models import Fit, Signals, physical, search_ranges
 
 __all__ = [
     "Excitation",
@@ -32,6 +33,8 @@ __all__ = [
     "cannot_decide",
     "excitation",
     "heldout_windows",
+    "is_nested",
+    "nested_gap",
     "segment_gain",
     "window_loss",
 ]
@@ -97,6 +100,16 @@ class Settings:
     #: A bigger friction family member within this of its simplest one (V: sides within
     #: 50 mV, a bump under 50 mV) is that member under another name.
     nested_v: float = 0.05
+    #: ... or within this share of its own level: sides of 2.62 and 2.70 V (seed 2008,
+    #: Coulomb friction on a vertical axis) differ by less than a 30 % error of the
+    #: carriage's mass moves the weight term that the sides trade with.
+    nested_fraction: float = 0.05
+    #: A bigger friction family member is kept over its simplest one only if it explains
+    #: this share of the simplest one's held-out error (with the interval's lower end
+    #: above zero), not ``min_gain`` of the nominal's: Coulomb friction has already
+    #: explained most of a Stribeck curve's error, and the breakaway is judged on what
+    #: is left (seed 2057: 11 % of it, interval 7-15 %, but 2.7 % of the nominal's).
+    nested_gain: float = 0.05
     #: Below this share of time in motion nothing about friction can be learnt.
     min_moving_fraction: float = 0.03
     #: Direction-dependent friction needs the motion to reverse at least this often
@@ -286,3 +299,27 @@ def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
         if v <= lo + settings.edge_fraction * span or v >= hi - settings.edge_fraction * span:
             out.append(key)
     return out
+
+
+def nested_gap(row: dict[str, Any]) -> tuple[float, float]:
+    """How far a friction family member's fit is from its simplest member (V): the
+    largest difference between its levels and the nested ones at its first level, and
+    that first level (``(inf, 0)`` outside a family)."""
+    fit: Fit = row["fit"]
+    cls = EFFECTS[fit.spec.effects[0]]
+    if cls.family is None:
+        return math.inf, 0.0
+    phys = physical(fit.beta, fit.spec.nominal, fit.theta)
+    levels = {col: phys.friction[col] for col, _ in cls.amplitudes}
+    first = levels[cls.amplitudes[0][0]]
+    nested = cls.nested_levels(first)
+    return max(abs(levels[c] - nested[c]) for c in levels), abs(first)
+
+
+def is_nested(row: dict[str, Any], settings: Settings) -> bool:
+    """Whether a friction family member's fit is its family's simplest member under
+    another name: its levels within ``settings.nested_v`` of the nested ones, or within
+    ``settings.nested_fraction`` of its first level (sides 2.62 and 2.70 V are one
+    level: benchmark seed 2008)."""
+    gap, level = nested_gap(row)
+    return gap < max(settings.nested_v, settings.nested_fraction * level)

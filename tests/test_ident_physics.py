@@ -45,6 +45,7 @@ from telesurg_ident.select import (
     absent_levels,
     at_edge,
     heldout_windows,
+    is_nested,
     scored_only,
     segment_gain,
     window_loss,
@@ -474,6 +475,40 @@ def test_a_bigger_friction_is_kept_only_if_it_explains_more_in_every_segment(
     assert all(r["significant"] for r in rows)
     want = "stribeck_friction" if everywhere else "coulomb_friction"
     assert chosen is not None and chosen["spec"].effects == (want,)
+
+
+@pytest.mark.parametrize("share", [0.08, 0.03])
+def test_a_breakaway_is_judged_on_what_coulomb_friction_left(share: float) -> None:
+    """Coulomb friction explains 80 % of the nominal's held-out error; a Stribeck curve
+    that explains ``share`` of the rest in every segment gains 1.6 % or 0.6 % of the
+    nominal's, under ``min_gain``: it is kept when ``share`` passes ``nested_gain``
+    (5 % of Coulomb's error), and Coulomb friction is named when it does not."""
+    rng = np.random.default_rng(4)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = 0.2 * nominal
+    rows = [
+        _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), (1 - share) * coulomb, -120),
+        _row(CoulombFriction(level_v=0.6), coulomb, -100.0),
+    ]
+    d = Diagnoser()
+    chosen = d._choose(rows, rows, {"loss_heldout": nominal})
+    want = "stribeck_friction" if share > d.settings.nested_gain else "coulomb_friction"
+    assert chosen is not None and chosen["spec"].effects == (want,)
+    # Judged against the nominal's error (as a pair is), the breakaway would not count.
+    d = Diagnoser(settings=Settings(nested_gain=0.5))
+    assert d._choose(rows, rows, {"loss_heldout": nominal})["spec"].effects == ("coulomb_friction",)
+
+
+@pytest.mark.parametrize(("negative_v", "nested"), [(2.70, True), (2.40, False), (0.19, False)])
+def test_sides_within_a_share_of_their_level_are_one_level(negative_v: float, nested: bool) -> None:
+    """Sides of 2.62 and 2.70 V are 80 mV apart, over ``nested_v`` (50 mV) but within
+    ``nested_fraction`` (5 %) of the level: Coulomb friction under another name. Sides
+    of 2.62 and 2.40 V, or a 0.13 V level beside 0.19 V (60 mV, 46 % of it), are
+    not."""
+    positive_v = 0.13 if negative_v == 0.19 else 2.62
+    asym = _row(AsymmetricFriction(positive_v=positive_v, negative_v=negative_v), None, 0.0)
+    assert is_nested(asym, Settings()) is nested
+    assert is_nested(asym, Settings(nested_fraction=0.0)) is False
 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
