@@ -643,7 +643,12 @@ def parse_settings(items: list[str]) -> Settings:
                 raise ValueError
             number = float(value)
         except ValueError:
-            raise ValueError(f"--setting {item!r}: {value.strip()!r} is not a number") from None
+            why = f"{value.strip()!r} is not a number"
+            try:  # the field's own message names its range
+                Diagnoser(settings=replace(Settings(), **{name: value.strip()}))
+            except (TypeError, ValueError) as err:
+                why = str(err)
+            raise ValueError(f"--setting {item!r}: {why}") from None
         changed[name] = int(number) if kinds[name] is int and number.is_integer() else number
         try:  # each field's range, before any case runs
             Diagnoser(settings=replace(Settings(), **{name: changed[name]}))

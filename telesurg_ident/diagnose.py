@@ -654,9 +654,11 @@ class Diagnoser:
         a smaller one only if it explains clearly more, and checked against the weight.
         It fits and simulates nothing: it reads the rows and the settings, so a rule can
         be tried on rows already judged. Sets each row's ``heldout_gain``, ``gain_ci``
-        and ``significant``, and ``weight_note_`` when the weight check changes the
-        verdict (:meth:`_weight_check`)."""
+        and ``significant``, ``nested_`` (the comparison of a friction family's bigger
+        member with its simplest one, or None) and ``weight_note_`` when the weight
+        check changes the verdict (:meth:`_weight_check`)."""
         settings = self.settings
+        self.nested_: dict[str, Any] | None = None
         for r in results:
             r["heldout_gain"], r["gain_ci"] = segment_gain(
                 nominal_row["loss_heldout"], r["loss_heldout"], settings
@@ -669,20 +671,18 @@ class Diagnoser:
             )
         chosen = next((r for r in results if r["significant"]), None)
         # A bigger model is kept over a smaller one only if, held out, it explains
-        # ``share`` of the smaller one's error (a pair: min_gain of the nominal's, or
-        # half the smaller one's; a friction family's bigger member: nested_gain of its
-        # simplest member's), and the improvement holds across the held-out segments
-        # (its lower confidence bound is above zero): a fine encoder leaves Coulomb
-        # friction's residual of a Stribeck curve far under 5 % of the nominal's error,
-        # but far above its noise.
+        # enough of the error left (a pair: min_gain of the nominal's error, or half its
+        # best member's; a friction family's bigger member: nested_gain of its simplest
+        # member's), and the improvement holds across the held-out segments (its lower
+        # confidence bound is above zero): a fine encoder leaves Coulomb friction's
+        # residual of a Stribeck curve far under 5 % of the nominal's error, but far
+        # above its noise.
         loss_nominal = float(np.sum(nominal_row["loss_heldout"]))
 
-        def explains_more(small: dict[str, Any], big: dict[str, Any], share: float) -> bool:
-            loss_small = float(np.sum(small["loss_heldout"]))
-            gained = loss_small - float(np.sum(big["loss_heldout"]))
-            enough = gained >= min(self.min_gain * loss_nominal, share * loss_small)
+        def explains_more(small: dict[str, Any], big: dict[str, Any], needed: float) -> bool:
+            gained = float(np.sum(small["loss_heldout"])) - float(np.sum(big["loss_heldout"]))
             _, ci = segment_gain(small["loss_heldout"], big["loss_heldout"], settings)
-            return bool(enough and ci[0] > 0.0)
+            return bool(gained >= needed and ci[0] > 0.0)
 
         # A pair is kept only if it beats its best single member so.
         if chosen is not None and len(chosen["spec"].effects) == 2:
@@ -690,7 +690,8 @@ class Diagnoser:
                 (r for r in singles if r["spec"].effects[0] in chosen["spec"].effects),
                 key=lambda r: r["bic"],
             )
-            if single["significant"] and not explains_more(single, chosen, 0.5):
+            needed = min(self.min_gain * loss_nominal, 0.5 * float(np.sum(single["loss_heldout"])))
+            if single["significant"] and not explains_more(single, chosen, needed):
                 chosen = single
         # Nested frictions: within a family (Coulomb is Stribeck without the bump and
         # asymmetric friction with equal sides) keep a bigger member only if it beats the
@@ -701,19 +702,55 @@ class Diagnoser:
                 (r for r in singles if EFFECTS[r["spec"].effects[0]].family == family),
                 key=lambda r: len(EFFECTS[r["spec"].effects[0]].amplitudes),
             )
-            if (
-                family is not None
-                and simplest is not chosen
-                and simplest["significant"]
-                and (
-                    not explains_more(simplest, chosen, settings.nested_gain)
-                    or is_nested(chosen, settings)
-                )
-            ):
-                # (A bigger member whose fit is its simplest one under another name,
-                # equal sides or no bump, is the simplest member.)
-                chosen = simplest
+            if family is not None and simplest is not chosen and simplest["significant"]:
+                self.nested_ = self._nested_record(chosen, simplest, True)
+                if not self.nested_["kept"]:
+                    # (A bigger member whose fit is its simplest one under another name,
+                    # equal sides or no bump, is the simplest member.)
+                    chosen = simplest
+            elif family is not None and simplest is chosen:
+                # Named first itself: how the best of its family's bigger members fared
+                # (for the report; the verdict stands).
+                bigger = [
+                    r
+                    for r in singles
+                    if r is not simplest
+                    and EFFECTS[r["spec"].effects[0]].family == family
+                    and r["valid"]
+                ]
+                if bigger:
+                    best = min(bigger, key=lambda r: r["bic"])
+                    self.nested_ = self._nested_record(best, simplest, False)
         return self._weight_check(chosen, singles)
+
+    def _nested_record(
+        self, member: dict[str, Any], simplest: dict[str, Any], ranked_first: bool
+    ) -> dict[str, Any]:
+        """A friction family's bigger member judged against its simplest one: its gain
+        over it with the interval, what ``settings.nested_gain`` needed, whether its
+        levels are the simplest one's (:func:`~telesurg_ident.select.is_nested`), and
+        whether it is kept (it must rank first, be significant and pass both)."""
+        settings = self.settings
+        gain, ci = segment_gain(simplest["loss_heldout"], member["loss_heldout"], settings)
+        same = is_nested(member, settings)
+        gained = float(np.sum(simplest["loss_heldout"])) - float(np.sum(member["loss_heldout"]))
+        needed = settings.nested_gain * float(np.sum(simplest["loss_heldout"]))
+        return {
+            "member": member["spec"].effects[0],
+            "simplest": simplest["spec"].effects[0],
+            "ranked_first": ranked_first,
+            "gain_over_simplest": gain,
+            "gain_over_simplest_ci95": list(ci),
+            "needed": settings.nested_gain,
+            "same_levels": same,
+            "kept": bool(
+                ranked_first
+                and member["significant"]
+                and gained >= needed
+                and ci[0] > 0.0
+                and not same
+            ),
+        }
 
     def model_params(self, model: str = "extended") -> tuple[AxisParams, list[Effect]]:
         """The fitted model as the simulator takes it: axis parameters (``base_params``
@@ -1247,6 +1284,7 @@ class Diagnoser:
                             "nominal's held-out error (95 % interval over held-out "
                             f"segments {100 * self.chosen_['gain_ci'][0]:.1f} to "
                             f"{100 * self.chosen_['gain_ci'][1]:.1f} %)"
+                            + self._nested_evidence(name)
                         ),
                     }
                 )
@@ -1260,6 +1298,30 @@ class Diagnoser:
                 }
             )
         return out
+
+    def _nested_evidence(self, name: str) -> str:
+        """Why a friction family's bigger member was kept over its simplest one, or its
+        simplest one named instead (empty when they were not compared)."""
+        n = getattr(self, "nested_", None)
+        if n is None or name not in (n["member"], n["simplest"]):
+            return ""
+        if name == n["member"] and not n["kept"]:
+            return ""  # named by another rule (the weight check)
+        lo, hi = (100 * v for v in n["gain_over_simplest_ci95"])
+        over = (
+            f"{100 * n['gain_over_simplest']:.1f} % of {n['simplest']}'s held-out error "
+            f"(interval {lo:.1f} to {hi:.1f} %; {100 * n['needed']:.0f} % needed)"
+        )
+        if n["kept"]:
+            return f"; it explains {over}"
+        why = (
+            f"its levels are {n['simplest']}'s under another name"
+            if n["same_levels"]
+            else f"it explains {over}"
+        )
+        if n["ranked_first"]:
+            return f"; {n['member']} ranked first, but {why}"
+        return f"; {n['member']}, ranked below it: {why}"
 
     # --------------------------------------------------------------- results
     def _require(self) -> None:
@@ -1377,5 +1439,6 @@ class Diagnoser:
             ],
             "excitation": None if self.excitation_ is None else self.excitation_.summary(),
             "encoder_test": self.encoder_,
+            "nested": getattr(self, "nested_", None),
             "warnings": list(self.warnings_),
         }

@@ -100,7 +100,7 @@ class Settings:
     #: A bigger friction family member within this of its simplest one (V: sides within
     #: 50 mV, a bump under 50 mV) is that member under another name.
     nested_v: float = 0.05
-    #: ... or within this share of its own level: sides of 2.62 and 2.70 V (seed 2008,
+    #: ... or within this share of its largest level: sides of 2.62 and 2.70 V (seed 2008,
     #: Coulomb friction on a vertical axis) differ by less than a 30 % error of the
     #: carriage's mass moves the weight term that the sides trade with.
     nested_fraction: float = 0.05
@@ -304,22 +304,22 @@ def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
 def nested_gap(row: dict[str, Any]) -> tuple[float, float]:
     """How far a friction family member's fit is from its simplest member (V): the
     largest difference between its levels and the nested ones at its first level, and
-    that first level (``(inf, 0)`` outside a family)."""
+    its largest level (``(inf, 0)`` outside a family)."""
     fit: Fit = row["fit"]
     cls = EFFECTS[fit.spec.effects[0]]
     if cls.family is None:
         return math.inf, 0.0
     phys = physical(fit.beta, fit.spec.nominal, fit.theta)
     levels = {col: phys.friction[col] for col, _ in cls.amplitudes}
-    first = levels[cls.amplitudes[0][0]]
-    nested = cls.nested_levels(first)
-    return max(abs(levels[c] - nested[c]) for c in levels), abs(first)
+    nested = cls.nested_levels(levels[cls.amplitudes[0][0]])
+    gap = max(abs(levels[c] - nested[c]) for c in levels)
+    return gap, max(abs(v) for v in levels.values())
 
 
 def is_nested(row: dict[str, Any], settings: Settings) -> bool:
     """Whether a friction family member's fit is its family's simplest member under
     another name: its levels within ``settings.nested_v`` of the nested ones, or within
-    ``settings.nested_fraction`` of its first level (sides 2.62 and 2.70 V are one
-    level: benchmark seed 2008)."""
+    ``settings.nested_fraction`` of its largest level (sides of 2.62 and 2.70 V are one
+    level, either way round: benchmark seed 2008)."""
     gap, level = nested_gap(row)
     return gap < max(settings.nested_v, settings.nested_fraction * level)

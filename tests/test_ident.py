@@ -641,8 +641,9 @@ def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() ->
     bad = {
         "bogus=1": "NAME one of .*fit_loss_power",
         "fit_loss_power": "expected NAME=VALUE",
-        "min_gain=abc": "'abc' is not a number",
-        "min_gain=1_5": "'1_5' is not a number",
+        "min_gain=abc": r"settings.min_gain must be a number in \[0, 1\), got 'abc'",
+        "min_gain=1_5": r"settings.min_gain must be a number in \[0, 1\), got '1_5'",
+        "nested_fraction=abc": r"settings.nested_fraction must be a number in \[0, 1\)",
         "min_starts=2.5": r"'min_starts=2.5': settings.min_starts must be an integer >= 0, got 2.5",
         "n_bootstrap=1e9": r"settings.n_bootstrap must be an integer in \[1, 100000\]",
         "min_level_v=inf": r"settings.min_level_v must be a number >= 0 and finite, got inf",

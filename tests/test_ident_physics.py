@@ -494,9 +494,51 @@ def test_a_breakaway_is_judged_on_what_coulomb_friction_left(share: float) -> No
     chosen = d._choose(rows, rows, {"loss_heldout": nominal})
     want = "stribeck_friction" if share > d.settings.nested_gain else "coulomb_friction"
     assert chosen is not None and chosen["spec"].effects == (want,)
-    # Judged against the nominal's error (as a pair is), the breakaway would not count.
+    # Asked to halve Coulomb friction's error, the breakaway does not count, and the
+    # report says why.
     d = Diagnoser(settings=Settings(nested_gain=0.5))
     assert d._choose(rows, rows, {"loss_heldout": nominal})["spec"].effects == ("coulomb_friction",)
+    assert d.nested_["member"] == "stribeck_friction" and not d.nested_["kept"]
+    assert d.nested_["gain_over_simplest"] == pytest.approx(share)
+    assert "stribeck_friction ranked first, but it explains" in d._nested_evidence(
+        "coulomb_friction"
+    )
+
+
+def test_a_stricter_nested_gain_is_not_capped_by_the_nominal_s_min_gain() -> None:
+    """A Stribeck curve explaining 30 % of Coulomb friction's error (6 % of the
+    nominal's, over ``min_gain``) is not kept when ``nested_gain`` asks 40 %: the
+    family's rule is judged on Coulomb friction's error alone."""
+    rng = np.random.default_rng(5)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = 0.2 * nominal
+    rows = [
+        _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), 0.7 * coulomb, -120),
+        _row(CoulombFriction(level_v=0.6), coulomb, -100.0),
+    ]
+    for needed, want in ((0.25, "stribeck_friction"), (0.4, "coulomb_friction")):
+        d = Diagnoser(settings=Settings(nested_gain=needed))
+        assert d._choose(rows, rows, {"loss_heldout": nominal})["spec"].effects == (want,)
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.0])
+def test_sides_a_few_percent_apart_are_coulomb_friction_in_the_verdict(fraction: float) -> None:
+    """Friction that differs by direction with sides of 2.62 and 2.70 V (80 mV apart,
+    over ``nested_v``) explains a tenth of Coulomb friction's error in every segment:
+    within ``nested_fraction`` of its level it is Coulomb friction (benchmark seed
+    2008), and without that rule it would be named."""
+    rng = np.random.default_rng(6)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = _row(CoulombFriction(level_v=2.66), 0.2 * nominal, -100.0)
+    asym = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.18 * nominal, -120.0)
+    d = Diagnoser(settings=Settings(nested_fraction=fraction))
+    chosen = d._choose([asym, coulomb], [asym, coulomb], {"loss_heldout": nominal})
+    assert chosen is (coulomb if fraction else asym)
+    assert d.nested_["same_levels"] is bool(fraction)
+    if fraction:
+        assert "its levels are coulomb_friction's under another name" in d._nested_evidence(
+            "coulomb_friction"
+        )
 
 
 @pytest.mark.parametrize(("negative_v", "nested"), [(2.70, True), (2.40, False), (0.19, False)])
@@ -568,6 +610,14 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     d = Diagnoser()
     assert d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal}) is coulomb
     assert getattr(d, "weight_note_", None) is None
+    # Sides a few per cent apart are one level: no weight check turns Coulomb
+    # friction into them (with the rule off, it does).
+    weightless = true_fit(CoulombFriction(level_v=2.66))
+    coulomb["fit"] = replace(weightless, beta={**weightless.beta, "gravity_over_k1": 0.0})
+    close = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.45 * nominal, -110.0)
+    for fraction, want in ((0.05, coulomb), (0.0, close)):
+        d = Diagnoser(settings=Settings(nested_fraction=fraction))
+        assert d._choose([coulomb, close], [coulomb, close], {"loss_heldout": nominal}) is want
 
 
 @pytest.mark.parametrize("encoder", ["quadrature", "single_channel"])
