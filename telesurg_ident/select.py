@@ -100,9 +100,11 @@ class Settings:
     #: A bigger friction family member within this of its simplest one (V: sides within
     #: 50 mV, a bump under 50 mV) is that member under another name.
     nested_v: float = 0.05
-    #: ... or within this share of its largest level: sides of 2.62 and 2.70 V (seed 2008,
-    #: Coulomb friction on a vertical axis) differ by less than a 30 % error of the
-    #: carriage's mass moves the weight term that the sides trade with.
+    #: ... or within this share of its largest level. Chosen on one case: seed 2008's
+    #: Coulomb friction of 2.71 V on z came out as sides of 2.62 and 2.70 V (80 mV
+    #: apart, 3 % of the level), which the nested rule judged on Coulomb friction's
+    #: error (``nested_gain``) would otherwise have named; no other answer of the
+    #: benchmark or the fresh seeds depends on it.
     nested_fraction: float = 0.05
     #: A bigger friction family member is kept over its simplest one only if it explains
     #: this share of the simplest one's held-out error (with the interval's lower end
