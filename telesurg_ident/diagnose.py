@@ -727,29 +727,28 @@ class Diagnoser:
         self, member: dict[str, Any], simplest: dict[str, Any], ranked_first: bool
     ) -> dict[str, Any]:
         """A friction family's bigger member judged against its simplest one: its gain
-        over it with the interval, what ``settings.nested_gain`` needed, whether its
-        levels are the simplest one's (:func:`~telesurg_ident.select.is_nested`), and
-        whether it is kept (it must rank first, be significant and pass both)."""
+        over it with the interval, the share of the simplest one's held-out error that
+        ``settings.nested_gain`` needs, whether its levels are the simplest one's
+        (:func:`~telesurg_ident.select.is_nested`), whether it was significant on its
+        own (and what sat at the edge), and whether it is kept (it must be the row
+        chosen first and pass both)."""
         settings = self.settings
         gain, ci = segment_gain(simplest["loss_heldout"], member["loss_heldout"], settings)
         same = is_nested(member, settings)
-        gained = float(np.sum(simplest["loss_heldout"])) - float(np.sum(member["loss_heldout"]))
-        needed = settings.nested_gain * float(np.sum(simplest["loss_heldout"]))
         return {
             "member": member["spec"].effects[0],
             "simplest": simplest["spec"].effects[0],
-            "ranked_first": ranked_first,
+            "chosen_first": ranked_first,
+            "significant": bool(member["significant"]),
+            "at_edge": list(member["at_edge"]),
             "gain_over_simplest": gain,
             "gain_over_simplest_ci95": list(ci),
-            "needed": settings.nested_gain,
+            "needed_share_of_simplest": settings.nested_gain,
             "same_levels": same,
             "kept": bool(
-                ranked_first
-                and member["significant"]
-                and gained >= needed
-                and ci[0] > 0.0
-                and not same
+                ranked_first and gain >= settings.nested_gain and ci[0] > 0.0 and not same
             ),
+            "overridden_by_weight_check": False,
         }
 
     def model_params(self, model: str = "extended") -> tuple[AxisParams, list[Effect]]:
@@ -832,6 +831,8 @@ class Diagnoser:
                 "this axis carries no weight (or another one), give its axis (--axis x / y) "
                 "or its parameters"
             )
+            if self.nested_ is not None:
+                self.nested_["overridden_by_weight_check"] = True
             return asym
         return chosen
 
@@ -1301,27 +1302,44 @@ class Diagnoser:
 
     def _nested_evidence(self, name: str) -> str:
         """Why a friction family's bigger member was kept over its simplest one, or its
-        simplest one named instead (empty when they were not compared)."""
+        simplest one named instead (empty when they were not compared, or when another
+        rule, the weight check, named the effect)."""
         n = getattr(self, "nested_", None)
-        if n is None or name not in (n["member"], n["simplest"]):
+        if (
+            n is None
+            or n["overridden_by_weight_check"]
+            or name
+            not in (
+                n["member"],
+                n["simplest"],
+            )
+        ):
             return ""
-        if name == n["member"] and not n["kept"]:
-            return ""  # named by another rule (the weight check)
         lo, hi = (100 * v for v in n["gain_over_simplest_ci95"])
+        g = 100 * n["gain_over_simplest"]
+        share = (
+            f"explains {g:.1f} % of {n['simplest']}'s held-out error"
+            if g >= 0
+            else f"leaves {-g:.1f} % more held-out error than {n['simplest']}"
+        )
         over = (
-            f"{100 * n['gain_over_simplest']:.1f} % of {n['simplest']}'s held-out error "
-            f"(interval {lo:.1f} to {hi:.1f} %; {100 * n['needed']:.0f} % needed)"
+            f"{share} (interval {lo:.1f} to {hi:.1f} %; "
+            f"{100 * n['needed_share_of_simplest']:.1f} % needed)"
         )
         if n["kept"]:
-            return f"; it explains {over}"
-        why = (
-            f"its levels are {n['simplest']}'s under another name"
-            if n["same_levels"]
-            else f"it explains {over}"
-        )
-        if n["ranked_first"]:
+            return f"; it {over}"
+        if n["same_levels"]:
+            why = f"its levels are {n['simplest']}'s under another name"
+        elif not n["significant"]:
+            edge = ", ".join(n["at_edge"])
+            why = "it is not significant on its own" + (
+                f" (at the edge of its search range: {edge})" if edge else ""
+            )
+        else:
+            why = f"it {over}"
+        if n["chosen_first"]:
             return f"; {n['member']} ranked first, but {why}"
-        return f"; {n['member']}, ranked below it: {why}"
+        return f"; {n['member']}: {why}"
 
     # --------------------------------------------------------------- results
     def _require(self) -> None:

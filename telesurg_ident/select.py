@@ -104,7 +104,9 @@ class Settings:
     #: Coulomb friction of 2.71 V on z came out as sides of 2.62 and 2.70 V (80 mV
     #: apart, 3 % of the level), which the nested rule judged on Coulomb friction's
     #: error (``nested_gain``) would otherwise have named; no other answer of the
-    #: benchmark or the fresh seeds depends on it.
+    #: benchmark or the fresh seeds depends on it. It holds for a breakaway too: one
+    #: under 5 % of its running level is Coulomb friction (the test library draws
+    #: breakaways of 1-3 V).
     nested_fraction: float = 0.05
     #: A bigger friction family member is kept over its simplest one only if it explains
     #: this share of the simplest one's held-out error (with the interval's lower end

@@ -519,6 +519,36 @@ def test_a_stricter_nested_gain_is_not_capped_by_the_nominal_s_min_gain() -> Non
     for needed, want in ((0.25, "stribeck_friction"), (0.4, "coulomb_friction")):
         d = Diagnoser(settings=Settings(nested_gain=needed))
         assert d._choose(rows, rows, {"loss_heldout": nominal})["spec"].effects == (want,)
+        assert d.nested_["kept"] is (want == "stribeck_friction")
+    # Kept, its evidence says by how much; not kept, Coulomb friction's says why.
+    assert d._nested_evidence("coulomb_friction").startswith(
+        "; stribeck_friction ranked first, but it explains 30.0 % of coulomb_friction's"
+    )
+    d = Diagnoser(settings=Settings(nested_gain=0.25))
+    d._choose(rows, rows, {"loss_heldout": nominal})
+    assert d._nested_evidence("stribeck_friction").startswith(
+        "; it explains 30.0 % of coulomb_friction's held-out error"
+    )
+    assert "25.0 % needed" in d._nested_evidence("stribeck_friction")
+
+
+def test_a_bigger_member_that_is_not_significant_is_reported_so() -> None:
+    """Coulomb friction named first, beside a Stribeck curve with the better BIC whose
+    velocity sits at the edge of its range: the report says it was not significant and
+    why, not that it ranked below."""
+    rng = np.random.default_rng(7)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = _row(CoulombFriction(level_v=0.6), 0.4 * nominal, -120.0)
+    stribeck = _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), 0.2 * nominal, -130.0)
+    stribeck["at_edge"] = ["stribeck_velocity_m_s"]
+    d = Diagnoser()
+    rows = [stribeck, coulomb]
+    assert d._choose(rows, rows, {"loss_heldout": nominal}) is coulomb
+    assert d.nested_["chosen_first"] is False and d.nested_["significant"] is False
+    assert d._nested_evidence("coulomb_friction") == (
+        "; stribeck_friction: it is not significant on its own (at the edge of its search "
+        "range: stribeck_velocity_m_s)"
+    )
 
 
 @pytest.mark.parametrize("fraction", [0.05, 0.0])
@@ -551,6 +581,11 @@ def test_sides_within_a_share_of_their_level_are_one_level(negative_v: float, ne
     asym = _row(AsymmetricFriction(positive_v=positive_v, negative_v=negative_v), None, 0.0)
     assert is_nested(asym, Settings()) is nested
     assert is_nested(asym, Settings(nested_fraction=0.0)) is False
+    # The share is of the larger side, either way round: 2.50 and 2.63 V are 130 mV
+    # apart, 5.2 % of the lower side and 4.9 % of the higher.
+    for p, n in ((2.63, 2.50), (2.50, 2.63)):
+        mirrored = _row(AsymmetricFriction(positive_v=p, negative_v=n), None, 0.0)
+        assert is_nested(mirrored, Settings())
 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
@@ -605,6 +640,9 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     chosen = d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal})
     assert chosen is asym
     assert "weight term K3g = 0 V" in d.weight_note_ and "--axis" in d.weight_note_
+    # The family comparison is marked as overridden, and no evidence clause is made.
+    assert d.nested_["overridden_by_weight_check"] is True
+    assert d._nested_evidence("asymmetric_friction") == ""
     # With the carriage's own weight the level stands, and nothing is said.
     coulomb["fit"] = true_fit(CoulombFriction(level_v=1.2))
     d = Diagnoser()
