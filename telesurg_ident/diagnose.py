@@ -678,20 +678,18 @@ class Diagnoser:
         # residual of a Stribeck curve far under 5 % of the nominal's error, but far
         # above its noise.
         loss_nominal = float(np.sum(nominal_row["loss_heldout"]))
-
-        def explains_more(small: dict[str, Any], big: dict[str, Any], needed: float) -> bool:
-            gained = float(np.sum(small["loss_heldout"])) - float(np.sum(big["loss_heldout"]))
-            _, ci = segment_gain(small["loss_heldout"], big["loss_heldout"], settings)
-            return bool(gained >= needed and ci[0] > 0.0)
-
-        # A pair is kept only if it beats its best single member so.
+        # A pair is kept only if it beats its best single member so
+        # (the family's rule is :meth:`_nested_record`).
         if chosen is not None and len(chosen["spec"].effects) == 2:
             single = min(
                 (r for r in singles if r["spec"].effects[0] in chosen["spec"].effects),
                 key=lambda r: r["bic"],
             )
-            needed = min(self.min_gain * loss_nominal, 0.5 * float(np.sum(single["loss_heldout"])))
-            if single["significant"] and not explains_more(single, chosen, needed):
+            loss_single = float(np.sum(single["loss_heldout"]))
+            gained = loss_single - float(np.sum(chosen["loss_heldout"]))
+            _, ci = segment_gain(single["loss_heldout"], chosen["loss_heldout"], settings)
+            needed = min(self.min_gain * loss_nominal, 0.5 * loss_single)
+            if single["significant"] and not (gained >= needed and ci[0] > 0.0):
                 chosen = single
         # Nested frictions: within a family (Coulomb is Stribeck without the bump and
         # asymmetric friction with equal sides) keep a bigger member only if it beats the
