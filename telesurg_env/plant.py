@@ -19,7 +19,7 @@ the weight, so the gravity term is dropped and a carriage at rest stays at rest.
 Effects that depend on the state (Coulomb, Stribeck, direction- or position-dependent
 friction, a current limit) make the right-hand side state dependent; those are
 integrated in substeps, each exact for the friction held at its start value, with a
-stick rule when the velocity crosses zero (see :func:`friction_substep`).
+stick rule when the velocity crosses zero (see :func:`_advance`).
 
 Energy bookkeeping per interval is exact for the nominal model (closed forms of
 ``integral v dt`` and ``integral v^2 dt``): electrical energy in = copper loss +
@@ -96,7 +96,6 @@ __all__ = [
     "FRICTION_TERMS",
     "constants",
     "effect_terms",
-    "free_segment",
     "friction_v",
     "piece",
     "replay",
@@ -165,6 +164,10 @@ FRICTION_TERMS: dict[str, tuple[int, bool]] = {
     "band_center_m": (E_BAND_CENTER_M, False),
     "band_width_m": (E_BAND_WIDTH_M, False),
 }
+
+#: A mode's switch (or a fast-decay bridge's) sooner than this is the last switch's
+#: round-off (s): see :func:`_advance`.
+_SWITCH_S = 1e-13
 
 #: Stribeck velocity and band width when absent (never divided by, never matched).
 _UNUSED = 1.0
@@ -254,30 +257,6 @@ def _count(x: float, res: float) -> float:
 
 
 @kernel
-def free_segment(
-    x0: float, v0: float, u_v: float, h_s: float, decay: float, k1: float, tau: float
-) -> tuple[float, float, float]:
-    """Exact solution over ``h_s`` for a constant net voltage ``u_v``.
-
-    ``u_v`` is the voltage left after gravity and friction (``K2 xdd + K1 xd = u``);
-    ``decay = exp(-h_s / tau)``, with ``k1`` and ``tau`` the velocity coefficient and
-    time constant (a current-limited or open motor has others than the plant's).
-    Returns ``(x1, v1, integral of v^2 dt)``.
-    """
-    v_inf = u_v / k1
-    dv = v0 - v_inf
-    one_minus = 1.0 - decay
-    x1 = x0 + v_inf * h_s + dv * tau * one_minus
-    v1 = v_inf + dv * decay
-    v2_int = (
-        v_inf * v_inf * h_s
-        + 2.0 * v_inf * dv * tau * one_minus
-        + dv * dv * 0.5 * tau * (1.0 - decay * decay)
-    )
-    return x1, v1, v2_int
-
-
-@kernel
 def friction_v(e: np.ndarray, speed: float, direction: float, x: float) -> float:
     """The friction magnitude (V equivalent, >= 0) of the effects in ``e`` at ``speed``
     >= 0 moving in ``direction`` (+1 / -1) at position ``x``: the level of that
@@ -344,35 +323,67 @@ def _at_rest(c: np.ndarray, src: float, f_pos: float, f_neg: float) -> float:
 
 
 @kernel
-def _motion(
-    x0: float, v0: float, u_v: float, k1: float, k2: float, t: float
-) -> tuple[float, float, float]:
-    """The exact solution of ``K2 v' + k1 v = u`` over ``t`` from ``(x0, v0)``, for any
-    sign of ``k1``: a mode's damping can be negative or nearly zero (back-driven at a
-    constant current, the carriage's share of the damping passes the thread with
-    ``gamma_b < 0``; such a mode ends where the thread force does).
-
-    Written around the initial acceleration ``a0 = (u - k1 v0) / K2`` with ``z = k1 t /
-    K2``: ``v = v0 + a0 E1``, ``x = x0 + v0 t + a0 E2``, ``int v^2 = v0^2 t + 2 v0 a0 E2 +
-    a0^2 E3`` with ``E1 = (1 - e^-z) t / z``, ``E2 = int E1``, ``E3 = int E1^2``: closed
-    forms (``expm1``) for ``|z| >= 0.01``, their Taylor series (to ``z^4``, relative
-    error < 1e-13) below, so no ``u / k1`` cancels against another (the form
-    ``v_inf t + ...`` lost 1e-7 of the energy at ``k1 -> 0``). Returns ``(x1, v1,
-    integral of v^2 dt)``."""
-    a0 = (u_v - k1 * v0) / k2
-    z = k1 * t / k2
+def _e1(lam: float, t: float) -> float:
+    """``E1(t) = (1 - e^(-lam t)) / lam``: the share of the initial acceleration a
+    velocity of ``K2 v' + k1 v = u`` has taken up after ``t`` (``v = v0 + a0 E1``, ``lam =
+    k1 / K2``, any sign; ``E1 = t`` at ``lam = 0``). Increasing in ``t``, so the order of
+    the velocity's events is the order of their ``E1``. With ``z = lam t``: ``1 / lam``
+    from ``z = 38`` (``e^-z`` is below half an ulp of 1 there: the value to the bit,
+    and the common case, a stretch of many time constants), ``1 - e^-z`` from ``|z| =
+    0.5`` (no cancellation: within 3 ulp; ``exp`` costs half of ``expm1``), ``expm1``
+    down to 0.01 and its Taylor series (to ``z^4``, relative error < 1e-13) below."""
+    z = lam * t
+    if z >= 38.0:
+        return 1.0 / lam
+    if abs(z) >= 0.5:
+        return (1.0 - math.exp(-z)) / lam
     if abs(z) < 1e-2:
         z2 = z * z
-        e1 = t * (1.0 - z / 2.0 + z2 / 6.0 - z2 * z / 24.0 + z2 * z2 / 120.0)
+        return t * (1.0 - z / 2.0 + z2 / 6.0 - z2 * z / 24.0 + z2 * z2 / 120.0)
+    return -math.expm1(-z) / lam
+
+
+@kernel
+def _time_of(lam: float, e1: float) -> float:
+    """The time at which :func:`_e1` reaches ``e1`` (> 0, below ``1 / lam`` when ``lam >
+    0``): ``-log1p(-lam e1) / lam``, ``e1`` itself at ``lam = 0``; ``log(1 - lam e1)``
+    from ``lam e1 = 0.5``, where the subtraction is exact (Sterbenz) and ``log`` costs
+    half of ``log1p``."""
+    if lam == 0.0:
+        return e1
+    y = lam * e1
+    if y >= 0.5:
+        return -math.log(1.0 - y) / lam
+    return -math.log1p(-y) / lam
+
+
+@kernel
+def _path(
+    x0: float, v0: float, a0: float, lam: float, t: float, e1: float
+) -> tuple[float, float, float]:
+    """The exact solution of ``K2 v' + k1 v = u`` over ``t`` from ``(x0, v0)``, given its
+    initial acceleration ``a0 = (u - k1 v0) / K2``, ``lam = k1 / K2`` (any sign: a mode's
+    damping can be negative or nearly zero; back-driven at a constant current, the
+    carriage's share of the damping passes the thread with ``gamma_b < 0``, and such a
+    mode ends where the thread force does) and ``e1 = E1(t)`` (:func:`_e1`; the
+    integrator knows it already, having found the stretch's end by it).
+
+    ``v = v0 + a0 E1``, ``x = x0 + v0 t + a0 E2``, ``int v^2 = v0^2 t + 2 v0 a0 E2 + a0^2
+    E3`` with ``E2 = int E1 = (t - E1) / lam`` and ``E3 = int E1^2 = (t - E1 - lam
+    E1^2 / 2) / lam^2``: closed forms for ``|lam t| >= 0.01``, the Taylor series (to
+    ``z^4``, relative error < 1e-13) below, so no ``u / k1`` cancels against another
+    (the form ``v_inf t + ...`` lost 1e-7 of the energy at ``k1 -> 0``). Returns ``(x1,
+    v1, integral of v^2 dt)``."""
+    z = lam * t
+    if abs(z) < 1e-2:
+        z2 = z * z
         e2 = t * t * (0.5 - z / 6.0 + z2 / 24.0 - z2 * z / 120.0 + z2 * z2 / 720.0)
         e3 = t**3 * (
             1.0 / 3.0 - z / 4.0 + 7.0 * z2 / 60.0 - z2 * z / 24.0 + 31.0 * z2 * z2 / 2520.0
         )
     else:
-        lam = k1 / k2
-        e1 = -math.expm1(-z) / lam
         e2 = (t - e1) / lam
-        e3 = (t - 2.0 * e1 - math.expm1(-2.0 * z) / (2.0 * lam)) / (lam * lam)
+        e3 = (t - e1 - 0.5 * lam * e1 * e1) / (lam * lam)
     return (
         x0 + v0 * t + a0 * e2,
         v0 + a0 * e1,
@@ -381,24 +392,13 @@ def _motion(
 
 
 @kernel
-def _time_to(v0: float, u_v: float, k1: float, k2: float, target: float, t_min: float) -> float:
-    """When ``K2 v' + k1 v = u`` takes the velocity from ``v0`` to ``target`` (inf if
-    never, or not later than ``t_min``): ``E1(t) = (target - v0) / a0``, i.e. ``t =
-    -log1p(-lam r) / lam`` with ``lam = k1 / K2`` (``t = r`` at ``lam = 0``)."""
-    a0 = (u_v - k1 * v0) / k2
-    if a0 == 0.0:
-        return math.inf
-    r = (target - v0) / a0
-    if r <= 0.0:
-        # Moving away from the target (or on it): whatever lam's sign, t <= 0 below.
-        return math.inf
+def _motion(
+    x0: float, v0: float, u_v: float, k1: float, k2: float, t: float
+) -> tuple[float, float, float]:
+    """:func:`_path` over ``t`` at the net voltage ``u_v``, velocity coefficient ``k1``
+    and ``K2 = k2``: ``(x1, v1, integral of v^2 dt)``."""
     lam = k1 / k2
-    if lam == 0.0:
-        t = r
-    else:
-        arg = -lam * r
-        t = -math.log1p(arg) / lam if arg > -1.0 else math.inf
-    return t if t > t_min else math.inf
+    return _path(x0, v0, (u_v - k1 * v0) / k2, lam, t, _e1(lam, t))
 
 
 @kernel
@@ -451,7 +451,7 @@ def _advance(
     :attr:`~telesurg_env.params.AxisParams.gamma_back_m`): the motor drives the load
     while the thread force ``F_w = D v + m g + m a`` does work on it (``F_w v > 0``),
     the load back-drives the screw otherwise. Both are linear, so each stretch has
-    the exponential solution of :func:`free_segment`; the motor torque fixes the sign
+    the exponential solution of :func:`_path`; the motor torque fixes the sign
     of ``F_w`` in both at once, through ``n = R_a J_l (g + D v / m) / (K_a K) + drive
     - friction`` (linear in ``v``), so the modes switch where ``v`` crosses 0 or the
     ``v`` at which ``n = 0`` (there ``F_w = 0`` and the acceleration is continuous).
@@ -474,6 +474,7 @@ def _advance(
     force_mode = 0  # after a switch at n = 0: +1 forward, -1 back-driven (no re-test)
     force_elec = 0  # after a switch of a fast-decay bridge: +1 conducting, -1 open
     v_c = src_in / kbk  # where a fast-decay bridge's current changes sign
+    n_x, counted = 0.0, False  # the encoder count at x, once it moves
     for it in range(256):
         if t_left <= 0.0:
             break
@@ -515,26 +516,37 @@ def _advance(
         if not volt:
             k1 -= kbk
         u = src - gv - fs
-        # The first event: the velocity reaching zero, or the mode's boundary.
-        t_seg = t_left
+        inv_k2 = 1.0 / k2
+        lam = k1 * inv_k2
+        a0 = (u - k1 * v) * inv_k2
+        # The first event: the velocity reaching zero, or the mode's boundary. The
+        # velocity is ``v + a0 E1(t)`` with ``E1`` increasing (:func:`_e1`), so an event
+        # whose target needs ``E1 = r`` comes inside the stretch if ``0 < r < E1(t_left)``
+        # and the first event is the one of least ``r``: one exponential tells which,
+        # and only the event taken needs its time (a logarithm).
+        e1_seg = _e1(lam, t_left)
         kind = 0
-        # A stop is never skipped, however soon (a velocity left at 1e-14 m/s by the
-        # brake still turns round, in the mode of its new direction); a mode's switch
-        # within 0.1 ps is round-off of the last one's and not taken again.
-        # (The last pass takes no event: ``h`` is always integrated to its end.)
-        t0 = _time_to(v, u, k1, k2, 0.0, 0.0) if it < 255 else math.inf
-        if t0 < t_seg:
-            t_seg, kind = t0, 1
         v_n = -n0 / n1 if n1 != 0.0 else 0.0
-        if v_n * d > 0.0 and it < 255:
-            t_n = _time_to(v, u, k1, k2, v_n, 1e-13)
-            if t_n < t_seg:
-                t_seg, kind = t_n, 2
-        if clamp != 0.0 and volt_in and v_c * d > 0.0 and it < 255:
-            t_c = _time_to(v, u, k1, k2, v_c, 1e-13)
-            if t_c < t_seg:
-                t_seg, kind = t_c, 4
-        x1, v1, v2 = _motion(x, v, u, k1, k2, t_seg)
+        if a0 != 0.0 and it < 255:
+            # A stop is never skipped, however soon (a velocity left at 1e-14 m/s by the
+            # brake still turns round, in the mode of its new direction); a mode's
+            # switch within 0.1 ps (``E1 = t`` there) is round-off of the last one's and
+            # not taken again. (The last pass takes no event: ``h`` is always
+            # integrated to its end.)
+            inv_a0 = 1.0 / a0
+            r = -v * inv_a0
+            if 0.0 < r < e1_seg:
+                e1_seg, kind = r, 1
+            if v_n * d > 0.0:
+                r = (v_n - v) * inv_a0
+                if _SWITCH_S < r < e1_seg:
+                    e1_seg, kind = r, 2
+            if clamp != 0.0 and volt_in and v_c * d > 0.0:
+                r = (v_c - v) * inv_a0
+                if _SWITCH_S < r < e1_seg:
+                    e1_seg, kind = r, 4
+        t_seg = t_left if kind == 0 else min(_time_of(lam, e1_seg), t_left)
+        x1, v1, v2 = _path(x, v, a0, lam, t_seg, e1_seg)
         wall = hi if d > 0.0 else lo
         if (x1 - wall) * d > 0.0:
             t_seg = _impact_time(x, v, u, t_seg, k1, k2, wall)
@@ -559,7 +571,11 @@ def _advance(
         peak = max(peak, p_peak)
         load = c[C_DAMPING] * v2 + c[C_WEIGHT] * dx + 0.5 * c[C_MASS] * (v1 * v1 - v * v)
         e_fr += c[C_DAMPING] * v2 + loss * load + fs * c[C_TORQUE_FORCE] * dx
-        edges += abs(_count(x1, res) - _count(x, res))
+        n_x1 = _count(x1, res)
+        if not counted:
+            n_x, counted = _count(x, res), True
+        edges += abs(n_x1 - n_x)
+        n_x = n_x1
         moving += t_seg
         if forward:
             w_grav += t_seg
@@ -1020,18 +1036,23 @@ def _fixed_axes(
     out: np.ndarray,
     empty: np.ndarray,
     volts: np.ndarray,
+    slots: np.ndarray,
 ) -> None:
     """Axes ``first`` to ``stop - 1`` of :func:`step_many_fixed` (``empty``, ``volts``:
-    as :func:`_table_axes`, ``volts`` of ``hs.size``)."""
+    as :func:`_table_axes`, ``volts`` and the ints ``slots`` of ``hs.size``)."""
     n_ring = cmd_ring.shape[0]
     n_p = hs.size
+    # The ring's slots are every axis's (the same step g): found once, not per axis.
+    now, later = g % n_ring, (g + 1) % n_ring
+    for p in range(n_p):
+        slots[p] = (g - lags[p]) % n_ring
     for b in range(first, stop):
-        cmd_ring[g % n_ring, b] = v_cmd[b]
+        cmd_ring[now, b] = v_cmd[b]
         for p in range(n_p):
-            volts[p] = cmd_ring[(g - lags[p]) % n_ring, b]
+            volts[p] = cmd_ring[slots[p], b]
         r = _period(c[b], e, x[b], v[b], direction[b], count[b], hs, volts, n_p, empty, 0)
         x[b], v[b], direction[b], count[b] = r[0], r[1], r[2], r[3]
-        enc_ring[(g + 1) % n_ring, b] = r[3] * c[b, C_RESOLUTION]
+        enc_ring[later, b] = r[3] * c[b, C_RESOLUTION]
         _store(out, b, r)
 
 
@@ -1073,6 +1094,7 @@ def step_many_fixed(
         out,
         np.empty((8, 0)),
         np.empty(hs.size),
+        np.empty(hs.size, dtype=np.int64),
     )
 
 
@@ -1099,6 +1121,7 @@ def step_many_fixed_threads(
     chunk = (n + n_threads - 1) // n_threads
     empty = np.empty((8, 0))
     scratch = np.empty((n_threads, hs.size))
+    slots = np.empty((n_threads, hs.size), dtype=np.int64)
     for j in prange(n_threads):
         _fixed_axes(
             j * chunk,
@@ -1118,6 +1141,7 @@ def step_many_fixed_threads(
             out,
             empty,
             scratch[j],
+            slots[j],
         )
 
 

@@ -804,3 +804,44 @@ def test_the_integrators_step_is_compiled_into_the_replay_and_nowhere_else() -> 
         assert not plant._in_replay(None, caller(other), None)
     with pytest.warns(RuntimeWarning, match="without _advance inlined"):
         assert not plant._in_replay(None, object(), None)
+
+
+# ------------------------------------------------- the stretch's closed forms
+@pytest.mark.parametrize("lam", [-200.0, -3.0, 1e-3, 2.0, 150.0, 1.49e4])
+@pytest.mark.parametrize(
+    "z", [1e-5, 9.99e-3, 1.001e-2, 0.3, 0.4999, 0.5001, 1.0, 10.0, 25.0, 37.99, 38.01, 150.0]
+)
+def test_stretch_closed_forms_match_fifty_digit_arithmetic(lam: float, z: float) -> None:
+    """Every branch of the integrator's stretch (``E1``'s Taylor series, ``expm1``,
+    ``1 - e^-z``, the ``z >= 38`` limit; ``log1p`` and ``log`` for the event's time) on
+    both sides of its threshold, against the same closed forms in 50-digit decimals:
+    the position, velocity, ``integral v^2`` and the time an event at ``E1(t)`` is
+    found at, to 2e-12 (a wrong series term or switch-over point is off by far more)."""
+    from decimal import Decimal, localcontext
+
+    from telesurg_env import plant
+
+    if lam < 0 and z > 30:
+        pytest.skip("a negative damping over 30 time constants overflows nothing useful")
+    t = abs(z / lam)
+    x0, v0, a0 = 0.1, 0.2, -3.0
+    with localcontext() as ctx:
+        ctx.prec = 50
+        big_l, big_t = Decimal(lam), Decimal(t)
+        e1 = (1 - (-big_l * big_t).exp()) / big_l
+        e2 = (big_t - e1) / big_l
+        e3 = (big_t - 2 * e1 + (1 - (-2 * big_l * big_t).exp()) / (2 * big_l)) / big_l**2
+        dx, dv, dv0 = Decimal(x0), Decimal(v0), Decimal(a0)
+        want = [
+            float(e1),
+            float(dx + dv * big_t + dv0 * e2),
+            float(dv + dv0 * e1),
+            float(dv * dv * big_t + 2 * dv * dv0 * e2 + dv0 * dv0 * e3),
+        ]
+    got_e1 = plant._e1(lam, t)
+    got = [got_e1, *plant._path(x0, v0, a0, lam, t, got_e1)]
+    np.testing.assert_allclose(got, want, rtol=2e-12, atol=0)
+    if z <= 10:
+        # An event's time from its E1: its relative condition is e^z / z (the velocity
+        # saturates), so beyond a few time constants no formula times it to 2e-12.
+        assert plant._time_of(lam, got_e1) == pytest.approx(t, rel=2e-12)
