@@ -169,6 +169,9 @@ FRICTION_TERMS: dict[str, tuple[int, bool]] = {
 #: round-off (s): see :func:`_advance`.
 _SWITCH_S = 1e-13
 
+#: Padding (8-byte words) that puts each thread's scratch row on cache lines of its own.
+_PAD = 16
+
 #: Stribeck velocity and band width when absent (never divided by, never matched).
 _UNUSED = 1.0
 
@@ -382,8 +385,9 @@ def _path(
             1.0 / 3.0 - z / 4.0 + 7.0 * z2 / 60.0 - z2 * z / 24.0 + 31.0 * z2 * z2 / 2520.0
         )
     else:
-        e2 = (t - e1) / lam
-        e3 = (t - e1 - 0.5 * lam * e1 * e1) / (lam * lam)
+        inv_lam = 1.0 / lam
+        e2 = (t - e1) * inv_lam
+        e3 = (t - e1 - 0.5 * lam * e1 * e1) * (inv_lam * inv_lam)
     return (
         x0 + v0 * t + a0 * e2,
         v0 + a0 * e1,
@@ -994,7 +998,9 @@ def step_many_threads(
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
     empty = np.empty((8, 0))
-    scratch = np.empty((n_threads, dur.shape[2]))
+    # Each thread's scratch on cache lines of its own (rows padded by _PAD): written
+    # for every axis, a line two threads shared bounced between their cores.
+    scratch = np.empty((n_threads, dur.shape[2] + _PAD))
     for j in prange(n_threads):
         _table_axes(
             j * chunk,
@@ -1120,8 +1126,8 @@ def step_many_fixed_threads(
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
     empty = np.empty((8, 0))
-    scratch = np.empty((n_threads, hs.size))
-    slots = np.empty((n_threads, hs.size), dtype=np.int64)
+    scratch = np.empty((n_threads, hs.size + _PAD))  # lines of its own: see step_many_threads
+    slots = np.empty((n_threads, hs.size + _PAD), dtype=np.int64)
     for j in prange(n_threads):
         _fixed_axes(
             j * chunk,
