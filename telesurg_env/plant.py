@@ -96,6 +96,7 @@ __all__ = [
     "FRICTION_TERMS",
     "constants",
     "effect_terms",
+    "fixed_axes",
     "friction_v",
     "piece",
     "replay",
@@ -1024,7 +1025,7 @@ def step_many_threads(
 
 
 @kernel
-def _fixed_axes(
+def fixed_axes(
     first: int,
     stop: int,
     c: np.ndarray,
@@ -1045,7 +1046,9 @@ def _fixed_axes(
     slots: np.ndarray,
 ) -> None:
     """Axes ``first`` to ``stop - 1`` of :func:`step_many_fixed` (``empty``, ``volts``:
-    as :func:`_table_axes`, ``volts`` and the ints ``slots`` of ``hs.size``)."""
+    as :func:`_table_axes`, ``volts`` and the ints ``slots`` of ``hs.size``). Also the
+    batched env's own entry (its step runs these axes and reads their results in one
+    compiled pass: :mod:`telesurg_env.envs.vector`)."""
     n_ring = cmd_ring.shape[0]
     n_p = hs.size
     # The ring's slots are every axis's (the same step g): found once, not per axis.
@@ -1082,7 +1085,7 @@ def step_many_fixed(
     sees the same pieces ``hs``, the command issued ``lags`` periods ago, kept in ring
     buffers indexed by the global step ``g`` (so long episodes need no tables). On
     threads: :func:`step_many_fixed_threads`."""
-    _fixed_axes(
+    fixed_axes(
         0,
         x.size,
         c,
@@ -1129,7 +1132,7 @@ def step_many_fixed_threads(
     scratch = np.empty((n_threads, hs.size + _PAD))  # lines of its own: see step_many_threads
     slots = np.empty((n_threads, hs.size + _PAD), dtype=np.int64)
     for j in prange(n_threads):
-        _fixed_axes(
+        fixed_axes(
             j * chunk,
             min(n, (j + 1) * chunk),
             c,

@@ -774,6 +774,40 @@ class BatchedAxisSimulator(_AxisLinks):
             self.k += 1
         return StepResult(out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7] > 0.0)
 
+    @property
+    def fused(self) -> bool:
+        """Whether a caller may run this step's kernel itself (:meth:`fused_args`):
+        the links are fixed, so every axis's period is :func:`telesurg_env.plant.
+        fixed_axes` over the ring buffers."""
+        return self._ring
+
+    def fused_args(self) -> tuple[Any, ...]:
+        """The arrays of :func:`telesurg_env.plant.fixed_axes` for this step (``c, e, x,
+        v, direction, count, g, hs, lags, cmd_ring, enc_ring``), the step counters ``k``
+        and the row of ``enc_ring`` the controller reads after it: for a compiled
+        caller that steps the axes and reads their results in one pass (the batched
+        env), which then calls :meth:`fused_done`. Only when :attr:`fused`."""
+        g = self._g
+        return (
+            self._c_rows,
+            self._e,
+            self.x,
+            self.v,
+            self.direction,
+            self.count,
+            g,
+            self._ring_h,
+            self._ring_lag,
+            self._cmd_ring,
+            self._enc_ring,
+            self.k,
+            (g + 1 - self._sensor_lag) % self._ring_len,
+        )
+
+    def fused_done(self) -> None:
+        """A fused caller has run one period of every axis (and counted ``k``)."""
+        self._g += 1
+
     def _step(self, volts: np.ndarray, out: np.ndarray, threads: int = 1) -> None:
         """One period of every axis, through the compiled kernel: in this thread, or
         split over ``threads``."""

@@ -652,6 +652,50 @@ def test_batched_env_steps_the_same_on_one_thread_or_two(
         LeadScrewVectorEnv(2, num_threads=0)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_fused_step_is_the_step_in_its_parts(threads: int, mode: str) -> None:
+    """With fixed links a step is one compiled call (the actions, every copy's period,
+    its report); restarting steps and drawn links take the step in its parts. Both
+    give the same rollout to the bit, through end stops and autoresets, and a bad
+    action changes nothing on either."""
+    import numba
+
+    from telesurg_env.envs.vector import LeadScrewVectorEnv
+
+    if threads > numba.config.NUMBA_NUM_THREADS:
+        pytest.skip("numba has one thread here (NUMBA_NUM_THREADS=1)")
+    runs = []
+    for fused in (True, False):
+        venv = LeadScrewVectorEnv(
+            5,
+            max_episode_steps=30,
+            num_threads=threads,
+            autoreset_mode=mode,
+            params=SHORT_TRAVEL,
+            actuation_latency_s=0.015,
+            sensor_latency_s=0.02,
+        )
+        assert venv._fused
+        venv._fused = fused
+        obs, _ = venv.reset(seed=4)
+        rng = np.random.default_rng(3)
+        seen, ended = [obs], 0
+        for t in range(80):
+            obs, reward, terminated, truncated, info = venv.step(biased_actions(t, rng, 5))
+            seen += [obs, reward, terminated, truncated, *(info[k] for k in STEP_INFO_KEYS)]
+            ended += int(terminated.any())
+            if t == 20:
+                x = venv.sim.x.copy()
+                with pytest.raises(ValueError, match="finite"):
+                    venv.step(np.full((5, 1), np.nan))
+                np.testing.assert_array_equal(venv.sim.x, x)
+        assert ended >= 2  # through end stops
+        runs.append(seen)
+    for mine, theirs in zip(*runs, strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+
+
 # ------------------------------------------------- video timing and the legend
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize(("dt", "fps"), [(0.01, 100.0), (0.001, 1000.0)])

@@ -15,6 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import prange
 
+from telesurg_env import plant
 from telesurg_env.command import command_traces
 from telesurg_env.config import AXIS_CONFIG_KEYS, AxisConfig, check_unknown
 from telesurg_env.observation import (
@@ -291,6 +292,185 @@ def _fill_step_threads(
     return bool(ended.any())
 
 
+@numba.njit(cache=True)
+def _fused_rows(
+    first: int,
+    stop: int,
+    a: np.ndarray,
+    volts: np.ndarray,
+    kernel: tuple,  # type: ignore[type-arg]
+    out: np.ndarray,
+    scratch: np.ndarray,
+    slots: np.ndarray,
+    k_old: np.ndarray,
+    k: np.ndarray,
+    hit: np.ndarray,
+    fill: tuple,  # type: ignore[type-arg]
+    block: np.ndarray,
+    truncated: np.ndarray,
+    done: np.ndarray,
+    obs: np.ndarray,
+    at: np.ndarray,
+) -> bool:
+    """Copies ``first`` to ``stop - 1`` of one step: their period (:func:`telesurg_env.
+    plant.fixed_axes`, the simulator's own kernel), then what the step reports
+    (:func:`_step_rows`). ``kernel``: the simulator's :meth:`~telesurg_env.simulator.
+    BatchedAxisSimulator.fused_args`; ``fill``: the env's constants of the report."""
+    c, e, x, v, direction, count, g, hs, lags, cmd_ring, enc_ring, sim_k, reading = kernel
+    row, surgeon_m, received_mm, dt, inv_dt, inv_err2, power_w, use_surgeon, horizon, hist = fill
+    plant.fixed_axes(
+        first,
+        stop,
+        c,
+        e,
+        x,
+        v,
+        direction,
+        count,
+        g,
+        volts,
+        hs,
+        lags,
+        cmd_ring,
+        enc_ring,
+        out,
+        np.empty((8, 0)),
+        scratch,
+        slots,
+    )
+    for b in range(first, stop):
+        hit[b] = out[7, b] > 0.0
+        k[b] = k_old[b] + 1
+        sim_k[b] += 1
+    return _step_rows(
+        first,
+        stop,
+        out[0],
+        out[2],
+        k,
+        row,
+        surgeon_m,
+        received_mm,
+        dt,
+        inv_dt,
+        inv_err2,
+        power_w,
+        use_surgeon,
+        horizon,
+        enc_ring[reading],
+        hist,
+        x.size,
+        a,
+        hit,
+        block,
+        truncated,
+        done,
+        obs,
+        at,
+    )
+
+
+@numba.njit(cache=True)
+def _fused_step(
+    actions: np.ndarray,
+    supply_v: float,
+    a: np.ndarray,
+    volts: np.ndarray,
+    kernel: tuple,  # type: ignore[type-arg]
+    out: np.ndarray,
+    k_old: np.ndarray,
+    k: np.ndarray,
+    hit: np.ndarray,
+    fill: tuple,  # type: ignore[type-arg]
+    block: np.ndarray,
+    truncated: np.ndarray,
+    done: np.ndarray,
+    obs: np.ndarray,
+) -> int:
+    """One step of every copy whose links are fixed, in one compiled call: the actions
+    checked and scaled (:func:`_take_actions`; -1, nothing changed, if one is not
+    finite), every copy's period and report (:func:`_fused_rows`). Returns 1 if any
+    copy is done, else 0. The same numbers as the simulator's step followed by
+    :func:`_fill_step` (what a restarting step still runs)."""
+    if not _take_actions(actions, supply_v, a, volts):
+        return -1
+    n = a.size
+    n_p = kernel[7].size
+    ended = _fused_rows(
+        0,
+        n,
+        a,
+        volts,
+        kernel,
+        out,
+        np.empty(n_p),
+        np.empty(n_p, dtype=np.int64),
+        k_old,
+        k,
+        hit,
+        fill,
+        block,
+        truncated,
+        done,
+        obs,
+        np.empty(n, dtype=np.int64),
+    )
+    return 1 if ended else 0
+
+
+@numba.njit(cache=True, parallel=True)
+def _fused_step_threads(
+    actions: np.ndarray,
+    supply_v: float,
+    a: np.ndarray,
+    volts: np.ndarray,
+    kernel: tuple,  # type: ignore[type-arg]
+    out: np.ndarray,
+    k_old: np.ndarray,
+    k: np.ndarray,
+    hit: np.ndarray,
+    fill: tuple,  # type: ignore[type-arg]
+    block: np.ndarray,
+    truncated: np.ndarray,
+    done: np.ndarray,
+    obs: np.ndarray,
+    n_threads: int,
+) -> int:
+    """:func:`_fused_step` with the copies split into ``n_threads`` contiguous chunks,
+    one per thread, in one parallel region (each copy's numbers are the same)."""
+    if not _take_actions(actions, supply_v, a, volts):
+        return -1
+    n = a.size
+    n_p = kernel[7].size
+    chunk = (n + n_threads - 1) // n_threads
+    # Each thread's scratch on cache lines of its own (as plant.step_many_threads).
+    scratch = np.empty((n_threads, n_p + 16))
+    slots = np.empty((n_threads, n_p + 16), dtype=np.int64)
+    at = np.empty(n, dtype=np.int64)
+    ended = np.zeros(n_threads, dtype=np.bool_)
+    for j in prange(n_threads):
+        ended[j] = _fused_rows(
+            j * chunk,
+            min(n, (j + 1) * chunk),
+            a,
+            volts,
+            kernel,
+            out,
+            scratch[j],
+            slots[j],
+            k_old,
+            k,
+            hit,
+            fill,
+            block,
+            truncated,
+            done,
+            obs,
+            at,
+        )
+    return 1 if ended.any() else 0
+
+
 def _pool(workers: int) -> ThreadPoolExecutor:
     """The worker threads that draw parts of a reset wave beside the caller's thread
     (one pool per size and process, shared by the envs, started on first use: a
@@ -428,6 +608,23 @@ class LeadScrewVectorEnv(VectorEnv):
         self._surgeon = np.zeros(num_envs * self._width)
         self._received_mm = np.zeros(num_envs * self._width)
         self._row = self._hist * num_envs + np.arange(num_envs)
+        #: Whether a step runs as one compiled call (fixed links; the tests compare it
+        #: with the step in its parts, :meth:`_step_apart`).
+        self._fused = self.sim.fused
+        # The report's constants, in :func:`_step_rows`' order (the traces are filled
+        # in place at each reset: these are the arrays for the env's life).
+        self._fill = (
+            self._row,
+            self._surgeon,
+            self._received_mm,
+            self.dt,
+            self._inv_dt,
+            self._inv_err2,
+            self._power_w,
+            self._use_surgeon,
+            self.horizon,
+            self._hist,
+        )
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._last_action = np.zeros(num_envs)
         self._autoreset = np.zeros(num_envs, dtype=bool)
@@ -575,57 +772,51 @@ class LeadScrewVectorEnv(VectorEnv):
             raise ValueError(
                 f"actions must have shape ({n}, 1) (armature voltages in [-1, 1]), got {a_in.shape}"
             )
-        a, volts = np.empty(n), np.empty(n)
-        if not _take_actions(a_in.reshape(n), self._supply_v, a, volts):
-            raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
         if not self._started:
+            if not np.isfinite(a_in).all():
+                raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
             raise RuntimeError("call reset() before step()")
-        reset_now = self._autoreset
-        restarting = self._any_autoreset
-        if restarting:
-            # Gymnasium's next-step autoreset: these copies restart and ignore the action.
-            self._reset_many(np.flatnonzero(reset_now))
-            a = np.where(reset_now, 0.0, a)
-            volts = a * self._supply_v
-            saved = (self.sim.x[reset_now], self.sim.count[reset_now])
-        x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
-        k = self._k = self._k + 1
-        if restarting:
-            # Restarted copies stay where reset put them (at rest, 0 V, step 0).
-            self.sim.hold(reset_now, *saved)
-            x = self.sim.x.copy()
-            k = self._k = np.where(reset_now, 0, k)
-        self._last_action = a
+        a, volts = np.empty(n), np.empty(n)
         block = np.empty((7, n))
         truncated, done = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         obs = np.empty((n, self.layout.size), dtype=np.float32)
-        fill_args = (
-            x,
-            e_el,
-            k,
-            self._row,
-            self._surgeon,
-            self._received_mm,
-            self.dt,
-            self._inv_dt,
-            self._inv_err2,
-            self._power_w,
-            self._use_surgeon,
-            self.horizon,
-            np.ascontiguousarray(self.sim.encoder_reading()),
-            self._hist,
-            self.num_envs,
-            a,
-            hit,
-            block,
-            truncated,
-            done,
-            obs,
-        )
-        if self.sim.threads == 1:
-            any_done = _fill_step(*fill_args)
+        reset_now = self._autoreset
+        restarting = self._any_autoreset
+        if self._fused and not restarting:
+            # The common step, in one compiled call: the actions, every copy's period
+            # and its report (the same numbers as the path below).
+            out, k, hit = np.empty((8, n)), np.empty(n, dtype=np.int64), np.empty(n, np.bool_)
+            args = (
+                a_in.reshape(n),
+                self._supply_v,
+                a,
+                volts,
+                self.sim.fused_args(),
+                out,
+                self._k,
+                k,
+                hit,
+                self._fill,
+                block,
+                truncated,
+                done,
+                obs,
+            )
+            if self.sim.threads == 1:
+                status = _fused_step(*args)
+            else:
+                status = on_threads(self.sim.threads, _fused_step_threads, *args)
+            if status < 0:
+                raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
+            self.sim.fused_done()
+            self._k = k
+            any_done = status > 0
+            x, v, e_el, e_cu, e_fr, peak, current = out[:7]
         else:
-            any_done = on_threads(self.sim.threads, _fill_step_threads, *fill_args)
+            x, v, e_el, e_cu, e_fr, peak, current, hit, any_done, a, volts = self._step_apart(
+                a_in.reshape(n), a, volts, block, truncated, done, obs
+            )
+        self._last_action = a
         rewards = block[_REWARD]
         terminated = hit
         if restarting:
@@ -675,6 +866,71 @@ class LeadScrewVectorEnv(VectorEnv):
             info["final_info"], info["_final_info"] = final_info, done.copy()
             return self._obs(), rewards, terminated, truncated, info
         return obs, rewards, terminated, truncated, self._with_masks(info)
+
+    def _step_apart(
+        self,
+        actions: np.ndarray,
+        a: np.ndarray,
+        volts: np.ndarray,
+        block: np.ndarray,
+        truncated: np.ndarray,
+        done: np.ndarray,
+        obs: np.ndarray,
+    ) -> tuple[Any, ...]:
+        """A step in its parts: the actions (:func:`_take_actions`), the restarts of a
+        next-step autoreset, the simulator's period, the report (:func:`_fill_step`).
+        Links drawn per copy, or copies restarting, take this path; the others the
+        fused one (the same numbers). Returns the period's arrays, ``hit``, whether any
+        copy is done, and the actions and voltages applied."""
+        n = self.num_envs
+        if not _take_actions(actions, self._supply_v, a, volts):
+            raise ValueError("actions must be finite (in [-1, 1]); got NaN or inf")
+        reset_now = self._autoreset
+        restarting = self._any_autoreset
+        if restarting:
+            # Gymnasium's next-step autoreset: these copies restart and ignore the action.
+            self._reset_many(np.flatnonzero(reset_now))
+            a = np.where(reset_now, 0.0, a)
+            volts = a * self._supply_v
+            saved = (self.sim.x[reset_now], self.sim.count[reset_now])
+        x, v, e_el, e_cu, e_fr, peak, current, hit = self.sim.advance(volts)
+        k = self._k = self._k + 1
+        if restarting:
+            # Restarted copies stay where reset put them (at rest, 0 V, step 0).
+            self.sim.hold(reset_now, *saved)
+            x = self.sim.x.copy()
+            k = self._k = np.where(reset_now, 0, k)
+        row, surgeon_m, received_mm, dt, inv_dt, inv_err2, power_w, use_surgeon, horizon, hist = (
+            self._fill
+        )
+        fill_args = (
+            x,
+            e_el,
+            k,
+            row,
+            surgeon_m,
+            received_mm,
+            dt,
+            inv_dt,
+            inv_err2,
+            power_w,
+            use_surgeon,
+            horizon,
+            np.ascontiguousarray(self.sim.encoder_reading()),
+            hist,
+            n,
+            a,
+            hit,
+            block,
+            truncated,
+            done,
+            obs,
+        )
+        if self.sim.threads == 1:
+            any_done = _fill_step(*fill_args)
+        else:
+            any_done = on_threads(self.sim.threads, _fill_step_threads, *fill_args)
+        return x, v, e_el, e_cu, e_fr, peak, current, hit, any_done, a, volts
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
