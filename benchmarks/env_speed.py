@@ -14,6 +14,10 @@ and on ``--threads`` (``breakdown_threads``): one reset wave of all copies, the
 compiled kernel alone over the run's steps, and the rest (the env's own bookkeeping
 around the kernel).
 
+The batched env is also measured with its copies out of step (``out_of_step``, on one
+thread and ``out_of_step_threads``): each copy ends at its own time, so a few restart
+every step, as in training once end stops have desynchronised the copies.
+
 SB3's ``VecEnv`` over the batched env (``agents.vec_env.TeleSurgVecEnv``) is measured
 the same way, with every info key in each copy's info dict and with ``info_keys=()``.
 
@@ -73,6 +77,36 @@ def _batched(num_envs: int, n_steps: int, repeats: int, threads: int, seed: int 
         best = max(best, n_steps * num_envs / (time.perf_counter() - t0))
     envs.close()
     return best
+
+
+def _out_of_step(num_envs: int, n_steps: int, repeats: int, threads: int) -> dict[str, float]:
+    """Env-steps/s of the batched env whose copies end at their own times, as in
+    training once end stops have put them out of step: after a reset, each copy is
+    driven into its upper end stop from a random step of the first episode on (it
+    ends there, and from then on it restarts and truncates out of step with the
+    others), then ``n_steps`` random steps are timed, ``repeats`` times in a row (the
+    best counts), with the restarts per step they made."""
+    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=num_envs, num_threads=threads)
+    rng = np.random.default_rng(0)
+    envs.reset(seed=0)
+    push_from = rng.integers(0, 1000, num_envs)
+    for t in range(1000):
+        actions = rng.uniform(-1, 1, size=(num_envs, 1))
+        actions[t >= push_from] = 1.0
+        envs.step(actions.astype(np.float32))
+    best, restarts = 0.0, 0
+    for _ in range(repeats):
+        actions = _actions(num_envs, n_steps)
+        ended = 0
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = envs.step(a)
+            ended += int(np.count_nonzero(terminated | truncated))
+        speed = n_steps * num_envs / (time.perf_counter() - t0)
+        if speed > best:
+            best, restarts = speed, ended
+    envs.close()
+    return {"env_steps_per_s": round(best), "restarts_per_step": round(restarts / n_steps, 2)}
 
 
 def _sb3_adapter(num_envs: int, n_steps: int, repeats: int, info_keys: Any) -> float:
@@ -289,6 +323,13 @@ def main() -> None:
             result["breakdown_threads"] = _breakdown(
                 args.num_envs, args.batched_steps, args.repeats, args.threads
             )
+    # Copies out of step (each restarting at its own time), on one thread and on
+    # --threads: what training meets once end stops have desynchronised the copies.
+    result["out_of_step"] = _out_of_step(args.num_envs, args.batched_steps, args.repeats, 1)
+    if args.threads > 1:
+        result["out_of_step_threads"] = _out_of_step(
+            args.num_envs, args.batched_steps, args.repeats, args.threads
+        )
     for name, keys in (("sb3_adapter", None), ("sb3_adapter_no_info", ())):
         speed = _sb3_adapter(args.num_envs, args.batched_steps, args.repeats, keys)
         result[f"{name}_env_steps_per_s"] = round(speed)

@@ -263,6 +263,19 @@ VECTOR_CASES: list[tuple[str, dict[str, Any], Any]] = [
         },
         biased_actions,
     ),
+    # Copies that end at their own times restart from next episodes drawn ahead
+    # (the spare traces); with drawn links, their links come from those streams too.
+    (
+        "terminations_drawn_links_spares",
+        {
+            "params": SHORT_TRAVEL,
+            "loop_jitter_s": 0.004,
+            "loop_loss_prob": 0.05,
+            "command_jitter_s": 0.01,
+            "command_latency_s": 0.05,
+        },
+        biased_actions,
+    ),
     (
         "terminations_auto_home_surgeon",
         {"params": SHORT_TRAVEL, "auto_home": True, "reference": "surgeon"},

@@ -635,6 +635,13 @@ class LeadScrewVectorEnv(VectorEnv):
         # Episodes started per copy: episode j of copy b draws from the streams of
         # self._rngs[b]'s child j, as the single env's j-th reset after its seed does.
         self._episodes = np.zeros(num_envs, dtype=np.int64)
+        # Next episodes drawn ahead (see _reset_many): copy b's spare traces hold its
+        # episode _spare_episode[b] (-1: none), drawn from _spare_streams[b].
+        self._live = (self._surgeon, self._received_mm)
+        self._spare: tuple[np.ndarray, np.ndarray] | None = None
+        self._spare_episode = np.full(num_envs, -1, dtype=np.int64)
+        self._spare_streams: list[Any] = [None] * num_envs
+        self._spare_batch = max(2, min(64, num_envs // 8))
         self.sim.horizon = n
         self._started = False
         self._mask_names = {key: f"_{key}" for key in INFO_KEYS}
@@ -648,24 +655,79 @@ class LeadScrewVectorEnv(VectorEnv):
         streams (built together: :func:`~telesurg_env.streams.fresh_many`). On
         ``num_threads`` threads the rows are split into that many contiguous parts,
         each drawn by one thread (the rows are independent: the same numbers; numpy's
-        array work and the compiled loops release Python's lock)."""
-        threads = max(1, min(self.sim.threads, rows.size))
-        if threads == 1:
-            rngs = self._draw_rows(rows)
+        array work and the compiled loops release Python's lock).
+
+        A copy whose next episode was drawn ahead (:meth:`_draw_spares`) takes it from
+        the spare traces: the same numbers, drawn earlier with other copies'. Copies
+        that end at their own times (end stops, then truncations out of step) restart
+        a few per step, and a draw of a few rows costs about as much as of a hundred;
+        so after a reset of fewer than ``_spare_batch`` rows, once that many copies
+        lack a spare, their next episodes are drawn together. A wave (every copy at
+        once, as after a reset in lockstep) draws its own rows and leaves the spares."""
+        ahead = self._spare_episode[rows] == self._episodes[rows]
+        if ahead.all():
+            rngs = self._take_spares(rows)
+        elif ahead.any():
+            drawn = dict(zip(rows[ahead].tolist(), self._take_spares(rows[ahead]), strict=True))
+            now = rows[~ahead]
+            drawn.update(zip(now.tolist(), self._draw_split(now, *self._live), strict=True))
+            rngs = [drawn[b] for b in rows.tolist()]
         else:
-            parts = np.array_split(rows, threads)
-            later = [_pool(threads - 1).submit(self._draw_rows, part) for part in parts[1:]]
-            rngs = self._draw_rows(parts[0])
-            for job in later:
-                rngs += job.result()
+            rngs = self._draw_split(rows, *self._live)
         self._episodes[rows] += 1
         self.sim.reset_many(rows, rngs, 0.0)
         self._k[rows] = 0
         self._last_action[rows] = 0.0
+        if rows.size < self._spare_batch:
+            lacking = np.flatnonzero(self._spare_episode != self._episodes)
+            if lacking.size >= self._spare_batch:
+                self._draw_spares(lacking)
 
-    def _draw_rows(self, rows: np.ndarray) -> list[Any]:
-        """The new episodes' command traces of the copies ``rows`` (distinct, sorted),
-        written into their rows of the flat traces; returns their streams."""
+    def _draw_split(self, rows: np.ndarray, surgeon: np.ndarray, received: np.ndarray) -> list[Any]:
+        """:meth:`_draw_rows` of ``rows`` into the flat traces ``surgeon`` and
+        ``received``, on the env's threads (one contiguous part each)."""
+        threads = max(1, min(self.sim.threads, rows.size))
+        if threads == 1:
+            return self._draw_rows(rows, surgeon, received)
+        parts = np.array_split(rows, threads)
+        later = [
+            _pool(threads - 1).submit(self._draw_rows, part, surgeon, received)
+            for part in parts[1:]
+        ]
+        rngs = self._draw_rows(parts[0], surgeon, received)
+        for job in later:
+            rngs += job.result()
+        return rngs
+
+    def _draw_spares(self, rows: np.ndarray) -> None:
+        """Draw the next episode of the copies ``rows`` ahead, into the spare traces
+        (allocated on first use), tagged with the episode it is."""
+        if self._spare is None:
+            self._spare = (np.zeros_like(self._surgeon), np.zeros_like(self._received_mm))
+        for b, streams in zip(rows.tolist(), self._draw_split(rows, *self._spare), strict=True):
+            self._spare_streams[b] = streams
+        self._spare_episode[rows] = self._episodes[rows]
+
+    def _take_spares(self, rows: np.ndarray) -> list[Any]:
+        """Move the spare traces of the copies ``rows`` into the live ones; their
+        streams."""
+        assert self._spare is not None
+        w, n = self._width, self.num_envs
+        for live, spare in zip(self._live, self._spare, strict=True):
+            live.reshape(w, n)[:, rows] = spare.reshape(w, n)[:, rows]
+        self._spare_episode[rows] = -1
+        streams = [self._spare_streams[b] for b in rows.tolist()]
+        for b in rows.tolist():
+            self._spare_streams[b] = None
+        return streams
+
+    def _draw_rows(
+        self, rows: np.ndarray, surgeon_flat: np.ndarray, received_flat: np.ndarray
+    ) -> list[Any]:
+        """The episodes ``self._episodes[b]`` of the copies ``rows`` (distinct,
+        sorted): their command traces, written into their rows of the flat traces
+        ``surgeon_flat`` and ``received_flat`` (the live ones, or the spares);
+        returns their streams."""
         episodes = self._episodes
         rngs = fresh_many([Streams.child(self._rngs[b], int(episodes[b])) for b in rows])
         surgeon, received = command_traces(
@@ -684,7 +746,7 @@ class LeadScrewVectorEnv(VectorEnv):
         at: slice | np.ndarray = rows
         if rows.size and int(rows[-1]) - int(rows[0]) + 1 == rows.size:
             at = slice(int(rows[0]), int(rows[-1]) + 1)
-        for flat, trace in ((self._surgeon, surgeon), (self._received_mm, rec_mm)):
+        for flat, trace in ((surgeon_flat, surgeon), (received_flat, rec_mm)):
             table = flat.reshape(w, self.num_envs)
             table[:h, at] = trace[:, :1].T
             table[h:, at] = trace.T
@@ -702,6 +764,7 @@ class LeadScrewVectorEnv(VectorEnv):
                 raise ValueError(f"seed list must have num_envs={self.num_envs} entries")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
             self._episodes[:] = 0
+            self._spare_episode[:] = -1  # drawn from the old seeds
         if not self._started:
             self.sim.allocate(self.horizon)
             self._started = True
