@@ -32,7 +32,9 @@ How the code is laid out
 Everything below is scalar code for one axis, compiled by numba (``cache=True``: the
 machine code is kept beside this file, so only the first import on a machine compiles).
 The single env calls :func:`step_one` once per control period, the batched env
-:func:`step_many` (the same period, looped over its N axes), the identification
+:func:`step_many` or :func:`fixed_axes` (the same period, looped over its N axes; with
+fixed links the env's step runs :func:`fixed_axes` and its report in one compiled pass),
+the identification
 :func:`replay` (the same period, looped over a recording's samples). There is no second
 copy of any equation: an axis is a row of constants (:func:`constants`, indices
 ``C_*``), the effects and modes a row of terms (:func:`effect_terms`, indices ``E_*``),
@@ -171,7 +173,7 @@ FRICTION_TERMS: dict[str, tuple[int, bool]] = {
 _SWITCH_S = 1e-13
 
 #: Padding (8-byte words) that puts each thread's scratch row on cache lines of its own.
-_PAD = 16
+PAD = 16
 
 #: Stribeck velocity and band width when absent (never divided by, never matched).
 _UNUSED = 1.0
@@ -335,7 +337,7 @@ def _e1(lam: float, t: float) -> float:
     from ``z = 38`` (``e^-z`` is below half an ulp of 1 there: the value to the bit,
     and the common case, a stretch of many time constants), ``1 - e^-z`` from ``|z| =
     0.5`` (no cancellation: within 3 ulp; ``exp`` costs half of ``expm1``), ``expm1``
-    down to 0.01 and its Taylor series (to ``z^4``, relative error < 1e-13) below."""
+    down to 0.01 and its Taylor series (to ``z^4``, relative error < 1.4e-13) below."""
     z = lam * t
     if z >= 38.0:
         return 1.0 / lam
@@ -375,9 +377,11 @@ def _path(
     ``v = v0 + a0 E1``, ``x = x0 + v0 t + a0 E2``, ``int v^2 = v0^2 t + 2 v0 a0 E2 + a0^2
     E3`` with ``E2 = int E1 = (t - E1) / lam`` and ``E3 = int E1^2 = (t - E1 - lam
     E1^2 / 2) / lam^2``: closed forms for ``|lam t| >= 0.01``, the Taylor series (to
-    ``z^4``, relative error < 1e-13) below, so no ``u / k1`` cancels against another
-    (the form ``v_inf t + ...`` lost 1e-7 of the energy at ``k1 -> 0``). Returns ``(x1,
-    v1, integral of v^2 dt)``."""
+    ``z^4``, relative error < 1.4e-13) below, so no ``u / k1`` cancels against another
+    (the form ``v_inf t + ...`` lost 1e-7 of the energy at ``k1 -> 0``). Just above
+    ``|z| = 0.01`` the closed ``E3`` cancels to ``t z^2 / 3``: up to 7e-12 relative
+    there (the form with ``expm1(-2z)`` lost 4e-11). Returns ``(x1, v1, integral of
+    v^2 dt)``."""
     z = lam * t
     if abs(z) < 1e-2:
         z2 = z * z
@@ -529,7 +533,8 @@ def _advance(
         # whose target needs ``E1 = r`` comes inside the stretch if ``0 < r < E1(t_left)``
         # and the first event is the one of least ``r``: one exponential tells which,
         # and only the event taken needs its time (a logarithm).
-        e1_seg = _e1(lam, t_left)
+        e1_end = _e1(lam, t_left)
+        e1_seg = e1_end
         kind = 0
         v_n = -n0 / n1 if n1 != 0.0 else 0.0
         if a0 != 0.0 and it < 255:
@@ -550,7 +555,16 @@ def _advance(
                 r = (v_c - v) * inv_a0
                 if _SWITCH_S < r < e1_seg:
                     e1_seg, kind = r, 4
-        t_seg = t_left if kind == 0 else min(_time_of(lam, e1_seg), t_left)
+        t_seg = t_left
+        if kind != 0:
+            t_event = _time_of(lam, e1_seg)
+            if t_event < t_left:
+                t_seg = t_event
+            else:
+                # Within round-off of the stretch's end: no event here (as when events
+                # were compared by time), so no state is snapped to a mode's boundary
+                # that the next call could not tell which side of.
+                kind, e1_seg = 0, e1_end
         x1, v1, v2 = _path(x, v, a0, lam, t_seg, e1_seg)
         wall = hi if d > 0.0 else lo
         if (x1 - wall) * d > 0.0:
@@ -999,9 +1013,9 @@ def step_many_threads(
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
     empty = np.empty((8, 0))
-    # Each thread's scratch on cache lines of its own (rows padded by _PAD): written
+    # Each thread's scratch on cache lines of its own (rows padded by PAD): written
     # for every axis, a line two threads shared bounced between their cores.
-    scratch = np.empty((n_threads, dur.shape[2] + _PAD))
+    scratch = np.empty((n_threads, dur.shape[2] + PAD))
     for j in prange(n_threads):
         _table_axes(
             j * chunk,
@@ -1129,8 +1143,8 @@ def step_many_fixed_threads(
     n = x.size
     chunk = (n + n_threads - 1) // n_threads
     empty = np.empty((8, 0))
-    scratch = np.empty((n_threads, hs.size + _PAD))  # lines of its own: see step_many_threads
-    slots = np.empty((n_threads, hs.size + _PAD), dtype=np.int64)
+    scratch = np.empty((n_threads, hs.size + PAD))  # lines of its own: see step_many_threads
+    slots = np.empty((n_threads, hs.size + PAD), dtype=np.int64)
     for j in prange(n_threads):
         fixed_axes(
             j * chunk,

@@ -665,13 +665,24 @@ def test_batched_env_steps_the_same_on_one_thread_or_two(
         LeadScrewVectorEnv(2, num_threads=0)
 
 
+FUSED_LINKS = {
+    "latencies": {"actuation_latency_s": 0.015, "sensor_latency_s": 0.02},
+    # No sensor lag: the report reads the ring row the period has just written.
+    "no_sensor_lag_effects": {
+        "actuation_latency_s": 0.0105,
+        "effects": ["coulomb_friction", {"name": "current_limit", "limit_a": 12}],
+    },
+}
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
-def test_fused_step_is_the_step_in_its_parts(threads: int, mode: str) -> None:
+@pytest.mark.parametrize("links", list(FUSED_LINKS))
+def test_fused_step_is_the_step_in_its_parts(threads: int, mode: str, links: str) -> None:
     """With fixed links a step is one compiled call (the actions, every copy's period,
     its report); restarting steps and drawn links take the step in its parts. Both
-    give the same rollout to the bit, through end stops and autoresets, and a bad
-    action changes nothing on either."""
+    give the same rollout to the bit, through end stops, truncations and autoresets,
+    and a bad action changes nothing on either."""
     import numba
 
     from telesurg_env.envs.vector import LeadScrewVectorEnv
@@ -682,28 +693,51 @@ def test_fused_step_is_the_step_in_its_parts(threads: int, mode: str) -> None:
     for fused in (True, False):
         venv = LeadScrewVectorEnv(
             5,
-            max_episode_steps=30,
+            max_episode_steps=25,
             num_threads=threads,
             autoreset_mode=mode,
             params=SHORT_TRAVEL,
-            actuation_latency_s=0.015,
-            sensor_latency_s=0.02,
+            **FUSED_LINKS[links],
         )
         assert venv._fused
         venv._fused = fused
         obs, _ = venv.reset(seed=4)
         rng = np.random.default_rng(3)
-        seen, ended = [obs], 0
-        for t in range(80):
-            obs, reward, terminated, truncated, info = venv.step(biased_actions(t, rng, 5))
+        seen, ended, cut = [obs], 0, 0
+        for t in range(90):
+            action = biased_actions(t, rng, 5) if t % 40 < 25 else rng.uniform(-1, 1, (5, 1))
+            obs, reward, terminated, truncated, info = venv.step(action)
             seen += [obs, reward, terminated, truncated, *(info[k] for k in STEP_INFO_KEYS)]
             ended += int(terminated.any())
-            if t == 20:
-                x = venv.sim.x.copy()
+            cut += int(truncated.any())
+            if t in (20, 41):
+                state = [
+                    venv.sim.x.copy(),
+                    venv.sim.v.copy(),
+                    venv.sim.k.copy(),
+                    venv.sim._cmd_ring.copy(),
+                    venv.sim._enc_ring.copy(),
+                    venv._k.copy(),
+                    venv._last_action.copy(),
+                    venv._autoreset.copy(),
+                ]
+                g = venv.sim._g
                 with pytest.raises(ValueError, match="finite"):
                     venv.step(np.full((5, 1), np.nan))
-                np.testing.assert_array_equal(venv.sim.x, x)
-        assert ended >= 2  # through end stops
+                after = [
+                    venv.sim.x,
+                    venv.sim.v,
+                    venv.sim.k,
+                    venv.sim._cmd_ring,
+                    venv.sim._enc_ring,
+                    venv._k,
+                    venv._last_action,
+                    venv._autoreset,
+                ]
+                for before, now in zip(state, after, strict=True):
+                    np.testing.assert_array_equal(now, before)
+                assert venv.sim._g == g
+        assert ended >= 2 and cut >= 2  # through end stops and truncations
         runs.append(seen)
     for mine, theirs in zip(*runs, strict=True):
         np.testing.assert_array_equal(mine, theirs)

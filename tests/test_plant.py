@@ -800,10 +800,25 @@ def test_the_integrators_step_is_compiled_into_the_replay_and_nowhere_else() -> 
         return SimpleNamespace(func_id=SimpleNamespace(func_name=name))
 
     assert plant._in_replay(None, caller(plant._replay_periods.py_func.__name__), None)
-    for other in ("step_one", "_table_axes", "_fixed_axes", "_substeps", "_piece", "piece"):
+    for other in ("step_one", "_table_axes", "fixed_axes", "_fused_rows", "_substeps", "piece"):
         assert not plant._in_replay(None, caller(other), None)
     with pytest.warns(RuntimeWarning, match="without _advance inlined"):
         assert not plant._in_replay(None, object(), None)
+
+
+def test_stretch_without_damping_is_the_constant_acceleration_parabola() -> None:
+    """``lam = 0`` (a mode whose damping is exactly zero): ``E1 = t``, the motion the
+    parabola of constant acceleration, and an event's time its ``E1``."""
+    from telesurg_env import plant
+
+    t, x0, v0, a0 = 0.004, 0.1, 0.2, -3.0
+    assert plant._e1(0.0, t) == t
+    x1, v1, v2 = plant._path(x0, v0, a0, 0.0, t, t)
+    assert x1 == pytest.approx(x0 + v0 * t + 0.5 * a0 * t * t, rel=1e-15)
+    assert v1 == pytest.approx(v0 + a0 * t, rel=1e-15)
+    want = v0 * v0 * t + v0 * a0 * t * t + a0 * a0 * t**3 / 3.0
+    assert v2 == pytest.approx(want, rel=1e-14)
+    assert plant._time_of(0.0, 0.0025) == 0.0025
 
 
 # ------------------------------------------------- the stretch's closed forms
@@ -838,9 +853,14 @@ def test_stretch_closed_forms_match_fifty_digit_arithmetic(lam: float, z: float)
             float(dv + dv0 * e1),
             float(dv * dv * big_t + 2 * dv * dv0 * e2 + dv0 * dv0 * e3),
         ]
+        from_rest_want = float(dv0 * dv0 * e3)
     got_e1 = plant._e1(lam, t)
     got = [got_e1, *plant._path(x0, v0, a0, lam, t, got_e1)]
     np.testing.assert_allclose(got, want, rtol=2e-12, atol=0)
+    # From rest, integral v^2 is a0^2 E3 alone: E3's own error, which just above
+    # |z| = 0.01 is the closed form's cancellation (t z^2 / 3 from terms of size t).
+    from_rest = plant._path(0.0, 0.0, a0, lam, t, got_e1)[2]
+    assert from_rest == pytest.approx(from_rest_want, rel=1e-11)
     if z <= 10:
         # An event's time from its E1: its relative condition is e^z / z (the velocity
         # saturates), so beyond a few time constants no formula times it to 2e-12.

@@ -444,8 +444,8 @@ def _fused_step_threads(
     n_p = kernel[7].size
     chunk = (n + n_threads - 1) // n_threads
     # Each thread's scratch on cache lines of its own (as plant.step_many_threads).
-    scratch = np.empty((n_threads, n_p + 16))
-    slots = np.empty((n_threads, n_p + 16), dtype=np.int64)
+    scratch = np.empty((n_threads, n_p + plant.PAD))
+    slots = np.empty((n_threads, n_p + plant.PAD), dtype=np.int64)
     at = np.empty(n, dtype=np.int64)
     ended = np.zeros(n_threads, dtype=np.bool_)
     for j in prange(n_threads):
@@ -513,12 +513,12 @@ class LeadScrewVectorEnv(VectorEnv):
         ``"NextStep"`` (default) or ``"SameStep"``.
     num_threads : int
         Threads the copies are split over (1 to ``numba.config.NUMBA_NUM_THREADS``,
-        default 1): in the compiled step (see
-        :class:`~telesurg_env.simulator.BatchedAxisSimulator`), the compiled
-        bookkeeping pass and the reset wave's draws. The results do not depend on it.
-        Two threads help only on idle cores: each step's parallel passes end at a
-        barrier, so a thread that another process holds off its core stalls every
-        step.
+        default 1): in the compiled step and its report (one parallel pass with fixed
+        links, two with drawn links: the kernel of
+        :class:`~telesurg_env.simulator.BatchedAxisSimulator`, then the report) and
+        the reset wave's draws. The results do not depend on it. Two threads help
+        only on idle cores: each parallel pass ends at a barrier, so a thread that
+        another process holds off its core stalls every step.
     **kwargs
         The single env's keyword arguments (validated the same way).
 
