@@ -126,7 +126,16 @@ def _parse_env_kwargs(items: list[str]) -> dict:
         if "=" not in item:
             raise ValueError(f"--env-kwarg must be KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            # One line, the flag and the value named (the parser's own message spans
+            # several lines with a caret).
+            reason = str(exc).splitlines()[0].strip()
+            raise ValueError(
+                f"--env-kwarg {item!r}: the value is not valid YAML ({reason}); quote "
+                "strings, e.g. axis=z, dt=0.01, effects=[coulomb_friction]"
+            ) from None
     return out
 
 
@@ -228,12 +237,20 @@ def _leaderboard(args: argparse.Namespace) -> int:
     if not args.duration_s > 1.0:
         raise ValueError(f"--duration-s must be > 1 s, got {args.duration_s!r}")
     for a in args.agent:
-        # An agent asked for by name is checked before any cell runs (a committed one
-        # that fails to load is skipped with a warning, the board runs on).
+        # An agent asked for by name is checked before any cell runs: missing, or not
+        # loadable, is an error (a committed one that fails to load is skipped with a
+        # warning, the board runs on).
         if not Path(a).exists():
             raise ValueError(
                 f"--agent {a}: no such file or folder (a .zip, or a folder with model.zip)"
             )
+    if args.agent:
+        from telesurg.leaderboard import check_controllers
+
+        _, skipped = check_controllers([], [Path(a) for a in args.agent], agent_dir=agent_dir)
+        if skipped:
+            reason = skipped[0].removeprefix("skipping agent ")
+            raise ValueError(f"--agent {reason} (a .zip saved by stable-baselines3)")
     check_writable(Path(args.out), "--out", directory=True)
     path = run_leaderboard(
         Path(args.out),
@@ -556,7 +573,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATH",
         help="an agent to add (repeatable): a stable-baselines3 .zip, or a folder with "
         "model.zip, with an optional agent.json beside it (see docs/leaderboard.md); it runs "
-        "beside the --controller ones (default: all)",
+        "beside the --controller ones (default: all). One that is missing or does not load "
+        "is an error before any cell runs",
     )
     lb.add_argument("--list", action="store_true", help="list the available controllers and exit")
     lb.add_argument(

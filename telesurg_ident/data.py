@@ -276,9 +276,10 @@ def _column_name(cell: str, where: str = "") -> str:
 
 
 def load_csv(path: Path) -> Recording:
-    """Read and validate a CSV recording (``t``, ``u``, ``x``, optional ``ref``)."""
+    """Read and validate a CSV recording (``t``, ``u``, ``x``, optional ``ref``), UTF-8
+    with or without the byte-order mark that spreadsheets write ("CSV UTF-8")."""
     try:
-        with path.open(newline="", errors="strict") as f:
+        with path.open(newline="", encoding="utf-8-sig", errors="strict") as f:
             reader = csv.reader(f)
             try:
                 # Column names as loggers write them too: "T", "t [s]", "u (V)".

@@ -302,6 +302,37 @@ def test_a_missing_agent_is_an_error_before_any_cell(
     assert not out.exists()
 
 
+def test_an_agent_that_does_not_load_is_an_error_before_any_cell(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An agent asked for by name that exists but is not a model (a new user's text
+    file) stops the board before any cell, naming the flag and the file."""
+    text = tmp_path / "notes.txt"
+    text.write_text("not a model")
+    out = tmp_path / "board"
+    assert main(["leaderboard", "--agent", str(text), "--out", str(out)]) == 2
+    line = one_error_line(capsys, "leaderboard")
+    assert "--agent" in line and "notes.txt" in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["axis=[1", "dt=: :", "dt=!!python/object:os.system"])
+@pytest.mark.parametrize("command", ["train", "tune"])
+def test_an_env_kwarg_that_is_not_yaml_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, value: str
+) -> None:
+    if command == "train":
+        argv = ["train", "--algo", "ppo", "--out", str(tmp_path / "out")]
+    else:
+        storage = f"sqlite:///{tmp_path / 'study.db'}"
+        argv = ["tune", "--algo", "ppo", "--trials", "1", "--study-name", "s"]
+        argv += ["--storage", storage]
+    assert main([*argv, "--env-kwarg", value]) == 2
+    line = one_error_line(capsys, command)
+    assert "--env-kwarg" in line and "YAML" in line and value in line
+    assert not any(tmp_path.iterdir())
+
+
 def test_leaderboard_latencies_flag(capsys: pytest.CaptureFixture[str]) -> None:
     """--latencies picks the grid's latencies among those the predictors were fitted for
     (argparse's own one-line usage error otherwise)."""

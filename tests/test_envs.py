@@ -744,6 +744,17 @@ def test_fused_step_is_the_step_in_its_parts(threads: int, mode: str, links: str
 
 
 # ------------------------------------------------- video timing and the legend
+@pytest.mark.parametrize(("dt", "fps"), [(0.01, 100.0), (0.013, 1 / 0.013)])
+def test_batched_env_has_the_frame_rate_and_refuses_a_render_mode(dt: float, fps: float) -> None:
+    """The batched env does not render: its metadata still has the single env's
+    frame rate (1 / dt), and a render mode asked for is an error, not ignored."""
+    envs = gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=2, dt=dt)
+    assert envs.metadata["render_fps"] == pytest.approx(fps)
+    assert envs.metadata["render_modes"] == []
+    with pytest.raises(ValueError, match="render_mode must be None"):
+        gym.make_vec("TeleSurg/LeadScrew-v0", num_envs=2, render_mode="rgb_array")
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize(("dt", "fps"), [(0.01, 100.0), (0.001, 1000.0)])
 def test_render_fps_is_one_frame_per_period(env_id: str, dt: float, fps: float) -> None:

@@ -44,6 +44,17 @@ def test_a_valid_csv_loads(tmp_path: Path) -> None:
     assert rec.n == 300 and rec.dt == pytest.approx(1e-3) and rec.ref is None
 
 
+def test_a_csv_with_a_byte_order_mark_loads_the_same(tmp_path: Path) -> None:
+    """A spreadsheet's "CSV UTF-8" export starts with a byte-order mark: the same
+    recording as without it."""
+    plain = load_recording(write_csv(tmp_path / "r.csv", "t,u,x", good_rows()))
+    marked = tmp_path / "bom.csv"
+    marked.write_bytes(b"\xef\xbb\xbf" + (tmp_path / "r.csv").read_bytes())
+    rec = load_recording(marked)
+    np.testing.assert_array_equal(rec.x, plain.x)
+    np.testing.assert_array_equal(rec.u, plain.u)
+
+
 @pytest.mark.parametrize(
     ("header", "edit", "match"),
     [

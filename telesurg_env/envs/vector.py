@@ -157,7 +157,7 @@ def _step_rows(
         err = surgeon - x[b]
         rec_err = received - x[b]
         e = err if use_surgeon else rec_err
-        power = electrical_j[b] * inv_dt
+        power = electrical_j[b] / dt  # as the single env divides (the same bits)
         block[_SURGEON, b] = surgeon
         block[_RECEIVED, b] = received
         block[_TRUE_ERROR, b] = err
@@ -567,12 +567,20 @@ class LeadScrewVectorEnv(VectorEnv):
             or not 1 <= num_threads <= most
         ):
             raise ValueError(f"num_threads must be an int in [1, {most}], got {num_threads!r}")
-        kwargs.pop("render_mode", None)
+        render_mode = kwargs.pop("render_mode", None)
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode must be None: the batched env does not render (its "
+                f"render_modes are []), got {render_mode!r}; render a single env, "
+                "gym.make('TeleSurg/LeadScrew-v0', render_mode='rgb_array')"
+            )
         check_unknown(kwargs, AXIS_CONFIG_KEYS, "LeadScrewVectorEnv")
         self.config = cfg = AxisConfig(**kwargs)
         self.num_envs = num_envs
         self.params = cfg.axis_params
         self.dt = cfg.dt
+        # The single env's frame rate, one period a frame (for wrappers that read it).
+        self.metadata["render_fps"] = 1.0 / cfg.dt
         self.horizon = int(max_episode_steps)
         self.sim = BatchedAxisSimulator(
             [self.params] * num_envs,
