@@ -110,6 +110,13 @@ class TeleSurgVecEnv(VecEnv):
             raise RuntimeError("call step_async() before step_wait()")
         if not self._started:
             raise RuntimeError("call reset() before stepping")
+        if self._actions.size != self.num_envs:
+            shape = self._actions.shape
+            self._actions = None
+            raise ValueError(
+                f"actions must hold one action per copy, shape ({self.num_envs}, 1) or "
+                f"({self.num_envs},), got shape {shape}"
+            )
         actions = self._actions.reshape(self.num_envs, -1)
         self._actions = None
         obs, rewards, terminated, truncated, info = self.venv.step(actions)

@@ -10,6 +10,7 @@ line ``telesurg CMD: warning: ...`` each. Anything else is a bug and keeps its t
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 import traceback
@@ -75,6 +76,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 def _demo(args: argparse.Namespace) -> int:
     from telesurg.demo import run_demo
 
+    for flag, value in (("--amplitude-mm", args.amplitude_mm), ("--duration-s", args.duration_s)):
+        if not math.isfinite(value):
+            raise ValueError(f"{flag} must be a finite number, got {value!r}")
     check_writable(Path(args.out), "--out", directory=True)
     res = run_demo(
         Path(args.out),

@@ -64,6 +64,17 @@ def test_the_library_rejects_a_negative_seed_too(tmp_path: Path) -> None:
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("flag", ["--amplitude-mm", "--duration-s"])
+def test_a_demo_number_that_is_not_finite_names_its_flag(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str
+) -> None:
+    out = tmp_path / "d"
+    assert main(["demo", flag, "nan", "--out", str(out)]) == 2
+    line = one_error_line(capsys, "demo")
+    assert flag in line and "finite" in line
+    assert not out.exists()
+
+
 def test_usage_errors_are_one_line_too(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["reproduce", "--step-cm", "5"]) == 2
     line = one_error_line(capsys, "reproduce")

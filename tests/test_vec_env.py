@@ -108,6 +108,8 @@ def test_adapter_attributes_methods_and_bad_input() -> None:
         venv.step(np.zeros((2, 1), dtype=np.float32))
     light = TeleSurgVecEnv(2, max_episode_steps=3, info_keys=())
     light.reset()
+    with pytest.raises(ValueError, match=r"one action per copy, shape \(2, 1\).*\(3, 1\)"):
+        light.step(np.zeros((3, 1), dtype=np.float32))
     for _ in range(3):
         _, _, dones, infos = light.step(np.zeros((2, 1), dtype=np.float32))
     assert dones.all() and set(infos[0]) == {"terminal_observation", "TimeLimit.truncated"}
