@@ -668,8 +668,9 @@ class LeadScrewVectorEnv(VectorEnv):
         A copy whose next episode was drawn ahead (:meth:`_draw_spares`) takes it from
         the spare traces: the same numbers, drawn earlier with other copies'. Copies
         that end at their own times (end stops, then truncations out of step) restart
-        a few per step, and a draw of a few rows costs about as much as of a hundred;
-        so after a reset of fewer than ``_spare_batch`` rows, once that many copies
+        a few per step, and a draw's fixed costs are those of about ten rows (0.6 ms
+        for one row, 6 ms for 64); so after a reset of fewer than ``_spare_batch`` rows,
+        once that many copies
         lack a spare, their next episodes are drawn together. A wave (every copy at
         once, as after a reset in lockstep) draws its own rows and leaves the spares."""
         ahead = self._spare_episode[rows] == self._episodes[rows]
