@@ -362,6 +362,18 @@ class Diagnoser:
             setattr(self, name, getattr(checked, name))
         return self
 
+    def __sklearn_tags__(self) -> Any:
+        """scikit-learn's tags (read by its own tools, e.g. ``check_is_fitted``; imported
+        only then, as scikit-learn is not a dependency): an estimator that must be fitted,
+        on a recording, with no target."""
+        from sklearn.utils import Tags, TargetTags
+
+        return Tags(estimator_type=None, target_tags=TargetTags(required=False))
+
+    def __sklearn_is_fitted__(self) -> bool:
+        """Whether :meth:`fit` has run to its end (scikit-learn's ``check_is_fitted``)."""
+        return hasattr(self, "extended_")
+
     def __repr__(self) -> str:
         """``Diagnoser(...)`` with the parameters that differ from their defaults."""
         defaults = {

@@ -56,6 +56,20 @@ def test_clone_gives_an_unfitted_copy_with_the_same_parameters(
     assert c.refine == 4 and c.settings == settings and c.base_params == paper_axis("x")
 
 
+def test_scikit_learns_check_is_fitted_reads_the_diagnoser(
+    fitted: tuple[Diagnoser, Recording],
+) -> None:
+    from sklearn.exceptions import NotFittedError as SklearnNotFitted
+    from sklearn.utils.validation import check_is_fitted
+
+    d, _ = fitted
+    check_is_fitted(d)
+    with pytest.raises(SklearnNotFitted):
+        check_is_fitted(Diagnoser())
+    with pytest.raises(SklearnNotFitted):
+        check_is_fitted(clone(d))
+
+
 def test_set_params_checks_like_the_constructor_and_changes_nothing_on_error() -> None:
     d = Diagnoser()
     assert d.set_params(refine=5, nominal="linear") is d
