@@ -305,7 +305,14 @@ def _diagnose(args: argparse.Namespace) -> int:
         check_writable(Path(args.report), "--report", directory=True)
     axis = paper_axis(args.axis)
     rec = load_recording(args.data)
-    val = load_recording(args.validate) if args.validate else None
+    val = None
+    if args.validate:
+        from telesurg_ident.data import DataError
+
+        try:
+            val = load_recording(args.validate)
+        except DataError as err:
+            raise DataError(f"--validate: {err}") from None
     if not rec.meta.get("emps"):
         for r in (rec, val):
             if r is None:

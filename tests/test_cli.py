@@ -9,6 +9,7 @@ import tomllib
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from telesurg.cli import main
@@ -73,6 +74,20 @@ def test_a_demo_number_that_is_not_finite_names_its_flag(
     line = one_error_line(capsys, "demo")
     assert flag in line and "finite" in line
     assert not out.exists()
+
+
+def test_a_bad_validation_file_names_the_flag(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    t = np.arange(3000) * 1e-3
+    rows = [f"{a},{6.0 * np.sign(np.cos(4 * np.pi * a))},{0.01 * np.sin(4 * np.pi * a)}" for a in t]
+    data = tmp_path / "rec.csv"
+    data.write_text("t,u,x\n" + "\n".join(rows) + "\n")
+    notes = tmp_path / "notes.txt"
+    notes.write_text("hello\n")
+    assert main(["diagnose", str(data), "--validate", str(notes)]) == 2
+    line = one_error_line(capsys, "diagnose")
+    assert line.count("--validate") == 1 and "notes.txt" in line and "missing column" in line
 
 
 def test_usage_errors_are_one_line_too(capsys: pytest.CaptureFixture[str]) -> None:
