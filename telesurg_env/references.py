@@ -17,6 +17,7 @@ in phase with ``sin`` (``tri(theta) = (2/pi) arcsin(sin theta)``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
@@ -327,20 +328,38 @@ def _voluntary_rows(
     rows: np.ndarray,
     t: np.ndarray,
     out: np.ndarray,
+    tremor: np.ndarray,
 ) -> None:
     """``out[j, k]``: the reaches of episode ``rows[j]`` (the :class:`Reaches` columns,
     one table row per episode) at ``t[k]``, 0 before the first onset; each sample is
     the reach in progress (the last onset ``<= t[k]``), found by walking forward
-    from the last one found while ``t`` increases, and by bisection otherwise."""
+    from the last one found while ``t`` increases, and by bisection otherwise.
+
+    With a ``tremor`` table (one row per episode: ``2 pi`` times the modulation's
+    frequency, its phase, the depth, the mean amplitude, ``2 pi`` times the tremor's
+    frequency), each sample adds the tremor ``a(t) sin(2 pi f t)`` of
+    :meth:`_Reaching.tremor`, in the same operations and order: the whole motion in one
+    pass, bit for bit ``voluntary + tremor``; with an empty one (0 columns), the
+    reaches alone."""
     width = onset.shape[1]
+    shake = tremor.shape[1] > 0
     for j in range(rows.size):
         r = rows[j]
         first = onset[r, 0]
         i, found_at = 0, first  # reach 0 is the one in progress at its onset
         for k in range(t.size):
             tk = t[k]
+            wave = 0.0
+            if shake:
+                a = tremor[r, 0] * tk
+                a += tremor[r, 1]
+                a = math.sin(a)
+                a *= tremor[r, 2]
+                a += tremor[r, 3]
+                a *= math.sin(tremor[r, 4] * tk)
+                wave = a
             if tk < first:
-                out[j, k] = 0.0
+                out[j, k] = 0.0 + wave if shake else 0.0
                 continue
             if tk >= found_at:
                 while i + 1 < width and onset[r, i + 1] <= tk:
@@ -350,11 +369,16 @@ def _voluntary_rows(
             found_at = tk
             u1 = _clip_unit_compiled((tk - onset[r, i]) / primary_s[r, i])
             u2 = _clip_unit_compiled((tk - correction_onset[r, i]) / correction_s[r, i])
-            out[j, k] = (
+            x = (
                 start[r, i]
                 + primary[r, i] * _profile_compiled(u1)
                 + correction[r, i] * _profile_compiled(u2)
             )
+            out[j, k] = x + wave if shake else x
+
+
+#: :func:`_voluntary_rows`'s tremor table for the reaches alone.
+_NO_TREMOR = np.empty((1, 0))
 
 
 def min_jerk_speed(tau: np.ndarray) -> np.ndarray:
@@ -506,6 +530,17 @@ class _Reaching:
         )
         #: The voluntary motion's bound: the whole motion stays under max_speed_m_s.
         self.voluntary_speed_bound_m_s = s.max_speed_m_s - self.tremor_speed_bound_m_s
+        # The tremor's terms as :meth:`tremor` forms them, one row per episode, for
+        # the compiled pass (_voluntary_rows).
+        self._tremor_table = np.column_stack(
+            [
+                2 * np.pi * self.modulation_hz,
+                self.mod_phase,
+                self.tremor_depth_m,
+                self.tremor_mean_m,
+                2 * np.pi * self.tremor_hz,
+            ]
+        )
         n = len(self._rngs)
         self._x = np.zeros(n)
         self._t = _dwell(s, np.array([g.random() for g in self._rngs]))
@@ -570,6 +605,15 @@ class _Reaching:
     def voluntary(self, i: int | slice, t: np.ndarray) -> np.ndarray:
         """The minimum-jerk reaches of episode ``i`` at times ``t`` (any shape), or of
         the episodes ``i`` (a slice) at times ``t`` (1-D): one row each."""
+        return self._evaluate(i, t, with_tremor=False)
+
+    def motion(self, i: int | slice, t: np.ndarray) -> np.ndarray:
+        """:meth:`voluntary` plus :meth:`tremor`, bit for bit, in one compiled pass
+        (no temporary arrays, and no Python between the rows: the batched env's reset
+        evaluates it on every copy's row)."""
+        return self._evaluate(i, t, with_tremor=True)
+
+    def _evaluate(self, i: int | slice, t: np.ndarray, with_tremor: bool) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         one = isinstance(i, (int, np.integer))
         rows = np.array([i]) if one else np.arange(self.count.size)[i]
@@ -587,6 +631,7 @@ class _Reaching:
             rows,
             flat,
             out,
+            self._tremor_table if with_tremor else _NO_TREMOR,
         )
         return out.reshape(t.shape) if one else out
 
@@ -653,7 +698,12 @@ class MinimumJerkMotion:
         return self._r.tremor(0, np.asarray(t, dtype=np.float64))
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
-        return self.voluntary(t) + self.tremor(t)
+        """``voluntary(t) + tremor(t)`` (bit for bit, in one pass)."""
+        t = np.asarray(t, dtype=np.float64)
+        if t.size == 0:
+            return np.zeros_like(t)
+        self._r.cover(float(np.max(t)))
+        return self._r.motion(0, t)
 
 
 @dataclass(frozen=True)
@@ -805,9 +855,7 @@ class Surgeon(Reference):
         def motion(t: np.ndarray) -> np.ndarray:
             t = np.asarray(t, dtype=np.float64)
             r.cover(float(np.max(t)))
-            x = r.voluntary(every, t)
-            x += r.tremor(every, t)
-            return x
+            return r.motion(every, t)
 
         return motion
 

@@ -170,13 +170,16 @@ class _MixedSeedSequence(ISpawnableSeedSequence):
         self.n_children_spawned = 0
         self._preset = preset
 
+    __slots__ = ("_preset", "entropy", "n_children_spawned", "pool", "pool_size", "spawn_key")
+
     def generate_state(self, n_words: int, dtype: Any = np.uint32) -> np.ndarray:
+        preset = self._preset
+        # (The bit generator's own request first: a dtype equals its scalar type.)
+        if preset is not None and preset[0] == n_words and preset[1] == dtype:
+            return preset[2].copy()
         dtype = np.dtype(dtype)
         if dtype not in (np.dtype(np.uint32), np.dtype(np.uint64)):
             raise ValueError("only support uint32 or uint64")
-        preset = self._preset
-        if preset is not None and preset[0] == n_words and preset[1] == dtype:
-            return preset[2].copy()
         n32 = n_words * (2 if dtype == np.dtype(np.uint64) else 1)
         return _state(_state_words(self.pool[None, :], n32)[0], dtype)
 
@@ -254,7 +257,7 @@ def fresh_many(streams: Sequence[Streams]) -> list[_LazyStreams]:
     any of them is asked for a stream, that stream is built for all of them at once
     (the same generators as each built alone)."""
     batch = _StreamBatch(streams)
-    return batch.members
+    return list(batch.members)  # (the caller may extend its list)
 
 
 class _StreamBatch:
@@ -265,6 +268,7 @@ class _StreamBatch:
         self._kinds = [s._kind for s in streams]
         self._recipes = [s._recipe for s in streams]
         self._prefix: list[list[int] | None] | None = None
+        self._plan: tuple[list[int], np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _assembled_prefixes(self) -> list[list[int] | None]:
         """Each episode's assembled entropy without the stream's own spawn-key word:
@@ -281,18 +285,30 @@ class _StreamBatch:
             self._prefix = prefixes
         return self._prefix
 
+    def _fast_plan(self) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+        """The episodes whose streams are mixed in a batch (the others' entropy numpy
+        reads in some other way, or a mixed batch), their assembled entropy words with
+        a slot for the stream's spawn-key word, where those slots are, and the rows'
+        starts in the words (for :func:`_mix_pools`)."""
+        if self._plan is None:
+            prefixes = self._assembled_prefixes()
+            recipes, kinds = self._recipes, self._kinds
+            fast = [
+                i
+                for i, p in enumerate(prefixes)
+                if p is not None and recipes[i][2] == recipes[0][2] and kinds[i] is kinds[0]
+            ]
+            rows = [prefixes[i] + [0] for i in fast]  # type: ignore[operator]
+            words = np.array(list(itertools.chain.from_iterable(rows)), dtype=np.uint32)
+            starts = np.array([0, *itertools.accumulate(map(len, rows))], dtype=np.int64)
+            self._plan = (fast, words, starts[1:] - 1, starts)
+        return self._plan
+
     def build(self, name: str) -> None:
         """Build stream ``name`` for every episode."""
         index = _STREAM_INDEX[name]
-        prefixes = self._assembled_prefixes()
-        fast = [
-            i
-            for i, p in enumerate(prefixes)
-            if p is not None
-            and self._recipes[i][2] == self._recipes[0][2]
-            and self._kinds[i] is self._kinds[0]
-        ]
-        for i in sorted(set(range(len(prefixes))) - set(fast)):
+        fast, template, slots, starts = self._fast_plan()
+        for i in sorted(set(range(len(self._recipes))) - set(fast)):
             # Entropy numpy reads in some other way (strings...), or a mixed batch:
             # numpy's own seed sequence.
             entropy, key, pool = self._recipes[i]
@@ -301,9 +317,8 @@ class _StreamBatch:
         if not fast:
             return
         kind, pool_size = self._kinds[fast[0]], self._recipes[fast[0]][2]
-        rows = [prefixes[i] + [index] for i in fast]  # type: ignore[operator]
-        words = np.array(list(itertools.chain.from_iterable(rows)), dtype=np.uint32)
-        starts = np.array([0, *itertools.accumulate(map(len, rows))], dtype=np.int64)
+        words = template.copy()
+        words[slots] = index
         pools = _mix_pools(words, starts, pool_size)
         request = _request(kind)
         if request is None:
@@ -312,12 +327,12 @@ class _StreamBatch:
             n_words, dtype = request
             n32 = n_words * (2 if dtype == np.dtype(np.uint64) else 1)
             states = list(_state(_state_words(pools, n32), dtype))
-        members, recipes = self.members, self._recipes
+        members, recipes, make = self.members, self._recipes, np.random.Generator
         for j, i in enumerate(fast):
             entropy, key, pool = recipes[i]
-            preset = None if request is None else (request[0], request[1], states[j])
+            preset = None if request is None else (n_words, dtype, states[j])
             seq = _MixedSeedSequence(entropy, (*key, index), pool, pools[j], preset)
-            members[i].put(name, np.random.Generator(kind(seq)))
+            members[i].put(name, make(kind(seq)))
 
 
 class _LazyStreams(dict):  # type: ignore[type-arg]

@@ -428,3 +428,24 @@ def test_surgeon_at_times_in_any_order_is_the_same_motion() -> None:
     np.testing.assert_array_equal(odd[[0, 2, 4]], m.voluntary(np.array([5.0, 2.0, 3.0])))
     with pytest.raises(ValueError, match="finite"):
         m.voluntary(np.array([1.0, np.inf]))  # reaches drawn up to infinity: refused
+
+
+def test_surgeon_motion_in_one_pass_is_reaches_plus_tremor_bit_for_bit() -> None:
+    """The compiled pass that evaluates the whole motion (the reaches and the tremor
+    together, as the batched env's reset does for every copy) gives exactly
+    ``voluntary + tremor``, for one episode and for a batch, on the control grid and
+    on odd times (before the first reach, nan, unsorted); and the tremor is there
+    (the pass does not drop it)."""
+    from telesurg_env.references import _Reaching
+
+    t = np.arange(2001) * 0.005
+    together = _Reaching(Surgeon(correction_prob=0.7), [rng(s) for s in range(6)])
+    together.cover(float(t[-1]))
+    every = slice(None)
+    whole = together.motion(every, t)
+    np.testing.assert_array_equal(whole, together.voluntary(every, t) + together.tremor(every, t))
+    assert np.abs(whole - together.voluntary(every, t)).max() > 5e-5  # tremor included
+    m = Surgeon().realize(rng(3))
+    odd = np.array([7.0, np.nan, 0.0, 3.5, 1e-3, 9.0, 2.0])
+    np.testing.assert_array_equal(m(odd), m.voluntary(odd) + m.tremor(odd))
+    np.testing.assert_array_equal(m(t), m.voluntary(t) + m.tremor(t))
