@@ -609,13 +609,15 @@ class _Reaching:
 
     def motion(self, i: int | slice, t: np.ndarray) -> np.ndarray:
         """:meth:`voluntary` plus :meth:`tremor`, bit for bit, in one compiled pass
-        (no temporary arrays, and no Python between the rows: the batched env's reset
-        evaluates it on every copy's row)."""
+        (without the tremor's temporary arrays, and no Python between the rows: the
+        batched env's reset evaluates it on every copy's row)."""
         return self._evaluate(i, t, with_tremor=True)
 
     def _evaluate(self, i: int | slice, t: np.ndarray, with_tremor: bool) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         one = isinstance(i, (int, np.integer))
+        if not one and t.ndim != 1:
+            raise ValueError(f"several episodes are evaluated at 1-D times, got shape {t.shape}")
         rows = np.array([i]) if one else np.arange(self.count.size)[i]
         flat = np.ascontiguousarray(t.reshape(-1))
         out = np.empty((rows.size, flat.size))
@@ -703,7 +705,8 @@ class MinimumJerkMotion:
         if t.size == 0:
             return np.zeros_like(t)
         self._r.cover(float(np.max(t)))
-        return self._r.motion(0, t)
+        x = self._r.motion(0, t)
+        return x[()] if x.ndim == 0 else x  # a scalar time: a numpy float, as numpy's sum
 
 
 @dataclass(frozen=True)

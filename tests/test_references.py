@@ -449,3 +449,7 @@ def test_surgeon_motion_in_one_pass_is_reaches_plus_tremor_bit_for_bit() -> None
     odd = np.array([7.0, np.nan, 0.0, 3.5, 1e-3, 9.0, 2.0])
     np.testing.assert_array_equal(m(odd), m.voluntary(odd) + m.tremor(odd))
     np.testing.assert_array_equal(m(t), m.voluntary(t) + m.tremor(t))
+    scalar = m(3.3)  # a scalar time gives a numpy float, as the sum of the parts did
+    assert isinstance(scalar, float) and scalar == m.voluntary(3.3) + m.tremor(3.3)
+    with pytest.raises(ValueError, match="1-D"):
+        together.motion(every, t.reshape(-1, 1))
