@@ -329,6 +329,7 @@ def _voluntary_rows(
     t: np.ndarray,
     out: np.ndarray,
     tremor: np.ndarray,
+    reaches: bool,
 ) -> None:
     """``out[j, k]``: the reaches of episode ``rows[j]`` (the :class:`Reaches` columns,
     one table row per episode) at ``t[k]``, 0 before the first onset; each sample is
@@ -339,18 +340,20 @@ def _voluntary_rows(
     frequency, its phase, the depth, the mean amplitude, ``2 pi`` times the tremor's
     frequency), each sample adds the tremor ``a(t) sin(2 pi f t)`` of
     :meth:`_Reaching.tremor`, in the same operations and order: the whole motion in one
-    pass, bit for bit ``voluntary + tremor``; with an empty one (0 columns), the
-    reaches alone."""
+    pass; with an empty one (0 columns), the reaches alone. Without ``reaches``, the
+    tremor alone (the reach tables are not read: they may be empty). This is the one
+    place the tremor is computed."""
     width = onset.shape[1]
     shake = tremor.shape[1] > 0
     for j in range(rows.size):
         r = rows[j]
-        first = onset[r, 0]
+        first = onset[r, 0] if reaches else 0.0
         i, found_at = 0, first  # reach 0 is the one in progress at its onset
         for k in range(t.size):
             tk = t[k]
             wave = 0.0
             if shake:
+                # a = mean + depth sin(2 pi f_mod t + phase), then a sin(2 pi f t)
                 a = tremor[r, 0] * tk
                 a += tremor[r, 1]
                 a = math.sin(a)
@@ -358,6 +361,9 @@ def _voluntary_rows(
                 a += tremor[r, 3]
                 a *= math.sin(tremor[r, 4] * tk)
                 wave = a
+            if not reaches:
+                out[j, k] = wave
+                continue
             if tk < first:
                 out[j, k] = 0.0 + wave if shake else 0.0
                 continue
@@ -530,8 +536,8 @@ class _Reaching:
         )
         #: The voluntary motion's bound: the whole motion stays under max_speed_m_s.
         self.voluntary_speed_bound_m_s = s.max_speed_m_s - self.tremor_speed_bound_m_s
-        # The tremor's terms as :meth:`tremor` forms them, one row per episode, for
-        # the compiled pass (_voluntary_rows).
+        # The tremor's terms, one row per episode, for the compiled pass
+        # (_voluntary_rows, which computes the tremor).
         self._tremor_table = np.column_stack(
             [
                 2 * np.pi * self.modulation_hz,
@@ -607,13 +613,20 @@ class _Reaching:
         the episodes ``i`` (a slice) at times ``t`` (1-D): one row each."""
         return self._evaluate(i, t, with_tremor=False)
 
+    def tremor(self, i: int | slice, t: np.ndarray) -> np.ndarray:
+        """Episode ``i``'s tremor at ``t`` (any shape), or the episodes ``i`` (a slice)
+        at ``t`` (1-D, one row each): ``a(t) sin(2 pi f t)``."""
+        return self._evaluate(i, t, with_tremor=True, with_reaches=False)
+
     def motion(self, i: int | slice, t: np.ndarray) -> np.ndarray:
         """:meth:`voluntary` plus :meth:`tremor`, bit for bit, in one compiled pass
-        (without the tremor's temporary arrays, and no Python between the rows: the
-        batched env's reset evaluates it on every copy's row)."""
+        (no Python between the rows: the batched env's reset evaluates it on every
+        copy's row)."""
         return self._evaluate(i, t, with_tremor=True)
 
-    def _evaluate(self, i: int | slice, t: np.ndarray, with_tremor: bool) -> np.ndarray:
+    def _evaluate(
+        self, i: int | slice, t: np.ndarray, with_tremor: bool, with_reaches: bool = True
+    ) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         one = isinstance(i, (int, np.integer))
         if not one and t.ndim != 1:
@@ -634,29 +647,9 @@ class _Reaching:
             flat,
             out,
             self._tremor_table if with_tremor else _NO_TREMOR,
+            with_reaches,
         )
         return out.reshape(t.shape) if one else out
-
-    def tremor(self, i: int | slice, t: np.ndarray) -> np.ndarray:
-        """Episode ``i``'s tremor at ``t`` (any shape), or the episodes ``i`` (a slice)
-        at ``t`` (1-D, one row each): ``a(t) sin(2 pi f t)``."""
-
-        def col(a: np.ndarray) -> np.ndarray:
-            return a[i] if isinstance(i, (int, np.integer)) else a[i][:, None]
-
-        t = np.asarray(t, dtype=np.float64)
-        shape = np.broadcast_shapes(np.shape(col(self.tremor_hz)), t.shape)
-        # a = mean + depth sin(2 pi f_mod t + phase), then a sin(2 pi f t): the same
-        # operations in place (two arrays, not six).
-        a = np.multiply(2 * np.pi * col(self.modulation_hz), t, out=np.empty(shape))
-        a += col(self.mod_phase)
-        np.sin(a, out=a)
-        a *= col(self.tremor_depth_m)
-        a += col(self.tremor_mean_m)
-        wave = np.multiply(2 * np.pi * col(self.tremor_hz), t, out=np.empty(shape))
-        np.sin(wave, out=wave)
-        a *= wave
-        return a
 
 
 class MinimumJerkMotion:

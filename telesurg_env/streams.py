@@ -170,8 +170,6 @@ class _MixedSeedSequence(ISpawnableSeedSequence):
         self.n_children_spawned = 0
         self._preset = preset
 
-    __slots__ = ("_preset", "entropy", "n_children_spawned", "pool", "pool_size", "spawn_key")
-
     def generate_state(self, n_words: int, dtype: Any = np.uint32) -> np.ndarray:
         preset = self._preset
         # (The bit generator's own request first: a dtype equals its scalar type.)

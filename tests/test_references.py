@@ -445,6 +445,16 @@ def test_surgeon_motion_in_one_pass_is_reaches_plus_tremor_bit_for_bit() -> None
     whole = together.motion(every, t)
     np.testing.assert_array_equal(whole, together.voluntary(every, t) + together.tremor(every, t))
     assert np.abs(whole - together.voluntary(every, t)).max() > 5e-5  # tremor included
+    # The tremor is the documented a(t) sin(2 pi f t), a = mean + depth sin(2 pi f_mod t
+    # + phase), here in numpy (the same operations in the same order: to the bit).
+    r = together
+    a = np.sin(2 * np.pi * r.modulation_hz[:, None] * t + r.mod_phase[:, None])
+    a = a * r.tremor_depth_m[:, None] + r.tremor_mean_m[:, None]
+    np.testing.assert_array_equal(
+        together.tremor(every, t), a * np.sin(2 * np.pi * r.tremor_hz[:, None] * t)
+    )
+    fresh = _Reaching(Surgeon(), [rng(9)])  # no reach drawn yet: the tremor alone needs none
+    assert fresh.tremor(0, np.array(0.0)) == 0.0 and np.isfinite(fresh.tremor(0, t)).all()
     m = Surgeon().realize(rng(3))
     odd = np.array([7.0, np.nan, 0.0, 3.5, 1e-3, 9.0, 2.0])
     np.testing.assert_array_equal(m(odd), m.voluntary(odd) + m.tremor(odd))
