@@ -94,19 +94,105 @@ def twin_change(
     return out
 
 
-def _truth_loss(d: Diagnoser, case: HiddenCase, effects: list) -> float | None:
-    """The held-out loss (the diagnosis's own, :func:`~telesurg_ident.select.window_loss`)
-    of the generator's axis with ``effects``, in the project's simulator, on the
-    diagnosis's held-out windows and input."""
-    held = d.signals_["heldout"]
-    if held.x_raw is None or case.params is None:
+def _truth_loss(
+    d: Diagnoser, case: HiddenCase, effects: list, part: str = "heldout"
+) -> float | None:
+    """The loss of the generator's axis with ``effects``, in the project's simulator,
+    on the diagnosis's own windows and input: held out (``part`` "heldout"), the
+    diagnosis's held-out loss (:func:`~telesurg_ident.select.window_loss`); on the fit
+    windows ("fit"), the fits' own loss (``|e| ** Settings.fit_loss_power`` summed: what
+    a fit's ``sse`` is)."""
+    sig = d.signals_[part]
+    if sig.x_raw is None or case.params is None:
         return None
-    sim = AxisSimulator(case.params, dt=held.dt, effects=effects)
+    sim = AxisSimulator(case.params, dt=sig.dt, effects=effects)
     motion = sim.replay(
-        held.u, x0_m=float(held.x_raw[0]), x_meas_m=held.x_raw, anchors=held.bounds[:-1]
+        sig.u, x0_m=float(sig.x_raw[0]), x_meas_m=sig.x_raw, anchors=sig.bounds[:-1]
     )
-    y, y_sim = simulated_travel(replace(held, motion=motion))
+    y, y_sim = simulated_travel(replace(sig, motion=motion))
+    if part == "fit":
+        return float(np.sum(np.abs(y - y_sim) ** d.settings.fit_loss_power))
     return float(np.sum(window_loss(y - y_sim, d.settings)))
+
+
+def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
+    """How the diagnosis's own fit of the true effect (its single candidate's judged
+    row) compares with the truth: the fit windows' loss of each and of the nominal the
+    gains are judged against (the truth replayed in the project's simulator on the
+    diagnosis's input; for the independent plant an estimate), and the row's held-out
+    gain, interval, significance, what sat at the edge and its rank. None when there is
+    no such row (no effect, the encoder's error, which the encoder test decides, or a
+    candidate the data could not decide)."""
+    if case.effect is None or not hasattr(d, "ranking_"):
+        return None
+    name = case.effect.name
+    row = next((r for r in d._singles if r["spec"].effects == (name,)), None)
+    if row is None:
+        return None
+    truth = _truth_loss(d, case, [case.effect], part="fit")
+    return {
+        "truth_fit_loss": truth,
+        "fit_loss": float(row["fit"].sse),
+        "nominal_fit_loss": float(d.nominal_["fit"].sse),
+        "heldout_gain": float(row["heldout_gain"]),
+        "gain_ci": [float(c) for c in row["gain_ci"]],
+        "significant": bool(row["significant"]),
+        "at_edge": list(row["at_edge"]),
+        "rank": next(i for i, r in enumerate(d.ranking_) if r is row),
+    }
+
+
+#: A fit of the true effect that gains less than this share of what the truth gains
+#: over the nominal on the fit windows did not reach the truth. (Not a ratio to the
+#: truth's own loss: on a clean record the truth's is near zero, and a fit within a few
+#: parts in a thousand of its parameters leaves four times its loss.)
+REACHED = 0.9
+#: :func:`miss_cause`'s answers, in its order.
+MISS_CAUSES = (
+    "not fitted",
+    "a replay cannot show it",
+    "fit short of the truth",
+    "fits the fit windows, not the held-out data",
+    "as good as the truth held out, judged otherwise",
+    "no fit to compare",
+)
+
+
+def miss_cause(row: dict) -> str | None:
+    """Why a decidable case with an effect was missed (None for a hit, a no-effect
+    case or an undecidable one), in the order a reader would rule them out:
+
+    - "not fitted": the diagnosis said its data cannot decide the true effect (too
+      little motion, too few reversals ...), so it fitted no such candidate;
+    - "a replay cannot show it": the truth itself, replayed on the diagnosis's input,
+      does not beat the re-fitted nominal by the workflow's 5 % held out (a Stribeck
+      curve: its own running level), so no fit of it could be named;
+    - "fit short of the truth": on the fit windows, the diagnosis's fit of the true
+      effect gains less than :data:`REACHED` of what the truth gains over the nominal
+      (the estimation did not reach the truth's parameters);
+    - "fits the fit windows, not the held-out data": it gains what the truth gains on
+      the fit windows, but held out less than :data:`REACHED` of the truth's gain over
+      the nominal (other parameters than the truth's that fit the fitted data as well);
+    - "as good as the truth held out, judged otherwise": it gains that held out too,
+      and the verdict's rules still went elsewhere (its interval, an edge, the nested
+      rule, or another candidate first).
+    - "no fit to compare": none of the above can be told (the encoder's error, or a
+      case without its row)."""
+    if row.get("hit") or row.get("truth") is None or not row.get("decidable"):
+        return None
+    if row["truth"] in row.get("cannot_decide", []):
+        return "not fitted"
+    if row.get("oracle_gain") is not None and not _oracle_decidable(row):
+        return "a replay cannot show it"
+    fit = row.get("truth_row")
+    if not fit or fit.get("truth_fit_loss") is None:
+        return "no fit to compare"
+    truth_gain = fit["nominal_fit_loss"] - fit["truth_fit_loss"]
+    if truth_gain > 0 and fit["nominal_fit_loss"] - fit["fit_loss"] < REACHED * truth_gain:
+        return "fit short of the truth"
+    if fit["heldout_gain"] < REACHED * row["oracle_gain"]:
+        return "fits the fit windows, not the held-out data"
+    return "as good as the truth held out, judged otherwise"
 
 
 def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
@@ -261,6 +347,7 @@ def one_case(
         seconds = time.process_time() - t0
         oracle = oracle_gain(d, case) if hasattr(d, "nominal_") else None
         bump = oracle_bump_gain(d, case) if hasattr(d, "nominal_") else None
+        fitted = truth_row(d, case)
         found = rep["effects"][0]["name"] if rep["effects"] else None
         truth = None if case.effect is None else case.effect.name
         change = twin_change(seed, truth, nz, reference)
@@ -293,6 +380,7 @@ def one_case(
             "heldout_ratio": rep["gain"]["ratio"],
             "oracle_gain": oracle,
             "oracle_bump_gain": bump,
+            "truth_row": fitted,
             "params_true": None if case.effect is None else case.effect.params,
             "params_found": rep["effects"][0]["params"] if rep["effects"] else None,
         }
@@ -392,8 +480,14 @@ def summarize(rows: list[dict]) -> dict:
         breakdown[k][v] = _score(rs)
     seconds = np.array([r["seconds"] for r in rows])
     per_60s_1khz = np.array([r["seconds"] * 60_000 / r["samples"] for r in rows])
+    causes: dict[str, list[int]] = defaultdict(list)
+    for r in rows:
+        r["miss_cause"] = miss_cause(r)
+        if r["miss_cause"] is not None:
+            causes[r["miss_cause"]].append(r["seed"])
     return {
         **_score(rows),
+        "misses_by_cause": {k: causes[k] for k in MISS_CAUSES if k in causes},
         "median_seconds_per_case": float(np.median(seconds)),
         "median_seconds_per_60s_at_1khz": float(np.median(per_60s_1khz)),
         "per_effect": {k: _score(v) for k, v in sorted(per_effect.items())},
@@ -449,6 +543,27 @@ def markdown(out: dict, peer: dict | None = None) -> str:
         "costs scale up with it: `--timing` measures records of that length).",
         "",
     ]
+    causes = out.get("misses_by_cause")
+    if causes is not None:
+        by_seed = {r["seed"]: r for r in out["cases_detail"]}
+        lines += [
+            "Why the misses miss (decidable cases with an effect not named first; "
+            "`miss_cause` in the JSON): the true effect not fitted because the data "
+            "cannot decide it; the truth itself not beating the re-fitted nominal by 5 % "
+            "on the replay the diagnosis judges on (a Stribeck curve: its own running "
+            "level); the diagnosis's fit of the true effect gaining under "
+            f"{100 * REACHED:.0f} % of what the truth gains over the nominal on the fit "
+            "windows; fitting them as well as that, but gaining under that share of "
+            "the truth's gain held out; or as good as the truth held out too, and "
+            "judged otherwise by the verdict's rules:",
+            "",
+            "| cause | misses | seeds (named instead) |",
+            "|---|---|---|",
+        ]
+        for cause, seeds in causes.items():
+            named_as = ", ".join(f"{s} ({by_seed[s]['found'] or 'none'})" for s in seeds)
+            lines.append(f"| {cause} | {len(seeds)} | {named_as} |")
+        lines.append("")
     for nuisance, bins in out["per_nuisance"].items():
         lines += [f"By {nuisance}:", "", head, *(row(k, v) for k, v in bins.items()), ""]
     stribeck = [r for r in out["cases_detail"] if r["truth"] == "stribeck_friction"]

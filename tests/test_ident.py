@@ -509,6 +509,43 @@ def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
     assert not ok({"oracle_gain": None})
 
 
+def test_benchmark_names_why_a_miss_missed() -> None:
+    """The benchmark's miss causes, in the order a reader rules them out: not fitted
+    (the data cannot decide it), a replay cannot show it (the oracle), the fit short of
+    what the truth gains over the nominal on the fit windows, or as good as that there
+    but not held out, or there too and judged otherwise; hits, no-effect and
+    undecidable cases have none."""
+    cause = _bench().miss_cause
+    fit = {"truth_fit_loss": 1.0, "nominal_fit_loss": 11.0}
+    miss = {
+        "hit": False,
+        "truth": "coulomb_friction",
+        "decidable": True,
+        "cannot_decide": [],
+        "oracle_gain": 0.5,
+        "oracle_bump_gain": None,
+    }
+    assert cause({**miss, "hit": True}) is None
+    assert cause({**miss, "truth": None}) is None
+    assert cause({**miss, "decidable": False}) is None
+    assert cause({**miss, "cannot_decide": ["coulomb_friction"]}) == "not fitted"
+    assert cause({**miss, "oracle_gain": 0.03}) == "a replay cannot show it"
+    stribeck = {**miss, "truth": "stribeck_friction", "oracle_bump_gain": 0.01}
+    assert cause(stribeck) == "a replay cannot show it"
+    assert cause({**miss, "truth_row": None}) == "no fit to compare"
+    # The truth gains 10 over the nominal: a fit gaining 8.9 of it is short, 9.1 not.
+    assert cause({**miss, "truth_row": {**fit, "fit_loss": 2.1}}) == "fit short of the truth"
+    # Reached on the fit windows: held out, the truth gains 0.5 of the nominal's error.
+    reached = {**fit, "fit_loss": 1.9, "heldout_gain": 0.46}
+    judged = "as good as the truth held out, judged otherwise"
+    assert cause({**miss, "truth_row": reached}) == judged
+    short_held = "fits the fit windows, not the held-out data"
+    assert cause({**miss, "truth_row": {**reached, "heldout_gain": 0.44}}) == short_held
+    # A fit better than the truth on the windows it was fitted to (it is fitted to
+    # them, the truth is not) has reached it.
+    assert cause({**miss, "truth_row": {**reached, "fit_loss": 0.5}}) == judged
+
+
 def test_cli_says_gains_without_a_reference_are_not_used(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -587,6 +624,16 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     assert found == "coulomb_friction"
     rows = bench.judged(d)
     assert bench.named(rows) == found
+    # The fit of the true effect against the truth on the fit windows: on this clean
+    # record of the project's own simulator it gains what the truth gains over the
+    # nominal, to within a part in a hundred.
+    tr = bench.truth_row(d, case)
+    assert tr is not None and tr["rank"] == 0 and tr["significant"]
+    assert tr["fit_loss"] == d.ranking_[0]["fit"].sse
+    share = (tr["nominal_fit_loss"] - tr["fit_loss"]) / (
+        tr["nominal_fit_loss"] - tr["truth_fit_loss"]
+    )
+    assert 0.99 < share <= 1.0
     kept = {"seed": 7, "truth": found, "decidable": True, "found": found, "rows": rows}
     (tmp_path / "7.pkl").write_bytes(pickle.dumps(kept))
     assert bench.rescore(tmp_path) == {
