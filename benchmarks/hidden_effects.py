@@ -45,13 +45,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from telesurg_env.effects import CoulombFriction, StribeckFriction
+from telesurg_env.effects import EFFECTS, CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
 from telesurg_env.simulator import AxisSimulator
 from telesurg_ident.data import Undecidable
 from telesurg_ident.diagnose import Diagnoser, members_by_gain
 from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
-from telesurg_ident.models import CANDIDATES, simulated_travel
+from telesurg_ident.models import CANDIDATES, physically_valid, simulated_travel
 from telesurg_ident.select import Settings, window_loss
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
@@ -117,25 +117,49 @@ def _truth_loss(
 
 def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
     """How the diagnosis's own fit of the true effect (its single candidate's judged
-    row) compares with the truth: the fit windows' loss of each and of the nominal the
-    gains are judged against (the truth replayed in the project's simulator on the
-    diagnosis's input; for the independent plant an estimate), and the row's held-out
-    gain, interval, significance, what sat at the edge and its rank. None when there is
-    no such row (no effect, the encoder's error, which the encoder test decides, or a
-    candidate the data could not decide)."""
+    row) compares with the truth. On the fit windows, the loss a fit's ``sse`` sums
+    (``|e| ** Settings.fit_loss_power``, each replayed here: a candidate that is not
+    refined on its own motion keeps its regression's residual as its ``sse``) of the
+    truth (replayed in the project's simulator on the diagnosis's input; for the
+    independent plant an estimate), of that fit (None if it is not physically valid:
+    nothing to replay) and of the nominal the gains are judged against. Held out, the
+    row's gain, interval, significance, what sat at the edge, its rank, and for a
+    friction family's bigger member its gain over the family's simplest member's fit
+    (``gain_over_simplest``, a share of that fit's held-out loss; the truth's own is
+    ``oracle_bump_gain``). None when there is no such row (no effect, the encoder's
+    error, which the encoder test decides, or a candidate the data could not decide)."""
     if case.effect is None or not hasattr(d, "ranking_"):
         return None
     name = case.effect.name
     row = next((r for r in d._singles if r["spec"].effects == (name,)), None)
     if row is None:
         return None
-    truth = _truth_loss(d, case, [case.effect], part="fit")
+    raw = d.signals_["fit"]
+    fit_loss = d._scored(raw, row["fit"])[0] if physically_valid(row["fit"]) else None
+    family = EFFECTS[name].family
+    simplest = next(
+        (
+            r
+            for r in d._singles
+            if r is not row
+            and family is not None
+            and EFFECTS[r["spec"].effects[0]].family == family
+            and len(EFFECTS[r["spec"].effects[0]].amplitudes) == 1
+        ),
+        None,
+    )
+    over = None
+    if simplest is not None and len(EFFECTS[name].amplitudes) > 1:
+        loss_simplest = float(np.sum(simplest["loss_heldout"]))
+        if loss_simplest > 0:
+            over = 1.0 - float(np.sum(row["loss_heldout"])) / loss_simplest
     return {
-        "truth_fit_loss": truth,
-        "fit_loss": float(row["fit"].sse),
+        "truth_fit_loss": _truth_loss(d, case, [case.effect], part="fit"),
+        "fit_loss": fit_loss,
         "nominal_fit_loss": float(d.nominal_["fit"].sse),
         "heldout_gain": float(row["heldout_gain"]),
         "gain_ci": [float(c) for c in row["gain_ci"]],
+        "gain_over_simplest": over,
         "significant": bool(row["significant"]),
         "at_edge": list(row["at_edge"]),
         "rank": next(i for i, r in enumerate(d.ranking_) if r is row),
@@ -151,10 +175,11 @@ REACHED = 0.9
 MISS_CAUSES = (
     "not fitted",
     "a replay cannot show it",
+    "no fit to compare",
+    "the fit's loss does not favour the truth",
     "fit short of the truth",
     "fits the fit windows, not the held-out data",
     "as good as the truth held out, judged otherwise",
-    "no fit to compare",
 )
 
 
@@ -167,30 +192,42 @@ def miss_cause(row: dict) -> str | None:
     - "a replay cannot show it": the truth itself, replayed on the diagnosis's input,
       does not beat the re-fitted nominal by the workflow's 5 % held out (a Stribeck
       curve: its own running level), so no fit of it could be named;
+    - "no fit to compare": the encoder's error (decided by the encoder test, not by a
+      fit), or a case without its row, the truth's replay or a valid fit;
+    - "the fit's loss does not favour the truth": on the fit windows the truth does no
+      better than the re-fitted nominal by the fits' own loss (while held out, by the
+      judgement's loss, it does): no fit of that loss is drawn to the truth;
     - "fit short of the truth": on the fit windows, the diagnosis's fit of the true
       effect gains less than :data:`REACHED` of what the truth gains over the nominal
       (the estimation did not reach the truth's parameters);
-    - "fits the fit windows, not the held-out data": it gains what the truth gains on
-      the fit windows, but held out less than :data:`REACHED` of the truth's gain over
-      the nominal (other parameters than the truth's that fit the fitted data as well);
+    - "fits the fit windows, not the held-out data": it gains that on the fit windows,
+      but held out less than :data:`REACHED` of the truth's gain over the nominal (a
+      Stribeck curve: or over its family's simplest member's fit, less than that of
+      the truth's bump over its running level): other parameters than the truth's,
+      which fit the fitted data as well;
     - "as good as the truth held out, judged otherwise": it gains that held out too,
       and the verdict's rules still went elsewhere (its interval, an edge, the nested
-      rule, or another candidate first).
-    - "no fit to compare": none of the above can be told (the encoder's error, or a
-      case without its row)."""
+      rule, or another candidate first)."""
     if row.get("hit") or row.get("truth") is None or not row.get("decidable"):
         return None
     if row["truth"] in row.get("cannot_decide", []):
         return "not fitted"
-    if row.get("oracle_gain") is not None and not _oracle_decidable(row):
+    if row["truth"] not in CANDIDATES or row.get("oracle_gain") is None:
+        return "no fit to compare"
+    if not _oracle_decidable(row):
         return "a replay cannot show it"
     fit = row.get("truth_row")
-    if not fit or fit.get("truth_fit_loss") is None:
+    if not fit or fit.get("truth_fit_loss") is None or fit.get("fit_loss") is None:
         return "no fit to compare"
     truth_gain = fit["nominal_fit_loss"] - fit["truth_fit_loss"]
-    if truth_gain > 0 and fit["nominal_fit_loss"] - fit["fit_loss"] < REACHED * truth_gain:
+    if truth_gain <= 0:
+        return "the fit's loss does not favour the truth"
+    if fit["nominal_fit_loss"] - fit["fit_loss"] < REACHED * truth_gain:
         return "fit short of the truth"
-    if fit["heldout_gain"] < REACHED * row["oracle_gain"]:
+    bump, over = row.get("oracle_bump_gain"), fit.get("gain_over_simplest")
+    if fit["heldout_gain"] < REACHED * row["oracle_gain"] or (
+        bump is not None and over is not None and over < REACHED * bump
+    ):
         return "fits the fit windows, not the held-out data"
     return "as good as the truth held out, judged otherwise"
 
@@ -482,6 +519,7 @@ def summarize(rows: list[dict]) -> dict:
     per_60s_1khz = np.array([r["seconds"] * 60_000 / r["samples"] for r in rows])
     causes: dict[str, list[int]] = defaultdict(list)
     for r in rows:
+        # (Written into the case's row: the JSON's cases_detail carries it.)
         r["miss_cause"] = miss_cause(r)
         if r["miss_cause"] is not None:
             causes[r["miss_cause"]].append(r["seed"])
@@ -548,14 +586,16 @@ def markdown(out: dict, peer: dict | None = None) -> str:
         by_seed = {r["seed"]: r for r in out["cases_detail"]}
         lines += [
             "Why the misses miss (decidable cases with an effect not named first; "
-            "`miss_cause` in the JSON): the true effect not fitted because the data "
-            "cannot decide it; the truth itself not beating the re-fitted nominal by 5 % "
-            "on the replay the diagnosis judges on (a Stribeck curve: its own running "
-            "level); the diagnosis's fit of the true effect gaining under "
-            f"{100 * REACHED:.0f} % of what the truth gains over the nominal on the fit "
-            "windows; fitting them as well as that, but gaining under that share of "
-            "the truth's gain held out; or as good as the truth held out too, and "
-            "judged otherwise by the verdict's rules:",
+            "`miss_cause` in the JSON, `benchmarks/hidden_effects.py`'s `miss_cause` for "
+            "each cause's test): the data cannot decide the true effect, so it was not "
+            "fitted; the truth itself does not beat the re-fitted nominal by 5 % on the "
+            "replay the diagnosis judges on (a Stribeck curve: its own running level); "
+            "nothing to compare (the encoder's error, which no fit decides); on the fit "
+            "windows the fits' own loss does not favour the truth over the nominal; the "
+            "diagnosis's fit of the true effect gains under "
+            f"{100 * REACHED:.0f} % of what the truth gains over the nominal there; it "
+            "gains that there, but under that share of the truth's gain held out; or as "
+            "good as the truth held out too, and judged otherwise by the verdict's rules:",
             "",
             "| cause | misses | seeds (named instead) |",
             "|---|---|---|",

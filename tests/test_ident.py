@@ -511,9 +511,10 @@ def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
 
 def test_benchmark_names_why_a_miss_missed() -> None:
     """The benchmark's miss causes, in the order a reader rules them out: not fitted
-    (the data cannot decide it), a replay cannot show it (the oracle), the fit short of
-    what the truth gains over the nominal on the fit windows, or as good as that there
-    but not held out, or there too and judged otherwise; hits, no-effect and
+    (the data cannot decide it), a replay cannot show it (the oracle), nothing to
+    compare (the encoder's error), the fits' loss not favouring the truth on the fit
+    windows, the fit short of what the truth gains over the nominal there, as good
+    there but not held out, or there too and judged otherwise; hits, no-effect and
     undecidable cases have none."""
     cause = _bench().miss_cause
     fit = {"truth_fit_loss": 1.0, "nominal_fit_loss": 11.0}
@@ -528,15 +529,28 @@ def test_benchmark_names_why_a_miss_missed() -> None:
     assert cause({**miss, "hit": True}) is None
     assert cause({**miss, "truth": None}) is None
     assert cause({**miss, "decidable": False}) is None
-    assert cause({**miss, "cannot_decide": ["coulomb_friction"]}) == "not fitted"
+    not_fitted = {**miss, "cannot_decide": ["coulomb_friction"]}
+    assert cause(not_fitted) == "not fitted"
+    assert cause({**not_fitted, "oracle_gain": 0.01}) == "not fitted"
     assert cause({**miss, "oracle_gain": 0.03}) == "a replay cannot show it"
+    assert cause({**miss, "oracle_gain": -0.2}) == "a replay cannot show it"
     stribeck = {**miss, "truth": "stribeck_friction", "oracle_bump_gain": 0.01}
     assert cause(stribeck) == "a replay cannot show it"
+    # The encoder's error is the encoder test's, whatever its oracle says.
+    encoder = {**miss, "truth": "encoder_direction_error", "oracle_gain": 0.01}
+    assert cause(encoder) == "no fit to compare"
+    assert cause({**miss, "oracle_gain": None, "truth_row": {**fit, "fit_loss": 2.0}}) == (
+        "no fit to compare"
+    )
     assert cause({**miss, "truth_row": None}) == "no fit to compare"
+    assert cause({**miss, "truth_row": {**fit, "fit_loss": None}}) == "no fit to compare"
+    # The truth no better than the nominal by the fits' loss: nothing draws a fit to it.
+    flat = {"truth_fit_loss": 12.0, "nominal_fit_loss": 11.0, "fit_loss": 20.0}
+    assert cause({**miss, "truth_row": flat}) == "the fit's loss does not favour the truth"
     # The truth gains 10 over the nominal: a fit gaining 8.9 of it is short, 9.1 not.
     assert cause({**miss, "truth_row": {**fit, "fit_loss": 2.1}}) == "fit short of the truth"
     # Reached on the fit windows: held out, the truth gains 0.5 of the nominal's error.
-    reached = {**fit, "fit_loss": 1.9, "heldout_gain": 0.46}
+    reached = {**fit, "fit_loss": 1.9, "heldout_gain": 0.46, "gain_over_simplest": None}
     judged = "as good as the truth held out, judged otherwise"
     assert cause({**miss, "truth_row": reached}) == judged
     short_held = "fits the fit windows, not the held-out data"
@@ -544,6 +558,12 @@ def test_benchmark_names_why_a_miss_missed() -> None:
     # A fit better than the truth on the windows it was fitted to (it is fitted to
     # them, the truth is not) has reached it.
     assert cause({**miss, "truth_row": {**reached, "fit_loss": 0.5}}) == judged
+    # A Stribeck fit must also gain, over the family's simplest member's fit, 90 % of
+    # what the truth's bump gains over its running level.
+    curve = {**miss, "truth": "stribeck_friction", "oracle_bump_gain": 0.2}
+    assert cause({**curve, "truth_row": {**reached, "gain_over_simplest": 0.19}}) == judged
+    over = {**reached, "gain_over_simplest": 0.17}
+    assert cause({**curve, "truth_row": over}) == short_held
 
 
 def test_cli_says_gains_without_a_reference_are_not_used(
@@ -629,11 +649,20 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     # nominal, to within a part in a hundred.
     tr = bench.truth_row(d, case)
     assert tr is not None and tr["rank"] == 0 and tr["significant"]
-    assert tr["fit_loss"] == d.ranking_[0]["fit"].sse
+    assert tr["fit_loss"] == pytest.approx(d.ranking_[0]["fit"].sse, rel=1e-12)
+    assert tr["gain_over_simplest"] is None  # Coulomb friction is its family's simplest
     share = (tr["nominal_fit_loss"] - tr["fit_loss"]) / (
         tr["nominal_fit_loss"] - tr["truth_fit_loss"]
     )
-    assert 0.99 < share <= 1.0
+    assert 0.99 < share < 1.01
+    # A candidate not refined on its own motion keeps its regression's residual as its
+    # sse: the fit's loss is its replay's, as the truth's is.
+    from telesurg_env.effects import TransportDelay
+
+    delay = bench.truth_row(d, replace(case, effect=TransportDelay(delay_s=0.004)))
+    row = next(r for r in d._singles if r["spec"].effects == ("transport_delay",))
+    assert delay is not None and delay["fit_loss"] != row["fit"].sse
+    assert delay["fit_loss"] == d._scored(d.signals_["fit"], row["fit"])[0]
     kept = {"seed": 7, "truth": found, "decidable": True, "found": found, "rows": rows}
     (tmp_path / "7.pkl").write_bytes(pickle.dumps(kept))
     assert bench.rescore(tmp_path) == {
