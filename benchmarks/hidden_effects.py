@@ -582,7 +582,9 @@ def markdown(out: dict, peer: dict | None = None) -> str:
         "",
     ]
     causes = out.get("misses_by_cause")
-    if causes is not None:
+    if causes == {}:
+        lines += ["No decidable case with an effect was missed.", ""]
+    elif causes is not None:
         by_seed = {r["seed"]: r for r in out["cases_detail"]}
         lines += [
             "Why the misses miss (decidable cases with an effect not named first; "

@@ -566,6 +566,48 @@ def test_benchmark_names_why_a_miss_missed() -> None:
     assert cause({**curve, "truth_row": over}) == short_held
 
 
+def test_benchmark_markdown_tables_the_miss_causes() -> None:
+    """``--markdown``: a table of the causes with each seed and what it was named, a
+    line instead when nothing was missed, nothing for a JSON made before the causes."""
+    bench = _bench()
+    rows = [
+        {"seed": 1, "truth": "coulomb_friction", "found": None, "hit": False},
+        {"seed": 2, "truth": "coulomb_friction", "found": "coulomb_friction", "hit": True},
+    ]
+    cases = [
+        {
+            **r,
+            "decidable": True,
+            "cannot_decide": [],
+            "seconds": 1.0,
+            "samples": 1000,
+            "oracle_gain": 0.01,
+            "oracle_bump_gain": None,
+            "twin": {},
+            "nuisances": {
+                "plant": "telesurg",
+                "friction_law": "hard",
+                "axis": "x",
+                "rate_hz": 1000.0,
+                "duration_s": 30.0,
+                "input_noise_v": 0.0,
+                "resolution_m": 1e-6,
+                "gains_known": True,
+                "ki_v_m_s": 1.0,
+                "deadzone_mismatch": 0.0,
+            },
+        }
+        for r in rows
+    ]
+    out = {"settings": {}, **bench.summarize(cases)}
+    text = bench.markdown(out)
+    assert "| a replay cannot show it | 1 | 1 (none) |" in text
+    hits = {"settings": {}, **bench.summarize(cases[1:])}
+    assert "No decidable case with an effect was missed." in bench.markdown(hits)
+    old = {k: v for k, v in out.items() if k != "misses_by_cause"}
+    assert "Why the misses miss" not in bench.markdown(old)
+
+
 def test_cli_says_gains_without_a_reference_are_not_used(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
