@@ -52,7 +52,7 @@ from telesurg_ident.data import Undecidable
 from telesurg_ident.diagnose import Diagnoser, members_by_gain
 from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
 from telesurg_ident.models import CANDIDATES, physically_valid, simulated_travel
-from telesurg_ident.select import Settings, window_loss
+from telesurg_ident.select import Settings, segment_gain, window_loss
 
 #: The twin test's thresholds (the issue's): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0
@@ -125,9 +125,11 @@ def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
     nothing to replay) and of the nominal the gains are judged against. Held out, the
     row's gain, interval, significance, what sat at the edge, its rank, and for a
     friction family's bigger member its gain over the family's simplest member's fit
-    (``gain_over_simplest``, a share of that fit's held-out loss; the truth's own is
-    ``oracle_bump_gain``). None when there is no such row (no effect, the encoder's
-    error, which the encoder test decides, or a candidate the data could not decide)."""
+    (``gain_over_simplest`` and its interval, by
+    :func:`~telesurg_ident.select.segment_gain` as the report's ``nested`` has them; the
+    truth's own is ``oracle_bump_gain``). None when there is no such row (no effect,
+    the encoder's error, which the encoder test decides, or a candidate the data could
+    not decide)."""
     if case.effect is None or not hasattr(d, "ranking_"):
         return None
     name = case.effect.name
@@ -148,11 +150,11 @@ def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
         ),
         None,
     )
-    over = None
+    over, over_ci = None, None
     if simplest is not None and len(EFFECTS[name].amplitudes) > 1:
-        loss_simplest = float(np.sum(simplest["loss_heldout"]))
-        if loss_simplest > 0:
-            over = 1.0 - float(np.sum(row["loss_heldout"])) / loss_simplest
+        # The diagnosis's own comparison (its report's nested gain_over_simplest).
+        over, ci = segment_gain(simplest["loss_heldout"], row["loss_heldout"], d.settings)
+        over_ci = [float(c) for c in ci]
     return {
         "truth_fit_loss": _truth_loss(d, case, [case.effect], part="fit"),
         "fit_loss": fit_loss,
@@ -160,6 +162,7 @@ def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
         "heldout_gain": float(row["heldout_gain"]),
         "gain_ci": [float(c) for c in row["gain_ci"]],
         "gain_over_simplest": over,
+        "gain_over_simplest_ci": over_ci,
         "significant": bool(row["significant"]),
         "at_edge": list(row["at_edge"]),
         "rank": next(i for i, r in enumerate(d.ranking_) if r is row),
