@@ -304,6 +304,28 @@ def check_storage(storage: str) -> None:
             raise ValueError(f"--storage {storage}: folder {parent} does not exist")
         if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
             raise ValueError(f"--storage {storage}: {path} is not writable")
+        if path.exists():
+            # An existing file must be an SQLite database (read only: nothing written).
+            import sqlite3
+
+            try:
+                with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+                    db.execute("SELECT name FROM sqlite_master LIMIT 1").fetchall()
+            except sqlite3.Error as err:
+                raise ValueError(
+                    f"--storage {storage}: {path} is not an SQLite database ({err})"
+                ) from None
+        else:
+            # The folder's permission bits do not say whether a file can be made there
+            # (root may write anywhere but in /proc): make one, and remove it again.
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except OSError as err:
+                raise ValueError(
+                    f"--storage {storage}: cannot create {path} ({err.strerror})"
+                ) from None
+            os.close(fd)
+            path.unlink()
 
 
 def run_tune(
@@ -353,7 +375,14 @@ def run_tune(
     except ImportError:
         raise ValueError("telesurg tune needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = _study(storage, study_name, settings, create=True)
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        study = _study(storage, study_name, settings, create=True)
+    except (SQLAlchemyError, ImportError) as err:
+        # A database that cannot be reached (a server, a driver that is not installed):
+        # one line, before any trial.
+        raise ValueError(f"--storage {storage}: cannot open the study's database ({err})") from None
     todo = n_trials - finished_trials(study)
     if todo <= 0:
         return study

@@ -78,6 +78,28 @@ def test_bad_storage_is_refused_before_anything_runs(
     assert code == 2 and "does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux's /proc")
+def test_a_storage_where_no_file_can_be_made_is_one_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """/proc passes a folder's permission bits for root, but no file can be made in it
+    (sqlalchemy's traceback, 128 lines, before this was checked)."""
+    code = main([*BASE, "--storage", "sqlite:////proc/telesurg-tune.db", *TINY])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "cannot create /proc/telesurg-tune.db" in err[0]
+
+
+def test_a_storage_that_is_not_a_database_is_one_line_and_left_alone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    notes = tmp_path / "notes.db"
+    notes.write_text("not a database\n" * 100)
+    code = main([*BASE, "--storage", f"sqlite:///{notes}", *TINY])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "is not an SQLite database" in err[0]
+    assert notes.read_text() == "not a database\n" * 100
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "recurrentppo"])
 def test_the_sampler_draws_valid_configs(algo: str) -> None:
     from agents.config import _ALGO_KEYS, _COMMON
