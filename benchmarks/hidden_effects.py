@@ -54,7 +54,7 @@ from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make
 from telesurg_ident.models import CANDIDATES, physically_valid, simulated_travel
 from telesurg_ident.select import Settings, segment_gain, window_loss
 
-#: The twin test's thresholds (the issue's): smaller changes the data cannot show.
+#: The twin test's thresholds (the benchmark's specification): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0
 TWIN_U_RMS_V = 0.2
 #: The truth must beat the re-fitted nominal by this much held out (the workflow's own
@@ -651,9 +651,9 @@ def markdown(out: dict, peer: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-#: The issue's first measurement: the independent plant's z axis under the paper's PI
-#: (gains stated) at 1 kHz for 60 s, the paper's 0.3125 mm encoder, 0.02 V RMS of noise
-#: on the recorded input.
+#: The setting where the workflow's failures were first measured: the independent
+#: plant's z axis under the paper's PI (gains stated) at 1 kHz for 60 s, the paper's
+#: 0.3125 mm encoder, 0.02 V RMS of noise on the recorded input.
 PAPER_ENCODER = Nuisances(plant="independent", input_noise_v=0.02)
 
 
@@ -690,7 +690,7 @@ def paper_encoder_study(
     n: int, first_seed: int, jobs: int, quiet: bool, settings: Settings | None = None
 ) -> dict:
     """:func:`paper_encoder_case` on ``n`` seeds, the point-to-point and multi-sine
-    references in turn (the issue's two)."""
+    references in turn (the two of that first measurement)."""
     refs = ("point_to_point", "multisine")
     cases = [(first_seed + i, refs[i % 2]) for i in range(n)]
     with ProcessPoolExecutor(max_workers=jobs) as pool:
@@ -735,7 +735,7 @@ def paper_encoder_markdown(study: dict) -> str:
 
 def timing_case(seed: int, effect: str | None, settings: Settings | None = None) -> dict:
     """CPU time of the whole workflow on case ``seed``'s nuisances made exactly 60 s
-    at 1 kHz (the issue's yardstick, measured rather than scaled from other lengths)."""
+    at 1 kHz (the speed target's yardstick, measured rather than scaled from other lengths)."""
     nz = replace(nuisances_of(seed), rate_hz=1000.0, duration_s=60.0)
     case = make_case(seed, effect=effect, nuisances=nz)
     d = _diagnoser(nz, settings)
@@ -872,10 +872,11 @@ def main() -> None:
         "--paper-encoder-stribeck",
         type=int,
         default=0,
-        help="instead of the benchmark, run this many Stribeck cases in the issue's first "
-        "setting (the independent plant's z axis, the paper's PI at 1 kHz for 60 s, the "
-        "paper's 0.3125 mm encoder, 0.02 V RMS of input noise; point-to-point and "
-        "multi-sine references in turn), each with its Coulomb twin test, and exit",
+        help="instead of the benchmark, run this many Stribeck cases in the setting where "
+        "the workflow's failures were first measured (the independent plant's z axis, the "
+        "paper's PI at 1 kHz for 60 s, the paper's 0.3125 mm encoder, 0.02 V RMS of input "
+        "noise; point-to-point and multi-sine references in turn), each with its Coulomb "
+        "twin test, and exit",
     )
     p.add_argument(
         "--rows",

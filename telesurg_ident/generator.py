@@ -36,7 +36,7 @@ from telesurg_ident.resim import closed_loop
 
 __all__ = ["HIDDEN_EFFECTS", "HiddenCase", "Nuisances", "draw_effect", "make_case"]
 
-#: The identification library's effects (issue's fixed names) and "no effect".
+#: The identification library's effects (the names tools read) and "no effect".
 HIDDEN_EFFECTS = (*EFFECTS, None)
 
 
@@ -102,7 +102,7 @@ class Nuisances:
     mass_mismatch: float = 0.0
     deadzone_mismatch: float = 0.0
 
-    #: The ranges :meth:`draw` draws from (the issue's), in one place.
+    #: The ranges :meth:`draw` draws from (the benchmark's specification), in one place.
     RATES_HZ: ClassVar[tuple[float, ...]] = (100.0, 200.0, 250.0, 500.0, 1000.0)
     DURATION_S: ClassVar[tuple[float, float]] = (20.0, 120.0)
     INPUT_NOISE_V: ClassVar[tuple[float, float]] = (0.0, 0.1)

@@ -10,7 +10,7 @@ quadrature encoder unless stated; deterministic, so identical for every seed):
 
 * 10 s paper sine: tracking RMS paper_pi 92.1 mm, pi_ff 11.3 mm; deadzone time
   paper_pi 0.395 s, pi_ff 0.018 s (pi_ff was 22.1 mm before its feedforward left the
-  deadzone going down on z, issue 12).
+  deadzone going down on z).
 * 41 s paper triangle, tuned_pi: quadrature count error 0 (|offset| 0.14 mm < half a
   count, 0.156 mm); single-channel count error 10 counts, offset 3.19 mm.
 * surgeon reference, 10 s, actuation_latency 0.05 s: RMS tuned_pi 5.25-5.27 mm,
@@ -307,7 +307,7 @@ def feedforward_alone(name: str, p: AxisParams, error_m: float) -> np.ndarray:
 def test_the_feedforward_alone_leaves_the_deadzone_in_both_directions(
     axis: str, direction: float, name: str
 ) -> None:
-    """Issue 12: from rest, one encoder count of error in either direction must move
+    """From rest, one encoder count of error in either direction must move
     the carriage that way, on every axis, by the feedforward alone, through the env's
     float32 action. (The old ``+K3 g`` in both directions gave -4.89 V going down on
     z, inside the 5 V deadzone; an exact ``±deadzone_v`` rounded to float32 gave
