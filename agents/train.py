@@ -97,10 +97,46 @@ def planned_steps(cfg: TrainConfig) -> int:
     return math.ceil(cfg.n_timesteps / chunk) * chunk
 
 
-def make_training_env(cfg: TrainConfig, *, seed: int, n_envs: int | None = None) -> Any:
-    """An SB3 VecEnv of ``cfg``'s env (with the residual wrapper if configured)."""
+#: The env whose copies the batched env steps together (``--batched``).
+BATCHED_ENV_ID = "TeleSurg/LeadScrew-v0"
+
+
+def check_batched(cfg: TrainConfig) -> None:
+    """Refuse a config the batched env cannot train (before anything is written)."""
+    if cfg.env_id != BATCHED_ENV_ID:
+        raise ValueError(
+            f"--batched trains on {BATCHED_ENV_ID}'s batched env, got --env {cfg.env_id}"
+        )
+    if cfg.residual is not None:
+        raise ValueError(
+            f"--batched does not take a residual agent (the config's residual: "
+            f"{cfg.residual}): its wrapper runs a controller per single env"
+        )
+
+
+def make_training_env(
+    cfg: TrainConfig, *, seed: int, n_envs: int | None = None, batched: bool = False
+) -> Any:
+    """An SB3 VecEnv of ``cfg``'s env (with the residual wrapper if configured): SB3's
+    ``make_vec_env`` over ``n_envs`` single envs, or with ``batched`` all of them in one
+    :class:`~agents.vec_env.TeleSurgVecEnv` (one compiled call a step; copy ``i`` is the
+    single env seeded ``seed + i``, as ``make_vec_env``'s env ``i``), with SB3's
+    ``VecMonitor`` for the episode statistics ``Monitor`` gives the single envs."""
     from stable_baselines3.common.env_util import make_vec_env
 
+    n = cfg.n_envs if n_envs is None else n_envs
+    if batched:
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from agents.vec_env import TeleSurgVecEnv
+
+        check_batched(cfg)
+        # No info entries per copy: SB3 reads none, and building them costs more than
+        # the physics at large N (docs/speed.md); the ended copies' terminal
+        # observation and time-limit flag are there regardless.
+        venv = TeleSurgVecEnv(n, info_keys=(), **cfg.env_kwargs)
+        venv.seed(seed)
+        return VecMonitor(venv)
     wrapper = None
     if cfg.residual is not None:
         base, scale, taps = cfg.residual, cfg.residual_scale, cfg.residual_taps
@@ -111,7 +147,7 @@ def make_training_env(cfg: TrainConfig, *, seed: int, n_envs: int | None = None)
 
     return make_vec_env(
         cfg.env_id,
-        n_envs=cfg.n_envs if n_envs is None else n_envs,
+        n_envs=n,
         seed=seed,
         env_kwargs=dict(cfg.env_kwargs),
         wrapper_class=wrapper,
@@ -264,6 +300,7 @@ def train(
     checkpoint_freq: int = 10_000,
     progress_bar: bool = True,
     verbose: int = 0,
+    batched: bool = False,
 ) -> Path:
     """Train (or resume) ``cfg`` with ``seed``; return the path of ``model.zip``.
 
@@ -282,6 +319,11 @@ def train(
         Episodes per evaluation, >= 1 (default 5).
     checkpoint_freq : int
         Env steps between checkpoints, >= 1 (default 10 000); the end is always saved.
+    batched : bool
+        Train on the batched env (:func:`make_training_env`): the same episodes as the
+        ``n_envs`` single envs, stepped in one compiled call (``TeleSurg/LeadScrew-v0``
+        only, no residual agent). The held-out evaluation is the single env's either
+        way.
     """
     import torch
     from stable_baselines3.common.callbacks import CallbackList
@@ -302,6 +344,8 @@ def train(
     ):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+    if batched:
+        check_batched(cfg)
     ckpt_dir = out_dir / "checkpoints"
     found = latest_checkpoint(ckpt_dir)
     if found is not None:
@@ -326,7 +370,7 @@ def train(
     # One seeding block: python, numpy, torch; the envs by their reset seeds.
     set_random_seed(seed)
     torch.set_num_threads(1)
-    env = make_training_env(cfg, seed=seed)
+    env = make_training_env(cfg, seed=seed, batched=batched)
     eval_env = make_training_env(cfg, seed=EVAL_SEED_OFFSET + seed, n_envs=1)
     algo = _algo_class(cfg.algo)
     if found is not None:
@@ -381,12 +425,16 @@ def train(
     )
     remaining = cfg.n_timesteps - done
     if remaining > 0:
-        model.learn(
-            total_timesteps=remaining,
-            callback=callbacks,
-            progress_bar=progress_bar,
-            reset_num_timesteps=found is None,
-        )
+        with warnings.catch_warnings():
+            # The held-out evaluation is the single env's on purpose, also when the
+            # training env is the batched one (SB3 warns that their types differ).
+            warnings.filterwarnings("ignore", message="Training and eval env are not of the same")
+            model.learn(
+                total_timesteps=remaining,
+                callback=callbacks,
+                progress_bar=progress_bar,
+                reset_num_timesteps=found is None,
+            )
     model.logger.close()  # flush and close progress.csv and the TensorBoard writer
     model.save(out_dir / "last_model.zip")
     trained = int(model.num_timesteps)
@@ -407,6 +455,7 @@ def train(
         "config": cfg.as_dict(),
         "config_hash": config_hash(cfg),
         "seed": seed,
+        "batched": batched,
         "n_timesteps": trained,
         "n_timesteps_requested": requested,
         "eval_every_steps": eval_every,

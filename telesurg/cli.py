@@ -164,6 +164,10 @@ def _train(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     gym.make(cfg.env_id, **cfg.env_kwargs).close()
+    if args.batched:
+        from agents.train import check_batched
+
+        check_batched(cfg)
     check_writable(Path(args.out), "--out", directory=True)
     if args.export:
         check_writable(Path(args.export), "--export", directory=True)
@@ -174,6 +178,7 @@ def _train(args: argparse.Namespace) -> int:
         eval_freq=args.eval_freq,
         checkpoint_freq=args.checkpoint_freq,
         progress_bar=not args.no_progress,
+        batched=args.batched,
     )
     print(f"trained {cfg.algo} on {cfg.env_id}: {model}")
     if args.export:
@@ -474,6 +479,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_at_least(1, "steps between checkpoints"),
         default=10000,
         help="steps between checkpoints, rounded up to whole rollouts (default: 10000)",
+    )
+    t.add_argument(
+        "--batched",
+        action="store_true",
+        help="train on the batched env (agents.vec_env.TeleSurgVecEnv: the config's n_envs "
+        "copies stepped in one compiled call) instead of n_envs single envs; the same "
+        "episodes, copy i seeded seed + i. TeleSurg/LeadScrew-v0 only, no residual agent",
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)

@@ -413,3 +413,57 @@ def test_cli_train_rejects_bad_env_kwargs_and_writes_nothing(tmp_path: Path) -> 
     assert rc == 2
     assert not out.exists()
     assert main(["train", "--algo", "sac", "--env-kwarg", "novalue", "--out", str(out)]) == 2
+
+
+# ---------------------------------------------------------- the batched env
+def test_batched_training_envs_step_as_sb3s_single_envs() -> None:
+    """``make_training_env(..., batched=True)`` (the batched env through SB3's
+    ``VecEnv`` adapter and ``VecMonitor``) gives SB3 the observations and rewards of
+    ``make_vec_env``'s single envs, copy for copy, under the same actions."""
+    from agents.train import make_training_env
+
+    cfg = load_config("ppo", ENV_ID, env_kwargs={"reference": "surgeon", "ref_history": 4})
+    single = make_training_env(cfg, seed=11, n_envs=3)
+    batched = make_training_env(cfg, seed=11, n_envs=3, batched=True)
+    np.testing.assert_array_equal(batched.reset(), single.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        a = rng.uniform(-1, 1, size=(3, 1)).astype(np.float32)
+        obs_b, rew_b, done_b, _ = batched.step(a)
+        obs_s, rew_s, done_s, _ = single.step(a)
+        np.testing.assert_array_equal(obs_b, obs_s)
+        np.testing.assert_allclose(rew_b, rew_s, rtol=1e-6)
+        np.testing.assert_array_equal(done_b, done_s)
+    batched.close()
+    single.close()
+
+
+def test_cli_trains_on_the_batched_env(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cfg = tiny_sac(tmp_path, residual=None)
+    rc = main(
+        ["train", "--algo", "sac", "--config", str(cfg), "--out", str(out), "--batched"]
+        + ["--steps", "200", "--eval-freq", "100", "--no-progress"]
+    )
+    assert rc == 0 and (out / "model.zip").is_file()
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["batched"] is True and meta["n_timesteps"] == 200
+
+
+def test_cli_batched_training_refuses_a_residual_agent_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    rc = main(
+        ["train", "--algo", "sac", "--config", str(tiny_sac(tmp_path)), "--out", str(out)]
+        + ["--batched", "--steps", "10"]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--batched does not take a residual agent" in err[0]
+    assert not out.exists()
+    rc = main(
+        ["train", "--algo", "sac", "--env", "TeleSurg/Arm4DOF-v0", "--out", str(out)]
+        + ["--batched"]
+    )
+    assert rc == 2 and "--batched trains on TeleSurg/LeadScrew-v0" in capsys.readouterr().err
+    assert not out.exists()
