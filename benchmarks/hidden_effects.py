@@ -278,7 +278,7 @@ def judged(d: Diagnoser) -> dict:
         "singles": [index[id(r)] for r in d._singles],
         "nominal": strip(d.nominal_),
         "axis": d.base_params.name,
-        "encoder_error": bool(d.encoder_ and d.encoder_.get("present")),
+        "encoder_error": bool(d.encoder_ is not None and d.encoder_.present),
     }
 
 

@@ -38,12 +38,12 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.simulator import AxisSimulator, Replay
 from telesurg_ident.data import DataError, Recording, Undecidable, check_plausible, validate
+from telesurg_ident.encoder import EncoderTest, encoder_test
 from telesurg_ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg_ident.models import (
     CANDIDATES,
@@ -126,6 +126,10 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "fit_loss_power": (1.0, 2.0, True, True, False),
     # a probability
     "encoder_p_value": (0.0, 1.0, True, True, False),
+    # counts of coasting: none expected decides nothing
+    "encoder_min_expected_counts": (0.0, math.inf, False, False, False),
+    # a share of the expected coasting; above 1 a quadrature encoder would be "present"
+    "encoder_present_share": (0.0, 1.0, False, True, False),
     "still_m_s": (0.0, math.inf, True, False, False),
 }
 
@@ -484,7 +488,11 @@ class Diagnoser:
             # is judged with it, and the effects are what is left.
             recs = [recording] if self._shared else [fit_rec, ho_rec]
             pre = self._encoder_test(recs, nominal)
-            if pre.get("present") and pre.get("p_value", 1.0) < self.settings.encoder_p_value:
+            if (
+                pre.present
+                and pre.p_value is not None
+                and pre.p_value < self.settings.encoder_p_value
+            ):
                 self._single_channel_res = min(encoder_resolution(r.x) or 5e-6 for r in recs)
 
         single_theta: dict[str, dict[str, float]] = {}
@@ -772,7 +780,7 @@ class Diagnoser:
         fit = (self.extended_ if model == "extended" else self.nominal_)["fit"]
         phys = physical(fit.beta, "paper", fit.theta)
         effects = effects_of(fit)
-        if model == "extended" and self.encoder_ is not None and self.encoder_.get("present"):
+        if model == "extended" and self.encoder_ is not None and self.encoder_.present:
             effects.append(EncoderDirectionError())
         return axis_params(self.base_params, phys, fit.theta["deadzone_v"]), effects
 
@@ -1214,68 +1222,9 @@ class Diagnoser:
     def _signals(self, recording: Recording, fit: Fit | None = None) -> Signals:
         return self._with_model(self._raw_signals(recording), fit)
 
-    def _coasting_travel(self, rec: Recording, fit: Fit) -> tuple[float, float]:
-        """Travel (m) the model expects the carriage to coast on after each reversal of
-        the command while it moves, and the travel the record shows going on the old
-        way (a single-channel encoder counts it backwards instead). The expectation is
-        ``fit``'s own motion in the simulator (an extended model's friction stops the
-        carriage sooner, its dead time later), started at each reversal from where the
-        record says the carriage is."""
-        u, x = rec.u, rec.x
-        flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
-        back = max(2, int(round(0.02 / rec.dt)))  # speed before: over the last 20 ms
-        window = max(3, int(round(6 * fit.theta["tau_s"] / rec.dt)))
-        keep = []
-        for k in flips:
-            if k <= back or k + window >= u.size:
-                continue
-            v0 = (x[k] - x[k - back]) / (back * rec.dt)  # causal: not smeared by the flip
-            if v0 * u[k - 1] > 0 and abs(v0) >= 1e-2:
-                keep.append((int(k), math.copysign(1.0, v0)))
-        if not keep:
-            return 0.0, 0.0
-        motion = self._simulator(fit, rec.dt).replay(
-            u, x0_m=float(x[0]), x_meas_m=x, anchors=np.array([k for k, _ in keep])
-        )
-        expected = observed = 0.0
-        for k, d in keep:
-            sim = (motion.x[k + 1 : k + window] - x[k]) * d
-            expected += max(0.0, float(np.max(sim)))
-            seg = (x[k : k + window] - x[k]) * d
-            observed += max(0.0, float(np.max(seg)))
-        return expected, observed
-
-    def _encoder_test(self, recs: list[Recording], fit: Fit) -> dict[str, Any]:
-        """After each reversal of the command while the carriage moves, does the
-        measured position go on the old way for the coasting the model predicts (the
-        extended model: its friction stops the carriage sooner, its dead time later)?
-        Counted in the record's own encoder counts (its smallest step; 5 um when the
-        readings are not quantised)."""
-        res = min(encoder_resolution(r.x) or 5e-6 for r in recs)
-        expected = observed = 0.0
-        for rec in recs:
-            e, o = self._coasting_travel(rec, fit)
-            expected += e / res
-            observed += o / res
-        if expected < 4:
-            return {
-                "decided": False,
-                "present": None,
-                "expected_counts": expected,
-                "observed_counts": observed,
-                "reason": "too few reversals of the command while moving: the data cannot decide",
-            }
-        # A quadrature encoder shows most of the expected coasting, the single-channel
-        # one next to none: the threshold sits between.
-        present = observed < 0.4 * expected
-        p_value = float(stats.poisson.cdf(observed, 0.5 * expected)) if present else 1.0
-        return {
-            "decided": True,
-            "present": bool(present),
-            "expected_counts": expected,
-            "observed_counts": observed,
-            "p_value": p_value,
-        }
+    def _encoder_test(self, recs: list[Recording], fit: Fit) -> EncoderTest:
+        """:func:`telesurg_ident.encoder.encoder_test` of ``fit``'s own simulator."""
+        return encoder_test(recs, fit, self._simulator, self.settings)
 
     def _effects_list(self) -> list[dict[str, Any]]:
         """Best first: the fitted effects (a pair's members by their own held-out gain),
@@ -1299,13 +1248,15 @@ class Diagnoser:
                         ),
                     }
                 )
-        if self.encoder_ is not None and self.encoder_.get("present"):
+        if self.encoder_ is not None and self.encoder_.present:
             out.append(
                 {
                     "name": "encoder_direction_error",
                     "params": {},
-                    "p_value": self.encoder_["p_value"],
-                    "evidence": {k: v for k, v in self.encoder_.items() if k != "present"},
+                    "p_value": self.encoder_.p_value,
+                    "evidence": {
+                        k: v for k, v in self.encoder_.as_dict().items() if k != "present"
+                    },
                 }
             )
         return out
@@ -1466,7 +1417,7 @@ class Diagnoser:
                 {"effect": k, "reason": v} for k, v in sorted(self.undecidable_.items())
             ],
             "excitation": None if self.excitation_ is None else self.excitation_.summary(),
-            "encoder_test": self.encoder_,
+            "encoder_test": None if self.encoder_ is None else self.encoder_.as_dict(),
             "nested": getattr(self, "nested_", None),
             "warnings": list(self.warnings_),
         }

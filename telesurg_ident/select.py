@@ -140,6 +140,16 @@ class Settings:
     #: nominal's expectation is itself a model, so only overwhelming evidence changes
     #: the models that are judged; the final test, on the extended model, reports it.
     encoder_p_value: float = 1e-6
+    #: The encoder test decides nothing when the model expects fewer counts of coasting
+    #: after the reversals than this in all (a few reversals while moving slowly): a
+    #: Poisson count of 2 against an expectation of 4 is no evidence either way.
+    encoder_min_expected_counts: float = 4.0
+    #: The record's single-channel encoder is present when the coasting it shows is under
+    #: this share of what the model expects: a quadrature encoder shows most of it (the
+    #: model's friction and lag are estimates, so not all), the single-channel one next
+    #: to none (it counts the coasting backwards). The Poisson test's mean is half the
+    #: expectation, so a present verdict at 0.4 is still judged by its p-value.
+    encoder_present_share: float = 0.4
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3

@@ -442,8 +442,10 @@ def test_cli_trains_on_the_batched_env(tmp_path: Path) -> None:
     out = tmp_path / "run"
     cfg = tiny_sac(tmp_path, residual=None)
     rc = main(
-        ["train", "--algo", "sac", "--config", str(cfg), "--out", str(out), "--batched"]
-        + ["--steps", "200", "--eval-freq", "100", "--no-progress"]
+        [
+            *("train", "--algo", "sac", "--config", str(cfg), "--out", str(out), "--batched"),
+            *("--steps", "200", "--eval-freq", "100", "--no-progress"),
+        ]
     )
     assert rc == 0 and (out / "model.zip").is_file()
     meta = json.loads((out / "agent.json").read_text())
@@ -455,15 +457,16 @@ def test_cli_batched_training_refuses_a_residual_agent_and_writes_nothing(
 ) -> None:
     out = tmp_path / "run"
     rc = main(
-        ["train", "--algo", "sac", "--config", str(tiny_sac(tmp_path)), "--out", str(out)]
-        + ["--batched", "--steps", "10"]
+        [
+            *("train", "--algo", "sac", "--config", str(tiny_sac(tmp_path)), "--out", str(out)),
+            *("--batched", "--steps", "10"),
+        ]
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--batched does not take a residual agent" in err[0]
     assert not out.exists()
     rc = main(
-        ["train", "--algo", "sac", "--env", "TeleSurg/Arm4DOF-v0", "--out", str(out)]
-        + ["--batched"]
+        ["train", "--algo", "sac", "--env", "TeleSurg/Arm4DOF-v0", "--out", str(out), "--batched"]
     )
     assert rc == 2 and "--batched trains on TeleSurg/LeadScrew-v0" in capsys.readouterr().err
     assert not out.exists()

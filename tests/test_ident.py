@@ -158,21 +158,11 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
     ("effect", "seed", "encoder", "check"),
     [
         # The clean generator (no nuisances: the paper's z axis and PI at 1 kHz, 60 s).
-        # Regressions of this version against the previous one, measured (strict: they
-        # fail the run once they pass again): on z, a Coulomb fit whose weight term
-        # comes out off is switched to asymmetric friction by the weight check; the
-        # Stribeck bump and the current limit's value are no longer refined by a
-        # nonlinear least squares on the simulated travel (breakaway 1.10 V for 2.97;
-        # limit 12.0 A for 10.3).
-        pytest.param(
-            "coulomb_friction",
-            1000,
-            "paper",
-            ("level_v", 0.3),
-            marks=pytest.mark.xfail(
-                strict=True, reason="named right, level 2.54 V for 2.86 V (tolerance 0.3)"
-            ),
-        ),
+        # A known miss, measured (strict: it fails the run once it passes again): the
+        # Stribeck bump is not refined far enough by the polish on the simulated
+        # travel. (The Coulomb level of 1000 and the current limit of 1005, xfails of
+        # the same kind once, are recovered within their tolerances on this code.)
+        ("coulomb_friction", 1000, "paper", ("level_v", 0.3)),
         pytest.param(
             "stribeck_friction",
             1001,
@@ -185,15 +175,7 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
         ("asymmetric_friction", 1002, "paper", ("negative_v", 0.3)),
         ("transport_delay", 1003, "paper", ("delay_s", 0.003)),
         ("position_dependent_friction", 1004, "fine", ("center_m", 0.006)),
-        pytest.param(
-            "current_limit",
-            1005,
-            "fine",
-            ("limit_a", 1.0),
-            marks=pytest.mark.xfail(
-                strict=True, reason="limit 12.0 A for 10.3 A: on its grid, not polished"
-            ),
-        ),
+        ("current_limit", 1005, "fine", ("limit_a", 1.0)),
         ("encoder_direction_error", 1006, "paper", None),
     ],
 )
@@ -737,6 +719,8 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
         "polish_per_vertex": 1,
         "polish_evaluations": 1,
         "encoder_p_value": 1.0,
+        "encoder_min_expected_counts": 1e9,
+        "encoder_present_share": 1.0,
         "still_m_s": 10.0,
     }
     assert set(extreme) | set(bench.RESCORE_FIELDS) == {f.name for f in fields(Settings)}
