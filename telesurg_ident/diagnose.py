@@ -130,6 +130,12 @@ _SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "encoder_min_expected_counts": (0.0, math.inf, False, False, False),
     # a share of the expected coasting; above 1 a quadrature encoder would be "present"
     "encoder_present_share": (0.0, 1.0, False, True, False),
+    # a share of the input's variance; 1 would refuse every law but an exact one
+    "input_min_r2": (0.0, 1.0, True, True, False),
+    # an autocorrelation's magnitude
+    "input_max_residual_correlation": (0.0, 1.0, True, True, False),
+    "input_exact_v": (0.0, math.inf, True, False, False),
+    "input_off_min_s": (0.0, math.inf, True, False, False),
     "still_m_s": (0.0, math.inf, True, False, False),
 }
 
@@ -1131,7 +1137,7 @@ class Diagnoser:
     def _input(self, rec: Recording) -> InputEstimate:
         if self.input_model == "recorded":
             return InputEstimate(rec.u, "recorded", input_noise_v(rec.u), reason="as asked")
-        est = reconstruct_input(rec, supply_v=self.base_params.supply_v)
+        est = reconstruct_input(rec, settings=self.settings, supply_v=self.base_params.supply_v)
         if self.input_model == "loop_law" and est.method != "loop_law":
             # (The reason is written for 'auto', which then goes on with u as recorded.)
             why = est.reason.split(": the recorded input is used")[0].split(": used as")[0]

@@ -25,18 +25,13 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from telesurg_ident.data import Recording
+from telesurg_ident.select import Settings
 
 __all__ = ["InputEstimate", "input_noise_v", "reconstruct_input"]
 
-#: The loop law must leave a residual this close to white (|lag-1 autocorrelation|):
-#: a law that misses part of the controller leaves a correlated residual.
-MAX_RESIDUAL_CORRELATION = 0.3
-#: ... and explain this share of the input's variance.
-MIN_R2 = 0.99
-#: Below this residual (V) the recorded input is already exact: it is used as it is.
-EXACT_V = 1e-4
-#: A stretch of at least this long with a zero command is the PWM switched off (s).
-OFF_MIN_S = 0.05
+# The thresholds that decide between the loop law and the recorded input are fields of
+# :class:`~telesurg_ident.select.Settings`, with their reasons: ``input_min_r2``,
+# ``input_max_residual_correlation``, ``input_exact_v`` and ``input_off_min_s``.
 
 
 @dataclass(frozen=True)
@@ -116,6 +111,7 @@ def reconstruct_input(
     supply_v: float,
     kp_v_m: float | None = None,
     ki_v_m_s: float | None = None,
+    settings: Settings | None = None,
 ) -> InputEstimate:
     """The input to identify with: the loop law's output where it explains the record,
     else the recorded input (see the module's description).
@@ -129,7 +125,10 @@ def reconstruct_input(
     kp_v_m, ki_v_m_s : float, optional
         The PI's gains when known (from the recording's controller or the user);
         otherwise fitted.
+    settings : Settings, optional
+        The thresholds (default :class:`~telesurg_ident.select.Settings`).
     """
+    settings = Settings() if settings is None else settings
     u = np.asarray(rec.u, dtype=np.float64)
     sigma0 = input_noise_v(u)
     ctrl = rec.controller or {}
@@ -140,7 +139,7 @@ def reconstruct_input(
             u, "recorded", sigma0, reason="no reference column: the loop law is unknown"
         )
     dt = rec.dt
-    min_len = max(3, int(round(OFF_MIN_S / dt)))
+    min_len = max(3, int(round(settings.input_off_min_s / dt)))
     off = _off_runs(u, max(4.0 * sigma0, 1e-9), min_len)
     sat = np.abs(u) >= 0.97 * supply_v
     best: InputEstimate | None = None
@@ -186,7 +185,9 @@ def reconstruct_input(
         return InputEstimate(
             u, "recorded", sigma0, reason="too few unsaturated samples to fit a loop law"
         )
-    if (best.r2 is not None and best.r2 < MIN_R2) or abs(best_rho) > MAX_RESIDUAL_CORRELATION:
+    if (best.r2 is not None and best.r2 < settings.input_min_r2) or abs(
+        best_rho
+    ) > settings.input_max_residual_correlation:
         return InputEstimate(
             u,
             "recorded",
@@ -204,7 +205,7 @@ def reconstruct_input(
                 "it is"
             ),
         )
-    if best.noise_rms_v < EXACT_V:
+    if best.noise_rms_v < settings.input_exact_v:
         return InputEstimate(
             u,
             "recorded",

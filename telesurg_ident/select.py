@@ -150,6 +150,23 @@ class Settings:
     #: to none (it counts the coasting backwards). The Poisson test's mean is half the
     #: expectation, so a present verdict at 0.4 is still judged by its p-value.
     encoder_present_share: float = 0.4
+    #: The recorded input is replaced by the loop law's output (errors-in-variables by
+    #: the loop's structure, :mod:`telesurg_ident.inputs`) only where the law explains
+    #: this share of the input's variance: a PI law that misses part of the controller
+    #: (an anti-windup, another structure) explains less, and its output is not the
+    #: command.
+    input_min_r2: float = 0.99
+    #: ... and leaves a residual this close to white (its |lag-1 autocorrelation|): a
+    #: law that misses part of the controller leaves a correlated residual, which is
+    #: then not the input's noise.
+    input_max_residual_correlation: float = 0.3
+    #: Below this residual (V) the recorded input is already exact (a logged command,
+    #: not a measured one) and is used as it is: the law would only add its round-off.
+    input_exact_v: float = 1e-4
+    #: A stretch at least this long with a zero command is the PWM switched off (s),
+    #: after which the PI's integrator restarts (five periods of the paper's 100 Hz
+    #: loop; a zero crossing of a running command lasts one sample).
+    input_off_min_s: float = 0.05
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3

@@ -721,6 +721,10 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
         "encoder_p_value": 1.0,
         "encoder_min_expected_counts": 1e9,
         "encoder_present_share": 1.0,
+        "input_min_r2": 1.0,
+        "input_max_residual_correlation": 0.0,
+        "input_exact_v": 100.0,
+        "input_off_min_s": 1e6,
         "still_m_s": 10.0,
     }
     assert set(extreme) | set(bench.RESCORE_FIELDS) == {f.name for f in fields(Settings)}

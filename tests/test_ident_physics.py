@@ -241,6 +241,27 @@ def test_noise_on_the_recorded_input_is_removed_through_the_loop_law(
     assert np.sqrt(np.mean((est.u - clean)[np.abs(clean) > 1.0] ** 2)) < 0.1 * noise_v
 
 
+def test_the_loop_laws_thresholds_are_the_settings(pi_record: Recording) -> None:
+    """The thresholds that choose between the loop law and the recorded input are
+    :class:`~telesurg_ident.select.Settings` fields: a law must explain
+    ``input_min_r2`` of the input's variance (all of it, against noise, never) and leave
+    a residual within ``input_max_residual_correlation`` of white; below
+    ``input_exact_v`` the record is used as it is."""
+    from telesurg_ident.select import Settings
+
+    noisy = replace(
+        pi_record, u=pi_record.u + np.random.default_rng(1).normal(0, 0.02, pi_record.n)
+    )
+    assert reconstruct_input(noisy, supply_v=13.8).method == "loop_law"
+    for strict in (
+        Settings(input_min_r2=1.0),
+        Settings(input_max_residual_correlation=0.0),
+        Settings(input_exact_v=1.0),
+    ):
+        est = reconstruct_input(noisy, supply_v=13.8, settings=strict)
+        assert est.method == "recorded" and np.array_equal(est.u, noisy.u)
+
+
 def test_a_p_only_loop_and_a_record_without_reference() -> None:
     case = make_case(
         4,
