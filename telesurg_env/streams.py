@@ -11,7 +11,7 @@ A stream's generator is the one numpy builds from the stream's
 Only the way there is quicker: numpy builds one seed sequence at a time (about 20 us
 each, a third of the batched env's reset wave at 1024 copies), so the seed sequences
 of many episodes' streams are mixed together by one compiled loop (:func:`_mix_pools`,
-numpy's ``SeedSequence`` algorithm, checked against numpy in ``tests/test_streams.py``),
+numpy's ``SeedSequence`` algorithm, checked against numpy in ``tests/env/test_streams.py``),
 and each generator is seeded from its precomputed words.
 """
 

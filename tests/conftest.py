@@ -1,4 +1,7 @@
-"""Shared pytest configuration.
+"""Shared pytest configuration, for the tests of every layer (``tests/env``: the plant,
+sensors, links and envs; ``tests/control``: controllers, predictors and training;
+``tests/board``: metrics, floors, the leaderboard and the reproduction; ``tests/ident``:
+the identification; ``tests/cli``: the command line and the wheel).
 
 The SDL drivers are set before anything can import pygame (the ``human`` render mode
 imports it lazily), so no test ever opens a window or an audio device.
@@ -7,6 +10,7 @@ imports it lazily), so no test ever opens a window or an audio device.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 os.environ["SDL_VIDEODRIVER"] = "dummy"
@@ -18,6 +22,10 @@ from hypothesis import settings
 from hypothesis.configuration import set_hypothesis_home_dir
 
 import telesurg_env  # noqa: F401  (registers the environments)
+
+# The tests live in one folder per layer (env, control, board, ident, cli); their shared
+# helpers (``helpers.py``) beside this file.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 @pytest.fixture

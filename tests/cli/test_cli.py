@@ -15,7 +15,7 @@ import pytest
 from telesurg.cli import main
 from telesurg.leaderboard import AGENT_DIR
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str], command: str) -> str:

@@ -16,7 +16,22 @@ import telesurg_env  # noqa: F401
 from agents.config import ALGOS, CONFIG_DIR, ZOO_ALGO_NAMES, ConfigError, load_config
 
 ENV_ID = "TeleSurg/LeadScrew-v0"
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(autouse=True)
+def _gymnasiums_own_time_limit() -> object:
+    """Importing rl_zoo3 replaces gymnasium's ``TimeLimit`` with its own for the whole
+    process (``rl_zoo3.gym_patches``: it adds ``info["TimeLimit.truncated"]``). Put
+    gymnasium's back after each test here, so that the tests comparing the envs' info
+    dicts (the batched env against single envs) see gymnasium's wrapper whatever ran
+    before them in the same worker."""
+    import gymnasium.wrappers
+    import gymnasium.wrappers.common
+
+    saved = (gymnasium.wrappers.TimeLimit, gymnasium.wrappers.common.TimeLimit)
+    yield
+    gymnasium.wrappers.TimeLimit, gymnasium.wrappers.common.TimeLimit = saved
 
 
 @pytest.mark.parametrize(("algo", "name"), [*((a, a) for a in ALGOS), ("sac", "sac_ridge")])

@@ -16,7 +16,7 @@ from pathlib import Path
 from agents.config import ALGOS, load_config
 from telesurg.leaderboard import available_controllers
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: What the wheel is not built from (and what would be slow to copy).
 IGNORE = shutil.ignore_patterns(
     ".git",

@@ -17,7 +17,7 @@ from telesurg_ident.data import DataError, Recording, load_recording
 from telesurg_ident.diagnose import Diagnoser, NotFittedError
 from telesurg_ident.generator import HiddenCase, Nuisances, make_case
 
-EMPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "emps"
+EMPS = Path(__file__).resolve().parents[3] / "shared" / "data" / "emps"
 needs_emps = pytest.mark.skipif(
     not (EMPS / "DATA_EMPS.mat").is_file(),
     reason=f"EMPS benchmark data not found: expected {EMPS / 'DATA_EMPS.mat'} "
@@ -471,7 +471,7 @@ def _bench() -> ModuleType:
     """``benchmarks/hidden_effects.py`` as a module (it is a script, not a package)."""
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hidden_effects.py"
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "hidden_effects.py"
     spec = importlib.util.spec_from_file_location("hidden_effects_bench", path)
     assert spec is not None and spec.loader is not None
     bench = importlib.util.module_from_spec(spec)
