@@ -79,7 +79,7 @@ def _demo(args: argparse.Namespace) -> int:
     for flag, value in (("--amplitude-mm", args.amplitude_mm), ("--duration-s", args.duration_s)):
         if not math.isfinite(value):
             raise ValueError(f"{flag} must be a finite number, got {value!r}")
-    check_writable(Path(args.out), "--out", directory=True)
+    check_writable(args.out, "--out", directory=True)
     res = run_demo(
         Path(args.out),
         axis=args.axis,
@@ -105,7 +105,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         )
     if args.variants is not None and not args.variants.strip(" ,"):
         raise ValueError("--variants is empty; give comma-separated names, or leave it out for all")
-    check_writable(Path(args.out), "--out", directory=True)
+    check_writable(args.out, "--out", directory=True)
     variants = args.variants.split(",") if args.variants else None
     res = reproduce(
         Path(args.out),
@@ -130,6 +130,8 @@ def _parse_env_kwargs(items: list[str]) -> dict:
         if "=" not in item:
             raise ValueError(f"--env-kwarg must be KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
+        if not key.strip():
+            raise ValueError(f"--env-kwarg must be KEY=VALUE, got {item!r}")
         try:
             out[key.strip()] = yaml.safe_load(value)
         except yaml.YAMLError as exc:
@@ -168,9 +170,9 @@ def _train(args: argparse.Namespace) -> int:
         from agents.train import check_batched
 
         check_batched(cfg)
-    check_writable(Path(args.out), "--out", directory=True)
+    check_writable(args.out, "--out", directory=True)
     if args.export:
-        check_writable(Path(args.export), "--export", directory=True)
+        check_writable(args.export, "--export", directory=True)
     model = train(
         cfg,
         seed=args.seed,
@@ -260,7 +262,7 @@ def _leaderboard(args: argparse.Namespace) -> int:
         if skipped:
             reason = skipped[0].removeprefix("skipping agent ")
             raise ValueError(f"--agent {reason} (a .zip saved by stable-baselines3)")
-    check_writable(Path(args.out), "--out", directory=True)
+    check_writable(args.out, "--out", directory=True)
     path = run_leaderboard(
         Path(args.out),
         agent_dir=agent_dir,
@@ -298,7 +300,7 @@ def _diagnose(args: argparse.Namespace) -> int:
     # Every output is checked before any work: a fit of a minute must not end on an
     # unwritable path.
     if args.json:
-        check_writable(Path(args.json), "--json", directory=False)
+        check_writable(args.json, "--json", directory=False)
         for name, given in (("DATA", args.data), ("--validate", args.validate)):
             if (
                 given
@@ -307,7 +309,7 @@ def _diagnose(args: argparse.Namespace) -> int:
             ):
                 raise ValueError(f"--json {args.json} is the {name} file: it would overwrite it")
     if args.report:
-        check_writable(Path(args.report), "--report", directory=True)
+        check_writable(args.report, "--report", directory=True)
     axis = paper_axis(args.axis)
     rec = load_recording(args.data)
     val = None
@@ -434,7 +436,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_reproduce)
     t = sub.add_parser(
         "train",
-        help="train a stable-baselines3 agent (PPO, SAC, TD3; residual on a classic controller)",
+        help="train a stable-baselines3 agent (PPO, SAC, TD3, RecurrentPPO; residual on a "
+        "classic controller)",
         description="Train an agent with the hyperparameters of configs/<algo>.yml (RL Zoo "
         "layout) on a TeleSurg env. Writes checkpoints, CSV and TensorBoard logs and held-out "
         "evaluations to --out; started again with the same --out it resumes from the last "
@@ -537,7 +540,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="parallel training envs per trial (default: the config's)",
     )
-    tu.add_argument("--seed", type=_SEED, default=0, help="training seed of every trial")
+    tu.add_argument(
+        "--seed", type=_SEED, default=0, help="training seed of every trial, >= 0 (default: 0)"
+    )
     tu.add_argument(
         "--n-startup-trials",
         type=_int_at_least(0, "random trials before TPE and pruning"),
@@ -546,7 +551,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: %(default)s)",
     )
     tu.add_argument(
-        "--env-kwarg", action="append", default=[], metavar="KEY=VALUE", help="env kwarg"
+        "--env-kwarg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env keyword argument of every trial, VALUE parsed as YAML (repeatable), e.g. "
+        "command_latency_s=0.25",
     )
     tu.add_argument(
         "--ray-address",
@@ -724,7 +734,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--report", default=None, help="write diagnosis.md and PNG plots to this folder"
     )
     dg.set_defaults(func=_diagnose)
-    for sp in (d, r, t, lb, dg):
+    for sp in (d, r, t, tu, lb, dg):
         sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug_help)
         sp.set_defaults(command_parser=sp)  # its usage errors name the subcommand
     return p
@@ -776,6 +786,9 @@ def main(argv: list[str] | None = None) -> int:
                 traceback.print_exc()
             else:
                 text = " ".join(str(err).split()) or type(err).__name__
+                # gymnasium.make appends where the error came from and every kwarg; the
+                # message already names the argument and its range.
+                text = re.sub(r" was raised from the environment creator for .*$", "", text)
                 print(f"{where}: error: {text}", file=sys.stderr)
             return 2
 

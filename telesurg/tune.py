@@ -297,8 +297,17 @@ def check_storage(storage: str) -> None:
         raise ValueError(
             f"--storage must be a database URL such as sqlite:///study.db, got {storage!r}"
         )
+    if storage in ("sqlite://", "sqlite:///:memory:") or storage.startswith("sqlite:///:memory:"):
+        # An in-memory study is gone when the command ends: re-running could not
+        # continue it (the study is meant to outlive one run).
+        raise ValueError(
+            f"--storage {storage}: an in-memory database keeps nothing; give a file, e.g. "
+            "sqlite:///runs/tune.db"
+        )
     if storage.startswith("sqlite:///"):
-        path = Path(storage[len("sqlite:///") :])
+        path = Path(storage[len("sqlite:///") :].split("?", 1)[0])
+        if path.is_dir():
+            raise ValueError(f"--storage {storage}: {path} is a folder, not a database file")
         parent = path.parent if str(path.parent) else Path(".")
         if not parent.is_dir():
             raise ValueError(f"--storage {storage}: folder {parent} does not exist")
@@ -373,7 +382,7 @@ def run_tune(
     try:
         import optuna
     except ImportError:
-        raise ValueError("telesurg tune needs Optuna: pip install -e '.[tune]'") from None
+        raise ValueError("Optuna is not installed: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     from sqlalchemy.exc import SQLAlchemyError
 

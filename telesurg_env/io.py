@@ -49,10 +49,15 @@ def atomic_write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[
         raise
 
 
-def check_writable(path: Path, flag: str, *, directory: bool) -> None:
+def check_writable(path: Path | str, flag: str, *, directory: bool) -> None:
     """Fail now, not after the work, if ``path`` cannot be written: a ``ValueError``
     naming ``flag`` (the command line's option) and the reason. ``directory``: ``path``
-    is a folder to write into (it may not exist yet)."""
+    is a folder to write into (it may not exist yet). An empty string is refused (as a
+    ``Path`` it would be the current folder)."""
+    if isinstance(path, str):
+        if not path.strip():
+            raise ValueError(f"{flag} must not be empty")
+        path = Path(path)
     if directory:
         if path.exists() and not path.is_dir():
             raise ValueError(f"{flag} {path}: exists and is not a folder")

@@ -470,3 +470,21 @@ def test_cli_batched_training_refuses_a_residual_agent_and_writes_nothing(
     )
     assert rc == 2 and "--batched trains on TeleSurg/LeadScrew-v0" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cli_train_refuses_an_empty_out_and_an_empty_env_kwarg_key(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--out ""`` would be the current folder (it was: the run landed there), and
+    ``=3`` has no key; a bad value's message ends with the argument's range, without
+    gymnasium's list of every keyword argument."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--algo", "ppo", "--out", "", "--steps", "10"]) == 2
+    assert "--out must not be empty" in capsys.readouterr().err
+    assert main(["train", "--algo", "ppo", "--env-kwarg", "=3", "--out", "run"]) == 2
+    assert "--env-kwarg must be KEY=VALUE, got '=3'" in capsys.readouterr().err
+    bad = ["train", "--algo", "ppo", "--env-kwarg", "command_latency_s=abc", "--out", "run"]
+    assert main(bad) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith("got 'abc'")
+    assert list(tmp_path.iterdir()) == []

@@ -145,3 +145,41 @@ def test_trials_run_as_ray_tasks(tmp_path: Path) -> None:
     assert code == 0
     study = optuna.load_study(study_name="r", storage=f"sqlite:///{db}")
     assert len(study.trials) == 2
+
+
+@pytest.mark.parametrize(
+    ("storage", "says"),
+    [
+        ("sqlite:///:memory:", "an in-memory database keeps nothing"),
+        ("sqlite://", "an in-memory database keeps nothing"),
+    ],
+)
+def test_a_storage_that_keeps_nothing_is_refused(
+    storage: str, says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main([*BASE, "--storage", storage, *TINY])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and says in err[0]
+
+
+def test_a_storage_that_is_a_folder_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main([*BASE, "--storage", f"sqlite:///{tmp_path}", *TINY])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "is a folder, not a database file" in err[0]
+
+
+def test_tune_takes_debug_and_refuses_unknown_options_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Like every subcommand: an unknown option is a usage error naming tune (it was an
+    AttributeError traceback), and --debug shows the traceback of a bad input."""
+    db = f"sqlite:///{tmp_path}/t.db"
+    code = main([*BASE, "--storage", db, "--bogus", *TINY])
+    err = capsys.readouterr().err
+    assert code == 2 and "telesurg tune: error: unrecognized arguments: --bogus" in err
+    assert "Traceback" not in err
+    code = main([*BASE, "--storage", "notaurl", "--debug", *TINY])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" in err and "--storage must be a database URL" in err
