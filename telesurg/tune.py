@@ -20,7 +20,7 @@ server URL for a real cluster).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -259,7 +259,7 @@ def _study(storage: str, study_name: str, settings: TuneSettings, *, create: boo
         n_warmup_steps=settings.n_evaluations // 3,
     )
     if create:
-        return optuna.create_study(
+        study = optuna.create_study(
             study_name=study_name,
             storage=storage,
             load_if_exists=True,
@@ -267,7 +267,37 @@ def _study(storage: str, study_name: str, settings: TuneSettings, *, create: boo
             sampler=sampler,
             pruner=pruner,
         )
+        _check_same_settings(study, study_name, storage, settings)
+        return study
     return optuna.load_study(study_name=study_name, storage=storage, sampler=sampler, pruner=pruner)
+
+
+def _settings_record(settings: TuneSettings) -> dict[str, Any]:
+    """``settings`` as the study stores them (JSON values; the env kwargs a mapping)."""
+    import json
+
+    raw = {**asdict(settings), "env_kwargs": dict(settings.env_kwargs)}
+    return json.loads(json.dumps(raw, default=str, sort_keys=True))
+
+
+def _check_same_settings(study: Any, study_name: str, storage: str, settings: TuneSettings) -> None:
+    """A study's trials are compared with each other, so a study continues only with
+    the settings it was made with (the algorithm, env, budget...): the first run stores
+    them, and a later run with others is refused before any trial (another algorithm's
+    hyperparameters fail in every trial; another env's scores are not comparable)."""
+    record = _settings_record(settings)
+    stored = study.user_attrs.get("settings")
+    if stored is None:
+        study.set_user_attr("settings", record)
+        return
+    differ = sorted(k for k in set(stored) | set(record) if stored.get(k) != record.get(k))
+    if differ:
+        was = ", ".join(f"{k}={stored.get(k)!r}" for k in differ)
+        now = ", ".join(f"{k}={record.get(k)!r}" for k in differ)
+        raise ValueError(
+            f"study {study_name!r} in {storage} was made with {was}; this run asks for "
+            f"{now}: continue it with its own settings, or give another --study-name"
+        )
 
 
 def finished_trials(study: Any) -> int:

@@ -183,3 +183,24 @@ def test_tune_takes_debug_and_refuses_unknown_options_in_one_line(
     code = main([*BASE, "--storage", "notaurl", "--debug", *TINY])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" in err and "--storage must be a database URL" in err
+
+
+def test_a_study_continues_only_with_the_settings_it_was_made_with(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Another algorithm's hyperparameters fail in every trial of a stored study (it
+    exited 0 with a traceback per trial), and another env's scores are not comparable:
+    the first run stores its settings, a run with others is refused in one line before
+    any trial, and the same settings continue it."""
+    from telesurg.tune import TuneSettings, _study
+
+    db = f"sqlite:///{tmp_path}/t.db"
+    made = _study(db, "s", TuneSettings(algo="ppo", steps=100), create=True)
+    assert made.user_attrs["settings"]["algo"] == "ppo"
+    _study(db, "s", TuneSettings(algo="ppo", steps=100), create=True)  # the same: continues
+    with pytest.raises(ValueError, match=r"was made with algo='ppo'; this run asks for algo='sac'"):
+        _study(db, "s", TuneSettings(algo="sac", steps=100), create=True)
+    code = main([*BASE[:2], "sac", *BASE[3:], "--storage", db, "--steps", "100"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "give another --study-name" in err[0]
+    assert len(made.trials) == 0
