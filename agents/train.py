@@ -355,6 +355,24 @@ def train(
                 f"{out_dir} holds a {held} run ({found[0].name}), not {cfg.algo}: resume it "
                 f"with --algo {held} or train {cfg.algo} into another --out"
             )
+    # A resumed run continues the run in --out: its config (but the step budget) and
+    # its seed must be the run's own, or agent.json would describe another run.
+    identity = {**{k: v for k, v in cfg.as_dict().items() if k != "n_timesteps"}, "seed": seed}
+    identity = json.loads(json.dumps(identity, sort_keys=True, default=str))
+    run_file = out_dir / "run.json"
+    stored_run = (
+        json.loads(run_file.read_text()) if found is not None and run_file.is_file() else None
+    )
+    if stored_run is not None:
+        before = stored_run.get("identity", {})
+        differ = sorted(k for k in set(before) | set(identity) if before.get(k) != identity.get(k))
+        if differ:
+            was = ", ".join(f"{k}={before.get(k)!r}" for k in differ)
+            now = ", ".join(f"{k}={identity.get(k)!r}" for k in differ)
+            raise ValueError(
+                f"{out_dir} holds a run made with {was}; this one asks for {now}: resume it "
+                "with its own settings (a bigger --steps is fine), or train into another --out"
+            )
     requested = cfg.n_timesteps
     chunk = chunk_steps(cfg)
     cfg = replace(cfg, n_timesteps=planned_steps(cfg))
@@ -367,6 +385,12 @@ def train(
     eval_every = max(chunk, math.ceil(eval_freq / chunk) * chunk)
     ckpt_every = max(chunk, math.ceil(checkpoint_freq / chunk) * chunk)
     out_dir.mkdir(parents=True, exist_ok=True)
+    # Which env stepped which part of the run (--batched or not: the same episodes).
+    segments = [] if stored_run is None else list(stored_run.get("segments", []))
+    segments.append({"from_step": 0 if found is None else found[1], "batched": batched})
+    run_file.write_text(
+        json.dumps({"identity": identity, "segments": segments}, indent=2, sort_keys=True) + "\n"
+    )
     # One seeding block: python, numpy, torch; the envs by their reset seeds.
     set_random_seed(seed)
     torch.set_num_threads(1)
@@ -455,7 +479,11 @@ def train(
         "config": cfg.as_dict(),
         "config_hash": config_hash(cfg),
         "seed": seed,
-        "batched": batched,
+        # True or False for the whole run; a list of its parts if it was resumed with the
+        # other (each part's first step and flag).
+        "batched": batched
+        if all(seg["batched"] == batched for seg in segments)
+        else [[seg["from_step"], seg["batched"]] for seg in segments],
         "n_timesteps": trained,
         "n_timesteps_requested": requested,
         "eval_every_steps": eval_every,

@@ -488,3 +488,25 @@ def test_cli_train_refuses_an_empty_out_and_an_empty_env_kwarg_key(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].endswith("got 'abc'")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_resumed_run_keeps_its_settings_and_records_its_envs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Resuming with another config or seed would describe another run in agent.json
+    (it was accepted: the env kwargs recorded were the new ones, the model trained on
+    the old): refused in one line, nothing written. A bigger budget continues it, and a
+    part trained on the batched env is recorded as such."""
+    out = tmp_path / "run"
+    cfg = str(tiny_sac(tmp_path, residual=None))
+    base = ["train", "--algo", "sac", "--config", cfg, "--out", str(out), "--no-progress"]
+    assert main([*base, "--steps", "200", "--eval-freq", "100"]) == 0
+    meta = (out / "agent.json").read_text()
+    assert json.loads(meta)["batched"] is False
+    for other in (["--env-kwarg", "ref_history=7"], ["--seed", "3"]):
+        assert main([*base, "--steps", "400", *other]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "holds a run made with" in err[-1]
+        assert (out / "agent.json").read_text() == meta
+    assert main([*base, "--steps", "400", "--eval-freq", "100", "--batched"]) == 0
+    assert json.loads((out / "agent.json").read_text())["batched"] == [[0, False], [200, True]]
