@@ -384,6 +384,7 @@ def train(
         )
     eval_every = max(chunk, math.ceil(eval_freq / chunk) * chunk)
     ckpt_every = max(chunk, math.ceil(checkpoint_freq / chunk) * chunk)
+    algo = _algo_class(cfg.algo)  # (a missing sb3-contrib: before anything is written)
     out_dir.mkdir(parents=True, exist_ok=True)
     # Which env stepped which part of the run (--batched or not: the same episodes).
     segments = [] if stored_run is None else list(stored_run.get("segments", []))
@@ -396,7 +397,6 @@ def train(
     torch.set_num_threads(1)
     env = make_training_env(cfg, seed=seed, batched=batched)
     eval_env = make_training_env(cfg, seed=EVAL_SEED_OFFSET + seed, n_envs=1)
-    algo = _algo_class(cfg.algo)
     if found is not None:
         path, done = found
         try:

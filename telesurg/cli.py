@@ -211,6 +211,14 @@ def _tune(args: argparse.Namespace) -> int:
         env_kwargs=tuple(sorted(env_kwargs.items())),
     )
     check_storage(args.storage)
+    if args.workers is not None and args.ray_address != "local":
+        import warnings
+
+        warnings.warn(
+            f"--workers {args.workers} applies with --ray-address local only: ignored",
+            UserWarning,
+            stacklevel=1,
+        )
     if env_kwargs:
         import gymnasium as gym
 

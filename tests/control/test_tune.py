@@ -204,3 +204,12 @@ def test_a_study_continues_only_with_the_settings_it_was_made_with(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "give another --study-name" in err[0]
     assert len(made.trials) == 0
+
+
+def test_workers_without_a_local_ray_are_said_to_be_ignored(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main([*BASE, "--storage", f"sqlite:///{tmp_path}/t.db", "--workers", "2", *TINY])
+    err = capsys.readouterr().err
+    assert code == 0
+    assert "warning: --workers 2 applies with --ray-address local only: ignored" in err
