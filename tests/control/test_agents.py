@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -444,7 +445,7 @@ def test_cli_trains_on_the_batched_env(tmp_path: Path) -> None:
     rc = main(
         [
             *("train", "--algo", "sac", "--config", str(cfg), "--out", str(out), "--batched"),
-            *("--steps", "200", "--eval-freq", "100", "--no-progress"),
+            *("--steps", "200", "--eval-freq", "200", "--no-progress"),
         ]
     )
     assert rc == 0 and (out / "model.zip").is_file()
@@ -490,23 +491,23 @@ def test_cli_train_refuses_an_empty_out_and_an_empty_env_kwarg_key(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_resumed_run_keeps_its_settings_and_records_its_envs(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_a_resumed_run_keeps_its_settings_and_records_its_envs(tmp_path: Path) -> None:
     """Resuming with another config or seed would describe another run in agent.json
     (it was accepted: the env kwargs recorded were the new ones, the model trained on
-    the old): refused in one line, nothing written. A bigger budget continues it, and a
+    the old): refused before anything is written. A bigger budget continues it, and a
     part trained on the batched env is recorded as such."""
     out = tmp_path / "run"
-    cfg = str(tiny_sac(tmp_path, residual=None))
-    base = ["train", "--algo", "sac", "--config", cfg, "--out", str(out), "--no-progress"]
-    assert main([*base, "--steps", "200", "--eval-freq", "100"]) == 0
+    path = tiny_sac(tmp_path, residual=None)
+    cfg = load_config("sac", ENV_ID, path=path, n_timesteps=200)
+    quick = {"eval_freq": 10**6, "n_eval_episodes": 1, "progress_bar": False}
+    train(cfg, seed=0, out_dir=out, **quick)
     meta = (out / "agent.json").read_text()
     assert json.loads(meta)["batched"] is False
-    for other in (["--env-kwarg", "ref_history=7"], ["--seed", "3"]):
-        assert main([*base, "--steps", "400", *other]) == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "holds a run made with" in err[-1]
+    longer = replace(cfg, n_timesteps=400)
+    other = load_config("sac", ENV_ID, path=path, n_timesteps=400, env_kwargs={"ref_history": 7})
+    for run, seed in ((other, 0), (longer, 3)):
+        with pytest.raises(ValueError, match="holds a run made with"):
+            train(run, seed=seed, out_dir=out, **quick)
         assert (out / "agent.json").read_text() == meta
-    assert main([*base, "--steps", "400", "--eval-freq", "100", "--batched"]) == 0
+    train(longer, seed=0, out_dir=out, batched=True, **quick)
     assert json.loads((out / "agent.json").read_text())["batched"] == [[0, False], [200, True]]

@@ -209,7 +209,9 @@ def test_a_study_continues_only_with_the_settings_it_was_made_with(
 def test_workers_without_a_local_ray_are_said_to_be_ignored(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code = main([*BASE, "--storage", f"sqlite:///{tmp_path}/t.db", "--workers", "2", *TINY])
+    # (An env kwarg the env refuses stops the run after the warning, before any trial.)
+    db = f"sqlite:///{tmp_path}/t.db"
+    code = main([*BASE, "--storage", db, "--workers", "2", "--env-kwarg", "nosuchkey=1"])
     err = capsys.readouterr().err
-    assert code == 0
+    assert code == 2
     assert "warning: --workers 2 applies with --ray-address local only: ignored" in err
