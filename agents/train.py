@@ -388,7 +388,9 @@ def train(
     out_dir.mkdir(parents=True, exist_ok=True)
     # Which env stepped which part of the run (--batched or not: the same episodes).
     segments = [] if stored_run is None else list(stored_run.get("segments", []))
-    segments.append({"from_step": 0 if found is None else found[1], "batched": batched})
+    start = 0 if found is None else found[1]
+    if start < cfg.n_timesteps or not segments:  # (a run already done trains nothing)
+        segments.append({"from_step": start, "batched": batched})
     run_file.write_text(
         json.dumps({"identity": identity, "segments": segments}, indent=2, sort_keys=True) + "\n"
     )
@@ -481,8 +483,8 @@ def train(
         "seed": seed,
         # True or False for the whole run; a list of its parts if it was resumed with the
         # other (each part's first step and flag).
-        "batched": batched
-        if all(seg["batched"] == batched for seg in segments)
+        "batched": segments[0]["batched"]
+        if all(seg["batched"] == segments[0]["batched"] for seg in segments)
         else [[seg["from_step"], seg["batched"]] for seg in segments],
         "n_timesteps": trained,
         "n_timesteps_requested": requested,

@@ -511,3 +511,6 @@ def test_a_resumed_run_keeps_its_settings_and_records_its_envs(tmp_path: Path) -
         assert (out / "agent.json").read_text() == meta
     train(longer, seed=0, out_dir=out, batched=True, **quick)
     assert json.loads((out / "agent.json").read_text())["batched"] == [[0, False], [200, True]]
+    # Started again when it is done, it trains nothing and its record stays.
+    train(longer, seed=0, out_dir=out, **quick)
+    assert json.loads((out / "agent.json").read_text())["batched"] == [[0, False], [200, True]]
