@@ -198,6 +198,20 @@ class TrainConfig:
         return d
 
 
+def settings_changed(before: dict[str, Any], now: dict[str, Any]) -> tuple[str, str] | None:
+    """How the settings a run or study was made with differ from the ones asked for
+    now: ``(was, now)``, each the differing keys as ``key=value`` (sorted), or None if
+    they are the same. (A resumed training run and a continued tuning study refuse
+    other settings with them.)"""
+    differ = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
+    if not differ:
+        return None
+    return (
+        ", ".join(f"{k}={before.get(k)!r}" for k in differ),
+        ", ".join(f"{k}={now.get(k)!r}" for k in differ),
+    )
+
+
 def config_hash(cfg: TrainConfig) -> str:
     """A short, stable hash of a configuration (for logs and the leaderboard)."""
     blob = json.dumps(cfg.as_dict(), sort_keys=True, default=str).encode()

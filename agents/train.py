@@ -45,7 +45,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 import telesurg_env  # noqa: F401
-from agents.config import TrainConfig, config_hash
+from agents.config import TrainConfig, config_hash, settings_changed
 from agents.residual import ResidualWrapper
 
 __all__ = [
@@ -363,16 +363,15 @@ def train(
     stored_run = (
         json.loads(run_file.read_text()) if found is not None and run_file.is_file() else None
     )
-    if stored_run is not None:
-        before = stored_run.get("identity", {})
-        differ = sorted(k for k in set(before) | set(identity) if before.get(k) != identity.get(k))
-        if differ:
-            was = ", ".join(f"{k}={before.get(k)!r}" for k in differ)
-            now = ", ".join(f"{k}={identity.get(k)!r}" for k in differ)
-            raise ValueError(
-                f"{out_dir} holds a run made with {was}; this one asks for {now}: resume it "
-                "with its own settings (a bigger --steps is fine), or train into another --out"
-            )
+    changed = (
+        None if stored_run is None else settings_changed(stored_run.get("identity", {}), identity)
+    )
+    if changed is not None:
+        was, now = changed
+        raise ValueError(
+            f"{out_dir} holds a run made with {was}; this one asks for {now}: resume it "
+            "with its own settings (a bigger --steps is fine), or train into another --out"
+        )
     requested = cfg.n_timesteps
     chunk = chunk_steps(cfg)
     cfg = replace(cfg, n_timesteps=planned_steps(cfg))

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import ALGOS, PolicyKwargs, load_config
+from agents.config import ALGOS, PolicyKwargs, load_config, settings_changed
 from agents.train import (
     EVAL_SEED_OFFSET,
     SeededEvalCallback,
@@ -290,10 +290,9 @@ def _check_same_settings(study: Any, study_name: str, storage: str, settings: Tu
     if stored is None:
         study.set_user_attr("settings", record)
         return
-    differ = sorted(k for k in set(stored) | set(record) if stored.get(k) != record.get(k))
-    if differ:
-        was = ", ".join(f"{k}={stored.get(k)!r}" for k in differ)
-        now = ", ".join(f"{k}={record.get(k)!r}" for k in differ)
+    changed = settings_changed(stored, record)
+    if changed is not None:
+        was, now = changed
         raise ValueError(
             f"study {study_name!r} in {storage} was made with {was}; this run asks for "
             f"{now}: continue it with its own settings, or give another --study-name"
