@@ -98,6 +98,8 @@ class PIController(BatchController):
         )
         self._integral: np.ndarray | None = None
         self._in_band_periods: np.ndarray | None = None
+        #: Each axis's tracking error in the observation.
+        self._error_index = ERROR_INDEX + self.block_size * np.arange(self.n_axes)
 
     def _allocate(self, n_envs: int) -> None:
         self._integral = np.zeros((n_envs, self.n_axes))
@@ -109,23 +111,30 @@ class PIController(BatchController):
         self._in_band_periods[starts] = 0
 
     def _act(self, obs: np.ndarray, starts: np.ndarray, deterministic: bool) -> np.ndarray:
-        assert self._integral is not None and self._in_band_periods is not None
+        # (In place, on arrays of a few elements: np.clip and np.where cost several
+        # times the arithmetic here, and this runs once per control period.)
+        periods, integral = self._in_band_periods, self._integral
+        assert integral is not None and periods is not None
         err_m = self._error_m(obs)
         # Power saving: PWM off after power_save_after_s inside the band.
-        inside = np.abs(err_m) <= self.power_save_band_m
-        self._in_band_periods = np.where(inside, self._in_band_periods + 1, 0)
-        sleeping = self._in_band_periods > self._save_after_periods
+        periods += 1
+        periods[np.abs(err_m) > self.power_save_band_m] = 0
+        sleeping = periods > self._save_after_periods
         lim = self.integrator_limit_v / self.ki_v_m_s if self.ki_v_m_s > 0 else 0.0
-        self._integral = np.clip(self._integral + err_m * self.dt, -lim, lim)
-        self._integral = np.where(sleeping, 0.0, self._integral)
+        integral += err_m * self.dt
+        np.minimum(integral, lim, out=integral)
+        np.maximum(integral, -lim, out=integral)
+        integral[sleeping] = 0.0
         volts = self._volts(err_m, obs)
-        volts = np.where(sleeping, 0.0, np.clip(volts, -self.supply_v, self.supply_v))
-        return (volts / self.supply_v).astype(np.float32)
+        volts = np.minimum(volts, self.supply_v)
+        np.maximum(volts, -self.supply_v, out=volts)
+        volts[sleeping] = 0.0
+        volts /= self.supply_v
+        return volts.astype(np.float32)
 
     def _error_m(self, obs: np.ndarray) -> np.ndarray:
         """The tracking error the controller acts on, per env and axis (m)."""
-        idx = ERROR_INDEX + self.block_size * np.arange(self.n_axes)
-        return obs[:, idx] * M_PER_MM
+        return obs[:, self._error_index] * M_PER_MM
 
     def _volts(self, err_m: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Armature voltage before saturation (the integral is already updated)."""

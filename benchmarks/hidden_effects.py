@@ -49,10 +49,11 @@ from telesurg_env.effects import EFFECTS, CoulombFriction, StribeckFriction
 from telesurg_env.params import paper_axis
 from telesurg_env.simulator import AxisSimulator
 from telesurg_ident.data import Undecidable
-from telesurg_ident.diagnose import Diagnoser, members_by_gain
+from telesurg_ident.diagnose import Diagnoser
 from telesurg_ident.generator import HIDDEN_EFFECTS, HiddenCase, Nuisances, make_case
 from telesurg_ident.models import CANDIDATES, physically_valid, simulated_travel
 from telesurg_ident.select import Settings, segment_gain, window_loss
+from telesurg_ident.verdict import choose, members_by_gain
 
 #: The twin test's thresholds (the benchmark's specification): smaller changes the data cannot show.
 TWIN_COUNTS = 2.0
@@ -102,7 +103,7 @@ def _truth_loss(
     diagnosis's held-out loss (:func:`~telesurg_ident.select.window_loss`); on the fit
     windows ("fit"), the fits' own loss (``|e| ** Settings.fit_loss_power`` summed: what
     a fit's ``sse`` is)."""
-    sig = d.signals_[part]
+    sig = getattr(d.signals_, part)
     if sig.x_raw is None or case.params is None:
         return None
     sim = AxisSimulator(case.params, dt=sig.dt, effects=effects)
@@ -133,38 +134,38 @@ def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
     if case.effect is None or not hasattr(d, "ranking_"):
         return None
     name = case.effect.name
-    row = next((r for r in d._singles if r["spec"].effects == (name,)), None)
+    row = next((r for r in d.singles_ if r.effects == (name,)), None)
     if row is None:
         return None
-    raw = d.signals_["fit"]
-    fit_loss = d._scored(raw, row["fit"])[0] if physically_valid(row["fit"]) else None
+    raw = d.signals_.fit
+    fit_loss = d.estimator_.scored(raw, row.fit)[0] if physically_valid(row.fit) else None
     family = EFFECTS[name].family
     simplest = next(
         (
             r
-            for r in d._singles
+            for r in d.singles_
             if r is not row
             and family is not None
-            and EFFECTS[r["spec"].effects[0]].family == family
-            and len(EFFECTS[r["spec"].effects[0]].amplitudes) == 1
+            and EFFECTS[r.effects[0]].family == family
+            and len(EFFECTS[r.effects[0]].amplitudes) == 1
         ),
         None,
     )
     over, over_ci = None, None
     if simplest is not None and len(EFFECTS[name].amplitudes) > 1:
         # The diagnosis's own comparison (its report's nested gain_over_simplest).
-        over, ci = segment_gain(simplest["loss_heldout"], row["loss_heldout"], d.settings)
+        over, ci = segment_gain(simplest.loss_heldout, row.loss_heldout, d.settings)
         over_ci = [float(c) for c in ci]
     return {
         "truth_fit_loss": _truth_loss(d, case, [case.effect], part="fit"),
         "fit_loss": fit_loss,
-        "nominal_fit_loss": float(d.nominal_["fit"].sse),
-        "heldout_gain": float(row["heldout_gain"]),
-        "gain_ci": [float(c) for c in row["gain_ci"]],
+        "nominal_fit_loss": float(d.nominal_.fit.sse),
+        "heldout_gain": float(row.heldout_gain),
+        "gain_ci": [float(c) for c in row.gain_ci],
         "gain_over_simplest": over,
         "gain_over_simplest_ci": over_ci,
-        "significant": bool(row["significant"]),
-        "at_edge": list(row["at_edge"]),
+        "significant": bool(row.significant),
+        "at_edge": list(row.at_edge),
         "rank": next(i for i, r in enumerate(d.ranking_) if r is row),
     }
 
@@ -243,7 +244,7 @@ def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     the twin test says (for the independent plant it is an estimate: the truth is then
     simulated by the other integrator)."""
     loss = _truth_loss(d, case, [] if case.effect is None else [case.effect])
-    loss_nominal = float(np.sum(d.nominal_["loss_heldout"]))
+    loss_nominal = float(np.sum(d.nominal_.loss_heldout))
     if loss is None or not loss_nominal > 0:
         return None
     return float(1.0 - loss / loss_nominal)
@@ -265,18 +266,15 @@ def oracle_bump_gain(d: Diagnoser, case: HiddenCase) -> float | None:
 
 
 def judged(d: Diagnoser) -> dict:
-    """What :meth:`Diagnoser._choose` decides from, for a fitted diagnoser: every judged
-    row (its fit and held-out window losses; not its signals), which are the singles,
-    the baseline nominal, the axis and whether the encoder test found its error."""
+    """What :func:`~telesurg_ident.verdict.choose` decides from, for a fitted diagnoser:
+    every judged row (:class:`~telesurg_ident.verdict.Judged`, its fit and held-out
+    window losses; not its signals), which are the singles, the baseline nominal, the
+    axis and whether the encoder test found its error."""
     index = {id(r): i for i, r in enumerate(d.ranking_)}
-
-    def strip(row: dict) -> dict:
-        return {k: v for k, v in row.items() if k != "heldout"}
-
     return {
-        "results": [strip(r) for r in d.ranking_],
-        "singles": [index[id(r)] for r in d._singles],
-        "nominal": strip(d.nominal_),
+        "results": [replace(r, heldout=None) for r in d.ranking_],
+        "singles": [index[id(r)] for r in d.singles_],
+        "nominal": replace(d.nominal_, heldout=None),
         "axis": d.base_params.name,
         "encoder_error": bool(d.encoder_ is not None and d.encoder_.present),
     }
@@ -284,17 +282,20 @@ def judged(d: Diagnoser) -> dict:
 
 def named(rows: dict | None, settings: Settings | None = None) -> str | None:
     """The effect named first from :func:`judged` rows by the selection as the code
-    stands (``Diagnoser._choose``, with ``settings``), as the report would name it: a
-    pair's member with the larger gain alone, else the encoder's error, else none."""
+    stands (:func:`~telesurg_ident.verdict.choose`, with ``settings``), as the report
+    would name it: a pair's member with the larger gain alone, else the encoder's error,
+    else none."""
     if rows is None:  # the record hardly moves: nothing can be decided
         return None
-    d = Diagnoser(base_params=paper_axis(rows["axis"]), settings=settings or Settings())
-    results = [dict(r) for r in rows["results"]]
+    settings = settings or Settings()
+    results = [replace(r) for r in rows["results"]]
     singles = [results[i] for i in rows["singles"]]
-    chosen = d._choose(results, singles, dict(rows["nominal"]))
-    if chosen is None:
+    verdict = choose(
+        results, singles, rows["nominal"], settings=settings, base_params=paper_axis(rows["axis"])
+    )
+    if verdict.chosen is None:
         return "encoder_direction_error" if rows["encoder_error"] else None
-    return members_by_gain(chosen, singles)[0]
+    return members_by_gain(verdict.chosen, singles)[0]
 
 
 def changed_settings(settings: Settings) -> dict[str, float]:
@@ -768,9 +769,10 @@ def timing_case(seed: int, effect: str | None, settings: Settings | None = None)
     }
 
 
-#: The fields of Settings that the selection alone reads (``Diagnoser._choose``): the
-#: only ones ``--rescore`` can apply to rows already judged. Every other field acts
-#: while the candidates are fitted and judged, and is baked into the rows.
+#: The fields of Settings that the selection alone reads
+#: (:func:`~telesurg_ident.verdict.choose`): the only ones ``--rescore`` can apply to
+#: rows already judged. Every other field acts while the candidates are fitted and
+#: judged, and is baked into the rows.
 RESCORE_FIELDS = (
     "min_gain",
     "nested_v",
@@ -805,13 +807,13 @@ def parse_settings(items: list[str]) -> Settings:
         except ValueError:
             why = f"{value.strip()!r} is not a number"
             try:  # the field's own message names its range
-                Diagnoser(settings=replace(Settings(), **{name: value.strip()}))
+                replace(Settings(), **{name: value.strip()})
             except (TypeError, ValueError) as err:
                 why = str(err)
             raise ValueError(f"--setting {item!r}: {why}") from None
         changed[name] = int(number) if kinds[name] is int and number.is_integer() else number
-        try:  # each field's range, before any case runs
-            Diagnoser(settings=replace(Settings(), **{name: changed[name]}))
+        try:  # each field's range (Settings checks it), before any case runs
+            replace(Settings(), **{name: changed[name]})
         except ValueError as err:
             raise ValueError(f"--setting {item!r}: {err}") from None
     return replace(Settings(), **changed)
@@ -899,7 +901,8 @@ def main() -> None:
         "--rescore",
         type=Path,
         default=None,
-        help="re-run only the selection (Diagnoser._choose, as the code stands) on the rows "
+        help="re-run only the selection (telesurg_ident.verdict.choose, as the code stands) "
+        "on the rows "
         "an earlier --rows run kept in this folder, print the hit rate, the effects on "
         "no-effect cases and every changed answer, and exit: a selection rule tried on "
         "all cases in seconds, without fitting one",

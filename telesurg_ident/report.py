@@ -13,6 +13,7 @@ import numpy as np
 from telesurg_env.io import atomic_write_text
 from telesurg_ident.diagnose import Diagnoser
 from telesurg_ident.models import channel_residual
+from telesurg_ident.verdict import Judged
 
 __all__ = ["summary", "write_json", "write_report"]
 
@@ -109,8 +110,8 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
 
     out_dir.mkdir(parents=True, exist_ok=True)
     base = d._base()
-    sig = d.signals_["fit"]
-    r, _ = channel_residual(sig, d.nominal_["fit"], base)
+    sig = d.signals_.fit
+    r, _ = channel_residual(sig, d.nominal_.fit, base)
     # Covariates at the residual's resolution (window means for the paper's model).
     v, x_w, t_w = sig.per_window(sig.v), sig.per_window(sig.x), sig.per_window(sig.t)
     # Time since the last reversal of the velocity.
@@ -155,13 +156,13 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
     # Held-out: measured channel vs. nominal and extended predictions.
-    ho = d.recordings_["heldout"]
+    ho = d.recordings_.heldout
 
-    def heldout(row: dict[str, Any]) -> tuple[Any, np.ndarray, np.ndarray]:
+    def heldout(row: Judged) -> tuple[Any, np.ndarray, np.ndarray]:
         # The held-out windows with the model's own motion (interleaved blocks of the
         # record), else the held-out recording.
-        sig_h = row.get("heldout") or d._signals(ho, row["fit"])
-        r_h, y_h = channel_residual(sig_h, row["fit"], base)
+        sig_h = row.heldout or d._signals(ho, row.fit)
+        r_h, y_h = channel_residual(sig_h, row.fit, base)
         return sig_h, y_h, y_h - r_h
 
     sig_h, y, y_nom = heldout(d.nominal_)
@@ -184,10 +185,10 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
         paths.append(
             _comparison(
                 ho.t - ho.t[0],
-                (ho.x * 1e3, cl["x_nominal"] * 1e3, cl["x_extended"] * 1e3),
-                (f"{cl['rms_mm_nominal']:.2f} mm RMS", f"{cl['rms_mm_extended']:.2f} mm RMS"),
+                (ho.x * 1e3, cl.x_nominal * 1e3, cl.x_extended * 1e3),
+                (f"{cl.rms_mm_nominal:.2f} mm RMS", f"{cl.rms_mm_extended:.2f} mm RMS"),
                 ("time (s)", "position (mm)"),
-                f"Re-simulated in closed loop under the recording's PI ({cl['data']})",
+                f"Re-simulated in closed loop under the recording's PI ({cl.data})",
                 out_dir / "closed_loop.png",
             )
         )

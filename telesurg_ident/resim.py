@@ -13,6 +13,7 @@ generator's "measured" recordings (:mod:`telesurg_ident.generator`).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,7 +26,39 @@ from telesurg_env.streams import Streams
 from telesurg_ident.data import Recording
 from telesurg_ident.models import Physical
 
-__all__ = ["axis_params", "closed_loop", "encoder_resolution"]
+__all__ = ["ClosedLoop", "axis_params", "closed_loop", "encoder_resolution", "resimulate"]
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A fitted model judged in closed-loop re-simulation: the recorded position against
+    the nominal's and the extended model's, each run under the recording's own PI."""
+
+    #: Which stretch was re-simulated (the whole record, or the held-out recording).
+    data: str
+    #: RMS position error (mm) of each model's re-simulation, and their ratio.
+    rms_mm_nominal: float
+    rms_mm_extended: float
+    ratio: float
+    #: The re-simulated positions (m).
+    x_nominal: np.ndarray
+    x_extended: np.ndarray
+
+    @classmethod
+    def of(cls, x: np.ndarray, x_nominal: np.ndarray, x_extended: np.ndarray, data: str):
+        """The errors of both re-simulations against the recorded ``x``."""
+        nom = float(1e3 * np.sqrt(np.mean((x_nominal - x) ** 2)))
+        ext = float(1e3 * np.sqrt(np.mean((x_extended - x) ** 2)))
+        return cls(data, nom, ext, ext / max(nom, 1e-12), x_nominal, x_extended)
+
+    def summary(self) -> dict[str, float | str]:
+        """The report's ``gain.closed_loop`` entry (the figures, not the positions)."""
+        return {
+            "data": self.data,
+            "rms_mm_nominal": self.rms_mm_nominal,
+            "rms_mm_extended": self.rms_mm_extended,
+            "ratio": self.ratio,
+        }
 
 
 def axis_params(base: AxisParams, phys: Physical, deadzone_v: float) -> AxisParams:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import numbers
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -27,10 +28,12 @@ from telesurg_env.effects import EFFECTS
 from telesurg_ident.models import Fit, Signals, physical, search_ranges
 
 __all__ = [
+    "SETTINGS_RANGES",
     "Excitation",
     "Settings",
     "at_edge",
     "cannot_decide",
+    "check_range",
     "excitation",
     "heldout_windows",
     "is_nested",
@@ -170,6 +173,81 @@ class Settings:
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3
+
+    def __post_init__(self) -> None:
+        """Every field within the range its use allows (:data:`SETTINGS_RANGES`), or a
+        ValueError that names it and the range."""
+        for name, bounds in SETTINGS_RANGES.items():
+            check_range(f"settings.{name}", getattr(self, name), *bounds)
+
+
+#: The valid range of each :class:`~telesurg_ident.select.Settings` field, from how it is
+#: used: (low, high, low included, high included, integer).
+SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
+    # a share of the nominal's held-out error; 1 or more could never be gained
+    "min_gain": (0.0, 1.0, True, False, False),
+    # the bootstrap resamples segments: one segment has no spread
+    "n_segments": (2, math.inf, True, False, True),
+    # something must be fitted and something held out in every cycle
+    "heldout_fraction": (0.0, 1.0, False, False, False),
+    # (the interval's ends move by < 0.01 beyond 2000; each resample costs memory)
+    "n_bootstrap": (1, 100_000, True, True, True),
+    "bootstrap_segments": (2, math.inf, True, False, True),
+    # a two-sided interval's confidence ("alpha" = 1 - confidence)
+    "confidence": (0.0, 1.0, False, False, False),
+    # within this share of either end: half the range or more would be all edge
+    "edge_fraction": (0.0, 0.5, True, False, False),
+    "min_level_v": (0.0, math.inf, True, False, False),
+    "nested_v": (0.0, math.inf, True, False, False),
+    # a share of the level; 1 or more would call every member its simplest one
+    "nested_fraction": (0.0, 1.0, True, False, False),
+    # a share of the simplest member's held-out error; 1 or more could never be gained
+    "nested_gain": (0.0, 1.0, True, False, False),
+    "min_moving_fraction": (0.0, 1.0, True, True, False),
+    "min_reversals": (0, math.inf, True, False, True),
+    "min_reversals_level": (0, math.inf, True, False, True),
+    "min_starts": (0, math.inf, True, False, True),
+    "min_span_m": (0.0, math.inf, True, False, False),
+    "polish_evaluations": (1, math.inf, True, False, True),
+    "polish_per_vertex": (1, math.inf, True, False, True),
+    # between the absolute and the squared error
+    "heldout_loss_power": (1.0, 2.0, True, True, False),
+    "fit_loss_power": (1.0, 2.0, True, True, False),
+    # a probability
+    "encoder_p_value": (0.0, 1.0, True, True, False),
+    # counts of coasting: none expected decides nothing
+    "encoder_min_expected_counts": (0.0, math.inf, False, False, False),
+    # a share of the expected coasting; above 1 a quadrature encoder would be "present"
+    "encoder_present_share": (0.0, 1.0, False, True, False),
+    # a share of the input's variance; 1 would refuse every law but an exact one
+    "input_min_r2": (0.0, 1.0, True, True, False),
+    # an autocorrelation's magnitude
+    "input_max_residual_correlation": (0.0, 1.0, True, True, False),
+    "input_exact_v": (0.0, math.inf, True, False, False),
+    "input_off_min_s": (0.0, math.inf, True, False, False),
+    "still_m_s": (0.0, math.inf, True, False, False),
+}
+
+
+def check_range(
+    name: str, value: Any, low: float, high: float, low_in: bool, high_in: bool, integer: bool
+) -> None:
+    """Raise a ValueError naming ``name`` and its range unless ``value`` is in it."""
+    ok_type = isinstance(value, numbers.Integral if integer else numbers.Real) and not (
+        isinstance(value, bool | np.bool_)
+    )
+    inside = ok_type and (
+        (value >= low if low_in else value > low) and (value <= high if high_in else value < high)
+    )
+    if not inside:
+        kind = "an integer" if integer else "a number"
+        if math.isinf(high):
+            where = f"{'>=' if low_in else '>'} {low:g}" + (
+                "" if high_in or integer else " and finite"
+            )
+        else:
+            where = f"in {'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
+        raise ValueError(f"{name} must be {kind} {where}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -332,11 +410,10 @@ def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
     return out
 
 
-def nested_gap(row: dict[str, Any]) -> tuple[float, float]:
+def nested_gap(fit: Fit) -> tuple[float, float]:
     """How far a friction family member's fit is from its simplest member (V): the
     largest difference between its levels and the nested ones at its first level, and
     its largest level (``(inf, 0)`` outside a family)."""
-    fit: Fit = row["fit"]
     cls = EFFECTS[fit.spec.effects[0]]
     if cls.family is None:
         return math.inf, 0.0
@@ -347,10 +424,10 @@ def nested_gap(row: dict[str, Any]) -> tuple[float, float]:
     return gap, max(abs(v) for v in levels.values())
 
 
-def is_nested(row: dict[str, Any], settings: Settings) -> bool:
+def is_nested(fit: Fit, settings: Settings) -> bool:
     """Whether a friction family member's fit is its family's simplest member under
     another name: its levels within ``settings.nested_v`` of the nested ones, or within
     ``settings.nested_fraction`` of its largest level (sides of 2.62 and 2.70 V are one
     level, either way round: benchmark seed 2008)."""
-    gap, level = nested_gap(row)
+    gap, level = nested_gap(fit)
     return gap < max(settings.nested_v, settings.nested_fraction * level)

@@ -13,8 +13,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from telesurg_env.effects import Effect
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_env.streams import Streams
+from telesurg_ident.models import Fit, ModelSpec
 
 ENV_ID = "TeleSurg/LeadScrew-v0"
 ARM_ID = "TeleSurg/Arm4DOF-v0"
@@ -179,3 +181,34 @@ def energy_residual(
         + abs(d_pe)
     )
     return e_el - (e_cu + e_fr + d_ke + d_pe), max(scale, 1e-300)
+
+
+#: Friction amplitudes of the regression, by effect: (regression key, plug-in field).
+AMPLITUDES = {
+    "coulomb_friction": [("level", "level_v")],
+    "stribeck_friction": [("running", "running_v"), ("breakaway_excess", "breakaway_excess_v")],
+    "asymmetric_friction": [("positive", "positive_v"), ("negative", "negative_v")],
+    "position_dependent_friction": [("extra", "extra_v")],
+}
+NONLINEAR = {
+    "stribeck_friction": ["stribeck_velocity_m_s"],
+    "transport_delay": ["delay_s"],
+    "position_dependent_friction": ["center_m", "width_m"],
+    "current_limit": ["limit_a"],
+}
+
+
+def true_fit(effect: Effect | None) -> Fit:
+    """The fitted-model object of the paper's z axis with ``effect``, at its true
+    parameters (what a perfect fit would return)."""
+    p = paper_axis("z")
+    k1 = p.k1_v_s_m
+    spec = ModelSpec("paper", () if effect is None else (effect.name,))
+    theta = {"tau_s": p.time_constant_s, "deadzone_v": p.deadzone_v}
+    beta = {"inv_k1": 1.0 / k1, "gravity_over_k1": -p.gravity_v / k1}
+    if effect is not None:
+        for key, fld in AMPLITUDES.get(effect.name, []):
+            beta[key] = -getattr(effect, fld) / k1
+        for fld in NONLINEAR.get(effect.name, []):
+            theta[fld] = getattr(effect, fld)
+    return Fit(spec, theta, beta, dict.fromkeys(beta, 0.0), 0.0, 1, len(beta), list(beta))

@@ -4,6 +4,7 @@ not-fitted error and the input it expects."""
 from __future__ import annotations
 
 import math
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from telesurg_env.params import paper_axis
 from telesurg_ident.data import Recording
 from telesurg_ident.diagnose import Diagnoser, NotFittedError
 from telesurg_ident.generator import make_case
-from telesurg_ident.select import Settings
+from telesurg_ident.select import SETTINGS_RANGES, Settings
 
 
 @pytest.fixture(scope="module")
@@ -109,11 +110,6 @@ def test_not_fitted_error_is_a_value_error_and_an_attribute_error() -> None:
         ({"cutoff_hz": 0.0}, ValueError, r"cutoff_hz must be a number > 0"),
         ({"window_s": math.nan}, ValueError, r"window_s must be a number > 0"),
         ({"window_s": math.inf}, ValueError, r"window_s must be a number > 0"),
-        # "alpha" is one minus the interval's confidence
-        ({"settings": Settings(confidence=2)}, ValueError, r"settings.confidence .* \(0, 1\)"),
-        ({"settings": Settings(n_segments=1)}, ValueError, r"settings.n_segments .* >= 2"),
-        ({"settings": Settings(heldout_fraction=1.0)}, ValueError, r"heldout_fraction"),
-        ({"settings": Settings(edge_fraction=0.5)}, ValueError, r"edge_fraction .* \[0, 0.5\)"),
         ({"settings": {"min_gain": 0.1}}, TypeError, r"settings must be a .*Settings"),
         ({"candidates": "coulomb_friction"}, TypeError, r"sequence of effect names"),
         ({"base_params": "z"}, TypeError, r"base_params must be a .*AxisParams"),
@@ -123,6 +119,29 @@ def test_not_fitted_error_is_a_value_error_and_an_attribute_error() -> None:
 def test_constructor_arguments_are_checked(kwargs: dict, error: type, match: str) -> None:
     with pytest.raises(error, match=match):
         Diagnoser(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        # "alpha" is one minus the interval's confidence
+        ({"confidence": 2}, r"settings.confidence must be a number in \(0, 1\), got 2"),
+        ({"n_segments": 1}, r"settings.n_segments must be an integer >= 2"),
+        ({"n_segments": 2.5}, r"settings.n_segments must be an integer"),
+        ({"heldout_fraction": 1.0}, r"heldout_fraction"),
+        ({"edge_fraction": 0.5}, r"edge_fraction .* \[0, 0.5\)"),
+        ({"min_gain": math.nan}, r"settings.min_gain must be a number in \[0, 1\)"),
+        ({"still_m_s": math.inf}, r"settings.still_m_s must be a number >= 0 and finite"),
+    ],
+)
+def test_settings_are_checked_when_made(kwargs: dict, match: str) -> None:
+    """A Settings out of the range its use allows is refused when it is made (so also by
+    ``dataclasses.replace``), naming the field and the range; every field has a range."""
+    with pytest.raises(ValueError, match=match):
+        Settings(**kwargs)
+    with pytest.raises(ValueError, match=match):
+        replace(Settings(), **kwargs)
+    assert set(SETTINGS_RANGES) == {f.name for f in fields(Settings)}
 
 
 def test_predict_on_a_bare_array_says_what_it_expects(

@@ -673,7 +673,7 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     # nominal, to within a part in a hundred.
     tr = bench.truth_row(d, case)
     assert tr is not None and tr["rank"] == 0 and tr["significant"]
-    assert tr["fit_loss"] == pytest.approx(d.ranking_[0]["fit"].sse, rel=1e-12)
+    assert tr["fit_loss"] == pytest.approx(d.ranking_[0].fit.sse, rel=1e-12)
     assert tr["gain_over_simplest"] is None  # Coulomb friction is its family's simplest
     share = (tr["nominal_fit_loss"] - tr["fit_loss"]) / (
         tr["nominal_fit_loss"] - tr["truth_fit_loss"]
@@ -684,9 +684,9 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     from telesurg_env.effects import TransportDelay
 
     delay = bench.truth_row(d, replace(case, effect=TransportDelay(delay_s=0.004)))
-    row = next(r for r in d._singles if r["spec"].effects == ("transport_delay",))
-    assert delay is not None and delay["fit_loss"] != row["fit"].sse
-    assert delay["fit_loss"] == d._scored(d.signals_["fit"], row["fit"])[0]
+    row = next(r for r in d.singles_ if r.effects == ("transport_delay",))
+    assert delay is not None and delay["fit_loss"] != row.fit.sse
+    assert delay["fit_loss"] == d.estimator_.scored(d.signals_.fit, row.fit)[0]
     kept = {"seed": 7, "truth": found, "decidable": True, "found": found, "rows": rows}
     (tmp_path / "7.pkl").write_bytes(pickle.dumps(kept))
     assert bench.rescore(tmp_path) == {

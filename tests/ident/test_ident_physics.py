@@ -12,6 +12,7 @@ from types import SimpleNamespace
 import gymnasium as gym
 import numpy as np
 import pytest
+from helpers import true_fit
 
 from telesurg_env.effects import (
     AsymmetricFriction,
@@ -26,11 +27,11 @@ from telesurg_env.effects import (
 from telesurg_env.params import paper_axis
 from telesurg_ident.data import Recording
 from telesurg_ident.diagnose import Diagnoser
+from telesurg_ident.estimate import Estimator
 from telesurg_ident.generator import Nuisances, make_case
 from telesurg_ident.independent import closed_loop_independent
 from telesurg_ident.inputs import input_noise_v, reconstruct_input
 from telesurg_ident.models import (
-    Fit,
     ModelSpec,
     Physical,
     design,
@@ -45,7 +46,6 @@ from telesurg_ident.select import (
     absent_levels,
     at_edge,
     heldout_windows,
-    is_nested,
     scored_only,
     segment_gain,
     window_loss,
@@ -60,35 +60,6 @@ EFFECTS = [
     PositionDependentFriction(extra_v=2.5, center_m=0.01, width_m=0.02),
     CurrentLimit(limit_a=6.0),
 ]
-#: Friction amplitudes of the regression, by effect: (regression key, plug-in field).
-AMPLITUDES = {
-    "coulomb_friction": [("level", "level_v")],
-    "stribeck_friction": [("running", "running_v"), ("breakaway_excess", "breakaway_excess_v")],
-    "asymmetric_friction": [("positive", "positive_v"), ("negative", "negative_v")],
-    "position_dependent_friction": [("extra", "extra_v")],
-}
-NONLINEAR = {
-    "stribeck_friction": ["stribeck_velocity_m_s"],
-    "transport_delay": ["delay_s"],
-    "position_dependent_friction": ["center_m", "width_m"],
-    "current_limit": ["limit_a"],
-}
-
-
-def true_fit(effect: Effect | None) -> Fit:
-    """The fitted-model object of the paper's z axis with ``effect``, at its true
-    parameters (what a perfect fit would return)."""
-    p = paper_axis("z")
-    k1 = p.k1_v_s_m
-    spec = ModelSpec("paper", () if effect is None else (effect.name,))
-    theta = {"tau_s": p.time_constant_s, "deadzone_v": p.deadzone_v}
-    beta = {"inv_k1": 1.0 / k1, "gravity_over_k1": -p.gravity_v / k1}
-    if effect is not None:
-        for key, fld in AMPLITUDES.get(effect.name, []):
-            beta[key] = -getattr(effect, fld) / k1
-        for fld in NONLINEAR.get(effect.name, []):
-            theta[fld] = getattr(effect, fld)
-    return Fit(spec, theta, beta, dict.fromkeys(beta, 0.0), 0.0, 1, len(beta), list(beta))
 
 
 def voltages(dt: float) -> np.ndarray:
@@ -131,7 +102,7 @@ def test_the_identifications_motion_is_the_envs_count_for_count(
         x_env.append(info["true_position_m"])
         volts.append(info["voltage_v"])
         assert not term
-    motion = Diagnoser()._simulator(fit, dt).replay(np.array(volts))
+    motion = Estimator(paper_axis("z"), Settings()).simulator(fit, dt).replay(np.array(volts))
     res = params.encoder_resolution_m
     assert np.array_equal(np.floor(motion.x[1:] / res + 0.5), np.floor(np.array(x_env) / res + 0.5))
     assert np.max(np.abs(motion.x[1:] - np.array(x_env))) < 1e-12
@@ -176,8 +147,8 @@ def test_a_single_channel_record_is_judged_with_its_encoder() -> None:
     case = make_case(2086, effect="encoder_direction_error", nuisances=nz)
     d = Diagnoser(base_params=paper_axis(nz.axis), resimulate_closed_loop=False)
     d.fit(case.recording)
-    assert d._single_channel_res is not None
-    assert d.nominal_["heldout"].motion.single_channel
+    assert d.estimator_.single_channel_res is not None
+    assert d.nominal_.heldout.motion.single_channel
     assert [e["name"] for e in d.report()["effects"]] == ["encoder_direction_error"]
 
 
@@ -190,16 +161,16 @@ def test_the_regression_step_is_the_linearisation_of_that_motion(effect: Effect)
     K1 and K2 (``gamma_b`` for ``gamma``: 1.4 % and 6 % lower on z), both from the
     model's own motion; without them the windows miss by 0.07-0.11 mm here."""
     fit = true_fit(effect)
-    d = Diagnoser()
+    est = Estimator(paper_axis("z"), Settings())
     dt = 1e-3
     u = voltages(dt)
-    rec_x = d._simulator(fit, dt).replay(u).x
+    rec_x = est.simulator(fit, dt).replay(u).x
     rec = Recording(np.arange(u.size + 1) * dt, np.r_[u, u[-1]], rec_x, name="synthetic")
     sig = signals(rec, window_s=0.05)
-    sig = d._with_model(sig, fit)
+    sig = est.with_model(sig, fit)
     y, y_sim = simulated_travel(sig)
     assert np.max(np.abs(y - y_sim)) < 1e-9  # anchored replay of the record's own model
-    _, x_cols, names = design(sig, fit.spec, fit.theta, d._base())
+    _, x_cols, names = design(sig, fit.spec, fit.theta, est.constants)
     y_hat = x_cols @ np.array([fit.beta[n] for n in names])
     assert np.max(np.abs(y_hat - y_sim)) < 0.5 * paper_axis("z").encoder_resolution_m
     # Static friction: while the carriage sticks, driven below the breakaway (the 4 + 3
@@ -455,160 +426,6 @@ def test_a_record_that_never_leaves_the_deadzone_is_undecidable() -> None:
         Diagnoser(resimulate_closed_loop=False).fit(case.recording)
 
 
-def _row(effect: Effect, loss: np.ndarray, bic: float) -> dict:
-    """A judged row as :meth:`Diagnoser.fit` hands it to ``_choose``."""
-    return {
-        "spec": ModelSpec("paper", (effect.name,)),
-        "fit": true_fit(effect),
-        "loss_heldout": loss,
-        "bic": bic,
-        "valid": True,
-        "at_edge": [],
-    }
-
-
-@pytest.mark.parametrize("everywhere", [True, False])
-def test_a_bigger_friction_is_kept_only_if_it_explains_more_in_every_segment(
-    everywhere: bool,
-) -> None:
-    """The verdict from judged rows alone (``Diagnoser._choose``, which fits nothing):
-    a Stribeck curve that beats Coulomb's level by a third in every held-out segment is
-    kept; one whose whole advantage sits in one window is not, though its total and its
-    BIC are better, and the family's simplest member is named."""
-    rng = np.random.default_rng(1)
-    nominal = rng.uniform(0.9, 1.1, 200)
-    coulomb = 0.5 * nominal
-    if everywhere:
-        stribeck = 0.6 * coulomb
-    else:
-        # Coulomb misses one window badly (40 % of its total) that the Stribeck curve
-        # fits exactly; everywhere else the two are the same.
-        coulomb[17] += 0.4 * coulomb.sum()
-        nominal[17] += 2.0 * coulomb[17]
-        stribeck = coulomb.copy()
-        stribeck[17] = 0.0
-    rows = [
-        _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), stribeck, -120.0),
-        _row(CoulombFriction(level_v=0.6), coulomb, -100.0),
-    ]
-    d = Diagnoser()
-    chosen = d._choose(rows, rows, {"loss_heldout": nominal})
-    assert all(r["significant"] for r in rows)
-    want = "stribeck_friction" if everywhere else "coulomb_friction"
-    assert chosen is not None and chosen["spec"].effects == (want,)
-
-
-@pytest.mark.parametrize("share", [0.08, 0.03])
-def test_a_breakaway_is_judged_on_what_coulomb_friction_left(share: float) -> None:
-    """Coulomb friction explains 80 % of the nominal's held-out error; a Stribeck curve
-    that explains ``share`` of the rest in every segment gains 1.6 % or 0.6 % of the
-    nominal's, under ``min_gain``: it is kept when ``share`` passes ``nested_gain``
-    (5 % of Coulomb's error), and Coulomb friction is named when it does not."""
-    rng = np.random.default_rng(4)
-    nominal = rng.uniform(0.9, 1.1, 200)
-    coulomb = 0.2 * nominal
-    rows = [
-        _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), (1 - share) * coulomb, -120),
-        _row(CoulombFriction(level_v=0.6), coulomb, -100.0),
-    ]
-    d = Diagnoser()
-    chosen = d._choose(rows, rows, {"loss_heldout": nominal})
-    want = "stribeck_friction" if share > d.settings.nested_gain else "coulomb_friction"
-    assert chosen is not None and chosen["spec"].effects == (want,)
-    # Asked to halve Coulomb friction's error, the breakaway does not count, and the
-    # report says why.
-    d = Diagnoser(settings=Settings(nested_gain=0.5))
-    assert d._choose(rows, rows, {"loss_heldout": nominal})["spec"].effects == ("coulomb_friction",)
-    assert d.nested_["member"] == "stribeck_friction" and not d.nested_["kept"]
-    assert d.nested_["gain_over_simplest"] == pytest.approx(share)
-    assert "stribeck_friction ranked first, but it explains" in d._nested_evidence(
-        "coulomb_friction"
-    )
-
-
-def test_a_stricter_nested_gain_is_not_capped_by_the_nominal_s_min_gain() -> None:
-    """A Stribeck curve explaining 30 % of Coulomb friction's error (6 % of the
-    nominal's, over ``min_gain``) is not kept when ``nested_gain`` asks 40 %: the
-    family's rule is judged on Coulomb friction's error alone."""
-    rng = np.random.default_rng(5)
-    nominal = rng.uniform(0.9, 1.1, 200)
-    coulomb = 0.2 * nominal
-    rows = [
-        _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), 0.7 * coulomb, -120),
-        _row(CoulombFriction(level_v=0.6), coulomb, -100.0),
-    ]
-    for needed, want in ((0.25, "stribeck_friction"), (0.4, "coulomb_friction")):
-        d = Diagnoser(settings=Settings(nested_gain=needed))
-        assert d._choose(rows, rows, {"loss_heldout": nominal})["spec"].effects == (want,)
-        assert d.nested_["kept"] is (want == "stribeck_friction")
-    # Kept, its evidence says by how much; not kept, Coulomb friction's says why.
-    assert d._nested_evidence("coulomb_friction").startswith(
-        "; stribeck_friction ranked first, but it explains 30.0 % of coulomb_friction's"
-    )
-    d = Diagnoser(settings=Settings(nested_gain=0.25))
-    d._choose(rows, rows, {"loss_heldout": nominal})
-    assert d._nested_evidence("stribeck_friction").startswith(
-        "; it explains 30.0 % of coulomb_friction's held-out error"
-    )
-    assert "25.0 % needed" in d._nested_evidence("stribeck_friction")
-
-
-def test_a_bigger_member_that_is_not_significant_is_reported_so() -> None:
-    """Coulomb friction named first, beside a Stribeck curve with the better BIC whose
-    velocity sits at the edge of its range: the report says it was not significant and
-    why, not that it ranked below."""
-    rng = np.random.default_rng(7)
-    nominal = rng.uniform(0.9, 1.1, 200)
-    coulomb = _row(CoulombFriction(level_v=0.6), 0.4 * nominal, -120.0)
-    stribeck = _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), 0.2 * nominal, -130.0)
-    stribeck["at_edge"] = ["stribeck_velocity_m_s"]
-    d = Diagnoser()
-    rows = [stribeck, coulomb]
-    assert d._choose(rows, rows, {"loss_heldout": nominal}) is coulomb
-    assert d.nested_["chosen_first"] is False and d.nested_["significant"] is False
-    assert d._nested_evidence("coulomb_friction") == (
-        "; stribeck_friction: it is not significant on its own (at the edge of its search "
-        "range: stribeck_velocity_m_s)"
-    )
-
-
-@pytest.mark.parametrize("fraction", [0.05, 0.0])
-def test_sides_a_few_percent_apart_are_coulomb_friction_in_the_verdict(fraction: float) -> None:
-    """Friction that differs by direction with sides of 2.62 and 2.70 V (80 mV apart,
-    over ``nested_v``) explains a tenth of Coulomb friction's error in every segment:
-    within ``nested_fraction`` of its level it is Coulomb friction (benchmark seed
-    2008), and without that rule it would be named."""
-    rng = np.random.default_rng(6)
-    nominal = rng.uniform(0.9, 1.1, 200)
-    coulomb = _row(CoulombFriction(level_v=2.66), 0.2 * nominal, -100.0)
-    asym = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.18 * nominal, -120.0)
-    d = Diagnoser(settings=Settings(nested_fraction=fraction))
-    chosen = d._choose([asym, coulomb], [asym, coulomb], {"loss_heldout": nominal})
-    assert chosen is (coulomb if fraction else asym)
-    assert d.nested_["same_levels"] is bool(fraction)
-    if fraction:
-        assert "its levels are coulomb_friction's under another name" in d._nested_evidence(
-            "coulomb_friction"
-        )
-
-
-@pytest.mark.parametrize(("negative_v", "nested"), [(2.70, True), (2.40, False), (0.19, False)])
-def test_sides_within_a_share_of_their_level_are_one_level(negative_v: float, nested: bool) -> None:
-    """Sides of 2.62 and 2.70 V are 80 mV apart, over ``nested_v`` (50 mV) but within
-    ``nested_fraction`` (5 %) of the level: Coulomb friction under another name. Sides
-    of 2.62 and 2.40 V, or a 0.13 V level beside 0.19 V (60 mV, 46 % of it), are
-    not."""
-    positive_v = 0.13 if negative_v == 0.19 else 2.62
-    asym = _row(AsymmetricFriction(positive_v=positive_v, negative_v=negative_v), None, 0.0)
-    assert is_nested(asym, Settings()) is nested
-    assert is_nested(asym, Settings(nested_fraction=0.0)) is False
-    # The share is of the larger side, either way round: 2.50 and 2.63 V are 130 mV
-    # apart, 5.2 % of the lower side and 4.9 % of the higher.
-    for p, n in ((2.63, 2.50), (2.50, 2.63)):
-        mirrored = _row(AsymmetricFriction(positive_v=p, negative_v=n), None, 0.0)
-        assert is_nested(mirrored, Settings())
-
-
 @pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
 @pytest.mark.parametrize("effect", EFFECTS, ids=lambda e: "nominal" if e is None else e.name)
 def test_a_replay_that_skips_the_held_out_blocks_scores_the_fit_windows_the_same(
@@ -630,7 +447,7 @@ def test_a_replay_that_skips_the_held_out_blocks_scores_the_fit_windows_the_same
     raw = replace(raw, keep=keep)
     skip = scored_only(raw)
     assert skip is not None and 0.2 < skip.mean() < 0.35
-    sim = Diagnoser()._simulator(true_fit(effect), raw.dt)
+    sim = Estimator(paper_axis("z"), Settings()).simulator(true_fit(effect), raw.dt)
     kw = {"x0_m": float(raw.x_raw[0]), "x_meas_m": raw.x_raw, "anchors": raw.bounds[:-1]}
     whole = sim.replay(raw.u, **kw)
     assert np.array_equal(sim.replay(raw.u, **kw, skip=np.zeros(raw.u.size, bool)).x, whole.x)
@@ -646,37 +463,6 @@ def test_a_replay_that_skips_the_held_out_blocks_scores_the_fit_windows_the_same
     held = np.setdiff1d(np.flatnonzero(skip), raw.bounds[:-1])
     assert held.size > 0.15 * raw.u.size
     assert np.array_equal(part.x[held + 1], part.x[held])
-
-
-def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
-    """On z, Coulomb friction fitted with no weight at all is friction that differs by
-    direction with the carriage's weight: the verdict becomes the asymmetric friction,
-    and the diagnoser says why (users with an axis that carries no weight see it)."""
-    rng = np.random.default_rng(2)
-    nominal = rng.uniform(0.9, 1.1, 200)
-    coulomb = _row(CoulombFriction(level_v=1.2), 0.4 * nominal, -120.0)
-    coulomb["fit"] = replace(coulomb["fit"], beta={**coulomb["fit"].beta, "gravity_over_k1": 0.0})
-    asym = _row(AsymmetricFriction(positive_v=1.8, negative_v=0.6), 0.45 * nominal, -110.0)
-    d = Diagnoser()
-    chosen = d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal})
-    assert chosen is asym
-    assert "weight term K3g = 0 V" in d.weight_note_ and "--axis" in d.weight_note_
-    # The family comparison is marked as overridden, and no evidence clause is made.
-    assert d.nested_["overridden_by_weight_check"] is True
-    assert d._nested_evidence("asymmetric_friction") == ""
-    # With the carriage's own weight the level stands, and nothing is said.
-    coulomb["fit"] = true_fit(CoulombFriction(level_v=1.2))
-    d = Diagnoser()
-    assert d._choose([coulomb, asym], [coulomb, asym], {"loss_heldout": nominal}) is coulomb
-    assert getattr(d, "weight_note_", None) is None
-    # Sides a few per cent apart are one level: no weight check turns Coulomb
-    # friction into them (with the rule off, it does).
-    weightless = true_fit(CoulombFriction(level_v=2.66))
-    coulomb["fit"] = replace(weightless, beta={**weightless.beta, "gravity_over_k1": 0.0})
-    close = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.45 * nominal, -110.0)
-    for fraction, want in ((0.05, coulomb), (0.0, close)):
-        d = Diagnoser(settings=Settings(nested_fraction=fraction))
-        assert d._choose([coulomb, close], [coulomb, close], {"loss_heldout": nominal}) is want
 
 
 @pytest.mark.parametrize("encoder", ["quadrature", "single_channel"])
@@ -700,22 +486,22 @@ def test_a_scored_replay_stops_exactly_when_it_has_lost(
     raw = signals(case.recording, window_s=0.05)
     raw = replace(raw, keep=~heldout_windows(raw.bounds.size - 1, Settings()))
     skip = scored_only(raw) if skipping else None
-    d = Diagnoser(settings=replace(Settings(), fit_loss_power=power))
+    est = Estimator(paper_axis("z"), replace(Settings(), fit_loss_power=power))
     if encoder == "single_channel":
-        d._single_channel_res = 2e-5
+        est.single_channel_res = 2e-5
     fit = true_fit(None)  # the nominal, which misses the friction
-    sse, whole = d._scored(raw, fit, skip=skip)
+    sse, whole = est.scored(raw, fit, skip=skip)
     assert whole.motion is not None and whole.motion.stopped_at is None
     assert whole.motion.single_channel == (encoder == "single_channel")
     y, y_sim = simulated_travel(whole)
     loss = np.abs(y - y_sim) ** power
     assert sse == float(np.sum(loss)) > 1e-6**power
     # Enough budget: the whole replay, bit for bit.
-    same, sig = d._scored(raw, fit, skip=skip, budget=sse)
+    same, sig = est.scored(raw, fit, skip=skip, budget=sse)
     assert same == sse and np.array_equal(sig.motion.x, whole.motion.x)
     assert np.array_equal(sig.motion.probe, whole.motion.probe)
     # Half of it: stopped at the window that crossed it.
-    lost, sig = d._scored(raw, fit, skip=skip, budget=0.5 * sse)
+    lost, sig = est.scored(raw, fit, skip=skip, budget=0.5 * sse)
     m = sig.motion
     assert lost == math.inf and m.stopped_at is not None
     ends = raw.bounds[1:][raw.keep]
@@ -778,7 +564,7 @@ def test_a_bump_is_polished_from_its_family_s_simplest_member(seed: int) -> None
     d = Diagnoser(
         candidates=("coulomb_friction", "stribeck_friction"), resimulate_closed_loop=False
     ).fit(case.recording)
-    fits = {r["spec"].name: r["fit"] for r in d._singles}
+    fits = {r.spec.name: r.fit for r in d.singles_}
     stribeck, coulomb = fits["stribeck_friction"], fits["coulomb_friction"]
     bump = -stribeck.beta["breakaway_excess"] / stribeck.beta["inv_k1"]
     assert stribeck.sse < 0.5 * coulomb.sse
