@@ -196,7 +196,13 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from telesurg.tune import TuneSettings, check_storage, run_tune, summary
+    # The storage and the Ray address first: a wrong one fails in well under a second,
+    # before SB3 and torch are imported.
+    from telesurg.tune_checks import check_ray_address, check_storage
+
+    check_storage(args.storage)
+    check_ray_address(args.ray_address)
+    from telesurg.tune import TuneSettings, run_tune, summary
 
     env_kwargs = _parse_env_kwargs(args.env_kwarg)
     settings = TuneSettings(
@@ -210,7 +216,6 @@ def _tune(args: argparse.Namespace) -> int:
         n_startup_trials=args.n_startup_trials,
         env_kwargs=tuple(sorted(env_kwargs.items())),
     )
-    check_storage(args.storage)
     if args.workers is not None and args.ray_address != "local":
         import warnings
 
@@ -569,8 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument(
         "--ray-address",
         default=None,
-        help="run the trials as Ray tasks on this cluster ('local' starts one here); needs "
-        "the 'ray' extra, and a storage every worker reaches",
+        help="run the trials as Ray tasks on this cluster: HOST:PORT or ray://HOST:PORT "
+        "(tried first: nothing answering is an error), 'auto' (Ray finds it) or 'local' "
+        "(starts one here); needs the 'ray' extra, and a storage every worker reaches",
     )
     tu.add_argument(
         "--workers",

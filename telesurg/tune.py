@@ -34,6 +34,7 @@ from agents.train import (
     make_training_env,
     planned_steps,
 )
+from telesurg.tune_checks import check_ray_address, check_storage
 
 __all__ = [
     "TrialEval",
@@ -316,56 +317,6 @@ def _run_one(storage: str, study_name: str, settings: TuneSettings) -> None:
     study.optimize(lambda t: objective(t, settings), n_trials=1, catch=(ValueError,))
 
 
-def check_storage(storage: str) -> None:
-    """Fail now on a storage URL that cannot work (``sqlite:///PATH`` in a folder that
-    does not exist or cannot be written)."""
-    import os
-    from pathlib import Path
-
-    if not isinstance(storage, str) or "://" not in storage:
-        raise ValueError(
-            f"--storage must be a database URL such as sqlite:///study.db, got {storage!r}"
-        )
-    if storage in ("sqlite://", "sqlite:///:memory:") or storage.startswith("sqlite:///:memory:"):
-        # An in-memory study is gone when the command ends: re-running could not
-        # continue it (the study is meant to outlive one run).
-        raise ValueError(
-            f"--storage {storage}: an in-memory database keeps nothing; give a file, e.g. "
-            "sqlite:///runs/tune.db"
-        )
-    if storage.startswith("sqlite:///"):
-        path = Path(storage[len("sqlite:///") :].split("?", 1)[0])
-        if path.is_dir():
-            raise ValueError(f"--storage {storage}: {path} is a folder, not a database file")
-        parent = path.parent if str(path.parent) else Path(".")
-        if not parent.is_dir():
-            raise ValueError(f"--storage {storage}: folder {parent} does not exist")
-        if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-            raise ValueError(f"--storage {storage}: {path} is not writable")
-        if path.exists():
-            # An existing file must be an SQLite database (read only: nothing written).
-            import sqlite3
-
-            try:
-                with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
-                    db.execute("SELECT name FROM sqlite_master LIMIT 1").fetchall()
-            except sqlite3.Error as err:
-                raise ValueError(
-                    f"--storage {storage}: {path} is not an SQLite database ({err})"
-                ) from None
-        else:
-            # The folder's permission bits do not say whether a file can be made there
-            # (root may write anywhere but in /proc): make one, and remove it again.
-            try:
-                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except OSError as err:
-                raise ValueError(
-                    f"--storage {storage}: cannot create {path} ({err.strerror})"
-                ) from None
-            os.close(fd)
-            path.unlink()
-
-
 def run_tune(
     settings: TuneSettings,
     *,
@@ -400,6 +351,7 @@ def run_tune(
     if not isinstance(study_name, str) or not study_name.strip():
         raise ValueError(f"study_name must be a non-empty string, got {study_name!r}")
     check_storage(storage)
+    check_ray_address(ray_address)
     ray = None
     if ray_address is not None:
         try:
@@ -432,12 +384,16 @@ def run_tune(
             show_progress_bar=progress,
         )
         return study
-    ray.init(
-        address=None if ray_address == "local" else ray_address,
-        ignore_reinit_error=True,
-        include_dashboard=False,
-        num_cpus=workers if ray_address == "local" else None,
-    )
+    try:
+        ray.init(
+            address=None if ray_address == "local" else ray_address,
+            ignore_reinit_error=True,
+            include_dashboard=False,
+            num_cpus=workers if ray_address == "local" else None,
+        )
+    except (ConnectionError, RuntimeError) as err:
+        # ("auto" with no cluster running, a head that answers but is not Ray's.)
+        raise ValueError(f"--ray-address {ray_address}: Ray could not connect ({err})") from None
     task = ray.remote(num_cpus=1)(_run_one)
     ray.get([task.remote(storage, study_name, settings) for _ in range(todo)])
     return _study(storage, study_name, settings, create=False)

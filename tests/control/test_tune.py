@@ -1,5 +1,5 @@
 """``telesurg tune``: an Optuna study in SQLite, resumed to more trials; the sampler's
-spaces; the pruner's callback; the Ray flag's error path without Ray."""
+spaces; the pruner's callback; the storage's and the Ray address's error paths."""
 
 from __future__ import annotations
 
@@ -98,6 +98,53 @@ def test_a_storage_that_is_not_a_database_is_one_line_and_left_alone(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "is not an SQLite database" in err[0]
     assert notes.read_text() == "not a database\n" * 100
+
+
+def test_a_server_database_without_its_driver_names_the_driver(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A PostgreSQL or MySQL URL whose driver module does not import: one line naming
+    the module and the pip package that provides it, before any trial (Optuna's own
+    message was "Failed to import DB access module ... Please install appropriate
+    one")."""
+    for url, module, package in (
+        ("postgresql+psycopg2://u@localhost/db", "psycopg2", "psycopg2-binary"),
+        ("mysql+pymysql://u@localhost/db", "pymysql", "PyMySQL"),
+    ):
+        monkeypatch.setitem(sys.modules, module, None)  # `import module` fails
+        code = main([*BASE, "--storage", url, *TINY])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1, err
+        assert f"its database driver '{module}'" in err[0] and f"pip install {package}" in err[0]
+    code = main([*BASE, "--storage", "nosuchdialect://u@h/db", *TINY])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "not a database URL SQLAlchemy can open" in err[0]
+
+
+def test_a_ray_address_nothing_answers_at_is_one_line_at_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A HOST:PORT where nothing listens is refused with one line in well under Ray's
+    own minutes of retrying, and no study is made; a malformed address says what
+    would do."""
+    import socket
+    import time
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    db = tmp_path / "t.db"
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        start = time.perf_counter()
+        code = main([*BASE, "--storage", f"sqlite:///{db}", "--ray-address", address, *TINY])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1, err
+        assert f"no Ray head answers at 127.0.0.1:{port}" in err[0]
+        assert time.perf_counter() - start < 10.0 and not db.exists()
+    for address in ("head", "head:port", "head:0", ":6379"):
+        code = main([*BASE, "--storage", f"sqlite:///{db}", "--ray-address", address, *TINY])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and "expected local, auto, HOST:PORT" in err[0]
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "recurrentppo"])
