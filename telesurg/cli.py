@@ -198,10 +198,10 @@ def _train(args: argparse.Namespace) -> int:
 def _tune(args: argparse.Namespace) -> int:
     # The storage and the Ray address first: a wrong one fails in well under a second,
     # before SB3 and torch are imported.
-    from telesurg.tune_checks import check_ray_address, check_storage
+    from telesurg.preflight import check_ray, check_storage
 
     check_storage(args.storage)
-    check_ray_address(args.ray_address)
+    check_ray(args.ray_address)
     from telesurg.tune import TuneSettings, run_tune, summary
 
     env_kwargs = _parse_env_kwargs(args.env_kwarg)
@@ -275,6 +275,9 @@ def _leaderboard(args: argparse.Namespace) -> int:
         if skipped:
             reason = skipped[0].removeprefix("skipping agent ")
             raise ValueError(f"--agent {reason} (a .zip saved by stable-baselines3)")
+    from telesurg.preflight import check_ray
+
+    check_ray(args.ray_address)  # before --out is made: Ray retries a dead address for minutes
     check_writable(args.out, "--out", directory=True)
     path = run_leaderboard(
         Path(args.out),
@@ -641,8 +644,9 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument(
         "--ray-address",
         default=None,
-        help="run the cells on a Ray cluster at this address ('local' starts one here); "
-        "needs the 'ray' extra",
+        help="run the cells on a Ray cluster: HOST:PORT or ray://HOST:PORT (tried first: "
+        "nothing answering is an error), 'auto' (Ray finds it) or 'local' (starts one "
+        "here); needs the 'ray' extra",
     )
     lb.add_argument(
         "--tracks",

@@ -34,7 +34,7 @@ from agents.train import (
     make_training_env,
     planned_steps,
 )
-from telesurg.tune_checks import check_ray_address, check_storage
+from telesurg.preflight import check_ray_address, check_storage
 
 __all__ = [
     "TrialEval",

@@ -165,6 +165,41 @@ def test_output_paths_are_checked_before_any_work(
     assert not (tmp_path / "run").exists()
 
 
+def test_a_ray_address_is_checked_before_the_leaderboard_makes_anything(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Ray address nothing answers at, a malformed one, or any address without Ray
+    installed: one line before ``--out`` is made or a cell runs (Ray itself retried a
+    dead address for minutes, after the 145 cells were set up)."""
+    import importlib.util
+    import socket
+
+    import telesurg.leaderboard
+
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the leaderboard started before the Ray address was checked")
+
+    monkeypatch.setattr(telesurg.leaderboard, "run_leaderboard", no_work)
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "board"
+    found = importlib.util.find_spec
+    have_ray = found("ray") is not None
+    cases = [("bogus:port", "expected local, auto, HOST:PORT")]
+    if have_ray:
+        cases.append((f"127.0.0.1:{port}", f"no Ray head answers at 127.0.0.1:{port}"))
+    for address, says in cases:
+        assert main(["leaderboard", "--out", str(out), "--ray-address", address]) == 2
+        assert says in one_error_line(capsys, "leaderboard")
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "ray" else found(name, *a)
+    )
+    assert main(["leaderboard", "--out", str(out), "--ray-address", "local"]) == 2
+    assert "needs Ray, which is not installed" in one_error_line(capsys, "leaderboard")
+    assert not out.exists()
+
+
 def test_diagnose_outputs_and_binary_files_fail_before_the_fit(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

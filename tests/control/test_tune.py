@@ -68,7 +68,7 @@ def test_ray_address_without_ray_is_one_line(
     code = main([*BASE, "--storage", f"sqlite:///{db}", "--ray-address", "local", *TINY])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
-    assert "--ray-address needs Ray" in err[0] and not db.exists()
+    assert "--ray-address local needs Ray" in err[0] and not db.exists()
 
 
 def test_bad_storage_is_refused_before_anything_runs(

@@ -1,16 +1,18 @@
-"""What ``telesurg tune`` checks before it imports anything heavy (SB3, torch, Optuna,
-Ray): the study's storage URL and the Ray cluster's address. Each failure is one
-``ValueError`` that names the flag and what would work, in well under a second, before
-any trial or file exists.
+"""What a command checks before it imports anything heavy (SB3, torch, Optuna, Ray):
+the study's storage URL (``telesurg tune``) and the Ray cluster's address and Ray
+itself (``tune`` and ``leaderboard``). Each failure is one ``ValueError`` that names
+the flag and what would work, in well under a second, before any trial, cell or file
+exists.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import socket
 from pathlib import Path
 
-__all__ = ["DRIVER_PACKAGES", "check_ray_address", "check_storage"]
+__all__ = ["DRIVER_PACKAGES", "check_ray", "check_ray_address", "check_storage"]
 
 #: The pip package of each database driver module SQLAlchemy imports, where the two
 #: names differ (the error names the package to install).
@@ -134,3 +136,15 @@ def check_ray_address(address: str | None) -> None:
             f"--ray-address {address}: no Ray head answers at {host}:{port_s} ({why}); start "
             "one with `ray start --head`, or give --ray-address local"
         ) from None
+
+
+def check_ray(address: str | None) -> None:
+    """With a Ray address: Ray is installed (found, not imported: that takes seconds)
+    and the address can answer (:func:`check_ray_address`)."""
+    if address is None:
+        return
+    if importlib.util.find_spec("ray") is None:
+        raise ValueError(
+            f"--ray-address {address} needs Ray, which is not installed: pip install -e '.[ray]'"
+        )
+    check_ray_address(address)
