@@ -112,8 +112,8 @@ def _truth_loss(
     )
     y, y_sim = simulated_travel(replace(sig, motion=motion))
     if part == "fit":
-        return float(np.sum(np.abs(y - y_sim) ** d.settings.fit_loss_power))
-    return float(np.sum(window_loss(y - y_sim, d.settings)))
+        return float(np.sum(np.abs(y - y_sim) ** d.settings_.fit_loss_power))
+    return float(np.sum(window_loss(y - y_sim, d.settings_)))
 
 
 def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
@@ -154,7 +154,7 @@ def truth_row(d: Diagnoser, case: HiddenCase) -> dict | None:
     over, over_ci = None, None
     if simplest is not None and len(EFFECTS[name].amplitudes) > 1:
         # The diagnosis's own comparison (its report's nested gain_over_simplest).
-        over, ci = segment_gain(simplest.loss_heldout, row.loss_heldout, d.settings)
+        over, ci = segment_gain(simplest.loss_heldout, row.loss_heldout, d.settings_)
         over_ci = [float(c) for c in ci]
     return {
         "truth_fit_loss": _truth_loss(d, case, [case.effect], part="fit"),
@@ -275,7 +275,7 @@ def judged(d: Diagnoser) -> dict:
         "results": [replace(r, heldout=None) for r in d.ranking_],
         "singles": [index[id(r)] for r in d.singles_],
         "nominal": replace(d.nominal_, heldout=None),
-        "axis": d.base_params.name,
+        "axis": d.base_params_.name,
         "encoder_error": bool(d.encoder_ is not None and d.encoder_.present),
     }
 

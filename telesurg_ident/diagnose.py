@@ -211,13 +211,13 @@ class Diagnoser:
                 "base_params must be a telesurg_env.params.AxisParams (e.g. paper_axis('z')) "
                 f"or None, got {type(base_params).__name__}"
             )
-        settings = Settings() if settings is None else settings
-        if not isinstance(settings, Settings):
+        if settings is not None and not isinstance(settings, Settings):
             raise TypeError(
-                f"settings must be a telesurg_ident.select.Settings, got {type(settings).__name__}"
+                "settings must be a telesurg_ident.select.Settings or None, got "
+                f"{type(settings).__name__}"
             )
-        min_gain = settings.min_gain if min_gain is None else min_gain
-        check_range("min_gain", min_gain, *SETTINGS_RANGES["min_gain"])
+        if min_gain is not None:
+            check_range("min_gain", min_gain, *SETTINGS_RANGES["min_gain"])
         if cutoff_hz is not None:
             # The data's Nyquist frequency bounds it from above (the filter says so).
             check_range("cutoff_hz", cutoff_hz, 0.0, math.inf, False, False, False)
@@ -231,9 +231,12 @@ class Diagnoser:
             raise ValueError(
                 f"input_model must be 'auto', 'recorded' or 'loop_law', got {input_model!r}"
             )
+        # Stored as given (None too), as scikit-learn's estimators do; the values a fit
+        # uses are _axis, _settings and _min_gain, and after a fit base_params_,
+        # settings_ and min_gain_.
         self.nominal = nominal
-        self.candidates = tuple(candidates)
-        self.base_params = paper_axis("z") if base_params is None else base_params
+        self.candidates = candidates
+        self.base_params = base_params
         self.settings = settings
         self.min_gain = min_gain
         self.cutoff_hz = cutoff_hz
@@ -276,8 +279,8 @@ class Diagnoser:
 
     def set_params(self, **params: Any) -> Diagnoser:
         """Set constructor parameters, checked as the constructor checks them; no
-        parameter changes unless all are valid. A new ``settings`` without ``min_gain``
-        brings its own ``min_gain``, unless ``min_gain`` was set apart from the settings.
+        parameter changes unless all are valid. (A ``min_gain`` of None is the
+        settings' own, whichever settings are set.)
 
         Returns
         -------
@@ -288,11 +291,7 @@ class Diagnoser:
         unknown = sorted(set(params) - set(valid))
         if unknown:
             raise ValueError(f"invalid parameter(s) {unknown} for Diagnoser; valid: {valid}")
-        merged = {**self.get_params(), **params}
-        if "settings" in params and "min_gain" not in params:
-            if self.min_gain == self.settings.min_gain:
-                merged["min_gain"] = None
-        checked = type(self)(**merged)
+        checked = type(self)(**{**self.get_params(), **params})
         for name in valid:
             setattr(self, name, getattr(checked, name))
         return self
@@ -314,14 +313,14 @@ class Diagnoser:
         defaults = {
             "nominal": "paper",
             "candidates": CANDIDATES,
-            "base_params": paper_axis("z"),
-            "min_gain": self.settings.min_gain,
+            "base_params": None,
+            "min_gain": None,
             "cutoff_hz": None,
             "window_s": 0.05,
             "refine": 2,
             "resimulate_closed_loop": True,
             "input_model": "auto",
-            "settings": Settings(),
+            "settings": None,
         }
         shown = [
             f"{name}={value!r}"
@@ -330,9 +329,25 @@ class Diagnoser:
         ]
         return f"{type(self).__name__}({', '.join(shown)})"
 
+    # ------------------------------------------ the parameters' values in use
+    @property
+    def _axis(self) -> AxisParams:
+        """``base_params``, or the paper's z axis."""
+        return paper_axis("z") if self.base_params is None else self.base_params
+
+    @property
+    def _settings(self) -> Settings:
+        """``settings``, or the defaults."""
+        return Settings() if self.settings is None else self.settings
+
+    @property
+    def _min_gain(self) -> float:
+        """``min_gain``, or the settings' own."""
+        return self._settings.min_gain if self.min_gain is None else self.min_gain
+
     # ---------------------------------------------------------------- fitting
     def _base(self) -> dict[str, float]:
-        return axis_constants(self.base_params)
+        return axis_constants(self._axis)
 
     def fit(self, recording: Recording, validation: Recording | None = None) -> Diagnoser:
         """Fit on ``recording`` and judge on held-out data: ``validation`` if given,
@@ -342,8 +357,13 @@ class Diagnoser:
         if validation is not None:
             _check_recording(validation, "fit (validation)")
         self.warnings_: list[str] = []
+        self.base_params_, self.settings_, self.min_gain_ = (
+            self._axis,
+            self._settings,
+            self._min_gain,
+        )
         paper = self.nominal == "paper"
-        settings = self.settings
+        settings = self.settings_
         if paper:
             # Unit errors stop here, before any fitting (the command line says so too).
             for rec in (recording, validation):
@@ -388,13 +408,13 @@ class Diagnoser:
         nominal_spec = ModelSpec(self.nominal)
         # A horizontal axis carries no weight: its K3g is 0, not a free parameter (a free
         # one would take up part of a friction that differs by direction).
-        pinned = {"gravity_v": 0.0} if paper and self.base_params.gravity_v == 0.0 else {}
+        pinned = {"gravity_v": 0.0} if paper and self._axis.gravity_v == 0.0 else {}
         nominal = fit_model(raw_f, nominal_spec, base, fixed=pinned, n_eff_factor=f_eff)
         fixed = (
             {**pinned, **{k: nominal.theta[k] for k in ("deadzone_v", "tau_s")}} if paper else {}
         )
         est = Estimator(
-            self.base_params, settings, passes=self.refine, nominal_fit=nominal, shared=shared
+            self._axis, settings, passes=self.refine, nominal_fit=nominal, shared=shared
         )
         self.estimator_ = est
         if paper and physically_valid(nominal):
@@ -423,9 +443,9 @@ class Diagnoser:
             if paper:
                 # tau is re-fitted for every candidate; it starts from the axis's own
                 # (an effect the nominal lacks distorts the nominal's, up to the bound).
-                fixed_here["tau_s"] = self.base_params.time_constant_s
+                fixed_here["tau_s"] = self._axis.time_constant_s
             if pins_gravity(spec):
-                fixed_here["gravity_v"] = self.base_params.gravity_v
+                fixed_here["gravity_v"] = self._axis.gravity_v
             if spec == nominal_spec:
                 fit = nominal
             else:
@@ -507,8 +527,8 @@ class Diagnoser:
             singles,
             nominal_row,
             settings=settings,
-            base_params=self.base_params,
-            min_gain=self.min_gain,
+            base_params=self._axis,
+            min_gain=self._min_gain,
         )
         if verdict.weight_note:
             self.warnings_.append(f"{recording.name}: {verdict.weight_note}")
@@ -528,7 +548,7 @@ class Diagnoser:
         self.recordings_ = FitHeldout(fit_rec, ho_rec)
         self.effects_ = found_effects(verdict, singles, self.encoder_)
         for e in self.effects_:
-            if e.name in EFFECTS and (why := EFFECTS[e.name].hint(e.params, self.base_params)):
+            if e.name in EFFECTS and (why := EFFECTS[e.name].hint(e.params, self._axis)):
                 self.warnings_.append(f"{recording.name}: {why}")
                 warnings.warn(f"{recording.name}: {why}", UserWarning, stacklevel=2)
         self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
@@ -537,13 +557,13 @@ class Diagnoser:
     def _check_k1(self, recording: Recording, nominal: Fit) -> None:
         """Warn of a fitted K1 that says u is not in volts."""
         k1 = physical(nominal.beta, "paper", nominal.theta).k1_v_s_m
-        k1_axis = self.base_params.k1_v_s_m
+        k1_axis = self._axis.k1_v_s_m
         if not 1 / PLAUSIBLE_K1_FACTOR <= k1 / k1_axis <= PLAUSIBLE_K1_FACTOR:
             # A unit the range checks cannot see: u as a duty cycle or a fraction of the
             # supply moves the carriage with a K1 far below any motor's.
             w = (
                 f"{recording.name}: the fitted K1 is {k1:.3g} V.s/m, {k1 / k1_axis:.2g} "
-                f"times the {self.base_params.name} axis's {k1_axis:.3g}: is u in volts "
+                f"times the {self._axis.name} axis's {k1_axis:.3g}: is u in volts "
                 "(not a duty cycle or a fraction of the supply)?"
             )
             self.warnings_.append(w)
@@ -553,7 +573,7 @@ class Diagnoser:
         """Each candidate the data cannot decide, with the reason (the fit data's
         excitation, ``excitation_``; every candidate when the held-out data hardly
         move, as every verdict is judged on them)."""
-        settings = self.settings
+        settings = self._settings
         assert self.excitation_ is not None
         out = {
             c: why for c in self.candidates if (why := cannot_decide(c, self.excitation_, settings))
@@ -570,7 +590,7 @@ class Diagnoser:
     def _unfittable(self, recording: Recording, raw_f: Signals, fit: Fit) -> None:
         """Raise why the paper's nominal cannot be fitted: the carriage hardly moves
         (:class:`~telesurg_ident.data.Undecidable`), or it moves unlike a driven one."""
-        settings = self.settings
+        settings = self._settings
         moving = excitation(raw_f, self._base(), settings).moving_fraction
         if moving < settings.min_moving_fraction:
             # The record does not say how the carriage answers its input.
@@ -598,7 +618,7 @@ class Diagnoser:
         effects = effects_of(fit)
         if model == "extended" and self.encoder_ is not None and self.encoder_.present:
             effects.append(EncoderDirectionError())
-        return axis_params(self.base_params, phys, fit.theta["deadzone_v"]), effects
+        return axis_params(self._axis, phys, fit.theta["deadzone_v"]), effects
 
     def resimulate(self, recording: Recording, *, model: str = "extended") -> np.ndarray:
         """The encoder reading the fitted model predicts for ``recording`` in closed loop
@@ -627,7 +647,7 @@ class Diagnoser:
     def _input(self, rec: Recording) -> InputEstimate:
         if self.input_model == "recorded":
             return InputEstimate(rec.u, "recorded", input_noise_v(rec.u), reason="as asked")
-        est = reconstruct_input(rec, settings=self.settings, supply_v=self.base_params.supply_v)
+        est = reconstruct_input(rec, settings=self._settings, supply_v=self._axis.supply_v)
         if self.input_model == "loop_law" and est.method != "loop_law":
             # (The reason is written for 'auto', which then goes on with u as recorded.)
             why = est.reason.split(": the recorded input is used")[0].split(": used as")[0]
@@ -641,7 +661,7 @@ class Diagnoser:
     def _raw_signals(self, recording: Recording) -> Signals:
         if self.nominal != "paper":
             return signals(recording, self.cutoff_hz)
-        p = self.base_params
+        p = self._axis
         return signals(recording, self.cutoff_hz, self.window_s, (p.travel_min_m, p.travel_max_m))
 
     def _signals(self, recording: Recording, fit: Fit) -> Signals:
@@ -661,7 +681,7 @@ class Diagnoser:
         one; returns the warnings."""
         if self.nominal != "paper":
             return []
-        p = self.base_params
+        p = self._axis
         out = []
         for w in check_plausible(
             rec, supply_v=p.supply_v, travel_m=(p.travel_min_m, p.travel_max_m)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import itertools
 import math
 import numbers
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -173,6 +173,15 @@ class Settings:
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3
+
+    def __repr__(self) -> str:
+        """``Settings(...)`` with the fields that differ from their defaults."""
+        changed = [
+            f"{f.name}={getattr(self, f.name)!r}"
+            for f in fields(self)
+            if getattr(self, f.name) != f.default
+        ]
+        return f"Settings({', '.join(changed)})"
 
     def __post_init__(self) -> None:
         """Every field within the range its use allows (:data:`SETTINGS_RANGES`), or a

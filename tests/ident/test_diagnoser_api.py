@@ -80,16 +80,45 @@ def test_set_params_checks_like_the_constructor_and_changes_nothing_on_error() -
     assert (d.refine, d.nominal) == (5, "linear")
     with pytest.raises(ValueError, match=r"invalid parameter\(s\) \['alpha'\]"):
         d.set_params(alpha=2)
-    # A new settings object brings its min_gain unless min_gain was set on its own.
-    assert d.set_params(settings=Settings(min_gain=0.2)).min_gain == 0.2
+    # A new settings object brings its min_gain unless min_gain was set on its own
+    # (the parameters stay as given: None is the settings' own).
+    assert d.set_params(settings=Settings(min_gain=0.2)).min_gain is None
+    assert d._min_gain == 0.2
     d = Diagnoser(min_gain=0.1).set_params(settings=Settings(min_gain=0.2))
-    assert d.min_gain == 0.1
+    assert d.min_gain == 0.1 and d._min_gain == 0.1
+    assert d.set_params(base_params=None).get_params()["base_params"] is None
+
+
+# (scikit-learn recommends checking the parameters in fit; the Diagnoser checks them
+# when it is made and in set_params, so that a bad one fails before any work, and
+# scikit-learn's check says so in a warning for each parameter it tries to break.)
+@pytest.mark.filterwarnings("ignore:.*recommended to delay parameter validation:UserWarning")
+def test_scikit_learns_own_estimator_checks_pass() -> None:
+    """scikit-learn's checks of an estimator's parameters: defaults stored as given
+    (None stays None), ``set_params`` then ``get_params`` gives back what was set, and
+    clone's identity check, also for a list of candidates."""
+    from sklearn.utils.estimator_checks import (
+        check_get_params_invariance,
+        check_parameters_default_constructible,
+        check_set_params,
+    )
+
+    check_parameters_default_constructible("Diagnoser", Diagnoser())
+    check_set_params("Diagnoser", Diagnoser())
+    check_get_params_invariance("Diagnoser", Diagnoser())
+    c = clone(Diagnoser(candidates=["coulomb_friction"], settings=Settings(min_gain=0.1)))
+    assert c.candidates == ["coulomb_friction"] and c._min_gain == 0.1
 
 
 def test_repr_shows_the_parameters_that_differ_from_the_defaults() -> None:
     assert repr(Diagnoser()) == "Diagnoser()"
     assert repr(Diagnoser("linear", refine=3)) == "Diagnoser(nominal='linear', refine=3)"
-    assert repr(Diagnoser(min_gain=0.05)) == "Diagnoser()"  # the settings' own value
+    assert repr(Diagnoser(min_gain=0.05)) == "Diagnoser(min_gain=0.05)"
+    # Settings show only what differs from their defaults.
+    assert repr(Diagnoser(settings=Settings(min_gain=0.1))) == (
+        "Diagnoser(settings=Settings(min_gain=0.1))"
+    )
+    assert repr(Settings()) == "Settings()"
 
 
 def test_not_fitted_error_is_a_value_error_and_an_attribute_error() -> None:
