@@ -73,12 +73,29 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+#: ``demo --duration-s``'s range (s): two 10 ms control periods, an hour (360 000 steps,
+#: about a minute; 1e7 s ran out of memory before writing anything).
+DEMO_DURATION_S = (0.02, 3600.0)
+#: ``demo --amplitude-mm``'s bound: the step reference's own (+-1 m).
+DEMO_AMPLITUDE_MM = 1000.0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from telesurg.demo import run_demo
 
     for flag, value in (("--amplitude-mm", args.amplitude_mm), ("--duration-s", args.duration_s)):
         if not math.isfinite(value):
             raise ValueError(f"{flag} must be a finite number, got {value!r}")
+    if not DEMO_DURATION_S[0] <= args.duration_s <= DEMO_DURATION_S[1]:
+        raise ValueError(
+            f"--duration-s must be in [{DEMO_DURATION_S[0]:g}, {DEMO_DURATION_S[1]:g}] s "
+            f"(at least two 10 ms control periods, an hour at most), got {args.duration_s:g}"
+        )
+    if not abs(args.amplitude_mm) <= DEMO_AMPLITUDE_MM:
+        raise ValueError(
+            f"--amplitude-mm must be within +-{DEMO_AMPLITUDE_MM:g} mm (the step reference's "
+            f"range; a step beyond the axis's travel only warns), got {args.amplitude_mm:g}"
+        )
     check_writable(args.out, "--out", directory=True)
     res = run_demo(
         Path(args.out),
@@ -171,7 +188,7 @@ def _train(args: argparse.Namespace) -> int:
 
         check_batched(cfg)
     check_writable(args.out, "--out", directory=True)
-    if args.export:
+    if args.export is not None:
         check_writable(args.export, "--export", directory=True)
     model = train(
         cfg,
@@ -183,7 +200,7 @@ def _train(args: argparse.Namespace) -> int:
         batched=args.batched,
     )
     print(f"trained {cfg.algo} on {cfg.env_id}: {model}")
-    if args.export:
+    if args.export is not None:
         dest = Path(args.export)
         dest.mkdir(parents=True, exist_ok=True)
         shutil.copy2(model, dest / "model.zip")
@@ -315,7 +332,7 @@ def _diagnose(args: argparse.Namespace) -> int:
 
     # Every output is checked before any work: a fit of a minute must not end on an
     # unwritable path.
-    if args.json:
+    if args.json is not None:
         check_writable(args.json, "--json", directory=False)
         for name, given in (("DATA", args.data), ("--validate", args.validate)):
             if (
@@ -324,13 +341,21 @@ def _diagnose(args: argparse.Namespace) -> int:
                 and Path(args.json).resolve() == Path(given).resolve()
             ):
                 raise ValueError(f"--json {args.json} is the {name} file: it would overwrite it")
-    if args.report:
+    if args.report is not None:
         check_writable(args.report, "--report", directory=True)
     axis = paper_axis(args.axis)
     rec = load_recording(args.data)
     val = None
-    if args.validate:
+    if args.validate is not None:
         from telesurg_ident.data import DataError
+
+        if Path(args.validate).resolve() == Path(args.data).resolve():
+            warnings.warn(
+                f"--validate {args.validate} is DATA itself: the fit is judged on the "
+                "data it was fitted to, so every held-out gain is optimistic",
+                UserWarning,
+                stacklevel=1,
+            )
 
         try:
             val = load_recording(args.validate)
@@ -366,10 +391,10 @@ def _diagnose(args: argparse.Namespace) -> int:
     d = Diagnoser(nominal, base_params=axis, input_model=args.input_model).fit(rec, validation=val)
     report = d.report()
     print(summary(d, report))
-    if args.json:
+    if args.json is not None:
         write_json(Path(args.json), report)
         print(f"wrote {args.json}")
-    if args.report:
+    if args.report is not None:
         paths = write_report(d, report, Path(args.report))
         print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
@@ -402,9 +427,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--amplitude-mm",
         type=float,
         default=50.0,
-        help="step amplitude in mm; the paper does not state its own (default: 50)",
+        help="step amplitude in mm, within +-1000 (beyond the axis's travel it warns); the "
+        "paper does not state its own (default: 50)",
     )
-    d.add_argument("--duration-s", type=float, default=5.0, help="simulated time (default: 5 s)")
+    d.add_argument(
+        "--duration-s",
+        type=float,
+        default=5.0,
+        help="simulated time, 0.02-3600 s (default: 5 s)",
+    )
     d.add_argument(
         "--seed", type=_SEED, default=0, help="seed of the IR camera noise, >= 0 (default: 0)"
     )

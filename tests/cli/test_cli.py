@@ -76,6 +76,69 @@ def test_a_demo_number_that_is_not_finite_names_its_flag(
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("flag", "value", "says"),
+    [
+        ("--duration-s", "1e7", r"--duration-s must be in [0.02, 3600] s"),
+        ("--duration-s", "1e-6", r"--duration-s must be in [0.02, 3600] s"),
+        ("--duration-s", "0", r"--duration-s must be in"),
+        ("--amplitude-mm", "1e300", r"--amplitude-mm must be within +-1000 mm"),
+        ("--amplitude-mm", "-1001", r"got -1001"),
+    ],
+)
+def test_a_demo_number_out_of_range_names_its_flag_and_unit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str, value: str, says: str
+) -> None:
+    """Before any step: an hour-long demo at most (1e7 s ran out of memory writing
+    nothing), at least two control periods (1e-6 s was gymnasium's "Expect the
+    max_episode_steps to be positive"), and a step within the reference's +-1 m, said
+    in the flag's own mm (it was "Step.amplitude_m must be in [-1.0, 1.0] m")."""
+    out = tmp_path / "d"
+    assert main(["demo", flag, value, "--out", str(out)]) == 2
+    assert says in one_error_line(capsys, "demo")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["diagnose", "{data}", "--json", ""],
+        ["diagnose", "{data}", "--report", " "],
+        ["train", "--algo", "ppo", "--out", "{tmp}/run", "--export", ""],
+    ],
+)
+def test_an_empty_output_path_is_refused_not_skipped(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str]
+) -> None:
+    """An empty ``--json``, ``--report`` or ``--export`` was taken as "not given": the
+    command ran and wrote nothing there. Now it is refused before any work."""
+    data = tmp_path / "rec.csv"
+    data.write_text("t,u,x\n0,0,0\n0.001,0,0\n")
+    argv = [a.format(data=data, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    line = one_error_line(capsys, argv[0])
+    assert "must not be empty" in line and argv[-2] in line
+    assert not (tmp_path / "run").exists()
+
+
+def test_validating_on_the_fitted_file_itself_is_warned_about(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import telesurg_ident.diagnose
+
+    def stop(self: object, *args: object, **kwargs: object) -> None:
+        raise ValueError("stopped before the fit")
+
+    monkeypatch.setattr(telesurg_ident.diagnose.Diagnoser, "fit", stop)
+    t = np.arange(3000) * 1e-3
+    rows = [f"{a},{6.0 * np.sign(np.cos(4 * np.pi * a))},{0.01 * np.sin(4 * np.pi * a)}" for a in t]
+    data = tmp_path / "rec.csv"
+    data.write_text("t,u,x\n" + "\n".join(rows) + "\n")
+    assert main(["diagnose", str(data), "--validate", str(data)]) == 2
+    err = capsys.readouterr().err
+    assert "is DATA itself" in err and "stopped before the fit" in err
+
+
 def test_a_bad_validation_file_names_the_flag(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -107,7 +170,7 @@ def test_debug_shows_the_traceback_before_or_after_the_command(
     for argv in (["--debug", "demo", *bad], ["demo", *bad, "--debug"]):
         assert main(argv) == 2
         err = capsys.readouterr().err
-        assert "Traceback (most recent call last)" in err and "duration_s must be > 0" in err
+        assert "Traceback (most recent call last)" in err and "--duration-s must be in" in err
     assert main(["demo", *bad]) == 2
     assert "Traceback" not in one_error_line(capsys, "demo")
 
