@@ -920,10 +920,12 @@ def _summaries(out_dir: Path, rows: list[dict[str, str]]) -> None:
         "motion at the same instant, mean ± 95 % CI over the evaluation seeds; z axis, "
         "paper's single-channel encoder, deadzone on. An episode that hit an end stop "
         "is scored over the full duration with its error held at the last value; "
-        "'(k/n end stop)' counts such seeds. Rows `floor:*` are not controllers but the "
-        "limits of the task (docs/leaderboard.md): `floor:oracle` the best classic "
-        "controller given the true motion with no latency, `floor:prediction` the ridge "
-        "predictor's own error, `floor:hold` no prediction. `kind`: `controller` "
+        "'(k/n end stop)' counts such seeds. Rows `floor:*` are not controllers but "
+        "yardsticks (docs/leaderboard.md): `floor:oracle` the best classic controller "
+        "given the true motion with no latency, `floor:prediction` the linear (ridge) "
+        "predictor's own error, which a better predictor can beat, `floor:hold` no "
+        "prediction. On the `command` track the latency is outside the loop, so "
+        "`smith_pi` (a Smith predictor for latency inside it) is `tuned_pi`. `kind`: `controller` "
         "(classic), `learned_supervised` (a predictor fitted offline), `agent` (RL), "
         "`floor`.",
         "",
