@@ -4,10 +4,10 @@ Measures env steps per second through ``gym.make`` for ``TeleSurg/LeadScrew-v0``
 Gymnasium's ``Pendulum-v1`` with the same loop and pre-drawn actions, and the batched
 ``LeadScrewVectorEnv`` at N copies, on one thread and on ``--threads`` (its compiled
 step splits the copies over numba's threads). Each figure is the best of ``--repeats``
-runs; these four are taken in interleaved rounds (one run of each per round), so that
-a ratio compares runs made under the same load. The batched run is ``--batched-steps``
-steps from a reset: by default one whole 1000-step episode and the wave of autoresets
-that ends it.
+runs; these four are taken in interleaved rounds (one run of each per round), after
+one untimed round, so that a ratio compares runs made under the same load. The batched
+run is ``--batched-steps`` steps from a reset: by default one whole 1000-step episode
+and the wave of autoresets that ends it.
 
 ``--breakdown`` adds where the batched run's time goes, on one thread (``breakdown``)
 and on ``--threads`` (``breakdown_threads``): one reset wave of all copies, the
@@ -298,6 +298,11 @@ def main() -> None:
         runs["threaded"] = lambda r: _batched(
             args.num_envs, args.batched_steps, 1, args.threads, seed=r
         )
+    # One untimed round first: it compiles or loads every kernel and warms the caches,
+    # so that even --repeats 1 times steady running (without it, 64 copies over 2000
+    # steps measured 15.1x the single env at --repeats 1 and 18.4x at 3).
+    for run in runs.values():
+        run(args.repeats)
     best = {name: 0.0 for name in runs}
     for r in range(args.repeats):
         for name, run in runs.items():
