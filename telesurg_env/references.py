@@ -7,7 +7,7 @@ instants, plots).
 
 The default surgeon (:class:`Surgeon`, ``"surgeon"``) makes minimum-jerk reaches
 (Flash and Hogan 1985) with unpredictable onsets, corrective sub-movements and
-physiological tremor; the earlier sum-of-sinusoids model is ``"surgeon_sines"``
+physiological tremor; a sum-of-sinusoids surgeon is ``"surgeon_sines"``
 (:class:`SurgeonSines`). See ``docs/references.md`` for the distributions.
 
 Includes the paper's drift waveforms ([1], Table 2): ``0.1 sin(2 pi 0.25 t)`` m for

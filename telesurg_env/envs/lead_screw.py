@@ -110,8 +110,8 @@ class LeadScrewEnv(FramePresenter, gym.Env[np.ndarray, np.ndarray]):
     * `axis`: "x", "y" or "z" (default "z"); `params`: an `AxisParams` to override.
     * `dt`: control period in s (default 0.01; 0.001 works), as `env.unwrapped.dt`.
     * `reference`: "step", "ramp", "sine", "triangle", "surgeon" (default: minimum-jerk
-      reaches with tremor, see `docs/references.md`), "surgeon_sines" (the earlier
-      sum of sinusoids), or a dict `{"kind": ..., **params}` / a `Reference` object.
+      reaches with tremor, see `docs/references.md`), "surgeon_sines" (a sum of
+      sinusoids), or a dict `{"kind": ..., **params}` / a `Reference` object.
     * `command_latency_s`, `command_jitter_s`, `command_loss_prob`: the surgeon -> arm
       link (0-10 s; the paper's requirement is < 0.5 s).
     * `actuation_latency_s`, `sensor_latency_s`, `loop_jitter_s`, `loop_loss_prob`: the
