@@ -781,6 +781,9 @@ RESCORE_FIELDS = (
     "n_bootstrap",
     "bootstrap_segments",
     "confidence",
+    "pair_share_of_member",
+    "weight_share",
+    "weight_min_v",
 )
 
 

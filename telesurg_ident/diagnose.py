@@ -52,7 +52,7 @@ import numpy as np
 from telesurg_env.effects import EFFECTS, Effect, EncoderDirectionError
 from telesurg_env.params import AxisParams, paper_axis
 from telesurg_ident.data import DataError, Recording, Undecidable, check_plausible, validate
-from telesurg_ident.encoder import encoder_test
+from telesurg_ident.encoder import UNQUANTISED_RESOLUTION_M, encoder_test
 from telesurg_ident.estimate import Estimator, axis_constants
 from telesurg_ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg_ident.models import (
@@ -137,6 +137,10 @@ def _check_model(model: Any) -> None:
 #: A fitted K1 this many times above or below the axis's own is not a mismatch of D or
 #: the mass (the benchmark draws +-30 %) but a unit error of the recorded input.
 PLAUSIBLE_K1_FACTOR = 5.0
+#: The linear model's derivative filter cutoff when none is given (Hz), or a fifth of
+#: the Nyquist frequency if lower: EMPS's motion lives under 10 Hz, its encoder's
+#: quantisation above.
+LINEAR_CUTOFF_HZ = 50.0
 
 
 class Diagnoser:
@@ -402,7 +406,7 @@ class Diagnoser:
             f_eff = 1.0  # one sample per window
         else:
             fs = 1.0 / fit_rec.dt
-            fc = min(50.0, 0.2 * fs / 2) if self.cutoff_hz is None else self.cutoff_hz
+            fc = min(LINEAR_CUTOFF_HZ, 0.2 * fs / 2) if self.cutoff_hz is None else self.cutoff_hz
             f_eff = min(1.0, 2 * fc / fs)
         base = self._base()
         nominal_spec = ModelSpec(self.nominal)
@@ -425,7 +429,9 @@ class Diagnoser:
             # is judged with it, and the effects are what is left.
             pre = encoder_test(every, nominal, est.simulator, settings)
             if pre.present and pre.p_value is not None and pre.p_value < settings.encoder_p_value:
-                est.single_channel_res = min(encoder_resolution(r.x) or 5e-6 for r in every)
+                est.single_channel_res = min(
+                    encoder_resolution(r.x) or UNQUANTISED_RESOLUTION_M for r in every
+                )
         self.excitation_ = excitation(raw_f, base, settings) if paper else None
         undecidable = self._undecidable(raw_h) if paper else {}
 

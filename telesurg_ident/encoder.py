@@ -28,15 +28,6 @@ from telesurg_ident.select import Settings
 
 __all__ = ["EncoderTest", "coasting_travel", "encoder_test"]
 
-#: The carriage's speed before a reversal is measured over this (s), causally: a
-#: centred difference would smear the reversal into it.
-SPEED_BEFORE_S = 0.02
-#: A reversal counts only where the carriage moved at least this fast (m/s) the way
-#: it was driven before it: slower, the coasting is under a count.
-MIN_SPEED_M_S = 1e-2
-#: The coasting is looked for over this many of the model's time constants after
-#: each reversal (the lag's decay to 0.25 %).
-WINDOW_TAUS = 6.0
 #: The resolution assumed for readings that are not quantised (m).
 UNQUANTISED_RESOLUTION_M = 5e-6
 
@@ -79,7 +70,9 @@ class EncoderTest:
         return d
 
 
-def coasting_travel(rec: Recording, fit: Fit, simulator: SimulatorOf) -> tuple[float, float]:
+def coasting_travel(
+    rec: Recording, fit: Fit, simulator: SimulatorOf, settings: Settings
+) -> tuple[float, float]:
     """Travel (m) the model ``fit`` expects the carriage to coast on after each reversal
     of the command while it moves, and the travel the record shows going on the old
     way (a single-channel encoder counts it backwards instead). The expectation is the
@@ -88,14 +81,14 @@ def coasting_travel(rec: Recording, fit: Fit, simulator: SimulatorOf) -> tuple[f
     record says the carriage is."""
     u, x = rec.u, rec.x
     flips = np.flatnonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0) + 1
-    back = max(2, int(round(SPEED_BEFORE_S / rec.dt)))
-    window = max(3, int(round(WINDOW_TAUS * fit.theta["tau_s"] / rec.dt)))
+    back = max(2, int(round(settings.encoder_speed_before_s / rec.dt)))
+    window = max(3, int(round(settings.encoder_window_taus * fit.theta["tau_s"] / rec.dt)))
     keep = []
     for k in flips:
         if k <= back or k + window >= u.size:
             continue
         v0 = (x[k] - x[k - back]) / (back * rec.dt)  # causal: not smeared by the flip
-        if v0 * u[k - 1] > 0 and abs(v0) >= MIN_SPEED_M_S:
+        if v0 * u[k - 1] > 0 and abs(v0) >= settings.encoder_min_speed_m_s:
             keep.append((int(k), math.copysign(1.0, v0)))
     if not keep:
         return 0.0, 0.0
@@ -121,7 +114,7 @@ def encoder_test(
     res = min(encoder_resolution(r.x) or UNQUANTISED_RESOLUTION_M for r in recs)
     expected = observed = 0.0
     for rec in recs:
-        e, o = coasting_travel(rec, fit, simulator)
+        e, o = coasting_travel(rec, fit, simulator, settings)
         expected += e / res
         observed += o / res
     if expected < settings.encoder_min_expected_counts:

@@ -153,6 +153,26 @@ class Settings:
     #: to none (it counts the coasting backwards). The Poisson test's mean is half the
     #: expectation, so a present verdict at 0.4 is still judged by its p-value.
     encoder_present_share: float = 0.4
+    #: The carriage's speed before a reversal is measured over this (s), causally: a
+    #: centred difference would smear the reversal into it.
+    encoder_speed_before_s: float = 0.02
+    #: A reversal counts only where the carriage moved at least this fast (m/s) the way
+    #: it was driven before it: slower, the coasting is under a count.
+    encoder_min_speed_m_s: float = 1e-2
+    #: The coasting is looked for over this many of the model's time constants after
+    #: each reversal (the lag's decay to 0.25 %).
+    encoder_window_taus: float = 6.0
+    #: A pair is kept over its best single member only if, held out, it explains
+    #: ``min_gain`` of the nominal's error beyond that member, or this share of the
+    #: member's own error (a pair whose member already explains most of the nominal's
+    #: error need not find 5 % more of it).
+    pair_share_of_member: float = 0.5
+    #: The weight check: a direction-independent friction whose weight term ``K3 g`` is
+    #: off the carriage's by more than this share of it ...
+    weight_share: float = 0.5
+    #: ... and by more than this (V; a horizontal axis's K3 g is 0, so a share alone
+    #: would count any weight term) is friction that differs by direction.
+    weight_min_v: float = 0.05
     #: The recorded input is replaced by the loop law's output (errors-in-variables by
     #: the loop's structure, :mod:`telesurg_ident.inputs`) only where the law explains
     #: this share of the input's variance: a PI law that misses part of the controller
@@ -228,6 +248,14 @@ SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "encoder_min_expected_counts": (0.0, math.inf, False, False, False),
     # a share of the expected coasting; above 1 a quadrature encoder would be "present"
     "encoder_present_share": (0.0, 1.0, False, True, False),
+    # a time, a speed and a count of time constants: none would see no reversal
+    "encoder_speed_before_s": (0.0, math.inf, False, False, False),
+    "encoder_min_speed_m_s": (0.0, math.inf, True, False, False),
+    "encoder_window_taus": (0.0, math.inf, False, False, False),
+    # a share of the member's error; 1 or more could never be gained
+    "pair_share_of_member": (0.0, 1.0, True, False, False),
+    "weight_share": (0.0, math.inf, True, False, False),
+    "weight_min_v": (0.0, math.inf, True, False, False),
     # a share of the input's variance; 1 would refuse every law but an exact one
     "input_min_r2": (0.0, 1.0, True, True, False),
     # an autocorrelation's magnitude

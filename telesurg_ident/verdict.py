@@ -202,7 +202,7 @@ def choose(
         loss_single = float(np.sum(single.loss_heldout))
         gained = loss_single - float(np.sum(chosen.loss_heldout))
         _, ci = segment_gain(single.loss_heldout, chosen.loss_heldout, settings)
-        needed = min(min_gain * loss_nominal, 0.5 * loss_single)
+        needed = min(min_gain * loss_nominal, settings.pair_share_of_member * loss_single)
         if single.significant and not (gained >= needed and ci[0] > 0.0):
             chosen = single
     if chosen is not None and len(chosen.effects) == 1:
@@ -256,8 +256,9 @@ def _weight_check(
 ) -> Verdict:
     """A direction-independent friction that needs an implausible weight is an
     asymmetric friction (see :func:`~telesurg_ident.models.pins_gravity`): the weight
-    term ``K3 g`` may be off the carriage's by half (at least 0.05 V) before the
-    difference counts as friction that depends on direction."""
+    term ``K3 g`` may be off the carriage's by ``settings.weight_share`` of it (and by
+    ``settings.weight_min_v``) before the difference counts as friction that depends on
+    direction."""
     chosen = verdict.chosen
     if chosen is None or chosen.spec.nominal != "paper" or len(chosen.effects) != 1:
         return verdict
@@ -279,7 +280,7 @@ def _weight_check(
     if (
         asym is not None
         and asym.significant
-        and abs(g_fit - g0) > max(0.5 * g0, 0.05)
+        and abs(g_fit - g0) > max(settings.weight_share * g0, settings.weight_min_v)
         and not is_nested(asym.fit, settings)
     ):
         note = (

@@ -70,12 +70,25 @@ FIT = SimpleNamespace(theta={"tau_s": TAU})
 
 def test_coasting_after_reversals_is_counted_in_the_model_and_the_record() -> None:
     rec, model = record(coasts=True)
-    expected, observed = coasting_travel(rec, FIT, fake_simulator(model))
+    expected, observed = coasting_travel(rec, FIT, fake_simulator(model), Settings())
     # Six reversals, each with the model's coasting, measured from the record's reading
     # at the reversal (half a count off at most) to the sample nearest the turn (the
     # carriage turns at TAU ln 2 = 2.8 ms, within half a 1 ms sample: under 2 um).
     assert expected == pytest.approx(6 * COAST_M, abs=6 * (RES / 2 + 2e-6))
     assert observed == pytest.approx(expected, abs=6 * RES)
+
+
+def test_the_reversal_settings_decide_what_is_counted() -> None:
+    """Reversals slower than ``encoder_min_speed_m_s`` are not counted (none here at
+    10 m/s), and a window of a tenth of a time constant (three samples at least) sees
+    less of the coasting than the six that see all of it."""
+    rec, model = record(coasts=True)
+    sim = fake_simulator(model)
+    none = coasting_travel(rec, FIT, sim, replace(Settings(), encoder_min_speed_m_s=10.0))
+    assert none == (0.0, 0.0)
+    full = coasting_travel(rec, FIT, sim, Settings())
+    short = coasting_travel(rec, FIT, sim, replace(Settings(), encoder_window_taus=0.1))
+    assert 0.0 < short[0] < 0.97 * full[0]
 
 
 def test_a_record_that_shows_the_coasting_has_a_quadrature_encoder() -> None:

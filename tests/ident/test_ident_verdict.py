@@ -200,6 +200,9 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     # The family comparison is marked as overridden, and no evidence clause is made.
     assert v.nested is not None and v.nested.overridden_by_weight_check is True
     assert nested_evidence(v.nested, "asymmetric_friction") == ""
+    # A weight term allowed to be off by 100 times the carriage's: the level stands.
+    lax = replace(Settings(), weight_share=100.0)
+    assert _choose([coulomb, asym], nominal, lax).chosen is coulomb
     # With the carriage's own weight the level stands, and nothing is said.
     coulomb.fit = true_fit(CoulombFriction(level_v=1.2))
     v = _choose([coulomb, asym], nominal, Settings())
@@ -264,6 +267,10 @@ def test_a_pair_is_kept_only_if_it_beats_its_best_member_clearly() -> None:
             [pair, coulomb, delay], [coulomb, delay], base, settings=Settings(), base_params=Z
         )
         assert v.chosen is (want or pair)
+        # Without the member's share, any gain held in every segment keeps the pair.
+        loose = replace(Settings(), pair_share_of_member=0.0)
+        v = choose([pair, coulomb, delay], [coulomb, delay], base, settings=loose, base_params=Z)
+        assert v.chosen is pair
         # A pair's members are named best first, by their own gains.
         assert members_by_gain(pair, [coulomb, delay]) == ["coulomb_friction", "transport_delay"]
 
