@@ -42,6 +42,7 @@ __all__ = [
     "TrainConfig",
     "config_hash",
     "load_config",
+    "yaml_problem",
 ]
 
 #: The shipped ``configs/`` folder (package data: the same from a checkout and a wheel).
@@ -358,6 +359,16 @@ def _policy_kwargs(raw: dict[str, Any], where: str, algo: str = "ppo") -> Policy
     return PolicyKwargs(tuple(arch), act, **lstm)
 
 
+def yaml_problem(err: Exception) -> str:
+    """A YAML parser's error in one line: what it found and where (the parser's own
+    message spans several lines, with the offending line and a caret)."""
+    problem = getattr(err, "problem", None)
+    mark = getattr(err, "problem_mark", None)
+    if problem and mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return str(err).splitlines()[0].strip()
+
+
 def load_config(
     algo: str,
     env_id: str,
@@ -380,7 +391,7 @@ def load_config(
     except UnicodeDecodeError:
         raise ConfigError(f"{src}: not a text (UTF-8) YAML file") from None
     except yaml.YAMLError as err:
-        raise ConfigError(f"{src}: not valid YAML: {err}") from None
+        raise ConfigError(f"{src}: not valid YAML: {yaml_problem(err)}") from None
     if not isinstance(doc, dict) or "default" not in doc:
         raise ConfigError(f"{src}: needs a top-level 'default:' block")
     from gymnasium.envs.registration import registry

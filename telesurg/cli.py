@@ -154,7 +154,9 @@ def _parse_env_kwargs(items: list[str]) -> dict:
         except yaml.YAMLError as exc:
             # One line, the flag and the value named (the parser's own message spans
             # several lines with a caret).
-            reason = str(exc).splitlines()[0].strip()
+            from agents.config import yaml_problem
+
+            reason = yaml_problem(exc)
             raise ValueError(
                 f"--env-kwarg {item!r}: the value is not valid YAML ({reason}); quote "
                 "strings, e.g. axis=z, dt=0.01, effects=[coulomb_friction]"

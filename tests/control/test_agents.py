@@ -65,7 +65,8 @@ def test_env_block_overrides_default_and_cli_overrides_env_block(tmp_path: Path)
         ("default:\n  residual: best_pi\n", "residual"),
         ("TeleSurg/Nope-v0:\n  n_envs: 1\ndefault: {}\n", "not a registered env id"),
         ("nodefault:\n  n_envs: 1\n", "default"),
-        ("default: [1, 2\n", "not valid YAML"),
+        # one line, with where (the parser's own message has the line and a caret)
+        ("default: [1, 2\n", r"not valid YAML: expected ',' or '\]', but got .* at line 2, "),
     ],
 )
 def test_bad_configs_are_rejected_naming_the_key(tmp_path: Path, text: str, match: str) -> None:
