@@ -456,7 +456,7 @@ def test_cli_demo_bad_duration_returns_2(
 ) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--duration-s", "-1"]) == 2
-    assert "duration_s" in capsys.readouterr().err
+    assert "--duration-s must be in [0.02, 3600] s" in capsys.readouterr().err
     assert not out.exists()
 
 
