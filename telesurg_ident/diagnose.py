@@ -143,6 +143,11 @@ PLAUSIBLE_K1_FACTOR = 5.0
 LINEAR_CUTOFF_HZ = 50.0
 
 
+#: What ``base_params=None`` and ``settings=None`` stand for (both frozen: shared).
+_DEFAULT_AXIS = paper_axis("z")
+_DEFAULT_SETTINGS = Settings()
+
+
 class Diagnoser:
     """Diagnose a recording of one axis.
 
@@ -337,12 +342,12 @@ class Diagnoser:
     @property
     def _axis(self) -> AxisParams:
         """``base_params``, or the paper's z axis."""
-        return paper_axis("z") if self.base_params is None else self.base_params
+        return _DEFAULT_AXIS if self.base_params is None else self.base_params
 
     @property
     def _settings(self) -> Settings:
         """``settings``, or the defaults."""
-        return Settings() if self.settings is None else self.settings
+        return _DEFAULT_SETTINGS if self.settings is None else self.settings
 
     @property
     def _min_gain(self) -> float:
