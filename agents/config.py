@@ -4,7 +4,8 @@ A file ``configs/<algo>.yml`` has a ``default:`` block and per-env-id blocks tha
 override it (``env_kwargs`` and ``policy_kwargs`` are merged key by key). Every key is
 checked against the algorithm's allowed keys and their types; unknown keys and values of
 the wrong type raise :class:`ConfigError` naming the file, the block and the key. YAML is
-read with ``yaml.safe_load``; nothing is ever ``eval``'ed.
+read with a safe loader (:class:`YamlLoader`, ``yaml.SafeLoader`` that also reads ``3e-4``
+as a float); nothing is ever ``eval``'ed.
 
 The committed files are also valid RL Zoo configs (``python -m rl_zoo3.train --algo ppo
 --env TeleSurg/LeadScrew-v0 --gym-packages telesurg_env --conf-file configs/ppo.yml``):
@@ -27,6 +28,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from importlib.resources.abc import Traversable
@@ -40,8 +42,10 @@ __all__ = [
     "ConfigError",
     "PolicyKwargs",
     "TrainConfig",
+    "YamlLoader",
     "config_hash",
     "load_config",
+    "yaml_load",
     "yaml_problem",
 ]
 
@@ -359,6 +363,25 @@ def _policy_kwargs(raw: dict[str, Any], where: str, algo: str = "ppo") -> Policy
     return PolicyKwargs(tuple(arch), act, **lstm)
 
 
+class YamlLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that also reads ``1e-1`` and ``3e5`` as floats. PyYAML follows
+    YAML 1.1, whose floats need a dot (``1.0e-1``), so a plain ``3e-4`` was the string
+    ``'3e-4'`` and ``--env-kwarg command_latency_s=1e-1`` was refused as not a number;
+    YAML 1.2 and Python read it as a float. (The RL Zoo's ``!!float 3e-4`` still works.)"""
+
+
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def yaml_load(text: str) -> Any:
+    """``yaml.load`` with :class:`YamlLoader` (safe: no Python objects are built)."""
+    return yaml.load(text, Loader=YamlLoader)
+
+
 def yaml_problem(err: Exception) -> str:
     """A YAML parser's error in one line: what it found and where (the parser's own
     message spans several lines, with the offending line and a caret)."""
@@ -387,7 +410,7 @@ def load_config(
     if not src.is_file():
         raise ConfigError(f"config file {src} not found")
     try:
-        doc = yaml.safe_load(src.read_text(encoding="utf-8"))
+        doc = yaml_load(src.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
         raise ConfigError(f"{src}: not a text (UTF-8) YAML file") from None
     except yaml.YAMLError as err:

@@ -76,6 +76,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 #: ``demo --duration-s``'s range (s): two 10 ms control periods, an hour (360 000 steps,
 #: about a minute; 1e7 s ran out of memory before writing anything).
 DEMO_DURATION_S = (0.02, 3600.0)
+#: ``leaderboard --duration-s``'s range (s): over a second, an hour at most (``inf``
+#: overflowed in every cell and wrote an empty board; 1e300 ran for minutes).
+LEADERBOARD_DURATION_S = (1.0, 3600.0)
 #: ``demo --amplitude-mm``'s bound: the step reference's own (+-1 m).
 DEMO_AMPLITUDE_MM = 1000.0
 
@@ -142,6 +145,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _parse_env_kwargs(items: list[str]) -> dict:
     import yaml
 
+    from agents.config import yaml_load
+
     out = {}
     for item in items:
         if "=" not in item:
@@ -150,7 +155,7 @@ def _parse_env_kwargs(items: list[str]) -> dict:
         if not key.strip():
             raise ValueError(f"--env-kwarg must be KEY=VALUE, got {item!r}")
         try:
-            out[key.strip()] = yaml.safe_load(value)
+            out[key.strip()] = yaml_load(value)
         except yaml.YAMLError as exc:
             # One line, the flag and the value named (the parser's own message spans
             # several lines with a caret).
@@ -277,8 +282,12 @@ def _leaderboard(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--seeds must be in [2, 1000] (a 95 % interval needs two), got {args.seeds}"
         )
-    if not args.duration_s > 1.0:
-        raise ValueError(f"--duration-s must be > 1 s, got {args.duration_s!r}")
+    if not LEADERBOARD_DURATION_S[0] < args.duration_s <= LEADERBOARD_DURATION_S[1]:
+        raise ValueError(
+            f"--duration-s must be in ({LEADERBOARD_DURATION_S[0]:g}, "
+            f"{LEADERBOARD_DURATION_S[1]:g}] s (an hour at most: every cell runs "
+            f"--seeds episodes of it), got {args.duration_s:g}"
+        )
     for a in args.agent:
         # An agent asked for by name is checked before any cell runs: missing, or not
         # loadable, is an error (a committed one that fails to load is skipped with a
@@ -467,8 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--step-mm",
         type=float,
         default=50.0,
-        help="step amplitude in mm of the uncalibrated rows; the paper does not state its "
-        "own, the calibrations fit it (default: 50)",
+        help="step amplitude in mm of the uncalibrated rows, in (0, 150] (inside the travel); "
+        "the paper does not state its own, the calibrations fit it (default: 50)",
     )
     r.add_argument("--seed", type=_SEED, default=0, help="first env seed, >= 0 (default: 0)")
     r.add_argument(
@@ -666,8 +675,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="folder of trained agents, one sub-folder each (agent.json, model.zip); default: "
         "the committed agents installed with the package",
     )
-    lb.add_argument("--seeds", type=int, default=5, help="evaluation seeds per cell (default: 5)")
-    lb.add_argument("--duration-s", type=float, default=10.0, help="episode length (default: 10 s)")
+    lb.add_argument(
+        "--seeds", type=int, default=5, help="evaluation seeds per cell, 2-1000 (default: 5)"
+    )
+    lb.add_argument(
+        "--duration-s",
+        type=float,
+        default=10.0,
+        help="episode length, over 1 s and at most 3600 s (default: 10 s)",
+    )
     lb.add_argument(
         "--workers",
         type=_int_at_least(1, "parallel processes"),

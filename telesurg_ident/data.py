@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import re
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -295,6 +296,15 @@ def load_csv(path: Path) -> Recording:
             twice = sorted({c for c in ("t", "u", "x", "ref") if header.count(c) > 1})
             if twice:
                 raise DataError(f"{path}: column(s) {twice} named more than once in {header}")
+            unused = [h for h in header if h not in ("t", "u", "x", "ref")]
+            if unused:
+                # A misspelt "ref" ("reference", "r") would otherwise vanish unseen.
+                warnings.warn(
+                    f"{path}: column(s) {unused} not used: the columns read are t, u, x "
+                    "and ref (the reference, optional)",
+                    UserWarning,
+                    stacklevel=2,
+                )
             idx = {c: header.index(c) for c in ("t", "u", "x", "ref") if c in header}
             data: dict[str, list[float]] = {c: [] for c in idx}
             for row_no, row in enumerate(reader, start=1):  # data rows, after the header

@@ -518,7 +518,11 @@ class LeadScrewVectorEnv(VectorEnv):
         :class:`~telesurg_env.simulator.BatchedAxisSimulator`, then the report) and
         the reset wave's draws. The results do not depend on it. Two threads help
         only on idle cores: each parallel pass ends at a barrier, so a thread that
-        another process holds off its core stalls every step.
+        another process holds off its core stalls every step (with one other busy
+        process on a 2-core machine, 1200 steps of 1024 copies took 15-19 s on two
+        threads against 0.36 s on one; ``OMP_WAIT_POLICY=PASSIVE`` in the environment
+        before the first step brought it to 0.36-0.45 s there, at about 16 % more
+        time on idle cores; see ``docs/speed.md``).
     **kwargs
         The single env's keyword arguments (validated the same way).
 

@@ -468,7 +468,18 @@ def test_leaderboard_latencies_flag(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 @pytest.mark.parametrize(
-    ("flag", "value"), [("--seeds", "0"), ("--seeds", "1001"), ("--duration-s", "-1")]
+    ("flag", "value"),
+    [
+        ("--seeds", "0"),
+        ("--seeds", "1001"),
+        ("--duration-s", "-1"),
+        # inf overflowed in every cell and wrote an empty board with status 0; 1e300
+        # ran for minutes.
+        ("--duration-s", "inf"),
+        ("--duration-s", "1e300"),
+        ("--duration-s", "nan"),
+        ("--duration-s", "3601"),
+    ],
 )
 def test_leaderboard_numbers_are_checked_under_their_flags(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str, value: str
@@ -477,3 +488,31 @@ def test_leaderboard_numbers_are_checked_under_their_flags(
     assert main(["leaderboard", flag, value, "--out", str(out)]) == 2
     assert flag in one_error_line(capsys, "leaderboard")
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("value", "parsed"),
+    [("1e-1", 0.1), ("3e5", 300000.0), ("-2.5E+3", -2500.0), ("[1e-1, 2]", [0.1, 2])],
+)
+def test_an_env_kwarg_in_plain_scientific_notation_is_a_number(value: str, parsed: object) -> None:
+    """PyYAML reads YAML 1.1, whose floats need a dot: ``1e-1`` was the string '1e-1',
+    and ``--env-kwarg command_latency_s=1e-1`` was refused as not a number."""
+    from telesurg.cli import _parse_env_kwargs
+
+    assert _parse_env_kwargs([f"k={value}"]) == {"k": parsed}
+    # A quoted value stays a string.
+    assert _parse_env_kwargs(['k="1e-1"']) == {"k": "1e-1"}
+
+
+def test_train_takes_a_latency_in_scientific_notation(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Past the env kwargs' check (which refused '1e-1' as not a number of seconds): the
+    next error is the one planted after it, an --out that is a file."""
+    out = tmp_path / "a_file"
+    out.write_text("keep")
+    argv = ["train", "--algo", "ppo", "--out", str(out), "--env-kwarg", "command_latency_s=1e-1"]
+    assert main(argv) == 2
+    line = one_error_line(capsys, "train")
+    assert "command_latency_s" not in line and "--out" in line
+    assert out.read_text() == "keep"

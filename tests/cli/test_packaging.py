@@ -130,3 +130,26 @@ def test_the_wheel_works_without_the_source_tree(tmp_path: Path) -> None:
     done = _run([*telesurg, "--version"], elsewhere, env)
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert (done.returncode, done.stdout.strip()) == (0, f"telesurg {version}")
+
+
+#: What each render mode the envs list needs beyond the simulator (pip names).
+RENDER_NEEDS = {"rgb_array": (), "human": ("pygame",)}
+
+
+def test_every_listed_render_mode_works_on_a_plain_install() -> None:
+    """Gymnasium's ``check_env`` opens every mode in ``metadata["render_modes"]``: a mode
+    whose library is only in an extra made it fail on ``pip install telesurg`` (it raised
+    ``DependencyNotInstalled`` for "human" without pygame)."""
+    import gymnasium as gym
+
+    import telesurg_env  # noqa: F401
+
+    core = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    names = {d.split(">")[0].split("=")[0].split("<")[0].strip().lower() for d in core}
+    for env_id in ("TeleSurg/LeadScrew-v0", "TeleSurg/Arm4DOF-v0"):
+        env = gym.make(env_id)
+        modes = env.unwrapped.metadata["render_modes"]
+        env.close()
+        assert set(modes) <= set(RENDER_NEEDS), (env_id, modes)
+        for mode in modes:
+            assert set(RENDER_NEEDS[mode]) <= names, (env_id, mode, sorted(names))

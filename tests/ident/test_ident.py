@@ -5,6 +5,7 @@ generated recordings (a seeded subset; the full 40-case run is
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import fields, replace
 from pathlib import Path
 from types import ModuleType
@@ -635,6 +636,18 @@ def test_headers_with_units_and_capitals_are_read_and_wrong_units_stopped(
         load_recording(write_csv(tmp_path / "b.csv", "t [s],u [V],x [mm]", good_rows()))
 
 
+def test_a_column_that_is_not_read_is_named_in_a_warning(tmp_path: Path) -> None:
+    """A misspelt "ref" ("reference") was dropped unseen; now it is named, and the
+    columns that are read are said."""
+    rows = [f"{r},0.0" for r in good_rows()]
+    with pytest.warns(UserWarning, match=r"\['reference'\] not used: the columns read are t, u, x"):
+        rec = load_recording(write_csv(tmp_path / "a.csv", "t,u,x,reference", rows))
+    assert rec.ref is None and rec.n == 300
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the four it reads: no warning
+        load_recording(write_csv(tmp_path / "b.csv", "t,u,x,ref", rows))
+
+
 def test_a_recording_built_in_python_gets_arrays_and_one_length() -> None:
     """Lists become float arrays, as a loaded file's columns are; columns of different
     lengths are a DataError naming their shapes, before any fitting."""
@@ -808,3 +821,55 @@ def test_benchmark_command_line_stops_before_it_runs_or_writes(
         err = capsys.readouterr().err
         assert message in err, (argv, err)
         assert not rows.exists() and not out.exists()
+
+
+def _row(structure: str, gain: float, ci: tuple[float, float], **kw: object) -> dict:
+    return {
+        "structure": structure,
+        "heldout_gain": gain,
+        "heldout_gain_ci95": list(ci),
+        "at_edge": kw.get("at_edge", []),
+        "physical": kw.get("physical", True),
+        "significant": False,
+    }
+
+
+@pytest.mark.parametrize(
+    ("row", "said"),
+    [
+        (_row("coulomb_friction", 0.03, (0.01, 0.05)), "under the 5 % an effect must explain"),
+        (_row("coulomb_friction", 0.40, (0.2, 0.6), physical=False), "not physical"),
+        (
+            _row("current_limit+transport_delay", 0.986, (0.9, 1.0), at_edge=["limit_a"]),
+            "limit_a at the end of its search range",
+        ),
+        (
+            _row("position_dependent_friction", 0.3, (0.1, 0.5), at_edge=["level"]),
+            "a friction level under 0.1 V",
+        ),
+        (_row("stribeck_friction", 0.3, (-0.07, 0.62)), "its interval reaches zero"),
+        (_row("asymmetric_friction", 0.3, (0.1, 0.5)), "too little over a simpler candidate"),
+    ],
+)
+def test_no_effect_says_which_candidate_came_closest_and_why_it_failed(
+    row: dict, said: str
+) -> None:
+    """A new user's record whose nominal missed by 1044 % was told "the nominal
+    structure fits once its parameters are re-fitted", beside a candidate that gained
+    98.6 % with its current limit at the end of its range. The line now names the best
+    candidate, its gain and interval, and the rule it failed."""
+    from types import SimpleNamespace
+
+    from telesurg_ident.report import _no_effect_line
+    from telesurg_ident.select import Settings
+
+    d = SimpleNamespace(min_gain_=0.05, settings_=Settings())
+    weaker = _row("transport_delay", row["heldout_gain"] - 0.01, (0.0, 0.0))
+    nominal = _row("nominal", 0.0, (0.0, 0.0))
+    line = _no_effect_line(d, {"ranking": [nominal, weaker, row]})
+    assert line.startswith(f"no effect found: the best candidate, {row['structure']}, explains ")
+    assert f"{100 * row['heldout_gain']:.1f} %" in line and said in line
+    assert "fits once" not in line
+    assert _no_effect_line(d, {"ranking": [nominal]}) == (
+        "no effect found: no candidate could be judged"
+    )
