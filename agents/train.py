@@ -72,7 +72,8 @@ def _algo_class(algo: str) -> Any:
             from sb3_contrib import RecurrentPPO
         except ImportError:
             raise ValueError(
-                "--algo recurrentppo needs sb3-contrib: pip install -e '.[recurrent]'"
+                "--algo recurrentppo needs sb3-contrib: pip install sb3-contrib (the 'recurrent' "
+                "extra)"
             ) from None
         return RecurrentPPO
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]

@@ -93,7 +93,13 @@ def _check_driver(storage: str) -> None:
         from sqlalchemy.engine import make_url
         from sqlalchemy.exc import ArgumentError, NoSuchModuleError
     except ImportError:
-        raise ValueError("Optuna's storage needs SQLAlchemy: pip install -e '.[tune]'") from None
+        from importlib.util import find_spec
+
+        if find_spec("optuna") is None:  # the cause, not its missing dependency
+            raise ValueError(
+                "Optuna is not installed: pip install optuna sb3-contrib (the 'tune' extra)"
+            ) from None
+        raise ValueError("Optuna's storage needs SQLAlchemy: pip install sqlalchemy") from None
     try:
         url = make_url(storage)
         dialect = url.get_dialect()
@@ -145,6 +151,7 @@ def check_ray(address: str | None) -> None:
         return
     if importlib.util.find_spec("ray") is None:
         raise ValueError(
-            f"--ray-address {address} needs Ray, which is not installed: pip install -e '.[ray]'"
+            f"--ray-address {address} needs Ray, which is not installed: pip install ray "
+            "(the 'ray' extra)"
         )
     check_ray_address(address)

@@ -358,12 +358,14 @@ def run_tune(
             import ray
         except ImportError:
             raise ValueError(
-                "--ray-address needs Ray, which is not installed: pip install -e '.[ray]'"
+                "--ray-address needs Ray, which is not installed: pip install ray (the 'ray' extra)"
             ) from None
     try:
         import optuna
     except ImportError:
-        raise ValueError("Optuna is not installed: pip install -e '.[tune]'") from None
+        raise ValueError(
+            "Optuna is not installed: pip install optuna sb3-contrib (the 'tune' extra)"
+        ) from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     from sqlalchemy.exc import SQLAlchemyError
 

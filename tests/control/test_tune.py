@@ -121,6 +121,26 @@ def test_a_server_database_without_its_driver_names_the_driver(
     assert code == 2 and len(err) == 1 and "not a database URL SQLAlchemy can open" in err[0]
 
 
+def test_without_optuna_the_storage_check_names_optuna(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where Optuna is not installed (a wheel without the 'tune' extra), SQLAlchemy is
+    missing too; the check named SQLAlchemy, not the cause."""
+    import importlib.util
+
+    from telesurg.preflight import check_storage
+
+    real = importlib.util.find_spec
+    for name in ("sqlalchemy", "sqlalchemy.engine", "sqlalchemy.exc"):
+        monkeypatch.setitem(sys.modules, name, None)  # `import sqlalchemy...` fails
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "optuna" else real(name, *a)
+    )
+    with pytest.raises(ValueError, match=r"^Optuna is not installed: pip install optuna"):
+        check_storage("postgresql://u@localhost/db")
+    monkeypatch.setattr(importlib.util, "find_spec", real)  # Optuna there, SQLAlchemy not
+    with pytest.raises(ValueError, match="needs SQLAlchemy: pip install sqlalchemy"):
+        check_storage("postgresql://u@localhost/db")
+
+
 def test_a_ray_address_nothing_answers_at_is_one_line_at_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
