@@ -273,7 +273,8 @@ def _leaderboard(args: argparse.Namespace) -> int:
 
     agent_dir = Path(args.agent_dir) if args.agent_dir else AGENT_DIR
     if not agent_dir.is_dir():
-        raise ValueError(f"--agent-dir {agent_dir}: no such folder")
+        what = "a file, not a folder" if agent_dir.exists() else "no such folder"
+        raise ValueError(f"--agent-dir {agent_dir}: {what} (of agents, one folder each)")
     if args.list:
         print("\n".join(available_controllers(agent_dir)))
         return 0

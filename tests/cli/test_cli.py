@@ -339,7 +339,10 @@ def test_leaderboard_lists_the_agents_of_agent_dir(
     assert "agent:bad" in listed and "paper_pi" in listed
     assert not any(n.startswith("agent:ppo") for n in listed)
     assert main(["leaderboard", "--list", "--agent-dir", str(tmp_path / "none")]) == 2
-    assert "--agent-dir" in one_error_line(capsys, "leaderboard")
+    assert "no such folder" in one_error_line(capsys, "leaderboard")
+    (tmp_path / "a_file").write_text("")
+    assert main(["leaderboard", "--list", "--agent-dir", str(tmp_path / "a_file")]) == 2
+    assert "a file, not a folder" in one_error_line(capsys, "leaderboard")
 
 
 def test_a_step_outside_the_travel_warns_in_one_line(
