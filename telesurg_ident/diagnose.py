@@ -786,6 +786,7 @@ class Diagnoser:
                     "at_edge": r.at_edge,
                     "physical": r.valid,
                     "significant": r.significant,
+                    "rejected": r.rejected,
                 }
                 for r in self.ranking_
             ],

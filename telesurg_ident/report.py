@@ -38,7 +38,7 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
             f"({report['gain']['ratio']:.2f} x the nominal's)"
         )
     else:
-        lines.append(_no_effect_line(d, report))
+        lines.append(_no_effect_line(report))
     for row in report.get("cannot_decide", []):
         lines.append(f"the data cannot decide {row['effect']}: {row['reason']}")
     inp = report.get("input")
@@ -56,11 +56,12 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _no_effect_line(d: Diagnoser, report: dict[str, Any]) -> str:
+def _no_effect_line(report: dict[str, Any]) -> str:
     """Why no effect is reported: the candidate that explains most of the nominal's
-    held-out error, and the rule it failed (a new user's record whose nominal missed by
-    1044 % was told "the nominal structure fits", beside a candidate that gained 98.6 %
-    with its current limit at the end of its range)."""
+    held-out error, and the rule it failed (the verdict's own words,
+    :func:`~telesurg_ident.verdict.rejection`). A new user's record whose nominal missed
+    by 1044 % was told "the nominal structure fits", beside a candidate that gained
+    98.6 % with its current limit at the end of its range."""
     rows = [
         r
         for r in report["ranking"]
@@ -69,26 +70,12 @@ def _no_effect_line(d: Diagnoser, report: dict[str, Any]) -> str:
     if not rows:
         return "no effect found: no candidate could be judged"
     best = max(rows, key=lambda r: r["heldout_gain"])
-    gain, (lo, hi) = best["heldout_gain"], best["heldout_gain_ci95"]
-    need = d.min_gain_
-    if gain < need:
-        why = f"under the {100 * need:.0f} % an effect must explain"
-    elif not best["physical"]:
-        why = "not physical (a negative friction level)"
-    elif best["at_edge"]:
-        edge = [k for k in best["at_edge"] if k != "level"]
-        parts = [f"{', '.join(edge)} at the end of its search range"] if edge else []
-        if "level" in best["at_edge"]:
-            parts.append(f"a friction level under {d.settings_.min_level_v:g} V")
-        why = f"not reported: {'; '.join(parts)}"
-    elif lo <= 0.0:
-        why = "not reported: its interval reaches zero"
-    else:
-        why = "not reported: it adds too little over a simpler candidate"
+    lo, hi = best["heldout_gain_ci95"]
+    why = best.get("rejected") or "it adds too little over a simpler candidate"
     return (
         f"no effect found: the best candidate, {best['structure']}, explains "
-        f"{100 * gain:.1f} % of the nominal's held-out error (95 % interval "
-        f"{100 * lo:.1f} to {100 * hi:.1f} %), {why}"
+        f"{100 * best['heldout_gain']:.1f} % of the nominal's held-out error (95 % "
+        f"interval {100 * lo:.1f} to {100 * hi:.1f} %); not reported: {why}"
     )
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "found_effects",
     "members_by_gain",
     "nested_evidence",
+    "rejection",
 ]
 
 
@@ -79,6 +80,8 @@ class Judged:
     heldout_gain: float = math.nan
     gain_ci: tuple[float, float] = (math.nan, math.nan)
     significant: bool = False
+    #: Why it is not significant, in words ("" when it is): :func:`rejection`.
+    rejected: str = ""
 
     @property
     def effects(self) -> tuple[str, ...]:
@@ -168,6 +171,29 @@ def members_by_gain(chosen: Judged, singles: list[Judged]) -> list[str]:
     return sorted(chosen.effects, key=lambda e: -gain.get(e, 0.0))
 
 
+def rejection(r: Judged, min_gain: float, settings: Settings) -> str:
+    """Why a judged row is not significant, in words ("" when it is): it must be
+    physical, have no parameter at an end of its search range and no absent friction
+    level (``at_edge``'s ``"level"``), explain ``min_gain`` of the nominal's held-out
+    error, and have the lower end of its interval above zero. The one place that rule
+    is written: :func:`choose` sets ``significant`` from it, the report quotes it."""
+    if not r.valid:
+        return "not physical (a negative friction level)"
+    if r.at_edge:
+        edge = [k for k in r.at_edge if k != "level"]
+        parts = [f"{', '.join(edge)} at the end of its search range"] if edge else []
+        if "level" in r.at_edge:
+            parts.append(f"a friction level under {settings.min_level_v:g} V")
+        return "; ".join(parts)
+    if not r.heldout_gain >= min_gain:
+        return (
+            f"under the {100 * min_gain:g} % of the nominal's held-out error an effect must explain"
+        )
+    if not r.gain_ci[0] > 0.0:
+        return "its interval reaches zero"
+    return ""
+
+
 def choose(
     results: list[Judged],
     singles: list[Judged],
@@ -186,9 +212,8 @@ def choose(
     nested: Nested | None = None
     for r in results:
         r.heldout_gain, r.gain_ci = segment_gain(nominal.loss_heldout, r.loss_heldout, settings)
-        r.significant = bool(
-            r.valid and not r.at_edge and r.heldout_gain >= min_gain and r.gain_ci[0] > 0.0
-        )
+        r.rejected = rejection(r, min_gain, settings)
+        r.significant = not r.rejected
     chosen = next((r for r in results if r.significant), None)
     # A bigger model is kept over a smaller one only if, held out, it explains enough of
     # the error left (a pair: min_gain of the nominal's error, or half its best member's;

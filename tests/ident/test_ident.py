@@ -5,6 +5,7 @@ generated recordings (a seeded subset; the full 40-case run is
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from dataclasses import fields, replace
 from pathlib import Path
@@ -823,53 +824,69 @@ def test_benchmark_command_line_stops_before_it_runs_or_writes(
         assert not rows.exists() and not out.exists()
 
 
-def _row(structure: str, gain: float, ci: tuple[float, float], **kw: object) -> dict:
-    return {
-        "structure": structure,
-        "heldout_gain": gain,
-        "heldout_gain_ci95": list(ci),
-        "at_edge": kw.get("at_edge", []),
-        "physical": kw.get("physical", True),
-        "significant": False,
-    }
-
-
 @pytest.mark.parametrize(
     ("row", "said"),
     [
-        (_row("coulomb_friction", 0.03, (0.01, 0.05)), "under the 5 % an effect must explain"),
-        (_row("coulomb_friction", 0.40, (0.2, 0.6), physical=False), "not physical"),
+        ({"heldout_gain": 0.03, "gain_ci": (0.01, 0.05)}, "under the 5 % of the nominal's"),
+        ({"heldout_gain": 0.4, "gain_ci": (0.2, 0.6), "valid": False}, "not physical"),
         (
-            _row("current_limit+transport_delay", 0.986, (0.9, 1.0), at_edge=["limit_a"]),
+            {"heldout_gain": 0.986, "gain_ci": (0.9, 1.0), "at_edge": ["limit_a"]},
             "limit_a at the end of its search range",
         ),
         (
-            _row("position_dependent_friction", 0.3, (0.1, 0.5), at_edge=["level"]),
+            {"heldout_gain": 0.3, "gain_ci": (0.1, 0.5), "at_edge": ["level"]},
             "a friction level under 0.1 V",
         ),
-        (_row("stribeck_friction", 0.3, (-0.07, 0.62)), "its interval reaches zero"),
-        (_row("asymmetric_friction", 0.3, (0.1, 0.5)), "too little over a simpler candidate"),
+        ({"heldout_gain": 0.3, "gain_ci": (-0.07, 0.62)}, "its interval reaches zero"),
+        ({"heldout_gain": math.nan, "gain_ci": (math.nan, math.nan)}, "under the 5 %"),
+        ({"heldout_gain": 0.3, "gain_ci": (0.1, 0.5)}, ""),
     ],
 )
-def test_no_effect_says_which_candidate_came_closest_and_why_it_failed(
-    row: dict, said: str
-) -> None:
+def test_a_row_s_rejection_is_the_significance_rule_in_words(row: dict, said: str) -> None:
+    """:func:`verdict.rejection` is the one statement of the significance rule:
+    ``choose`` sets ``significant`` from it, and the report quotes it."""
+    from telesurg_ident.models import ModelSpec
+    from telesurg_ident.select import Settings
+    from telesurg_ident.verdict import Judged, rejection
+
+    r = Judged(
+        spec=ModelSpec("paper", ("coulomb_friction",)), fit=None, loss_heldout=np.zeros(1), bic=0.0
+    )
+    for k, v in row.items():
+        setattr(r, k, v)
+    why = rejection(r, 0.05, Settings())
+    assert (said in why) if said else why == ""
+
+
+def test_no_effect_says_which_candidate_came_closest_and_why_it_failed() -> None:
     """A new user's record whose nominal missed by 1044 % was told "the nominal
     structure fits once its parameters are re-fitted", beside a candidate that gained
     98.6 % with its current limit at the end of its range. The line now names the best
-    candidate, its gain and interval, and the rule it failed."""
-    from types import SimpleNamespace
-
+    candidate, its gain and interval, and the rule it failed, in the verdict's words."""
     from telesurg_ident.report import _no_effect_line
-    from telesurg_ident.select import Settings
 
-    d = SimpleNamespace(min_gain_=0.05, settings_=Settings())
-    weaker = _row("transport_delay", row["heldout_gain"] - 0.01, (0.0, 0.0))
-    nominal = _row("nominal", 0.0, (0.0, 0.0))
-    line = _no_effect_line(d, {"ranking": [nominal, weaker, row]})
-    assert line.startswith(f"no effect found: the best candidate, {row['structure']}, explains ")
-    assert f"{100 * row['heldout_gain']:.1f} %" in line and said in line
-    assert "fits once" not in line
-    assert _no_effect_line(d, {"ranking": [nominal]}) == (
+    def row(structure: str, gain: float, rejected: str) -> dict:
+        ci = [gain - 0.1, gain + 0.1]
+        return {
+            "structure": structure,
+            "heldout_gain": gain,
+            "heldout_gain_ci95": ci,
+            "rejected": rejected,
+        }
+
+    ranking = [
+        row("nominal", 0.0, ""),
+        row("transport_delay", 0.2, "its interval reaches zero"),
+        row("current_limit+transport_delay", 0.986, "limit_a at the end of its search range"),
+    ]
+    assert _no_effect_line({"ranking": ranking}) == (
+        "no effect found: the best candidate, current_limit+transport_delay, explains 98.6 % "
+        "of the nominal's held-out error (95 % interval 88.6 to 108.6 %); not reported: "
+        "limit_a at the end of its search range"
+    )
+    # Significant, but the pair or nested rule kept a smaller one out: it is said so.
+    ranking[2]["rejected"] = ""
+    assert _no_effect_line({"ranking": ranking}).endswith("too little over a simpler candidate")
+    assert _no_effect_line({"ranking": ranking[:1]}) == (
         "no effect found: no candidate could be judged"
     )
