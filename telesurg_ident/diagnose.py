@@ -57,6 +57,7 @@ from telesurg_ident.estimate import Estimator, axis_constants
 from telesurg_ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg_ident.models import (
     CANDIDATES,
+    LAG_RANGE_S,
     Fit,
     ModelSpec,
     Signals,
@@ -558,6 +559,8 @@ class Diagnoser:
         self.signals_ = FitHeldout(raw_f, raw_h)
         self.recordings_ = FitHeldout(fit_rec, ho_rec)
         self.effects_ = found_effects(verdict, singles, self.encoder_)
+        if paper:
+            self._check_lag(recording, self.extended_.fit)
         for e in self.effects_:
             if e.name in EFFECTS and (why := EFFECTS[e.name].hint(e.params, self._axis)):
                 self.warnings_.append(f"{recording.name}: {why}")
@@ -579,6 +582,28 @@ class Diagnoser:
             )
             self.warnings_.append(w)
             warnings.warn(w, UserWarning, stacklevel=3)
+
+    def _check_lag(self, recording: Recording, extended: Fit) -> None:
+        """Warn of an extended model (the one reported) whose lag sits at an end of its
+        search range: the axis is slower or faster than any the search covers, or an
+        effect no candidate has distorts it, and effects found on it may stand in for
+        the lag (a new user's 50 ms plant came out at 9.99 ms, with a dead time and the
+        encoder's error reported that its record did not have). The nominal's own lag
+        is not the test: a dead time it lacks puts it at 10 ms too (benchmark seed
+        2003, whose dead time is found)."""
+        tau = extended.theta.get("tau_s")
+        lo, hi = LAG_RANGE_S
+        if tau is None or lo * 1.02 < tau < hi / 1.02:
+            return
+        w = (
+            f"{recording.name}: the extended model's lag K2/K1 is {1e3 * tau:.3g} ms, at "
+            f"the end of its {1e3 * lo:g}-{1e3 * hi:g} ms search range (the "
+            f"{self._axis.name} axis's is {1e3 * self._axis.time_constant_s:.2g} ms): "
+            "either the axis is slower or faster than the search covers, or an effect no "
+            "candidate has distorts it; effects found may stand in for the lag"
+        )
+        self.warnings_.append(w)
+        warnings.warn(w, UserWarning, stacklevel=3)
 
     def _undecidable(self, raw_h: Signals) -> dict[str, str]:
         """Each candidate the data cannot decide, with the reason (the fit data's

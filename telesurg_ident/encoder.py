@@ -60,6 +60,22 @@ class EncoderTest:
     p_value: float | None = None
     reason: str | None = None
 
+    def sentence(self) -> str:
+        """The test in words, for a reader: what the model expects, what the record
+        shows, and how likely so little coasting is with a counting encoder."""
+        if not self.decided:
+            return f"undecided: {self.reason}"
+        p = "" if self.p_value is None else f" (Poisson p = {self.p_value:.2g})"
+        return (
+            f"after the command's reversals the model expects {self.expected_counts:.1f} "
+            f"counts of coasting on and the record shows {self.observed_counts:.1f}{p}: "
+            + (
+                "a single-channel encoder counts that coasting backwards"
+                if self.present
+                else "a quadrature encoder's reading"
+            )
+        )
+
     def as_dict(self) -> dict[str, Any]:
         """The report's ``encoder_test`` entry (the fields that apply)."""
         d = asdict(self)

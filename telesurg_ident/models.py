@@ -571,6 +571,8 @@ DEADZONE_RANGE_V = (0.0, 8.0)
 DEADZONE_STEPS_V = (0.02, 0.004, 0.001)
 #: At most this many sample-value midpoints are tried in the last, exact stage.
 DEADZONE_MIDPOINTS = 40
+#: The lag ``tau = K2/K1``'s search range (s): the paper's axes have 3.5-3.9 ms.
+LAG_RANGE_S = (1e-3, 1e-2)
 #: The dead time's search range (s), declared by its plug-in.
 DELAY_RANGE_S = TransportDelay.RANGE_S
 
@@ -799,7 +801,7 @@ def fit_model(
                     theta = {**theta, "deadzone_v": float(mids[int(np.argmin(errs[:-1]))])}
         if "tau_s" in free:
             res = minimize_scalar(
-                lambda tau: sse_with("tau_s", tau), bounds=(1e-3, 1e-2), method="bounded"
+                lambda tau: sse_with("tau_s", tau), bounds=LAG_RANGE_S, method="bounded"
             )
             theta = {**theta, "tau_s": float(res.x)}
         if "delay_s" in free:
@@ -828,7 +830,7 @@ def fit_model(
                 sse_pair,
                 np.array([theta["tau_s"], theta["delay_s"]]),
                 method="Powell",
-                bounds=[(1e-3, 1e-2), DELAY_RANGE_S],
+                bounds=[LAG_RANGE_S, DELAY_RANGE_S],
             )
             if res.fun < sse_pair(np.array([theta["tau_s"], theta["delay_s"]])):
                 theta = {**theta, "tau_s": float(res.x[0]), "delay_s": float(res.x[1])}

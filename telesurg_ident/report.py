@@ -29,10 +29,9 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
         for e in report["effects"]:
             # (+ 0.0: a level clipped at zero prints as 0, not -0.)
             params = ", ".join(f"{k}={v + 0.0:.4g}" for k, v in e["params"].items())
-            lines.append(
-                f"effect found: {e['name']} ({params}; channel unit {unit}): "
-                f"{e.get('evidence', '')}"
-            )
+            # (The encoder's error has no fitted parameters: its evidence is counts.)
+            fitted = f" ({params}; channel unit {unit})" if params else ""
+            lines.append(f"effect found: {e['name']}{fitted}: {e.get('evidence', '')}")
         lines.append(
             f"extended model held-out error: {report['gain']['heldout_pct_extended']:.2f} % "
             f"({report['gain']['ratio']:.2f} x the nominal's)"

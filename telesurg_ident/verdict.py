@@ -135,8 +135,9 @@ class FoundEffect:
     name: str
     #: The fitted plug-in's parameters (:func:`~telesurg_ident.models.effect_params`).
     params: dict[str, float]
-    #: A sentence (a fitted effect) or the encoder test's figures (the encoder's error).
-    evidence: str | dict[str, Any]
+    #: A sentence of evidence (the encoder's error: :meth:`EncoderTest.sentence`; its
+    #: figures are the report's ``encoder_test``).
+    evidence: str
     #: A fitted effect: the share of the nominal's held-out error it explains.
     heldout_gain: float | None = None
     heldout_gain_ci95: tuple[float, float] | None = None
@@ -382,7 +383,7 @@ def found_effects(
                 name="encoder_direction_error",
                 params={},
                 p_value=encoder.p_value,
-                evidence={k: v for k, v in encoder.as_dict().items() if k != "present"},
+                evidence=encoder.sentence(),
             )
         )
     return out

@@ -890,3 +890,22 @@ def test_no_effect_says_which_candidate_came_closest_and_why_it_failed() -> None
     assert _no_effect_line({"ranking": ranking[:1]}) == (
         "no effect found: no candidate could be judged"
     )
+
+
+@pytest.mark.parametrize(("tau_s", "warns"), [(0.00999, True), (0.00101, True), (0.0039, False)])
+def test_a_lag_at_the_end_of_its_range_is_warned_of(tau_s: float, warns: bool) -> None:
+    """A new user's 50 ms plant came out at a lag of 9.99 ms, the end of the 1-10 ms
+    search, with a dead time and the encoder's error reported that its record did not
+    have, and nothing said of the lag."""
+    from types import SimpleNamespace
+
+    d = Diagnoser()
+    d.warnings_ = []
+    rec = SimpleNamespace(name="rec.csv")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        d._check_lag(rec, SimpleNamespace(theta={"tau_s": tau_s}))
+    assert bool(caught) == warns == bool(d.warnings_)
+    if warns:
+        assert "at the end of its 1-10 ms search range" in d.warnings_[0]
+        assert f"{1e3 * tau_s:.3g} ms" in d.warnings_[0]

@@ -140,3 +140,28 @@ def test_too_little_coasting_decides_nothing() -> None:
         reason="too few reversals of the command while moving: the data cannot decide",
     )
     assert "p_value" not in out.as_dict() and out.as_dict()["reason"].startswith("too few")
+
+
+def test_the_encoder_s_error_is_reported_in_a_sentence() -> None:
+    """The summary printed the test's raw dict ("effect found: encoder_direction_error
+    (; channel unit V): {'decided': True, ...}"); it is a sentence with the counts and
+    the p-value, and the figures stay in the report's ``encoder_test``."""
+    from telesurg_ident.verdict import Verdict, found_effects
+
+    test = EncoderTest(
+        decided=True, present=True, expected_counts=12.34, observed_counts=0.0, p_value=2e-3
+    )
+    (found,) = found_effects(Verdict(None, None), [], test)
+    assert found.name == "encoder_direction_error" and found.params == {}
+    assert found.evidence == (
+        "after the command's reversals the model expects 12.3 counts of coasting on and "
+        "the record shows 0.0 (Poisson p = 0.002): a single-channel encoder counts that "
+        "coasting backwards"
+    )
+    absent = EncoderTest(
+        decided=True, present=False, expected_counts=12.0, observed_counts=11.0, p_value=1.0
+    )
+    assert found_effects(Verdict(None, None), [], absent) == []
+    assert absent.sentence().endswith("a quadrature encoder's reading")
+    undecided = EncoderTest(False, None, 1.0, 0.0, reason="too few reversals")
+    assert undecided.sentence() == "undecided: too few reversals"
