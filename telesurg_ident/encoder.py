@@ -143,6 +143,19 @@ def encoder_test(
         )
     present = observed < settings.encoder_present_share * expected
     p_value = float(stats.poisson.cdf(observed, 0.5 * expected)) if present else 1.0
+    if present and not p_value < settings.encoder_report_p_value:
+        return EncoderTest(
+            decided=False,
+            present=None,
+            expected_counts=expected,
+            observed_counts=observed,
+            reason=(
+                f"too little coasting to tell: the model expects {expected:.1f} counts "
+                f"after the reversals and the record shows {observed:.1f}, which a "
+                f"quadrature encoder shows with p = {p_value:.2g} (under "
+                f"{settings.encoder_report_p_value:g} needed)"
+            ),
+        )
     return EncoderTest(
         decided=True,
         present=bool(present),

@@ -153,6 +153,11 @@ class Settings:
     #: to none (it counts the coasting backwards). The Poisson test's mean is half the
     #: expectation, so a present verdict at 0.4 is still judged by its p-value.
     encoder_present_share: float = 0.4
+    #: ... and the final test reports the encoder's error only below this p-value; above
+    #: it the data cannot decide (a new user's record was reported to have it at p =
+    #: 0.10, 4.6 counts expected and none seen). The benchmark's 14 cases with the error
+    #: give p of 1e-7 and below (2026-12-18), so this loses none of them.
+    encoder_report_p_value: float = 0.01
     #: The carriage's speed before a reversal is measured over this (s), causally: a
     #: centred difference would smear the reversal into it.
     encoder_speed_before_s: float = 0.02
@@ -248,6 +253,7 @@ SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "encoder_min_expected_counts": (0.0, math.inf, False, False, False),
     # a share of the expected coasting; above 1 a quadrature encoder would be "present"
     "encoder_present_share": (0.0, 1.0, False, True, False),
+    "encoder_report_p_value": (0.0, 1.0, False, True, False),
     # a time, a speed and a count of time constants: none would see no reversal
     "encoder_speed_before_s": (0.0, math.inf, False, False, False),
     "encoder_min_speed_m_s": (0.0, math.inf, True, False, False),

@@ -735,6 +735,7 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
         "encoder_p_value": 1.0,
         "encoder_min_expected_counts": 1e9,
         "encoder_present_share": 1.0,
+        "encoder_report_p_value": 1e-300,
         "encoder_speed_before_s": 1.0,
         "encoder_min_speed_m_s": 10.0,
         "encoder_window_taus": 100.0,

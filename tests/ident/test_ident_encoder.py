@@ -123,8 +123,26 @@ def test_the_share_of_the_expected_coasting_decides() -> None:
     for share, present in ((0.99 * shown, False), (min(1.0, 1.01 * shown), True)):
         if shown == 1.0 and present:
             continue  # (a share of 1 cannot exceed all of it)
-        s = replace(Settings(), encoder_present_share=share)
+        # (Any p-value reports it: the share's rule alone is tested here.)
+        s = replace(Settings(), encoder_present_share=share, encoder_report_p_value=1.0)
         assert encoder_test([rec], FIT, fake_simulator(model), s).present is present
+
+
+def test_no_coasting_seen_is_reported_only_where_its_p_value_is_small() -> None:
+    """One reversal: the model expects about 6 counts of coasting and the record shows
+    none, which a quadrature encoder gives with p = 0.05: the data cannot decide (a new
+    user's record was reported to have the error at p = 0.10). At a threshold above that
+    p, it is reported."""
+    rec, model = record(coasts=False, n_flips=1)
+    out = encoder_test([rec], FIT, fake_simulator(model), Settings())
+    assert 4.0 < out.expected_counts < 8.0 and out.observed_counts < 1.0
+    assert not out.decided and out.present is None
+    assert out.reason is not None and "too little coasting to tell" in out.reason
+    assert "(under 0.01 needed)" in out.reason
+    loose = encoder_test(
+        [rec], FIT, fake_simulator(model), replace(Settings(), encoder_report_p_value=0.2)
+    )
+    assert loose.present is True and 0.01 < loose.p_value < 0.2
 
 
 def test_too_little_coasting_decides_nothing() -> None:
