@@ -57,7 +57,6 @@ from telesurg_ident.estimate import Estimator, axis_constants
 from telesurg_ident.inputs import InputEstimate, input_noise_v, reconstruct_input
 from telesurg_ident.models import (
     CANDIDATES,
-    LAG_RANGE_S,
     Fit,
     ModelSpec,
     Signals,
@@ -65,6 +64,7 @@ from telesurg_ident.models import (
     effects_of,
     evaluate,
     fit_model,
+    lag_range,
     physical,
     physically_valid,
     pins_gravity,
@@ -592,7 +592,7 @@ class Diagnoser:
         is not the test: a dead time it lacks puts it at 10 ms too (benchmark seed
         2003, whose dead time is found)."""
         tau = extended.theta.get("tau_s")
-        lo, hi = LAG_RANGE_S
+        lo, hi = lag_range(self._base())
         if tau is None or lo * 1.02 < tau < hi / 1.02:
             return
         w = (

@@ -44,11 +44,13 @@ __all__ = ["Estimator", "axis_constants"]
 
 def axis_constants(p: AxisParams) -> dict[str, float]:
     """The motor constants a fit needs from the axis (the current limit's back-EMF and
-    resistance, the share of the weight the screw carries going back)."""
+    resistance, the share of the weight the screw carries going back), and its lag
+    ``K2/K1``, which sets where the lag is searched (:func:`~telesurg_ident.models.lag_range`)."""
     return {
         "armature_resistance_ohm": p.armature_resistance_ohm,
         "back_emf_v_s_m": p.back_emf_v_s_rad / p.pitch_constant_m_rad,
         "weight_back": p.gamma_back_m / p.gamma_m,
+        "time_constant_s": p.time_constant_s,
     }
 
 

@@ -571,8 +571,39 @@ DEADZONE_RANGE_V = (0.0, 8.0)
 DEADZONE_STEPS_V = (0.02, 0.004, 0.001)
 #: At most this many sample-value midpoints are tried in the last, exact stage.
 DEADZONE_MIDPOINTS = 40
-#: The lag ``tau = K2/K1``'s search range (s): the paper's axes have 3.5-3.9 ms.
+#: The lag ``tau = K2/K1``'s search range (s) around the paper's axes (3.5-3.9 ms), and
+#: its grid's first pass (s); an axis whose own lag is outside is searched around it
+#: too (:func:`lag_range`, :func:`lag_grid`).
 LAG_RANGE_S = (1e-3, 1e-2)
+LAG_GRID_S = tuple(float(t) for t in np.arange(1.5e-3, 8.01e-3, 5e-4))
+#: How far either way of the axis's own lag the search reaches (2.5: the paper's axes,
+#: 3.5-3.9 ms, stay inside 1-10 ms).
+LAG_AXIS_FACTOR = 2.5
+
+
+def lag_range(base: dict[str, float]) -> tuple[float, float]:
+    """Where the lag is searched: :data:`LAG_RANGE_S`, widened to take in
+    :data:`LAG_AXIS_FACTOR` times either way of the axis's own lag (``base``'s
+    ``time_constant_s``) where that is slower or faster (a user's 50 ms axis ended at
+    the 10 ms bound). The paper's axes keep 1-10 ms."""
+    lo, hi = LAG_RANGE_S
+    t = base.get("time_constant_s")
+    if t is None:
+        return lo, hi
+    return min(lo, t / LAG_AXIS_FACTOR), max(hi, t * LAG_AXIS_FACTOR)
+
+
+def lag_grid(base: dict[str, float]) -> list[float]:
+    """The lag's first-pass grid: :data:`LAG_GRID_S`, and where the axis's own lag is
+    outside it, a grid around that lag (halves to doubles, in steps of sqrt 2)."""
+    grid = list(LAG_GRID_S)
+    t = base.get("time_constant_s")
+    if t is not None and not grid[0] <= t <= grid[-1]:
+        lo, hi = lag_range(base)
+        grid += [t * 2.0 ** (k / 2) for k in range(-2, 3) if lo <= t * 2.0 ** (k / 2) <= hi]
+    return sorted(grid)
+
+
 #: The dead time's search range (s), declared by its plug-in.
 DELAY_RANGE_S = TransportDelay.RANGE_S
 
@@ -602,9 +633,7 @@ def _grids(
             else list(np.arange(DEADZONE_RANGE_V[0], DEADZONE_RANGE_V[1] + 0.01, 0.1))
         )
         if sig.window:
-            axes["tau_s"] = (
-                [fixed["tau_s"]] if "tau_s" in fixed else list(np.arange(1.5e-3, 8.01e-3, 5e-4))
-            )
+            axes["tau_s"] = [fixed["tau_s"]] if "tau_s" in fixed else lag_grid(base)
     for name in spec.effects:
         axes.update(EFFECTS[name].grid(positions_range(sig), sig.dt))
     # A held parameter is one point, not an axis of the product.
@@ -801,7 +830,7 @@ def fit_model(
                     theta = {**theta, "deadzone_v": float(mids[int(np.argmin(errs[:-1]))])}
         if "tau_s" in free:
             res = minimize_scalar(
-                lambda tau: sse_with("tau_s", tau), bounds=LAG_RANGE_S, method="bounded"
+                lambda tau: sse_with("tau_s", tau), bounds=lag_range(base), method="bounded"
             )
             theta = {**theta, "tau_s": float(res.x)}
         if "delay_s" in free:
@@ -830,7 +859,7 @@ def fit_model(
                 sse_pair,
                 np.array([theta["tau_s"], theta["delay_s"]]),
                 method="Powell",
-                bounds=[LAG_RANGE_S, DELAY_RANGE_S],
+                bounds=[lag_range(base), DELAY_RANGE_S],
             )
             if res.fun < sse_pair(np.array([theta["tau_s"], theta["delay_s"]])):
                 theta = {**theta, "tau_s": float(res.x[0]), "delay_s": float(res.x[1])}

@@ -910,3 +910,34 @@ def test_a_lag_at_the_end_of_its_range_is_warned_of(tau_s: float, warns: bool) -
     if warns:
         assert "at the end of its 1-10 ms search range" in d.warnings_[0]
         assert f"{1e3 * tau_s:.3g} ms" in d.warnings_[0]
+
+
+def test_the_lag_is_searched_around_the_given_axis_s_own() -> None:
+    """A user's slow axis (a screw 14 times as heavy: a lag of 46 ms), recorded by the
+    independent plant under a PI. With the paper's x axis as ``base_params`` the lag
+    ended at the 10 ms bound, and a 33 ms dead time was reported that the record does
+    not have (ad hoc, 2026-12-18); given the axis's own constants, the lag is searched
+    around its own and fitted to within 5 %, and nothing is reported. The paper's axes
+    keep the 1-10 ms range and grid (the benchmark's answers are theirs)."""
+    from telesurg_env.params import paper_axis
+    from telesurg_ident.estimate import axis_constants
+    from telesurg_ident.independent import closed_loop_independent
+    from telesurg_ident.models import LAG_GRID_S, LAG_RANGE_S, lag_grid, lag_range
+
+    for name in "xyz":
+        base = axis_constants(paper_axis(name))
+        assert lag_range(base) == LAG_RANGE_S and lag_grid(base) == list(LAG_GRID_S)
+    x_axis = paper_axis("x")
+    slow = x_axis.with_(steel_density_kg_m3=14.0 * x_axis.steel_density_kg_m3)
+    assert slow.time_constant_s == pytest.approx(0.0464, rel=0.01)
+    dt = 2e-3
+    t = np.arange(int(30 / dt)) * dt
+    ref = 0.05 * np.sin(2 * np.pi * 0.3 * t) + 0.02 * np.sin(2 * np.pi * 1.1 * t + 1.0)
+    u, x = closed_loop_independent(
+        slow, [], ref, dt, kp_v_m=120.0, ki_v_m_s=100.0, resolution_m=slow.encoder_resolution_m
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no lag warning, nor any other
+        d = Diagnoser(base_params=slow).fit(Recording(t, u, x, ref, name="slow"))
+    assert d.nominal_.fit.theta["tau_s"] == pytest.approx(slow.time_constant_s, rel=0.05)
+    assert d.effects_ == []
