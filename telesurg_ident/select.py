@@ -253,6 +253,7 @@ SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "encoder_min_expected_counts": (0.0, math.inf, False, False, False),
     # a share of the expected coasting; above 1 a quadrature encoder would be "present"
     "encoder_present_share": (0.0, 1.0, False, True, False),
+    # a probability: at 1 every "present" is reported, at 0 none
     "encoder_report_p_value": (0.0, 1.0, False, True, False),
     # a time, a speed and a count of time constants: none would see no reversal
     "encoder_speed_before_s": (0.0, math.inf, False, False, False),
