@@ -13,12 +13,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from baselines.base import BatchController
 from telesurg_env.observation import ERROR, M_PER_MM
 from telesurg_env.params import PAPER_PI
 
-__all__ = ["PIController", "PaperPI"]
+__all__ = ["PIController", "PaperPI", "pi_law"]
 
 #: Index of "received reference - encoder reading" (mm) in an axis's observation block
 #: (:data:`telesurg_env.observation.ERROR`).
@@ -152,3 +153,73 @@ class PaperPI(PIController):
 
     def __init__(self, *, dt: float, **kwargs: Any) -> None:
         super().__init__(self.KP_V_M, self.KI_V_M_S, dt=dt, **kwargs)
+
+
+@njit(cache=True)
+def pi_law(
+    err_m: np.ndarray,
+    off: np.ndarray,
+    dt: float,
+    kp_v_m: float,
+    ki_v_m_s: float,
+    integrator_limit_v: float,
+    supply_v: float,
+    integral_v: float = 0.0,
+    hold: bool = False,
+    jacobian: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:class:`PIController`'s output (V, before it is normalised) over a whole record
+    of tracking errors ``err_m``, one per period, with its PWM off where ``off`` is
+    True (the power-saving rule's decision, given rather than re-derived, so that a
+    loop with another rule can be read too).
+
+    The same law as :meth:`PIController._act`: the integral contribution ``w = Ki *
+    integral`` advanced by forward Euler and clamped to ``+-integrator_limit_v``, the
+    output ``Kp e + w`` saturated to the supply, and while off the output 0 and the
+    integral reset (``hold=True`` keeps it instead, for a loop that freezes its
+    integrator). ``integral_v`` is ``w`` before the first period (0 from a reset).
+
+    Returns ``(u, w, jac)``: the output and the integral contribution after each
+    period, and with ``jacobian`` the output's derivatives by ``(Kp, Ki, integral_v,
+    integrator_limit_v)``, one row per period (else an empty array). The
+    identification fits a recording's loop with it
+    (:func:`telesurg_ident.inputs.reconstruct_input`); a test holds it to the
+    controller's own actions, period for period."""
+    n = err_m.size
+    u = np.empty(n)
+    w_out = np.empty(n)
+    jac = np.zeros((n if jacobian else 0, 4))
+    w = integral_v
+    # dw by (Kp, Ki, integral_v, limit); Kp never enters w.
+    dw_ki, dw_w0, dw_lim = 0.0, 1.0, 0.0
+    for k in range(n):
+        e = err_m[k]
+        if off[k]:
+            if not hold:
+                w = 0.0
+                dw_ki = dw_w0 = dw_lim = 0.0
+            u[k] = 0.0
+            w_out[k] = w
+            continue
+        pre = w + ki_v_m_s * e * dt
+        if pre > integrator_limit_v:
+            w, dw_ki, dw_w0, dw_lim = integrator_limit_v, 0.0, 0.0, 1.0
+        elif pre < -integrator_limit_v:
+            w, dw_ki, dw_w0, dw_lim = -integrator_limit_v, 0.0, 0.0, -1.0
+        else:
+            w = pre
+            dw_ki += e * dt
+        v = kp_v_m * e + w
+        if v > supply_v:
+            u[k] = supply_v
+        elif v < -supply_v:
+            u[k] = -supply_v
+        else:
+            u[k] = v
+            if jacobian:
+                jac[k, 0] = e
+                jac[k, 1] = dw_ki
+                jac[k, 2] = dw_w0
+                jac[k, 3] = dw_lim
+        w_out[k] = w
+    return u, w_out, jac

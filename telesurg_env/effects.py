@@ -169,6 +169,13 @@ class Effect:
         return ""
 
     @classmethod
+    def unsupported(cls, theta: dict[str, float], excitation: Any) -> str:
+        """Why the record cannot support this fitted value of the effect's parameters
+        (``theta``; "" when it can): an effect whose fit acts only where the record
+        never goes is a stand-in for some other misfit, not a measurement."""
+        return ""
+
+    @classmethod
     def cannot_decide(cls, excitation: Any, settings: Any) -> str:
         """Why a record cannot decide this effect ("" when it can). ``excitation`` has
         ``reversals``, ``starts``, ``span_m`` and ``peak_current_a``; ``settings`` the
@@ -276,6 +283,10 @@ class StribeckFriction(Effect):
         ("breakaway_excess", "breakaway_excess_v"),
     )
     family: ClassVar[str | None] = "level"
+    #: A breakaway under ``min_level_v`` is no Stribeck curve: it is Coulomb friction
+    #: (its own candidate) with the curve's other parameters free to bend the fit (a
+    #: false 0.13 V "Stribeck" with no breakaway at all, benchmark seed 2095).
+    essential: ClassVar[tuple[str, ...]] = ("breakaway_excess",)
     polish_on_motion: ClassVar[bool] = True
     #: The Stribeck velocity's search range (m/s), and its grid's size (log-spaced).
     VELOCITY_RANGE_M_S: ClassVar[tuple[float, float]] = (2e-3, 0.2)
@@ -543,6 +554,19 @@ class CurrentLimit(Effect):
         # faster than a limited motor: a limit of 9 A came out at the grid's 16 A with
         # K1 and the weight bent to fit (seed 2037). Across the test library's 4-12 A.
         return {"limit_a": (3.0, 4.5, 6.0, 8.0, 10.5, 13.5)}
+
+    @classmethod
+    def unsupported(cls, theta: dict[str, float], excitation: Any) -> str:
+        # A limit at or above the largest current the record shows clips nothing the
+        # record has: a false limit of 15.2 A on a record peaking at 15.1 A stood in
+        # for a lag the nominal's regression had short (benchmark seed 2116).
+        limit = theta.get("limit_a")
+        if limit is not None and limit >= excitation.peak_current_a:
+            return (
+                f"its limit {limit:.1f} A is over the record's peak current "
+                f"({excitation.peak_current_a:.1f} A)"
+            )
+        return ""
 
     @classmethod
     def cannot_decide(cls, excitation: Any, settings: Any) -> str:

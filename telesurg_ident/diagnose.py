@@ -534,6 +534,12 @@ class Diagnoser:
         for r in results:
             r.valid = physically_valid(r.fit)
             r.at_edge = at_edge(r.fit, raw_f, settings) if paper else []
+            if paper and self.excitation_ is not None:
+                r.unsupported = "; ".join(
+                    why
+                    for e in r.spec.effects
+                    if (why := EFFECTS[e].unsupported(r.fit.theta, self.excitation_))
+                )
         verdict = choose(
             results,
             singles,

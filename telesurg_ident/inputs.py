@@ -8,14 +8,23 @@ threshold tells the model the motor was driven when it was not (0.02 V of noise 
 ramp of 0.1 V/s misplaces the start of motion by about half a second).
 
 When the recording has the reference the loop tracked, the command is a known function
-of the record itself: a PI's ``u_k = Kp e_k + Ki sum(e) dt + c`` with ``e = ref - x``
-(the encoder reading the controller saw). :func:`reconstruct_input` fits that law by
-least squares (gains unknown unless given; the integrator restarted after each stretch
-in which the PWM was off; the controller's one-sample lag tried), and uses the law's
-output, free of the logger's noise, when the law explains the record down to white
-noise. Otherwise the recorded input is used as it is, and the estimated noise is
-reported with a warning (errors-in-variables through the deadzone are then the user's
-to judge). The choice, the gains and the noise travel in :class:`InputEstimate`.
+of the record itself. :func:`reconstruct_input` fits the loop that made it, in two
+steps. First a linear PI law, ``u_k = Kp e_k + Ki sum(e) dt + c`` with ``e = ref - x``
+(the encoder reading the controller saw) and a constant ``c`` per stretch between
+PWM-off runs, by least squares (gains unknown unless given; the controller's
+one-sample lag tried). From there, the loop's own law,
+:func:`baselines.pi.pi_law` (the integrator clamped at its limit, the output
+saturated, the integrator reset while the PWM is off), by robust nonlinear least
+squares, with each near-zero run decided as the PWM off or the controller running
+through it. The constant per stretch is estimated from that stretch's noisy samples (a
+few mV off with 0.1 V of noise, and a few mV on the ramp through the threshold move
+every start of motion), and a clamped integrator is no running sum at all: the own law
+has neither error. Its output, free of the logger's noise, is used when it explains the
+record down to white noise; the linear law only when it explains the record clearly
+better (then the loop is not that law). Otherwise the recorded input is used as it is,
+and the estimated noise is reported with a warning (errors-in-variables through the
+deadzone are then the user's to judge). The choice, the gains and the noise travel in
+:class:`InputEstimate`.
 """
 
 from __future__ import annotations
@@ -23,11 +32,19 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
+from scipy.optimize import least_squares
 
+from baselines.pi import pi_law
 from telesurg_ident.data import Recording
 from telesurg_ident.select import Settings
 
 __all__ = ["InputEstimate", "input_noise_v", "reconstruct_input"]
+
+#: The linear law (a constant per stretch) is used instead of the loop's own only if
+#: its residual RMS is under this share of the own law's: then the loop is not that
+#: law (it holds its integrator, or has no clamp). Its constants fit the noise too, so
+#: it always comes out a little lower; 2 % is over that.
+LINEAR_BETTER = 0.98
 
 # The thresholds that decide between the loop law and the recorded input are fields of
 # :class:`~telesurg_ident.select.Settings`, with their reasons: ``input_min_r2``,
@@ -105,6 +122,117 @@ def _law_columns(
     return ee, s - base, seg
 
 
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each run of True in ``mask``."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _stretch_mean(v: np.ndarray, seg: np.ndarray, use: np.ndarray, n_seg: int) -> np.ndarray:
+    """Each sample's stretch's mean of ``v`` over the ``use`` samples (0 where a
+    stretch has none)."""
+    count = np.maximum(np.bincount(seg[use], minlength=n_seg), 1)
+    return (np.bincount(seg[use], v[use], minlength=n_seg) / count)[seg]
+
+
+def _robust_cost(r: np.ndarray, scale: float) -> float:
+    """``soft_l1``'s cost of residuals ``r`` at ``scale``: the loss the exact law is
+    fitted with (a sample far off the law, a glitch, counts linearly)."""
+    z = (r / scale) ** 2
+    return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
+
+
+def _exact_law(
+    u: np.ndarray,
+    e: np.ndarray,
+    off: np.ndarray,
+    dt: float,
+    supply_v: float,
+    start: tuple[float, float, float],
+    known: bool,
+    scale: float,
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """The loop law itself (:func:`baselines.pi.pi_law`: the integrator clamped at
+    its limit, the output saturated, the integrator reset while the PWM is off),
+    fitted to the recorded ``u`` by robust nonlinear least squares from ``start``
+    (Kp, Ki and the integral at the first sample; the limit starts at the supply).
+
+    The linear law's constant per stretch between PWM-off runs stands for what the
+    integrator held; it is estimated from that stretch's noisy samples, a few mV off
+    on a record with 0.1 V of noise, and a few mV on the ramp through the deadzone
+    threshold moves every start of motion. The law has none: after a reset the
+    integral is 0, and a clamp is the limit. Each run of near-zero samples is decided
+    in order along the record: the PWM off (the output 0, the integrator reset), or
+    the controller running through it (a PI passing slowly through zero, or a loop
+    that never switches off), whichever explains the run and the stretch after it
+    better. Returns the law's output, the off mask it used and the gains."""
+    n = u.size
+    runs = _runs(off)
+    running = np.zeros(n, dtype=np.bool_)
+
+    def decide(kp: float, ki: float, limit: float, w0: float) -> np.ndarray:
+        mask = np.zeros(n, dtype=np.bool_)
+        w, pos = w0, 0
+        for j, (a, b) in enumerate(runs):
+            if a > pos:
+                w = float(pi_law(e[pos:a], running[pos:a], dt, kp, ki, limit, supply_v, w)[1][-1])
+            stop = runs[j + 1][0] if j + 1 < len(runs) else n
+            trial = np.zeros(stop - a, dtype=np.bool_)
+            trial[: b - a] = True
+            u_off, w_off, _ = pi_law(e[a:stop], trial, dt, kp, ki, limit, supply_v, w)
+            u_on, w_on, _ = pi_law(e[a:stop], running[a:stop], dt, kp, ki, limit, supply_v, w)
+            target = u[a:stop]
+            if _robust_cost(u_on - target, scale) < _robust_cost(u_off - target, scale):
+                w = float(w_on[b - a - 1])
+            else:
+                mask[a:b] = True
+                w = float(w_off[b - a - 1])
+            pos = b
+        return mask
+
+    lo = np.array([0.0, 0.0, -supply_v, 0.0])
+    hi = np.array([np.inf, np.inf, supply_v, 10.0 * supply_v])
+
+    # Kp, Ki (unless given), the integral at the first sample, the limit.
+    free = np.array([2, 3] if known else [0, 1, 2, 3])
+
+    def fit(mask: np.ndarray, p0: np.ndarray) -> np.ndarray:
+        on = ~mask
+        full = p0.copy()
+
+        def run(q: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            full[free] = q
+            return pi_law(
+                e, mask, dt, full[0], full[1], full[3], supply_v, full[2], False, jacobian
+            )
+
+        res = least_squares(
+            lambda q: (run(q, False)[0] - u)[on],
+            np.clip(p0[free], lo[free] + 1e-12, hi[free] - 1e-12),
+            jac=lambda q: run(q, True)[2][on][:, free],
+            bounds=(lo[free], hi[free]),
+            loss="soft_l1",
+            f_scale=scale,
+            x_scale=np.maximum(np.abs(p0[free]), 1.0),
+            max_nfev=30,
+            tr_solver="lsmr",
+        )
+        out = p0.copy()
+        out[free] = res.x
+        return out
+
+    p = np.array([start[0], start[1], start[2], supply_v])
+    mask = decide(p[0], p[1], p[3], p[2])
+    for _ in range(2):
+        p = fit(mask, p)
+        again = decide(p[0], p[1], p[3], p[2])
+        if np.array_equal(again, mask):
+            break
+        mask = again
+    law = pi_law(e, mask, dt, p[0], p[1], p[3], supply_v, p[2])[0]
+    return law, mask, (float(p[0]), float(p[1]))
+
+
 def reconstruct_input(
     rec: Recording,
     *,
@@ -148,39 +276,51 @@ def reconstruct_input(
         e = np.r_[np.zeros(lag), e_all[: e_all.size - lag]]
         ee, s, seg = _law_columns(e, off, dt)
         n_seg = int(seg.max()) + 1
-        offsets = np.zeros((u.size, n_seg))
-        offsets[np.arange(u.size), seg] = 1.0
         use = ~off & ~sat
         use[: lag + 1] = False
         if use.sum() < 50:
             continue
         known = kp_v_m is not None and ki_v_m_s is not None
         for _ in range(2):  # least squares, then again without the outliers
+            # A constant per stretch, solved by taking each stretch's mean out of the
+            # columns and the target (Frisch-Waugh: the same fit as a column per
+            # stretch, without the record-long columns).
+            def mean(v: np.ndarray) -> np.ndarray:
+                return _stretch_mean(v, seg, use, n_seg)  # noqa: B023 (used at once)
+
             if known:
-                target = u - kp_v_m * ee - ki_v_m_s * s  # type: ignore[operator]
-                coef, *_ = np.linalg.lstsq(offsets[use], target[use], rcond=None)
                 kp, ki = float(kp_v_m), float(ki_v_m_s)  # type: ignore[arg-type]
-                c = offsets @ coef
             else:
-                x = np.column_stack([ee, s, offsets])
-                coef, *_ = np.linalg.lstsq(x[use], u[use], rcond=None)
+                x = np.column_stack([ee - mean(ee), s - mean(s)])
+                coef, *_ = np.linalg.lstsq(x[use], (u - mean(u))[use], rcond=None)
                 kp, ki = float(coef[0]), float(coef[1])
-                c = offsets @ coef[2:]
+            c = mean(u - kp * ee - ki * s)
             law = kp * ee + ki * s + c
             r = u - law
             scale = 1.4826 * np.median(np.abs(r[use])) + 1e-12
             use = use & (np.abs(r) <= 5.0 * scale)
-        u_hat = np.where(off, 0.0, np.clip(law, -supply_v, supply_v))
-        r = (u - u_hat)[~off]
-        var_u = float(np.var(u[~off])) or 1.0
-        r2 = 1.0 - float(np.var(r)) / var_u
-        sigma = float(np.sqrt(np.mean(r * r)))
-        rc = r - r.mean()
-        rho = float(rc[1:] @ rc[:-1] / max(rc @ rc, 1e-300))
-        cand = InputEstimate(u_hat, "loop_law", sigma, kp, ki, lag, r2)
-        if best is None or (cand.noise_rms_v < best.noise_rms_v):
-            best = cand
-            best_rho = rho
+        u_lin = np.where(off, 0.0, np.clip(law, -supply_v, supply_v))
+        scale = max(1.4826 * float(np.median(np.abs((u - u_lin)[~off]))), 1e-6)
+        u_ex, off_ex, (kp_ex, ki_ex) = _exact_law(
+            u, e, off, dt, supply_v, (kp, ki, float(c[0])), known, scale
+        )
+        variants = [(u_ex, off_ex, kp_ex, ki_ex), (u_lin, off, kp, ki)]
+        chosen: tuple[InputEstimate, float] | None = None
+        for u_hat, off_v, kp_v, ki_v in variants:
+            r = (u - u_hat)[~off_v]
+            var_u = float(np.var(u[~off_v])) or 1.0
+            r2 = 1.0 - float(np.var(r)) / var_u
+            sigma = float(np.sqrt(np.mean(r * r)))
+            rc = r - r.mean()
+            rho = float(rc[1:] @ rc[:-1] / max(rc @ rc, 1e-300))
+            cand = InputEstimate(u_hat, "loop_law", sigma, kp_v, ki_v, lag, r2)
+            # The exact law first; the linear one (a constant per stretch) only if it
+            # explains the record clearly better: then the loop is not that law.
+            if chosen is None or sigma < LINEAR_BETTER * chosen[0].noise_rms_v:
+                chosen = (cand, rho)
+        assert chosen is not None
+        if best is None or chosen[0].noise_rms_v < best.noise_rms_v:
+            best, best_rho = chosen
     if best is None:
         return InputEstimate(
             u, "recorded", sigma0, reason="too few unsaturated samples to fit a loop law"

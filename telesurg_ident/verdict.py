@@ -76,6 +76,9 @@ class Judged:
     valid: bool = True
     #: What sits at the edge of its search range (:func:`~telesurg_ident.select.at_edge`).
     at_edge: list[str] = field(default_factory=list)
+    #: Why the record cannot support its fitted parameters
+    #: (:meth:`~telesurg_env.effects.Effect.unsupported`), in words ("" when it can).
+    unsupported: str = ""
     #: Share of the nominal's held-out loss it explains, and its interval over segments.
     heldout_gain: float = math.nan
     gain_ci: tuple[float, float] = (math.nan, math.nan)
@@ -174,12 +177,15 @@ def members_by_gain(chosen: Judged, singles: list[Judged]) -> list[str]:
 
 def rejection(r: Judged, min_gain: float, settings: Settings) -> str:
     """Why a judged row is not significant, in words ("" when it is): it must be
-    physical, have no parameter at an end of its search range and no absent friction
+    physical, fit parameters the record supports (``unsupported``), have no parameter
+    at an end of its search range and no absent friction
     level (``at_edge``'s ``"level"``), explain ``min_gain`` of the nominal's held-out
     error, and have the lower end of its interval above zero. The one place that rule
     is written: :func:`choose` sets ``significant`` from it, the report quotes it."""
     if not r.valid:
         return "not physical (a negative friction level)"
+    if r.unsupported:
+        return r.unsupported
     if r.at_edge:
         edge = [k for k in r.at_edge if k != "level"]
         parts = [f"{', '.join(edge)} at the end of its search range"] if edge else []

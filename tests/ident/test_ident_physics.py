@@ -269,6 +269,37 @@ def test_noise_on_the_recorded_position_costs_the_input_only_kp_times_it(
     assert np.sqrt(np.mean((est.u - pi_record.u) ** 2)) < 2 * 55.0 * sigma_x
 
 
+@pytest.mark.parametrize("plant", ["telesurg", "independent"])
+def test_a_clamped_integrator_is_read_through_the_loops_own_law(plant: str) -> None:
+    """A stiff PI (Kp 140, Ki 350) clamps its integrator on every long move, so the
+    integral is not the error's running sum, and a law with a constant per stretch
+    between PWM-off runs leaves a correlated residual: the recorded input, with its
+    80 mV of noise, was used as it is. The loop's own law (``baselines.pi.pi_law``:
+    the clamp, the saturation, the reset while off), fitted with the gains unknown,
+    gives the clean command back to under a fortieth of the noise where it crosses
+    the deadzone threshold, on the project's plant and on the independent one, whose
+    PI has no power saving (its record's near-zero stretches are the PI passing
+    through zero, and the law runs through them)."""
+    nz = Nuisances(
+        plant=plant,
+        duration_s=30,
+        kp_v_m=140.0,
+        ki_v_m_s=350.0,
+        gains_known=False,
+        resolution_m=1e-5,
+        position_noise_m=2e-6,
+    )
+    case = make_case(5, effect=None, reference="point_to_point", nuisances=nz)
+    clean = case.recording.u
+    noisy = replace(case.recording, u=clean + np.random.default_rng(1).normal(0, 0.08, clean.size))
+    est = reconstruct_input(noisy, supply_v=13.8)
+    assert est.method == "loop_law", est.reason
+    assert est.kp_v_m == pytest.approx(140.0, rel=2e-3)
+    assert est.ki_v_m_s == pytest.approx(350.0, rel=2e-3)
+    near = np.abs(np.abs(clean) - case.params.deadzone_v) < 0.5
+    assert np.sqrt(np.mean((est.u - clean)[near] ** 2)) < 0.08 / 40
+
+
 # ----------------------------------------------------------------- verdicts
 def test_segment_gain_intervals() -> None:
     s = Settings()
