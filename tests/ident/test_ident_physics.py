@@ -369,6 +369,39 @@ def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
     assert at_edge(pair, sig, Settings())[:1] == ["level"]
     present = replace(pair, beta={**pair.beta, "extra": -0.5 / paper_axis("z").k1_v_s_m})
     assert absent_levels(present, Settings()) == []
+    # A Stribeck curve without its breakaway is Coulomb friction under another name,
+    # with the curve's velocity free to bend the fit (benchmark seed 2095's false
+    # 0.13 V "Stribeck" on a record without friction).
+    flat = true_fit(StribeckFriction(running_v=0.13, breakaway_excess_v=0.0))
+    assert absent_levels(flat, Settings()) == ["stribeck_friction"]
+    assert at_edge(flat, sig, Settings())[:1] == ["level"]
+
+
+def test_a_current_limit_over_the_records_peak_current_is_not_supported() -> None:
+    """A limit clips only currents above it: fitted at or over the largest current the
+    record shows, it acts nowhere in the record and stands in for another misfit
+    (benchmark seed 2116: 15.2 A on a record peaking at 15.1 A, without any limit)."""
+    from types import SimpleNamespace
+
+    from telesurg_ident.verdict import Judged, rejection
+
+    record = SimpleNamespace(peak_current_a=15.06)
+    assert CurrentLimit.unsupported({"limit_a": 15.23}, record).startswith(
+        "its limit 15.2 A is over the record's peak current (15.1 A)"
+    )
+    assert CurrentLimit.unsupported({"limit_a": 10.6}, record) == ""
+    # Every other effect leaves it to its fit.
+    assert CoulombFriction.unsupported({}, record) == ""
+    r = Judged(
+        spec=ModelSpec("paper", ("current_limit",)),
+        fit=None,
+        loss_heldout=np.zeros(1),
+        bic=0.0,
+        heldout_gain=0.18,
+        gain_ci=(0.04, 0.27),
+        unsupported=CurrentLimit.unsupported({"limit_a": 15.23}, record),
+    )
+    assert "over the record's peak current" in rejection(r, 0.05, Settings())
 
 
 def test_too_little_motion_cannot_decide_anything() -> None:
