@@ -86,6 +86,10 @@ from telesurg_ident.verdict import Judged, bic, choose, found_effects
 
 __all__ = ["MODELS", "Diagnoser", "FitHeldout", "NotFittedError"]
 
+#: Noise on a recorded input used as it is above which the diagnosis warns (V RMS):
+#: 5 mV misplaces the start of a slow PI ramp through the threshold by tens of ms.
+NOISY_INPUT_V = 5e-3
+
 
 class NotFittedError(ValueError, AttributeError):
     """``predict``/``score``/``report`` called before ``fit``.
@@ -383,6 +387,15 @@ class Diagnoser:
             # made it, when there is one (telesurg_ident.inputs).
             self.input_ = self._input(recording)
             recording = replace(recording, u=self.input_.u)
+            noisy = self.input_.noise_rms_v > NOISY_INPUT_V
+            if self.input_.method == "recorded" and self.input_model == "auto" and noisy:
+                w = (
+                    f"{recording.name}: u is used as recorded with about "
+                    f"{1e3 * self.input_.noise_rms_v:.0f} mV RMS of noise, which moves the "
+                    f"starts of motion through the deadzone ({self.input_.reason})"
+                )
+                self.warnings_.append(w)
+                warnings.warn(w, UserWarning, stacklevel=2)
             if validation is not None:
                 validation = replace(validation, u=self._input(validation).u)
         else:

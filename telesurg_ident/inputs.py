@@ -20,10 +20,12 @@ through it. The constant per stretch is estimated from that stretch's noisy samp
 few mV off with 0.1 V of noise, and a few mV on the ramp through the threshold move
 every start of motion), and a clamped integrator is no running sum at all: the own law
 has neither error. Its output, free of the logger's noise, is used when it explains the
-record down to white noise; the linear law only when it explains the record clearly
-better (then the loop is not that law). Otherwise the recorded input is used as it is,
-and the estimated noise is reported with a warning (errors-in-variables through the
-deadzone are then the user's to judge). The choice, the gains and the noise travel in
+record down to white noise (R^2, the residual's lag-1 correlation, and no samples far
+outside its spread, which a derivative's kicks leave); the linear law only when it
+explains the record clearly better (then the loop is not that law). Otherwise the
+recorded input is used as it is, with the reason, and the diagnosis warns of the
+estimated noise (errors-in-variables through the deadzone are then the user's to
+judge). The choice, the gains and the noise travel in
 :class:`InputEstimate`.
 """
 
@@ -45,6 +47,15 @@ __all__ = ["InputEstimate", "input_noise_v", "reconstruct_input"]
 #: law (it holds its integrator, or has no clamp). Its constants fit the noise too, so
 #: it always comes out a little lower; 2 % is over that.
 LINEAR_BETTER = 0.98
+#: A law that explains the record leaves white noise: no sample beyond
+#: ``OUTLIER_SIGMAS`` times the residual's robust spread (for Gaussian noise, one in
+#: 8e14). More than ``OUTLIER_MIN`` such samples, and more than ``OUTLIER_SHARE`` of
+#: them, mean the law misses part of the loop (a PID's derivative kicks; 0 on the
+#: benchmark's 124 records read through a law, but for each record's last sample, which
+#: its logger repeats).
+OUTLIER_SIGMAS = 8.0
+OUTLIER_MIN = 5
+OUTLIER_SHARE = 5e-4
 
 # The thresholds that decide between the loop law and the recorded input are fields of
 # :class:`~telesurg_ident.select.Settings`, with their reasons: ``input_min_r2``,
@@ -323,47 +334,65 @@ def reconstruct_input(
             best, best_rho = chosen
     if best is None:
         return InputEstimate(
-            u, "recorded", sigma0, reason="too few unsaturated samples to fit a loop law"
-        )
-    if (best.r2 is not None and best.r2 < settings.input_min_r2) or abs(
-        best_rho
-    ) > settings.input_max_residual_correlation:
-        return InputEstimate(
             u,
             "recorded",
             sigma0,
-            best.kp_v_m,
-            best.ki_v_m_s,
-            best.lag_samples,
-            best.r2,
             reason=(
-                "a PI law u = Kp (ref - x) + Ki int(ref - x) explains "
-                f"{100 * (best.r2 or 0.0):.2f} % of the input's variance but leaves a "
-                f"residual that is not white noise (lag-1 correlation {best_rho:.2f}), so "
-                "the loop is not that law (saturation with anti-windup, another "
-                "controller) and the residual is not noise: the recorded input is used as "
-                "it is"
+                "too few samples with the PWM on and the output under the supply to fit a "
+                "loop law: the recorded input is used as it is"
             ),
         )
+    known_law = (best.kp_v_m, best.ki_v_m_s, best.lag_samples, best.r2)
     if best.noise_rms_v < settings.input_exact_v:
         return InputEstimate(
             u,
             "recorded",
             best.noise_rms_v,
-            best.kp_v_m,
-            best.ki_v_m_s,
-            best.lag_samples,
-            best.r2,
+            *known_law,
             reason="a PI law reproduces the recorded input exactly: used as recorded",
+        )
+    r2 = best.r2 or 0.0
+    law = (
+        f"a PI law u = Kp (ref - x) + Ki int(ref - x) (Kp {best.kp_v_m:.4g}, Ki "
+        f"{best.ki_v_m_s:.4g}) explains {100 * r2:.2f} % of the input's variance"
+    )
+    # Where the law misses part of the loop only now and then (a derivative's kicks,
+    # another anti-windup's recovery), the record-wide R^2 and correlation pass:
+    # samples far outside the residual's own spread say so.
+    on = best.u != 0.0
+    res = (u - best.u)[on]
+    spread = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), settings.input_exact_v)
+    far = int(np.sum(np.abs(res) > OUTLIER_SIGMAS * spread))
+    why = ""
+    if r2 < settings.input_min_r2:
+        why = f"{law}, under the {100 * settings.input_min_r2:g} % needed"
+    elif abs(best_rho) > settings.input_max_residual_correlation:
+        why = (
+            f"{law} but leaves a residual that is not white noise (lag-1 correlation "
+            f"{best_rho:.2f})"
+        )
+    elif far > max(OUTLIER_MIN, OUTLIER_SHARE * res.size):
+        why = (
+            f"{law} but misses {far} samples by over {OUTLIER_SIGMAS:g} times its "
+            f"residual's spread ({1e3 * spread:.1f} mV): white noise would miss none"
+        )
+    if why:
+        return InputEstimate(
+            u,
+            "recorded",
+            sigma0,
+            *known_law,
+            reason=(
+                f"{why}, so the loop is not that law (a derivative term, another "
+                "anti-windup, another controller) and the residual is not noise: the "
+                "recorded input is used as it is"
+            ),
         )
     return InputEstimate(
         best.u,
         "loop_law",
         best.noise_rms_v,
-        best.kp_v_m,
-        best.ki_v_m_s,
-        best.lag_samples,
-        best.r2,
+        *known_law,
         reason=(
             f"the recorded input carries {best.noise_rms_v * 1e3:.1f} mV RMS of white noise "
             "about a PI law, whose output is used instead (noise on u misplaces samples "

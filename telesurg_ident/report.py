@@ -5,6 +5,7 @@ reversal, lagged input; nominal vs. extended on held-out data)."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +42,7 @@ def summary(d: Diagnoser, report: dict[str, Any]) -> str:
     for row in report.get("cannot_decide", []):
         lines.append(f"the data cannot decide {row['effect']}: {row['reason']}")
     inp = report.get("input")
-    if inp is not None and inp["method"] == "loop_law":
+    if inp is not None:
         lines.append(f"input: {inp['reason']}")
     cl = report["gain"].get("closed_loop")
     if cl is not None:
@@ -78,9 +79,27 @@ def _no_effect_line(report: dict[str, Any]) -> str:
     )
 
 
+def _strict(value: Any) -> Any:
+    """``value`` with every non-finite number as None (JSON has no NaN: a bare ``NaN``
+    is refused by strict parsers) and numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def write_json(path: Path, report: dict[str, Any]) -> None:
-    """The machine-readable result (atomic write)."""
-    atomic_write_text(path, json.dumps(report, indent=2, default=float) + "\n")
+    """The machine-readable result (atomic write); a value that is not a finite number
+    (a held-out error that could not be computed) is written as null."""
+    text = json.dumps(
+        _strict(report), indent=2, default=lambda o: _strict(float(o)), allow_nan=False
+    )
+    atomic_write_text(path, text + "\n")
 
 
 def break_gaps(t: np.ndarray, *curves: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -945,3 +945,18 @@ def test_the_lag_is_searched_around_the_given_axis_s_own() -> None:
         d = Diagnoser(base_params=slow).fit(Recording(t, u, x, ref, name="slow"))
     assert d.nominal_.fit.theta["tau_s"] == pytest.approx(slow.time_constant_s, rel=0.05)
     assert d.effects_ == []
+
+
+def test_the_json_has_no_nan(tmp_path: Path) -> None:
+    """JSON has no NaN: a held-out error that could not be computed was written as a
+    bare ``NaN``, which strict parsers refuse; it is null."""
+    from telesurg_ident.report import write_json
+
+    out = tmp_path / "r.json"
+    write_json(out, {"gain": {"heldout_pct": math.nan, "ratio": np.float64(np.inf)}, "n": [1.5]})
+
+    def refuse(name: str) -> None:
+        raise ValueError(name)
+
+    back = json.loads(out.read_text(), parse_constant=refuse)
+    assert back == {"gain": {"heldout_pct": None, "ratio": None}, "n": [1.5]}

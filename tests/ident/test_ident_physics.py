@@ -269,6 +269,27 @@ def test_noise_on_the_recorded_position_costs_the_input_only_kp_times_it(
     assert np.sqrt(np.mean((est.u - pi_record.u) ** 2)) < 2 * 55.0 * sigma_x
 
 
+def test_a_loop_that_is_not_the_pi_law_falls_back_to_the_record(pi_record: Recording) -> None:
+    """A PID's derivative kicks (here added to a PI record's command, 0.5 V.s/m on the
+    error's change) are a few samples the PI law misses by volts: the record-wide R^2
+    (99.9 %) and residual correlation pass, the law's output would strip the kicks and
+    call them noise. Samples beyond eight times the residual's spread say the law is
+    not the loop, and the recorded input is used, with the reason and, in a fit, a
+    warning."""
+    e = pi_record.ref - pi_record.x
+    kicks = 0.5 * np.r_[0.0, np.diff(e)] / pi_record.dt
+    pid = replace(pi_record, u=np.clip(pi_record.u + kicks, -13.8, 13.8), controller=None)
+    est = reconstruct_input(pid, supply_v=13.8)
+    assert est.method == "recorded" and np.array_equal(est.u, pid.u)
+    assert "times its residual's spread" in est.reason and "not that law" in est.reason
+    # The same record without the kicks is the law's (and exact: used as recorded).
+    exact = reconstruct_input(replace(pi_record, controller=None), supply_v=13.8)
+    assert "exactly" in exact.reason
+    noisy = replace(pid, u=pid.u + np.random.default_rng(5).normal(0.0, 0.03, pid.n))
+    with pytest.warns(UserWarning, match=r"u is used as recorded with about \d+ mV RMS"):
+        Diagnoser().fit(noisy)
+
+
 @pytest.mark.parametrize("plant", ["telesurg", "independent"])
 def test_a_clamped_integrator_is_read_through_the_loops_own_law(plant: str) -> None:
     """A stiff PI (Kp 140, Ki 350) clamps its integrator on every long move, so the
