@@ -51,8 +51,8 @@ LINEAR_BETTER = 0.98
 #: ``OUTLIER_SIGMAS`` times the residual's robust spread (for Gaussian noise, one in
 #: 8e14). More than ``OUTLIER_MIN`` such samples, and more than ``OUTLIER_SHARE`` of
 #: them, mean the law misses part of the loop (a PID's derivative kicks; 0 on the
-#: benchmark's 124 records read through a law, but for each record's last sample, which
-#: its logger repeats).
+#: benchmark's 125 records that reconstruct_input reads through a law, but for each
+#: record's last sample, which its logger repeats).
 OUTLIER_SIGMAS = 8.0
 OUTLIER_MIN = 5
 OUTLIER_SHARE = 5e-4
