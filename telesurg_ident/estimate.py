@@ -28,6 +28,7 @@ from telesurg_ident.models import (
     Signals,
     effects_of,
     fit_model,
+    is_scale,
     physical,
     physically_valid,
     pins_gravity,
@@ -288,34 +289,36 @@ class Estimator:
         ranges = search_ranges(spec, raw)
         nonlinear = [k for k in ranges if k in fit.theta]
         names = [*levels, *nonlinear, "deadzone_v"]
+        # A range of a decade or more is searched in log (models.is_scale): stepped
+        # through in volts' way, a 2-200 mm/s Stribeck velocity's first step is 40 mm/s,
+        # twice the largest the test library draws.
+        logged = np.array([k in nonlinear and is_scale(ranges[k]) for k in names])
         bounds = (
             [(0.0, self.base_params.supply_v)] * len(levels)
             + [ranges[k] for k in nonlinear]
             + [DEADZONE_RANGE_V]
         )
-        lo = np.array([b[0] for b in bounds])
-        hi = np.array([b[1] for b in bounds])
+        lo = self._to_search(np.array([b[0] for b in bounds]), logged)
+        hi = self._to_search(np.array([b[1] for b in bounds]), logged)
 
         def vector(f: Fit) -> np.ndarray:
             kf = 1.0 / f.beta["inv_k1"]
-            return np.clip(
-                np.array(
-                    [-f.beta[c] * kf for c in levels]
-                    + [f.theta[k] for k in nonlinear]
-                    + [f.theta["deadzone_v"]]
-                ),
-                lo,
-                hi,
+            values = np.array(
+                [-f.beta[c] * kf for c in levels]
+                + [f.theta[k] for k in nonlinear]
+                + [f.theta["deadzone_v"]]
             )
+            return np.clip(self._to_search(values, logged), lo, hi)
 
         z0 = vector(fit)
 
         def trial(z: np.ndarray) -> Fit:
-            beta = {**fit.beta, **{c: -float(z[i]) / k1 for i, c in enumerate(levels)}}
+            v = np.where(logged, np.exp(z), z)
+            beta = {**fit.beta, **{c: -float(v[i]) / k1 for i, c in enumerate(levels)}}
             theta = {
                 **fit.theta,
-                **{k: float(z[len(levels) + i]) for i, k in enumerate(nonlinear)},
-                "deadzone_v": float(z[-1]),
+                **{k: float(v[len(levels) + i]) for i, k in enumerate(nonlinear)},
+                "deadzone_v": float(v[-1]),
             }
             return replace(fit, beta=beta, theta=theta)
 
@@ -341,7 +344,8 @@ class Estimator:
         for e in spec.effects:
             for key, values in EFFECTS[e].polish_grid().items():
                 if key in names:
-                    grid[names.index(key)] = values
+                    i = names.index(key)
+                    grid[i] = tuple(math.log(v) if logged[i] else v for v in values)
         starts = [z0]
         bases = [z0] + ([vector(first)] if physically_valid(first) else [])
         for zb in bases:
@@ -356,8 +360,11 @@ class Estimator:
             value = cost(z, best_start)
             if value < best_start:
                 start, best_start = z, value
-        # The first simplex: a quarter volt, a fifth of a nonlinear range, 50 mV.
-        steps = [0.25] * len(levels) + [0.2 * (ranges[k][1] - ranges[k][0]) for k in nonlinear]
+        # The first simplex: a quarter volt, a fifth of a nonlinear range (of its log for
+        # a scale), 50 mV.
+        steps = [0.25] * len(levels) + [
+            0.2 * (hi[i] - lo[i]) for i in range(len(levels), len(names) - 1)
+        ]
         steps.append(0.05)
         simplex = [start] + [
             np.clip(
@@ -398,6 +405,12 @@ class Estimator:
             if sse_again < sse:
                 return replace(again, sse=sse_again), sig.motion
         return best, best_motion
+
+    @staticmethod
+    def _to_search(values: np.ndarray, logged: np.ndarray) -> np.ndarray:
+        """The polish's coordinates of parameter ``values``: the log of those on a scale
+        (``logged``), the others as they are."""
+        return np.where(logged, np.log(np.maximum(values, 1e-300)), values)
 
     def with_model(
         self,

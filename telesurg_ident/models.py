@@ -49,6 +49,7 @@ __all__ = [
     "ModelSpec",
     "Signals",
     "fit_model",
+    "is_scale",
     "pins_gravity",
     "signals",
     "simulated_travel",
@@ -606,6 +607,16 @@ def lag_grid(base: dict[str, float]) -> list[float]:
 
 #: The dead time's search range (s), declared by its plug-in.
 DELAY_RANGE_S = TransportDelay.RANGE_S
+
+
+def is_scale(bounds: tuple[float, float]) -> bool:
+    """Whether a search range is a scale, searched and judged in log: positive and a
+    decade or more wide (a Stribeck velocity of 2-200 mm/s, a current limit of
+    1-16 A). The polish steps through it in log and :func:`~telesurg_ident.select.at_edge`
+    measures its ends in log, so a 5 mm/s velocity is as far from the end as a 50 mm/s
+    one is from the other."""
+    lo, hi = bounds
+    return lo > 0.0 and hi >= 10.0 * lo
 
 
 def search_ranges(spec: ModelSpec, sig: Signals) -> dict[str, tuple[float, float]]:

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from telesurg_env.effects import EFFECTS
-from telesurg_ident.models import Fit, Signals, physical, search_ranges
+from telesurg_ident.models import Fit, Signals, is_scale, physical, search_ranges
 
 __all__ = [
     "SETTINGS_RANGES",
@@ -445,7 +445,7 @@ def at_edge(fit: Fit, sig: Signals, settings: Settings) -> list[str]:
         if key not in fit.theta:
             continue
         v = fit.theta[key]
-        if lo > 0.0 and hi >= 10.0 * lo:
+        if is_scale((lo, hi)):
             # A range of a decade or more is a scale: its edges are measured in log.
             lo, hi, v = math.log(lo), math.log(hi), math.log(max(v, 1e-300))
         span = hi - lo

@@ -309,11 +309,22 @@ def _weight_check(
         ),
         None,
     )
+    # (Unless the chosen friction explains clearly more than the asymmetric one, by
+    # the nested rule's measure: then its weight term is not an asymmetry's stand-in.
+    # Benchmark seed 2001: a Stribeck curve whose weight term is 0.3 V off explains
+    # 17 % of the asymmetric friction's held-out error, interval 7-25 %, and the
+    # asymmetric friction nothing of Coulomb friction's.)
+    beats, beats_ci = (
+        segment_gain(asym.loss_heldout, chosen.loss_heldout, settings)
+        if asym is not None
+        else (0.0, (0.0, 0.0))
+    )
     if (
         asym is not None
         and asym.significant
         and abs(g_fit - g0) > max(settings.weight_share * g0, settings.weight_min_v)
         and not is_nested(asym.fit, settings)
+        and not (beats >= settings.nested_gain and beats_ci[0] > 0.0)
     ):
         note = (
             f"{chosen.effects[0]} fits best with a weight term K3g = {g_fit + 0.0:.3g} V, "

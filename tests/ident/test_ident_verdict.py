@@ -186,13 +186,14 @@ def test_sides_within_a_share_of_their_level_are_one_level(negative_v: float, ne
 
 def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     """On z, Coulomb friction fitted with no weight at all is friction that differs by
-    direction with the carriage's weight: the verdict becomes the asymmetric friction,
-    and the diagnoser says why (users with an axis that carries no weight see it)."""
+    direction with the carriage's weight (which explains about as much: 2 % less):
+    the verdict becomes the asymmetric friction, and the diagnoser says why (users
+    with an axis that carries no weight see it)."""
     rng = np.random.default_rng(2)
     nominal = rng.uniform(0.9, 1.1, 200)
     coulomb = _row(CoulombFriction(level_v=1.2), 0.4 * nominal, -120.0)
     coulomb.fit = replace(coulomb.fit, beta={**coulomb.fit.beta, "gravity_over_k1": 0.0})
-    asym = _row(AsymmetricFriction(positive_v=1.8, negative_v=0.6), 0.45 * nominal, -110.0)
+    asym = _row(AsymmetricFriction(positive_v=1.8, negative_v=0.6), 0.41 * nominal, -110.0)
     v = _choose([coulomb, asym], nominal, Settings())
     assert v.chosen is asym
     assert v.weight_note is not None
@@ -211,9 +212,32 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     # friction into them (with the rule off, it does).
     weightless = true_fit(CoulombFriction(level_v=2.66))
     coulomb.fit = replace(weightless, beta={**weightless.beta, "gravity_over_k1": 0.0})
-    close = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.45 * nominal, -110.0)
+    close = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.41 * nominal, -110.0)
     for fraction, want in ((0.05, coulomb), (0.0, close)):
         assert _choose([coulomb, close], nominal, Settings(nested_fraction=fraction)).chosen is want
+
+
+@pytest.mark.parametrize(("asym_share", "want"), [(0.31, "asymmetric"), (0.45, "stribeck")])
+def test_the_weight_check_leaves_a_friction_that_explains_clearly_more(
+    asym_share: float, want: str
+) -> None:
+    """A Stribeck curve fitted on z with a weight term 0.3 V under the carriage's,
+    beside friction that differs by direction (weight pinned): when the asymmetric
+    friction explains about as much, the weight term is its stand-in and it is named;
+    when the Stribeck curve explains clearly more (a third of the asymmetric friction's
+    error, in every segment), the curve stands (benchmark seed 2001)."""
+    rng = np.random.default_rng(4)
+    nominal = rng.uniform(0.9, 1.1, 200)
+    coulomb = _row(CoulombFriction(level_v=0.6), 0.6 * nominal, -100.0)
+    stribeck = _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), 0.3 * nominal, -130.0)
+    stribeck.fit = replace(
+        stribeck.fit,
+        beta={**stribeck.fit.beta, "gravity_over_k1": 0.2 * stribeck.fit.beta["inv_k1"]},
+    )
+    asym = _row(AsymmetricFriction(positive_v=0.5, negative_v=0.3), asym_share * nominal, -110.0)
+    v = _choose([stribeck, asym, coulomb], nominal, Settings())
+    assert v.chosen is (asym if want == "asymmetric" else stribeck)
+    assert (v.weight_note is not None) is (want == "asymmetric")
 
 
 def test_nothing_significant_is_no_effect_and_the_gains_are_set_on_every_row() -> None:
