@@ -743,7 +743,7 @@ def build_parser() -> argparse.ArgumentParser:
         "V, x in m and optional ref in m; or an EMPS .mat file), fit every candidate physical "
         "effect the data can decide, judge each by the simulator's own motion against held-out "
         "data (the last 30 % of each of 10 cycles of the record, or --validate), and report "
-        "the best one only if it lowers that held-out (absolute) error by 5 % with a 95 % "
+        "the best one only if it lowers that held-out (absolute) error by 2 % with a 95 % "
         "block-bootstrap interval over held-out segments "
         "above zero and no parameter at the edge of its search range. Effects the data cannot "
         "decide are listed with the reason. The input u[k] is taken as held over [t_k, t_k+1). "

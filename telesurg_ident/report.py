@@ -241,10 +241,13 @@ def write_report(d: Diagnoser, report: dict[str, Any], out_dir: Path) -> list[Pa
         "```",
         "",
         "The candidates by BIC on the held-out error. Significant: physical, no parameter "
-        "at an edge, a gain of 5 % with its interval above zero. The first significant one "
-        "is reported, except that a pair or a bigger member of a friction family (Stribeck "
-        "and asymmetric friction over Coulomb) must also beat its smaller model by 5 % of "
-        "the nominal's error with an interval above zero, else the smaller one is reported.",
+        f"at an edge, a gain of {100 * d.min_gain_:g} % with its interval above zero. The "
+        "first significant one is reported, except that a pair must also beat its best "
+        f"member by {100 * d.min_gain_:g} % of the nominal's error (or "
+        f"{100 * d.settings_.pair_share_of_member:g} % of the member's), and a bigger "
+        "member of a friction family (Stribeck and asymmetric friction over Coulomb) its "
+        f"simplest one by {100 * d.settings_.nested_gain:g} % of that one's error, each "
+        "with an interval above zero; else the smaller one is reported.",
         "",
         "| structure | held-out gain | 95 % interval over segments | at edge | significant "
         "| reported |",

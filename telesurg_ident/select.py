@@ -47,10 +47,15 @@ __all__ = [
 class Settings:
     """The identification's thresholds, each with the reason for its value."""
 
-    #: Smallest share of the nominal's held-out error an effect must explain: below
-    #: 5 % a model mismatch (D, mass, deadzone off by 30 %) re-fitted by the nominal
-    #: leaves differences of that order between candidates.
-    min_gain: float = 0.05
+    #: Smallest share of the nominal's held-out error an effect must explain (with the
+    #: lower end of its interval above zero). Measured on the rows of the benchmark's
+    #: 38 no-effect cases and the fresh seeds' 14 (D, mass and the deadzone off by up
+    #: to 30 %; 2026-12-18): one candidate on one of them explains any of it with an
+    #: interval above zero, 1.0 % (seed 2063's current limit), and the smallest true
+    #: effect found, seed 2021's current limit, explains 3.1 % (interval 1.4-5.0 %).
+    #: 2 % is a factor of 1.5-2 from both. (It was 5 %, set when a re-fitted mismatch
+    #: left gains of that order; the best-nominal baseline now takes them.)
+    min_gain: float = 0.02
     #: The held-out loss of a window's travel error ``e``: ``|e| ** power``, 1 the
     #: absolute error, 2 the squared. Every held-out judgement (the gains, their
     #: intervals, the ranking) sums it; the fits themselves stay least squares. A

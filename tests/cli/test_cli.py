@@ -519,3 +519,17 @@ def test_train_takes_a_latency_in_scientific_notation(
     line = one_error_line(capsys, "train")
     assert "command_latency_s" not in line and "--out" in line
     assert out.read_text() == "keep"
+
+
+def test_diagnose_help_states_the_thresholds_the_verdict_uses(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``diagnose --help`` quotes the held-out gain and the interval an effect needs; the
+    parser is built without importing the identification (its help must stay fast), so
+    the numbers are written out there and held here to the settings."""
+    from telesurg_ident.select import Settings
+
+    assert main(["diagnose", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    s = Settings()
+    assert f"error by {100 * s.min_gain:g} % with a {100 * s.confidence:g} %" in text

@@ -18,6 +18,7 @@ from telesurg.cli import main
 from telesurg_ident.data import DataError, Recording, load_recording
 from telesurg_ident.diagnose import Diagnoser, NotFittedError
 from telesurg_ident.generator import HiddenCase, Nuisances, make_case
+from telesurg_ident.select import Settings
 
 EMPS = Path(__file__).resolve().parents[3] / "shared" / "data" / "emps"
 needs_emps = pytest.mark.skipif(
@@ -302,7 +303,12 @@ def test_cli_diagnose_on_emps_writes_json_and_report(tmp_path: Path) -> None:
     rep = json.loads(out.read_text())
     assert rep["effects"][0]["name"] == "coulomb_friction"
     assert (tmp_path / "rep" / "residuals.png").stat().st_size > 1000
-    assert "coulomb_friction" in (tmp_path / "rep" / "diagnosis.md").read_text()
+    text = " ".join((tmp_path / "rep" / "diagnosis.md").read_text().split())
+    assert "coulomb_friction" in text
+    # The rule it states is the one the verdict applied (its settings' thresholds).
+    s = Settings()
+    assert f"a gain of {100 * s.min_gain:g} % with its interval above zero" in text
+    assert f"its simplest one by {100 * s.nested_gain:g} % of that one's error" in text
 
 
 def test_cli_diagnose_bad_file_is_a_clear_error(tmp_path: Path) -> None:
@@ -672,8 +678,6 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     the fit named, and a stricter setting changes the answer where it should."""
     import pickle
 
-    from telesurg_ident.select import Settings
-
     bench = _bench()
     case = make_case(
         7,
@@ -765,7 +769,6 @@ def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() ->
     """``hidden_effects.py --setting NAME=VALUE``: the named fields of Settings changed
     (a whole number stays one), and a clear error for an unknown name, a value that is
     not a number, a fraction for a count, or a value out of the field's range."""
-    from telesurg_ident.select import Settings
 
     bench = _bench()
     parse = bench.parse_settings
@@ -851,7 +854,6 @@ def test_a_row_s_rejection_is_the_significance_rule_in_words(row: dict, said: st
     """:func:`verdict.rejection` is the one statement of the significance rule:
     ``choose`` sets ``significant`` from it, and the report quotes it."""
     from telesurg_ident.models import ModelSpec
-    from telesurg_ident.select import Settings
     from telesurg_ident.verdict import Judged, rejection
 
     r = Judged(

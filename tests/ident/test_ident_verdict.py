@@ -246,7 +246,7 @@ def test_nothing_significant_is_no_effect_and_the_gains_are_set_on_every_row() -
     Every row still gets its gain and interval."""
     rng = np.random.default_rng(3)
     nominal = rng.uniform(0.9, 1.1, 200)
-    small = _row(CoulombFriction(level_v=0.6), 0.97 * nominal, -200.0)  # 3 % < 5 %
+    small = _row(CoulombFriction(level_v=0.6), 0.985 * nominal, -200.0)  # 1.5 % < 2 %
     noisy = _row(StribeckFriction(running_v=0.4, breakaway_excess_v=1.5), nominal.copy(), -190.0)
     noisy.loss_heldout[:100] *= 0.5  # half the segments gain, half lose
     noisy.loss_heldout[100:] *= 1.4
@@ -257,7 +257,7 @@ def test_nothing_significant_is_no_effect_and_the_gains_are_set_on_every_row() -
     rows = [small, noisy, unphysical, edge]
     v = _choose(rows, nominal, Settings())
     assert v.chosen is None and v.nested is None
-    assert small.heldout_gain == pytest.approx(0.03)
+    assert small.heldout_gain == pytest.approx(0.015)
     assert noisy.gain_ci[0] < 0.0 < noisy.gain_ci[1]
     assert unphysical.heldout_gain == pytest.approx(0.5) and not unphysical.significant
     assert not edge.significant
