@@ -60,7 +60,7 @@ TWIN_COUNTS = 2.0
 TWIN_U_RMS_V = 0.2
 #: The truth must beat the re-fitted nominal by this much held out (the workflow's own
 #: min_gain) for a case to count as decidable by the oracle test.
-ORACLE_GAIN = 0.05
+ORACLE_GAIN = Settings().min_gain
 
 
 def nuisances_of(seed: int) -> Nuisances:
@@ -194,7 +194,7 @@ def miss_cause(row: dict) -> str | None:
     - "not fitted": the diagnosis said its data cannot decide the true effect (too
       little motion, too few reversals ...), so it fitted no such candidate;
     - "a replay cannot show it": the truth itself, replayed on the diagnosis's input,
-      does not beat the re-fitted nominal by the workflow's 5 % held out (a Stribeck
+      does not beat the re-fitted nominal by the workflow's ``min_gain`` held out (a Stribeck
       curve: its own running level), so no fit of it could be named;
     - "no fit to compare": the encoder's error (decided by the encoder test, not by a
       fit), or a case without its row, the truth's replay or a valid fit;
@@ -240,7 +240,7 @@ def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     """The held-out gain of the truth itself (the generator's axis and effect, in the
     project's simulator, on the same held-out windows and input) over the nominal the
     diagnosis re-fitted: what any method that re-fits the nominal could gain at best.
-    Under the workflow's 5 % the effect is absorbed by the nominal's parameters, whatever
+    Under the workflow's ``min_gain`` the effect is absorbed by the nominal's parameters, whatever
     the twin test says (for the independent plant it is an estimate: the truth is then
     simulated by the other integrator)."""
     loss = _truth_loss(d, case, [] if case.effect is None else [case.effect])
@@ -253,7 +253,7 @@ def oracle_gain(d: Diagnoser, case: HiddenCase) -> float | None:
 def oracle_bump_gain(d: Diagnoser, case: HiddenCase) -> float | None:
     """For a Stribeck curve: the held-out gain of the truth over its Coulomb twin (the
     running level alone, the same axis, simulator, windows and input). Under the
-    workflow's 5 % the breakaway bump is below what a replay of the record can show:
+    workflow's ``min_gain`` the breakaway bump is below what a replay of the record can show:
     Coulomb is then the data's answer (the closed-loop twin test, ``bump_counts``, may
     still count many counts: a stick-slip record diverges from its twin in time)."""
     if not isinstance(case.effect, StribeckFriction):
@@ -472,7 +472,7 @@ def _bins(row: dict) -> dict[str, str]:
 
 
 def _oracle_decidable(row: dict) -> bool:
-    """The truth beats the re-fitted nominal by the workflow's 5 %; a Stribeck curve
+    """The truth beats the re-fitted nominal by the workflow's ``min_gain``; a Stribeck curve
     also beats its Coulomb twin by as much (else its bump cannot be told from a level)."""
     if (row.get("oracle_gain") or 0.0) < ORACLE_GAIN:
         return False
@@ -499,7 +499,7 @@ def _score(rows: list[dict]) -> dict:
         "undecidable_by_twin": len(undecidable),
         "cannot_decide_on_decidable": sum(r["truth"] in r["cannot_decide"] for r in decidable),
         "cannot_decide_on_undecidable": sum(r["truth"] in r["cannot_decide"] for r in undecidable),
-        # The stricter test: the truth beats the re-fitted nominal by the workflow's 5 %
+        # The stricter test: the truth beats the re-fitted nominal by the workflow's min_gain
         # (and a Stribeck curve beats its own running level by as much).
         "hit_rate_oracle_decidable": float(np.mean([r["hit"] for r in oracle]))
         if (oracle := [r for r in decidable if _oracle_decidable(r)])
@@ -568,7 +568,8 @@ def markdown(out: dict, peer: dict | None = None) -> str:
     head = (
         "| | cases | right effect named first (decidable cases) | no-effect cases | "
         "effect reported on them | undecidable by the twin test | 'cannot decide' on a "
-        "decidable case | right first where the truth beats the re-fitted nominal by 5 % "
+        "decidable case | right first where the truth beats the re-fitted nominal by "
+        f"{100 * ORACLE_GAIN:g} % "
         "(a Stribeck curve its own running level too) (cases) |\n|---|---|---|---|---|---|---|---|"
     )
     lines = [
@@ -594,7 +595,8 @@ def markdown(out: dict, peer: dict | None = None) -> str:
             "Why the misses miss (decidable cases with an effect not named first; "
             "`miss_cause` in the JSON, `benchmarks/hidden_effects.py`'s `miss_cause` for "
             "each cause's test): the data cannot decide the true effect, so it was not "
-            "fitted; the truth itself does not beat the re-fitted nominal by 5 % on the "
+            "fitted; the truth itself does not beat the re-fitted nominal by "
+            f"{100 * ORACLE_GAIN:g} % on the "
             "replay the diagnosis judges on (a Stribeck curve: its own running level); "
             "nothing to compare (the encoder's error, which no fit decides); on the fit "
             "windows the fits' own loss does not favour the truth over the nominal; the "

@@ -493,13 +493,13 @@ def _bench() -> ModuleType:
 
 def test_benchmark_oracle_needs_a_stribeck_bump_that_shows() -> None:
     """The benchmark's stricter (oracle) test: a Stribeck case counts only if the truth
-    beats its own running level by the workflow's 5 % on the replay (else Coulomb is
+    beats its own running level by the workflow's min_gain (2 %) on the replay (else Coulomb is
     the data's answer); other effects need only beat the re-fitted nominal."""
     ok = _bench()._oracle_decidable
     assert ok({"oracle_gain": 0.6, "oracle_bump_gain": None})
     assert ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.2})
-    assert not ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.03})
-    assert not ok({"oracle_gain": 0.02, "oracle_bump_gain": 0.5})
+    assert not ok({"oracle_gain": 0.6, "oracle_bump_gain": 0.015})
+    assert not ok({"oracle_gain": 0.015, "oracle_bump_gain": 0.5})
     assert not ok({"oracle_gain": None})
 
 
@@ -526,7 +526,7 @@ def test_benchmark_names_why_a_miss_missed() -> None:
     not_fitted = {**miss, "cannot_decide": ["coulomb_friction"]}
     assert cause(not_fitted) == "not fitted"
     assert cause({**not_fitted, "oracle_gain": 0.01}) == "not fitted"
-    assert cause({**miss, "oracle_gain": 0.03}) == "a replay cannot show it"
+    assert cause({**miss, "oracle_gain": 0.015}) == "a replay cannot show it"
     assert cause({**miss, "oracle_gain": -0.2}) == "a replay cannot show it"
     stribeck = {**miss, "truth": "stribeck_friction", "oracle_bump_gain": 0.01}
     assert cause(stribeck) == "a replay cannot show it"
@@ -835,7 +835,7 @@ def test_benchmark_command_line_stops_before_it_runs_or_writes(
 @pytest.mark.parametrize(
     ("row", "said"),
     [
-        ({"heldout_gain": 0.03, "gain_ci": (0.01, 0.05)}, "under the 5 % of the nominal's"),
+        ({"heldout_gain": 0.015, "gain_ci": (0.01, 0.02)}, "under the 2 % of the nominal's"),
         ({"heldout_gain": 0.4, "gain_ci": (0.2, 0.6), "valid": False}, "not physical"),
         (
             {"heldout_gain": 0.986, "gain_ci": (0.9, 1.0), "at_edge": ["limit_a"]},
@@ -846,7 +846,7 @@ def test_benchmark_command_line_stops_before_it_runs_or_writes(
             "a friction level under 0.1 V",
         ),
         ({"heldout_gain": 0.3, "gain_ci": (-0.07, 0.62)}, "its interval reaches zero"),
-        ({"heldout_gain": math.nan, "gain_ci": (math.nan, math.nan)}, "under the 5 %"),
+        ({"heldout_gain": math.nan, "gain_ci": (math.nan, math.nan)}, "under the 2 %"),
         ({"heldout_gain": 0.3, "gain_ci": (0.1, 0.5)}, ""),
     ],
 )
@@ -861,7 +861,7 @@ def test_a_row_s_rejection_is_the_significance_rule_in_words(row: dict, said: st
     )
     for k, v in row.items():
         setattr(r, k, v)
-    why = rejection(r, 0.05, Settings())
+    why = rejection(r, Settings().min_gain, Settings())
     assert (said in why) if said else why == ""
 
 
