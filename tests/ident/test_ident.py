@@ -161,20 +161,12 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
     ("effect", "seed", "encoder", "check"),
     [
         # The clean generator (no nuisances: the paper's z axis and PI at 1 kHz, 60 s).
-        # A known miss, measured (strict: it fails the run once it passes again): the
-        # Stribeck bump is not refined far enough by the polish on the simulated
-        # travel. (The Coulomb level of 1000 and the current limit of 1005, xfails of
-        # the same kind once, are recovered within their tolerances on this code.)
+        # (The Coulomb level of 1000, the current limit of 1005 and the Stribeck bump of
+        # 1001, strict xfails once, are recovered within their tolerances on this code;
+        # 1001's bump came out at 1.27 V for 2.97 V until the polish searched the
+        # Stribeck velocity in log.)
         ("coulomb_friction", 1000, "paper", ("level_v", 0.3)),
-        pytest.param(
-            "stribeck_friction",
-            1001,
-            "fine",
-            ("breakaway_excess_v", 0.5),
-            marks=pytest.mark.xfail(
-                strict=True, reason="breakaway excess 1.27 V for 2.97 V after the polish"
-            ),
-        ),
+        ("stribeck_friction", 1001, "fine", ("breakaway_excess_v", 0.5)),
         ("asymmetric_friction", 1002, "paper", ("negative_v", 0.3)),
         ("transport_delay", 1003, "paper", ("delay_s", 0.003)),
         ("position_dependent_friction", 1004, "fine", ("center_m", 0.006)),
