@@ -61,6 +61,7 @@ from telesurg_ident.models import (
     ModelSpec,
     Signals,
     channel_residual,
+    effect_params,
     effects_of,
     evaluate,
     fit_model,
@@ -394,6 +395,18 @@ class Diagnoser:
                     f"{1e3 * self.input_.noise_rms_v:.0f} mV RMS of noise, which moves the "
                     f"starts of motion through the deadzone ({self.input_.reason})"
                 )
+                if recording.ref is None:
+                    # Measured on a new user's trial (2026-12-18): 5 of 11 no-effect
+                    # records with 10-50 mV of noise on u and no ref had an effect
+                    # reported (a current limit, a breakaway without a running level),
+                    # none of the same records with their ref.
+                    w += (
+                        ". Without a reference the noise cannot be taken out, and noise "
+                        "of 10-50 mV has made false effects (a current limit, a "
+                        "breakaway); the estimate, from sample-to-sample steps, also "
+                        "counts the command's own steps of one encoder count. Give the "
+                        "loop's reference (a ref column) if it had one"
+                    )
                 self.warnings_.append(w)
                 warnings.warn(w, UserWarning, stacklevel=2)
             if validation is not None:
@@ -824,6 +837,9 @@ class Diagnoser:
             "ranking": [
                 {
                     "structure": r.spec.name,
+                    # The candidate's fitted effects (what an "absent level" or an
+                    # "edge" in ``rejected`` is about).
+                    "params": {e: effect_params(e, r.fit) for e in r.spec.effects},
                     "bic": r.bic,
                     "heldout_gain": r.heldout_gain,
                     "heldout_gain_ci95": list(r.gain_ci),

@@ -73,7 +73,8 @@ def _no_effect_line(report: dict[str, Any]) -> str:
     lo, hi = best["heldout_gain_ci95"]
     why = best.get("rejected") or "it adds too little over a simpler candidate"
     return (
-        f"no effect found: the best candidate, {best['structure']}, explains "
+        f"no effect found: the candidate with the largest held-out gain (the JSON's "
+        f"ranking is by BIC), {best['structure']}, explains "
         f"{100 * best['heldout_gain']:.1f} % of the nominal's held-out error (95 % "
         f"interval {100 * lo:.1f} to {100 * hi:.1f} %); not reported: {why}"
     )

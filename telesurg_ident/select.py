@@ -178,8 +178,14 @@ class Settings:
     #: error need not find 5 % more of it).
     pair_share_of_member: float = 0.5
     #: The weight check: a direction-independent friction whose weight term ``K3 g`` is
-    #: off the carriage's by more than this share of it ...
-    weight_share: float = 0.5
+    #: off the carriage's by more than this share of it ... Twice the carriage's: a new
+    #: user's plant that follows the paper's equation both ways (the project's screw
+    #: turns by another relation while the load drives it) gives the nominal a weight
+    #: term of 0.16-0.30 V on z with no asymmetry at all, and under half the carriage's
+    #: (0.5, the value before 2026-12-18) two of its Stribeck curves became friction
+    #: that differs by direction; the benchmark's asymmetric frictions that need the
+    #: check are 0.68 and 2.06 V off (seeds 2002, 2082), its symmetric ones within 0.1 V.
+    weight_share: float = 2.0
     #: ... and by more than this (V; a horizontal axis's K3 g is 0, so a share alone
     #: would count any weight term) is friction that differs by direction.
     weight_min_v: float = 0.05

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from telesurg.cli import main
+from telesurg_env.effects import EFFECTS
 from telesurg_ident.data import DataError, Recording, load_recording
 from telesurg_ident.diagnose import Diagnoser, NotFittedError
 from telesurg_ident.generator import HiddenCase, Nuisances, make_case
@@ -148,6 +149,14 @@ def test_report_json_has_the_documented_shape(no_effect: tuple[Diagnoser, Record
     rep = d.report()
     assert set(rep) >= {"effects", "nominal", "extended", "gain"}
     assert set(rep["nominal"]) >= {"params", "error", "std"}
+    # Each candidate of the ranking carries its fitted effects' parameters, so that a
+    # rejection ("a friction level under 0.1 V", an edge) can be read off the fit.
+    fields_of = {e: {f.name for f in fields(EFFECTS[e])} for e in EFFECTS}
+    for row in rep["ranking"]:
+        names = [] if row["structure"] == "nominal" else row["structure"].split("+")
+        assert set(row["params"]) == set(names)
+        for e, params in row["params"].items():
+            assert set(params) <= fields_of[e] and all(np.isfinite(list(params.values())))
     json.dumps(rep, default=float)  # serialisable
     # One value per 50 ms window (the first 0.1 s, where the lags settle, left out).
     assert d.predict(rec).shape == ((rec.n - 1) // 50 - 2,)
@@ -879,7 +888,8 @@ def test_no_effect_says_which_candidate_came_closest_and_why_it_failed() -> None
         row("current_limit+transport_delay", 0.986, "limit_a at the end of its search range"),
     ]
     assert _no_effect_line({"ranking": ranking}) == (
-        "no effect found: the best candidate, current_limit+transport_delay, explains 98.6 % "
+        "no effect found: the candidate with the largest held-out gain (the JSON's ranking "
+        "is by BIC), current_limit+transport_delay, explains 98.6 % "
         "of the nominal's held-out error (95 % interval 88.6 to 108.6 %); not reported: "
         "limit_a at the end of its search range"
     )

@@ -286,8 +286,13 @@ def test_a_loop_that_is_not_the_pi_law_falls_back_to_the_record(pi_record: Recor
     exact = reconstruct_input(replace(pi_record, controller=None), supply_v=13.8)
     assert "exactly" in exact.reason
     noisy = replace(pid, u=pid.u + np.random.default_rng(5).normal(0.0, 0.03, pid.n))
-    with pytest.warns(UserWarning, match=r"u is used as recorded with about \d+ mV RMS"):
+    with pytest.warns(UserWarning, match=r"u is used as recorded with about \d+ mV RMS") as got:
         Diagnoser().fit(noisy)
+    # With a reference, the advice to give one is not there; without one, it is (a new
+    # user's noisy records without ref had false effects, the same with ref none).
+    assert not any("a ref column" in str(w.message) for w in got)
+    with pytest.warns(UserWarning, match=r"no reference column.*Give the loop's reference"):
+        Diagnoser().fit(replace(noisy, ref=None))
 
 
 @pytest.mark.parametrize("plant", ["telesurg", "independent"])

@@ -185,25 +185,38 @@ def test_sides_within_a_share_of_their_level_are_one_level(negative_v: float, ne
 
 
 def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
-    """On z, Coulomb friction fitted with no weight at all is friction that differs by
-    direction with the carriage's weight (which explains about as much: 2 % less):
-    the verdict becomes the asymmetric friction, and the diagnoser says why (users
-    with an axis that carries no weight see it)."""
+    """On z, Coulomb friction fitted with a weight term of -0.4 V (the carriage's is
+    0.112 V) is friction that differs by direction with the carriage's weight (which
+    explains about as much: 2 % less): the verdict becomes the asymmetric friction,
+    and the diagnoser says why (users with an axis that carries no weight see it). A
+    weight term 0.19 V off, as a new user's plant that follows the paper's equation
+    gives with no asymmetry at all, is within ``weight_share`` (twice the carriage's)."""
     rng = np.random.default_rng(2)
     nominal = rng.uniform(0.9, 1.1, 200)
     coulomb = _row(CoulombFriction(level_v=1.2), 0.4 * nominal, -120.0)
-    coulomb.fit = replace(coulomb.fit, beta={**coulomb.fit.beta, "gravity_over_k1": 0.0})
+    inv_k1 = coulomb.fit.beta["inv_k1"]
+
+    def weight(k3g_v: float) -> None:
+        coulomb.fit = replace(
+            coulomb.fit, beta={**coulomb.fit.beta, "gravity_over_k1": -k3g_v * inv_k1}
+        )
+
+    weight(-0.4)
     asym = _row(AsymmetricFriction(positive_v=1.8, negative_v=0.6), 0.41 * nominal, -110.0)
     v = _choose([coulomb, asym], nominal, Settings())
     assert v.chosen is asym
     assert v.weight_note is not None
-    assert "weight term K3g = 0 V" in v.weight_note and "--axis" in v.weight_note
+    assert "weight term K3g = -0.4 V" in v.weight_note and "--axis" in v.weight_note
     # The family comparison is marked as overridden, and no evidence clause is made.
     assert v.nested is not None and v.nested.overridden_by_weight_check is True
     assert nested_evidence(v.nested, "asymmetric_friction") == ""
     # A weight term allowed to be off by 100 times the carriage's: the level stands.
     lax = replace(Settings(), weight_share=100.0)
     assert _choose([coulomb, asym], nominal, lax).chosen is coulomb
+    # 0.30 V, 0.19 V off: the level stands at the default, not at half the carriage's.
+    weight(0.30)
+    assert _choose([coulomb, asym], nominal, Settings()).chosen is coulomb
+    assert _choose([coulomb, asym], nominal, Settings(weight_share=0.5)).chosen is asym
     # With the carriage's own weight the level stands, and nothing is said.
     coulomb.fit = true_fit(CoulombFriction(level_v=1.2))
     v = _choose([coulomb, asym], nominal, Settings())
@@ -211,7 +224,10 @@ def test_the_weight_check_says_when_it_changes_the_verdict() -> None:
     # Sides a few per cent apart are one level: no weight check turns Coulomb
     # friction into them (with the rule off, it does).
     weightless = true_fit(CoulombFriction(level_v=2.66))
-    coulomb.fit = replace(weightless, beta={**weightless.beta, "gravity_over_k1": 0.0})
+    coulomb.fit = replace(
+        weightless,
+        beta={**weightless.beta, "gravity_over_k1": 0.4 * weightless.beta["inv_k1"]},
+    )
     close = _row(AsymmetricFriction(positive_v=2.62, negative_v=2.70), 0.41 * nominal, -110.0)
     for fraction, want in ((0.05, coulomb), (0.0, close)):
         assert _choose([coulomb, close], nominal, Settings(nested_fraction=fraction)).chosen is want
