@@ -790,8 +790,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="how the recorded input u is treated: 'auto' (default) replaces it by the output "
         "of the PI law u = Kp (ref - x) + Ki int(ref - x) fitted to it, when the recording has "
         "a 'ref' column and the law explains u down to white noise (noise on u misplaces "
-        "samples across the deadzone threshold); 'recorded' uses u as it is; 'loop_law' "
-        "requires the law",
+        "samples across the deadzone threshold), and without a 'ref' column averages u over "
+        "20 ms between its jumps; 'recorded' uses u as it is; 'loop_law' requires the law",
     )
     dg.add_argument(
         "--json",

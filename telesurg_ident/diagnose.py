@@ -185,8 +185,9 @@ class Diagnoser:
     input_model : {"auto", "recorded", "loop_law"}
         How the recorded input is treated (:mod:`telesurg_ident.inputs`): ``"auto"``
         (default) replaces it by the output of the PI law that explains it down to
-        white noise, when the recording has ``ref``; ``"recorded"`` uses it as
-        recorded; ``"loop_law"`` requires the law.
+        white noise, when the recording has ``ref``, and without ``ref`` averages it
+        between its jumps (:func:`~telesurg_ident.inputs.smoothed_input`);
+        ``"recorded"`` uses it as recorded; ``"loop_law"`` requires the law.
     settings : Settings, optional
         Every other threshold, each with its reason (:class:`~telesurg_ident.select.
         Settings`).
@@ -388,21 +389,27 @@ class Diagnoser:
             # made it, when there is one (telesurg_ident.inputs).
             self.input_ = self._input(recording)
             recording = replace(recording, u=self.input_.u)
-            noisy = self.input_.noise_rms_v > NOISY_INPUT_V
-            if self.input_.method == "recorded" and self.input_model == "auto" and noisy:
+            est = self.input_
+            left = est.noise_left_v if est.method == "smoothed" else est.noise_rms_v
+            if (
+                est.method in ("recorded", "smoothed")
+                and self.input_model == "auto"
+                and (left is not None and left > NOISY_INPUT_V)
+            ):
+                used = "as recorded" if est.method == "recorded" else "smoothed"
                 w = (
-                    f"{recording.name}: u is used as recorded with about "
-                    f"{1e3 * self.input_.noise_rms_v:.0f} mV RMS of noise, which moves the "
-                    f"starts of motion through the deadzone ({self.input_.reason})"
+                    f"{recording.name}: u is used {used} with about {1e3 * left:.0f} mV "
+                    "RMS of noise, which moves the starts of motion through the deadzone "
+                    f"({est.reason})"
                 )
                 if recording.ref is None:
                     # Measured on a new user's trial (2026-12-18): 5 of 11 no-effect
                     # records with 10-50 mV of noise on u and no ref had an effect
-                    # reported (a current limit, a breakaway without a running level),
-                    # none of the same records with their ref.
+                    # reported (a current limit, a breakaway without a running level)
+                    # with u as recorded, none of the same records with their ref.
                     w += (
-                        ". Without a reference the noise cannot be taken out, and noise "
-                        "of 10-50 mV has made false effects (a current limit, a "
+                        ". Without a reference no loop law can take the noise out, and "
+                        "noise of 10-50 mV has made false effects (a current limit, a "
                         "breakaway); the estimate, from sample-to-sample steps, also "
                         "counts the command's own steps of one encoder count. Give the "
                         "loop's reference (a ref column) if it had one"

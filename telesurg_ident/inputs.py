@@ -25,12 +25,16 @@ outside its spread, which a derivative's kicks leave); the linear law only when 
 explains the record clearly better (then the loop is not that law). Otherwise the
 recorded input is used as it is, with the reason, and the diagnosis warns of the
 estimated noise (errors-in-variables through the deadzone are then the user's to
-judge). The choice, the gains and the noise travel in
+judge). Without a reference there is no law to fit: the recorded input is averaged
+over 20 ms, centred, between its jumps (:func:`smoothed_input`; a new user's noisy
+no-effect records without ref had false effects reported on 5 of 11 with the input
+as recorded, 1 smoothed). The choice, the gains and the noise travel in
 :class:`InputEstimate`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -40,7 +44,7 @@ from baselines.pi import pi_law
 from telesurg_ident.data import Recording
 from telesurg_ident.select import Settings
 
-__all__ = ["InputEstimate", "input_noise_v", "reconstruct_input"]
+__all__ = ["InputEstimate", "input_noise_v", "reconstruct_input", "smoothed_input"]
 
 #: The linear law (a constant per stretch) is used instead of the loop's own only if
 #: its residual RMS is under this share of the own law's: then the loop is not that
@@ -70,8 +74,9 @@ class InputEstimate:
     ----------
     u : ndarray
         The input used (V): the recorded one, or the loop law's output.
-    method : {"recorded", "loop_law"}
-        Which.
+    method : {"recorded", "loop_law", "smoothed"}
+        Which ("smoothed": the recorded input averaged between its jumps, where there
+        is no reference for a law: :func:`smoothed_input`).
     noise_rms_v : float
         Noise on the recorded input (V RMS): the loop law's residual, or, without a
         law, a robust estimate from the sample-to-sample differences.
@@ -93,6 +98,9 @@ class InputEstimate:
     lag_samples: int | None = None
     r2: float | None = None
     reason: str = ""
+    #: The noise left in ``u`` after smoothing (``method`` "smoothed": the noise over
+    #: the square root of the window's samples); None for the other methods.
+    noise_left_v: float | None = None
 
     def summary(self) -> dict[str, object]:
         """The JSON-able description (every field but the signal)."""
@@ -107,6 +115,33 @@ def input_noise_v(u: np.ndarray) -> float:
     if d.size == 0:
         return 0.0
     return float(np.median(np.abs(d - np.median(d))) / 0.6745 / np.sqrt(2.0))
+
+
+def smoothed_input(u: np.ndarray, dt: float, sigma_v: float, settings: Settings) -> np.ndarray:
+    """``u`` averaged over ``settings.input_smooth_s``, centred, within each stretch
+    between its jumps (a sample-to-sample step over ``settings.input_jump_sigmas``
+    times ``sigma_v``): the window shrinks towards a jump so that it never reaches
+    across one, and is a single sample at the jump itself. A linear ramp comes back
+    unchanged; white noise of ``sigma_v`` falls by the square root of the window's
+    length. Unchanged when ``sigma_v`` is 0 or the window is under three samples."""
+    u = np.asarray(u, dtype=np.float64)
+    half = int(round(0.5 * settings.input_smooth_s / dt))
+    if sigma_v <= 0.0 or half < 1 or u.size < 3:
+        return u.copy()
+    jump = np.abs(np.diff(u)) > settings.input_jump_sigmas * sigma_v
+    # Each sample's stretch [start, end): stretches are cut after every jump.
+    cut = np.flatnonzero(jump) + 1
+    start = np.zeros(u.size, dtype=np.int64)
+    end = np.full(u.size, u.size, dtype=np.int64)
+    if cut.size:
+        idx = np.searchsorted(cut, np.arange(u.size), side="right")
+        bounds_lo = np.r_[0, cut]
+        bounds_hi = np.r_[cut, u.size]
+        start, end = bounds_lo[idx], bounds_hi[idx]
+    i = np.arange(u.size)
+    h = np.minimum(np.minimum(half, i - start), end - 1 - i)
+    c = np.r_[0.0, np.cumsum(u)]
+    return (c[i + h + 1] - c[i - h]) / (2 * h + 1)
 
 
 def _off_runs(u: np.ndarray, tol_v: float, min_len: int) -> np.ndarray:
@@ -274,8 +309,23 @@ def reconstruct_input(
     if kp_v_m is None and ctrl.get("kind") == "pi":
         kp_v_m, ki_v_m_s = float(ctrl["kp_v_m"]), float(ctrl["ki_v_m_s"])
     if rec.ref is None:
+        smooth = smoothed_input(u, rec.dt, sigma0, settings)
+        if np.array_equal(smooth, u):
+            return InputEstimate(
+                u, "recorded", sigma0, reason="no reference column: the loop law is unknown"
+            )
+        n_window = 2 * int(round(0.5 * settings.input_smooth_s / rec.dt)) + 1
         return InputEstimate(
-            u, "recorded", sigma0, reason="no reference column: the loop law is unknown"
+            smooth,
+            "smoothed",
+            sigma0,
+            noise_left_v=sigma0 / math.sqrt(n_window),
+            reason=(
+                "no reference column: the loop law is unknown, so the recorded input is "
+                f"averaged over {1e3 * settings.input_smooth_s:g} ms between its jumps "
+                f"(steps over {settings.input_jump_sigmas:g} times its "
+                f"{1e3 * sigma0:.1f} mV of noise)"
+            ),
         )
     dt = rec.dt
     min_len = max(3, int(round(settings.input_off_min_s / dt)))

@@ -206,6 +206,14 @@ class Settings:
     #: after which the PI's integrator restarts (five periods of the paper's 100 Hz
     #: loop; a zero crossing of a running command lasts one sample).
     input_off_min_s: float = 0.05
+    #: Without a reference no loop law can take the recorded input's noise out: it is
+    #: averaged over this (s), centred, between its jumps (a step over
+    #: ``input_jump_sigmas`` times the noise: the PWM switched on or off, a reference
+    #: step's kick), so no jump is smeared and a ramp through the threshold stays where
+    #: it was. 20 ms is 20 samples at 1 kHz (20 mV of noise left at 4.5 mV, under the
+    #: 5 mV the diagnosis warns at) and four PI periods of the paper's 100 Hz loop.
+    input_smooth_s: float = 0.02
+    input_jump_sigmas: float = 6.0
     #: Speed below which the carriage counts as still (m/s): under a quarter of a
     #: 0.3125 mm count per 50 ms window, the coarse encoder's own floor.
     still_m_s: float = 1.5e-3
@@ -280,6 +288,8 @@ SETTINGS_RANGES: dict[str, tuple[float, float, bool, bool, bool]] = {
     "input_max_residual_correlation": (0.0, 1.0, True, True, False),
     "input_exact_v": (0.0, math.inf, True, False, False),
     "input_off_min_s": (0.0, math.inf, True, False, False),
+    "input_smooth_s": (0.0, math.inf, True, False, False),
+    "input_jump_sigmas": (0.0, math.inf, False, False, False),
     "still_m_s": (0.0, math.inf, True, False, False),
 }
 

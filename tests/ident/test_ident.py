@@ -752,6 +752,8 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
         "input_max_residual_correlation": 0.0,
         "input_exact_v": 100.0,
         "input_off_min_s": 1e6,
+        "input_smooth_s": 10.0,
+        "input_jump_sigmas": 1e-3,
         "still_m_s": 10.0,
     }
     assert set(extreme) | set(bench.RESCORE_FIELDS) == {f.name for f in fields(Settings)}

@@ -30,7 +30,7 @@ from telesurg_ident.diagnose import Diagnoser
 from telesurg_ident.estimate import Estimator
 from telesurg_ident.generator import Nuisances, make_case
 from telesurg_ident.independent import closed_loop_independent
-from telesurg_ident.inputs import input_noise_v, reconstruct_input
+from telesurg_ident.inputs import input_noise_v, reconstruct_input, smoothed_input
 from telesurg_ident.models import (
     ModelSpec,
     Physical,
@@ -212,6 +212,42 @@ def test_noise_on_the_recorded_input_is_removed_through_the_loop_law(
     assert np.sqrt(np.mean((est.u - clean)[np.abs(clean) > 1.0] ** 2)) < 0.1 * noise_v
 
 
+def test_smoothing_keeps_ramps_and_jumps_and_averages_the_noise() -> None:
+    """:func:`smoothed_input`, the input without a reference: a ramp comes back as it
+    was, a jump stays at its sample (the window never reaches across one), and white
+    noise falls by the square root of the window (21 samples at 1 kHz)."""
+    from telesurg_ident.select import Settings
+
+    dt, s = 1e-3, Settings()
+    t = np.arange(2000) * dt
+    clean = np.where(t < 1.0, 4.0 + 0.5 * t, 0.0)  # a ramp, then the PWM off
+    assert np.allclose(smoothed_input(clean, dt, 0.02, s), clean)
+    noise = np.random.default_rng(3).normal(0.0, 0.02, t.size)
+    out = smoothed_input(clean + noise, dt, 0.02, s)
+    assert out[999] == pytest.approx(clean[999] + noise[999]) and out[1000] == pytest.approx(
+        noise[1000]
+    )  # the samples either side of the jump are their own
+    inner = (np.abs(t - 0.5) < 0.4) | (np.abs(t - 1.5) < 0.4)
+    left = np.std((out - clean)[inner])
+    assert left == pytest.approx(0.02 / math.sqrt(21), rel=0.15)
+    # Noise-free, or a window under three samples: unchanged.
+    assert np.array_equal(smoothed_input(clean, dt, 0.0, s), clean)
+    assert np.array_equal(smoothed_input(clean + noise, 0.1, 0.02, s), clean + noise)
+
+
+def test_without_a_reference_the_input_is_smoothed(pi_record: Recording) -> None:
+    """No reference, no loop law: the noisy input is averaged between its jumps, which
+    takes most of the noise out within 0.5 V of the 5 V threshold (30 mV to 8 mV here;
+    the window's 21 samples would give 6.5 mV on a constant command)."""
+    clean = pi_record.u
+    noisy = clean + np.random.default_rng(2).normal(0.0, 0.03, clean.size)
+    est = reconstruct_input(replace(pi_record, u=noisy, ref=None), supply_v=13.8)
+    assert est.method == "smoothed" and "no reference column" in est.reason
+    assert est.noise_left_v == pytest.approx(est.noise_rms_v / math.sqrt(21))
+    near = np.abs(np.abs(clean) - 5.0) < 0.5
+    assert np.sqrt(np.mean((est.u - clean)[near] ** 2)) < 0.35 * 0.03
+
+
 def test_the_loop_laws_thresholds_are_the_settings(pi_record: Recording) -> None:
     """The thresholds that choose between the loop law and the recorded input are
     :class:`~telesurg_ident.select.Settings` fields: a law must explain
@@ -249,7 +285,7 @@ def test_a_p_only_loop_and_a_record_without_reference() -> None:
     assert est.kp_v_m == pytest.approx(250.0, rel=0.01)
     bare = replace(noisy, ref=None)
     est = reconstruct_input(bare, supply_v=13.8)
-    assert est.method == "recorded" and "no reference" in est.reason
+    assert est.method == "smoothed" and "no reference" in est.reason
     assert input_noise_v(np.random.default_rng(3).normal(0, 0.07, 20000)) == pytest.approx(
         0.07, rel=0.05
     )
