@@ -360,15 +360,20 @@ def one_case(
     nz: Nuisances | None = None,
     reference: str | None = None,
     settings: Settings | None = None,
+    drop_ref: bool = False,
 ) -> dict:
     """Diagnose one generated case; the truth and the twin test beside what was found
     (a case the workflow fails on with an error is a miss, with the error kept). With
     ``rows_dir``, its judged rows are kept there as ``SEED.pkl`` (:func:`judged`).
     ``nz`` and ``reference``: the case's setting and reference, if not its seed's;
-    ``settings``: the diagnosis's (default :class:`Settings`)."""
+    ``settings``: the diagnosis's (default :class:`Settings`); ``drop_ref``: the
+    recording is diagnosed without its ``ref`` column and its controller's gains (a
+    logger that kept only t, u and x; the twin test is the generator's, unchanged)."""
     nz = nuisances_of(seed) if nz is None else nz
     try:
         case = make_case(seed, effect=effect, nuisances=nz, reference=reference)
+        if drop_ref:
+            case = replace(case, recording=replace(case.recording, ref=None, controller=None))
         d = _diagnoser(nz, settings)
         t0 = time.process_time()
         try:
@@ -886,6 +891,13 @@ def main() -> None:
         "twin test, and exit",
     )
     p.add_argument(
+        "--drop-ref",
+        action="store_true",
+        help="diagnose each case without its ref column and its controller's gains (a "
+        "logger that kept t, u and x only: no loop law can take the input's noise out); "
+        "the JSON says so ('drop_ref')",
+    )
+    p.add_argument(
         "--rows",
         type=Path,
         default=None,
@@ -931,6 +943,8 @@ def main() -> None:
     ]
     if len(modes) > 1:
         p.error(f"{' and '.join(modes)}: give one of them")
+    if args.drop_ref and modes:
+        p.error(f"--drop-ref applies to the benchmark's cases only, not to {modes[0]}")
     for flag, value in (
         ("--first-seed", args.first_seed),
         ("--timing", args.timing),
@@ -1027,7 +1041,7 @@ def main() -> None:
         partial.write_text("")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [
-            pool.submit(one_case, s, e, args.rows, settings=settings)
+            pool.submit(one_case, s, e, args.rows, settings=settings, drop_ref=args.drop_ref)
             for s, e in zip(seeds, plan, strict=True)
         ]
         for fut in tqdm(as_completed(futures), total=len(plan), disable=args.quiet, desc="cases"):
@@ -1037,7 +1051,7 @@ def main() -> None:
                 with partial.open("a") as f:
                     f.write(json.dumps(row) + "\n")
     rows.sort(key=lambda r: r["seed"])
-    out = {"settings": changed, **summarize(rows)}
+    out = {"settings": changed, **({"drop_ref": True} if args.drop_ref else {}), **summarize(rows)}
     text = json.dumps(out, indent=1)
     if args.out is not None:
         args.out.write_text(text + "\n")

@@ -766,6 +766,11 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     kept = pickle.loads((case_rows / "2015.pkl").read_bytes())
     assert kept["settings"] == {"min_gain": 0.2, "fit_loss_power": 1.0}
     assert bench.rescore(case_rows)["rows_made_with"] == [kept["settings"]]
+    # --drop-ref: the same case diagnosed from t, u and x alone (6 mV of noise on u, so
+    # it is smoothed, not read through the loop law); the twin test is the generator's.
+    with pytest.warns(UserWarning, match="Give the loop's reference"):
+        dropped = bench.one_case(2015, None, drop_ref=True)
+    assert kept["rows"] is not None and dropped["input_method"] == "smoothed"
 
 
 def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() -> None:
@@ -824,6 +829,7 @@ def test_benchmark_command_line_stops_before_it_runs_or_writes(
         ("--cases", "-1", "--rows", str(rows)): "--cases must be >= 0, got -1",
         ("--markdown", str(out), "--setting", "min_gain=0.1"): "--setting and --out do not",
         ("--timing", "1", "--paper-encoder-stribeck", "1"): "give one of them",
+        ("--timing", "1", "--drop-ref", "--rows", str(rows)): "--drop-ref applies to the",
         ("--markdown", str(tmp_path / "missing.json")): "--markdown: ",
     }
     for argv, message in bad.items():
