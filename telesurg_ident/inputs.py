@@ -117,6 +117,11 @@ def input_noise_v(u: np.ndarray) -> float:
     return float(np.median(np.abs(d - np.median(d))) / 0.6745 / np.sqrt(2.0))
 
 
+def _smooth_half(dt: float, settings: Settings) -> int:
+    """Samples either side of the centre in :func:`smoothed_input`'s window."""
+    return int(round(0.5 * settings.input_smooth_s / dt))
+
+
 def smoothed_input(u: np.ndarray, dt: float, sigma_v: float, settings: Settings) -> np.ndarray:
     """``u`` averaged over ``settings.input_smooth_s``, centred, within each stretch
     between its jumps (a sample-to-sample step over ``settings.input_jump_sigmas``
@@ -125,7 +130,7 @@ def smoothed_input(u: np.ndarray, dt: float, sigma_v: float, settings: Settings)
     unchanged; white noise of ``sigma_v`` falls by the square root of the window's
     length. Unchanged when ``sigma_v`` is 0 or the window is under three samples."""
     u = np.asarray(u, dtype=np.float64)
-    half = int(round(0.5 * settings.input_smooth_s / dt))
+    half = _smooth_half(dt, settings)
     if sigma_v <= 0.0 or half < 1 or u.size < 3:
         return u.copy()
     jump = np.abs(np.diff(u)) > settings.input_jump_sigmas * sigma_v
@@ -314,7 +319,7 @@ def reconstruct_input(
             return InputEstimate(
                 u, "recorded", sigma0, reason="no reference column: the loop law is unknown"
             )
-        n_window = 2 * int(round(0.5 * settings.input_smooth_s / rec.dt)) + 1
+        n_window = 2 * _smooth_half(rec.dt, settings) + 1
         return InputEstimate(
             smooth,
             "smoothed",
