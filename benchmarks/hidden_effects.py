@@ -461,6 +461,9 @@ def _bins(row: dict) -> dict[str, str]:
     res_um = nz["resolution_m"] * 1e6
     return {
         "plant": nz["plant"] + ("/smooth" if nz["friction_law"] == "smooth" else ""),
+        "screw": "paper's equation both ways"
+        if nz.get("screw") == "paper"
+        else "back-driven relation",
         "axis": nz["axis"],
         "rate_hz": f"{nz['rate_hz']:g}",
         "duration": "20-50 s"

@@ -21,7 +21,7 @@ D, mass and deadzone. The effects' parameters come from their plug-ins' samplers
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -72,6 +72,11 @@ class Nuisances:
     friction_law : {"hard", "smooth"}
         The independent plant's Coulomb law (Karnopp stick or tanh); the project's
         simulator is always "hard".
+    screw : {"back_driven", "paper"}
+        The independent plant's thread: the power-screw relation both ways, as the
+        project's simulator has it, or the paper's raising equation in both directions
+        (:data:`~telesurg_ident.independent.SCREWS`: how a reader who codes the paper's
+        model literally makes the weight act).
     axis : {"x", "y", "z"}
         The paper's axis (the mismatches below apply on top).
     rate_hz, duration_s : float
@@ -89,6 +94,7 @@ class Nuisances:
 
     plant: str = "telesurg"
     friction_law: str = "hard"
+    screw: str = "back_driven"
     axis: str = "z"
     rate_hz: float = 1000.0
     duration_s: float = 60.0
@@ -115,14 +121,16 @@ class Nuisances:
     @classmethod
     def draw(cls, rng: np.random.Generator) -> Nuisances:
         """Every nuisance drawn from its range: half the recordings from the independent
-        plant (half of those with the smooth law), a fifth without input noise, a
-        fifth P-only, half without the gains."""
+        plant (half of those with the smooth law, and independently half with the
+        paper's screw), a fifth without input noise, a fifth P-only, half without the
+        gains. (The screw is drawn last, so that adding it left every other draw of a
+        seed as it was.)"""
         independent = bool(rng.random() < 0.5)
         noise = 0.0 if rng.random() < 0.2 else float(rng.uniform(*cls.INPUT_NOISE_V))
         lo, hi = np.log(cls.RESOLUTION_M)
         ki = 0.0 if rng.random() < 0.2 else float(rng.uniform(*cls.KI_V_M_S))
         m = cls.MISMATCH
-        return cls(
+        nz = cls(
             plant="independent" if independent else "telesurg",
             friction_law="smooth" if independent and rng.random() < 0.5 else "hard",
             axis=("x", "y", "z")[int(rng.integers(3))],
@@ -138,6 +146,8 @@ class Nuisances:
             mass_mismatch=float(rng.uniform(-m, m)),
             deadzone_mismatch=float(rng.uniform(-m, m)),
         )
+        paper_screw = independent and rng.random() < 0.5
+        return replace(nz, screw="paper") if paper_screw else nz
 
     def summary(self) -> dict[str, Any]:
         """The JSON-able fields."""
@@ -260,6 +270,7 @@ def make_case(
             ki_v_m_s=nz.ki_v_m_s,
             resolution_m=params.encoder_resolution_m,
             friction_law=nz.friction_law,
+            screw=nz.screw,
         )
     else:
         u_rec, x_rec = closed_loop(

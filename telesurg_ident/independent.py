@@ -13,7 +13,12 @@ of :mod:`telesurg_env.plant`'s choices:
   not the simulator's stop-and-breakaway rule;
 * a dead time rounded to whole integration steps, a current limit applied to the
   terminal voltage per step, its own encoder quantisation and single-channel counting;
-* its own PI: forward-Euler integrator clamped at the supply, no power-save rule.
+* its own PI: forward-Euler integrator clamped at the supply, no power-save rule;
+* optionally (``screw="paper"``) the paper's equation in both directions, as a reader
+  who implements [1]'s model literally would: the raising coefficients whether the
+  motor or the load drives the screw, the weight ``K3 g`` pulling down always, and no
+  thread lock while moving (coasting down inside the deadzone, the carriage creeps at
+  ``K3 g / K1``); at rest the deadzone's static friction holds it.
 
 Nothing in the project simulates with it: :mod:`telesurg_ident.generator` uses it to
 make recordings for the benchmark and the tests, beside those of the project's own
@@ -44,10 +49,14 @@ from telesurg_env.effects import (
 from telesurg_env.params import AxisParams
 from telesurg_env.sensors import encoder_count
 
-__all__ = ["FRICTION_LAWS", "closed_loop_independent"]
+__all__ = ["FRICTION_LAWS", "SCREWS", "closed_loop_independent"]
 
 #: The friction laws the independent plant offers for the data.
 FRICTION_LAWS = ("hard", "smooth")
+#: How the screw's thread relates motor and load: the power-screw relation both ways
+#: (the motor raises with ``gamma``, the load back-drives with ``gamma_b``, the thread
+#: locks when neither holds), or [1]'s raising equation in both directions.
+SCREWS = ("back_driven", "paper")
 #: Karnopp's stick band (m/s) and the tanh law's velocity scale (m/s).
 STICK_BAND_M_S = 1e-4
 SMOOTH_SCALE_M_S = 1e-3
@@ -75,14 +84,17 @@ class _Screw:
     force on the carriage: the motor raises the load with ``gamma`` (paper's
     coefficients), the load back-drives the screw with ``gamma_b`` (the power-screw
     lowering relation); which holds is checked after the step from the thread force
-    ``F_w = m a + m g + D v`` it implies, and when neither does, the thread locks."""
+    ``F_w = m a + m g + D v`` it implies, and when neither does, the thread locks.
+    With ``relation="paper"`` the raising equation holds both ways (no check, no lock)."""
 
-    def __init__(self, p: AxisParams, h: float) -> None:
+    def __init__(self, p: AxisParams, h: float, relation: str = "back_driven") -> None:
         self.h = h
+        self.paper = relation == "paper"
         self.m, self.d, self.g = p.carriage_mass_kg, p.viscous_friction_n_s_m, p.gravity_m_s2
         self.raise_ = (p.k1_v_s_m, p.k2_v_s2_m, p.gravity_v)
         self.lower = (p.k1_back_v_s_m, p.k2_back_v_s2_m, p.gravity_back_v)
-        self.g_raise, self.g_lower = p.gravity_v, p.gravity_back_v
+        self.g_raise = p.gravity_v
+        self.g_lower = p.gravity_v if self.paper else p.gravity_back_v
 
     def _try(self, v: float, vm: float, f: float, k: tuple[float, float, float]) -> float:
         k1, k2, g = k
@@ -95,7 +107,7 @@ class _Screw:
     def step(self, v: float, vm: float, f: float) -> float:
         """The velocity after one step at terminal voltage ``vm``, friction ``f`` (V)."""
         v_new = self._try(v, vm, f, self.raise_)
-        if self._thread_power(v, v_new) >= 0.0:
+        if self.paper or self._thread_power(v, v_new) >= 0.0:
             return v_new
         v_new = self._try(v, vm, f, self.lower)
         if self._thread_power(v, v_new) <= 0.0:
@@ -113,6 +125,7 @@ def closed_loop_independent(
     ki_v_m_s: float,
     resolution_m: float,
     friction_law: str = "hard",
+    screw: str = "back_driven",
     inner_s: float = 1e-4,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the axis under a PI on its encoder, tracking ``ref`` (one sample per control
@@ -129,9 +142,14 @@ def closed_loop_independent(
         Encoder count (m).
     friction_law : {"hard", "smooth"}
         Karnopp stick or tanh-regularised Coulomb.
+    screw : {"back_driven", "paper"}
+        The thread's relation (:data:`SCREWS`): the power-screw relation both ways, or
+        [1]'s raising equation in both directions.
     """
     if friction_law not in FRICTION_LAWS:
         raise ValueError(f"friction_law must be one of {FRICTION_LAWS}, got {friction_law!r}")
+    if screw not in SCREWS:
+        raise ValueError(f"screw must be one of {SCREWS}, got {screw!r}")
     dz, supply = params.deadzone_v, params.supply_v
     r_a = params.armature_resistance_ohm
     kb = params.back_emf_v_s_rad / params.pitch_constant_m_rad
@@ -143,7 +161,7 @@ def closed_loop_independent(
     fr = [e for e in effects if not isinstance(e, (CurrentLimit, TransportDelay))]
     n_inner = max(1, int(round(dt / inner_s)))
     h = dt / n_inner
-    screw = _Screw(params, h)
+    thread = _Screw(params, h, screw)
     lag = int(round(delay / h))
     buf = [0.0] * (lag + 1)  # the command the armature sees, lag steps late
     head = 0
@@ -174,23 +192,25 @@ def closed_loop_independent(
                 vm = kb * v + math.copysign(span, over)
             if volts != 0.0:
                 cmd_dir = 1.0 if volts > 0 else -1.0
-            if smooth:
+            if thread.paper and vm == 0.0 and abs(v) < STICK_BAND_M_S:
+                v_new = 0.0  # at rest the deadzone's static friction holds the weight
+            elif smooth:
                 d = 1.0 if v >= 0 else -1.0
                 f = _friction(fr, abs(v), d, x) * math.tanh(v / SMOOTH_SCALE_M_S)
-                v_new = screw.step(v, vm, f)
+                v_new = thread.step(v, vm, f)
             elif abs(v) < STICK_BAND_M_S:
                 # Breakaway: raising against K3 g, lowering against the thread's lock.
-                up, down = vm - screw.g_raise, vm - screw.g_lower
+                up, down = vm - thread.g_raise, vm - thread.g_lower
                 d = 1.0 if up > 0 else (-1.0 if down < 0 else 0.0)
                 f0 = _friction(fr, 0.0, d, x) if d != 0.0 else 0.0
                 if d == 0.0 or (up if d > 0 else down) * d <= f0:
                     v_new = 0.0
                 else:
-                    v_new = screw.step(v, vm, d * f0)
+                    v_new = thread.step(v, vm, d * f0)
             else:
                 d = 1.0 if v > 0 else -1.0
                 f = _friction(fr, abs(v), d, x)
-                v_new = screw.step(v, vm, d * f)
+                v_new = thread.step(v, vm, d * f)
                 if fr and v_new * v < 0.0:
                     v_new = 0.0  # friction alone does not reverse the carriage
             x_new = x + h * v_new

@@ -496,6 +496,55 @@ def test_the_independent_plant_agrees_with_the_simulator_on_the_nominal_axis() -
     assert np.sqrt(np.mean((u1 - u2) ** 2)) < 0.05
 
 
+@pytest.mark.parametrize("relation", ["back_driven", "paper"])
+def test_the_independent_screw_coasts_down_to_its_analytic_speed(relation: str) -> None:
+    """Coasting down inside the deadzone on z: the power-screw relation locks the
+    self-locking thread (the carriage stops), the paper's equation both ways lets the
+    weight drive it to ``K3 g / K1``, the fixed point of ``K2 v' + K1 v + K3 g = 0``."""
+    from telesurg_ident.independent import _Screw
+
+    p = paper_axis("z")
+    screw = _Screw(p, 1e-4, relation)
+    v = -0.01
+    for _ in range(20000):  # 2 s, over 500 time constants
+        v = screw.step(v, 0.0, 0.0)
+    if relation == "paper":
+        assert v == pytest.approx(-p.gravity_v / p.k1_v_s_m, rel=1e-9)
+    else:
+        assert v == 0.0
+
+
+def test_the_paper_screw_departs_from_the_back_driven_one_only_where_the_weight_acts() -> None:
+    """Under the same PI and reference, the paper's screw changes the z record by
+    millimetres (the carriage creeps down while coasting: 18 mm here) and on x, which
+    carries no weight, only by where the thread's lock stops a decelerating carriage
+    (0.11 mm here: 11 counts)."""
+    ref = np.clip(np.sin(np.arange(8001) * 1e-3 * 2 * np.pi * 0.3) * 0.04, -1, 1)
+    runs = {}
+    for axis in ("x", "z"):
+        p = paper_axis(axis).with_(encoder_sectors_per_rev=125)  # 10 um
+        for relation in ("back_driven", "paper"):
+            runs[axis, relation] = closed_loop_independent(
+                p, [], ref, 1e-3, kp_v_m=55.0, ki_v_m_s=150.0, resolution_m=1e-5, screw=relation
+            )[1]
+    assert np.max(np.abs(runs["z", "paper"] - runs["z", "back_driven"])) > 5e-3
+    assert 0.0 < np.max(np.abs(runs["x", "paper"] - runs["x", "back_driven"])) < 5e-4
+
+
+def test_the_independent_plant_names_a_screw_it_does_not_know() -> None:
+    with pytest.raises(ValueError, match="screw must be one of"):
+        closed_loop_independent(
+            paper_axis("z"),
+            [],
+            np.zeros(10),
+            1e-3,
+            kp_v_m=55.0,
+            ki_v_m_s=0.0,
+            resolution_m=1e-5,
+            screw="shigley",
+        )
+
+
 def test_a_time_constant_below_the_screws_own_goes_back_into_the_simulator() -> None:
     """A fitted K2 under the screw's own inertia term (tau < 3.3 ms on z) cannot be a
     lighter carriage, nor a K1 under the back-EMF term a smaller D: the screw is made
