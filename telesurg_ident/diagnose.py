@@ -410,9 +410,8 @@ class Diagnoser:
                     w += (
                         ". Without a reference no loop law can take the noise out, and "
                         "noise of 10-50 mV has made false effects (a current limit, a "
-                        "breakaway); the estimate, from sample-to-sample steps, also "
-                        "counts the command's own steps of one encoder count. Give the "
-                        "loop's reference (a ref column) if it had one"
+                        "breakaway). Give the loop's reference (a ref column) if it had "
+                        "one"
                     )
                 self.warnings_.append(w)
                 warnings.warn(w, UserWarning, stacklevel=2)

@@ -291,6 +291,26 @@ def test_a_p_only_loop_and_a_record_without_reference() -> None:
     )
 
 
+@pytest.mark.parametrize("seed", [2000, 2111, 2063])
+def test_the_noise_estimate_does_not_take_the_commands_slope_for_noise(seed: int) -> None:
+    """A noise-free PI record whose command moves fast per sample (100-250 Hz, benchmark
+    seeds 2000, 2111, 2063: first differences read 40, 123 and 6 mV of noise): the
+    estimate is under 5 mV, and with noise added it reads the noise to within 5 %."""
+    from telesurg_ident.generator import Nuisances, make_case
+
+    nz = Nuisances.draw(np.random.default_rng([seed, 1]))
+    clean = make_case(seed, effect=None, nuisances=replace(nz, input_noise_v=0.0)).recording
+    assert input_noise_v(clean.u) < 5e-3
+    noise = np.random.default_rng(seed).normal(0.0, 0.03, clean.n)
+    assert input_noise_v(clean.u + noise) == pytest.approx(0.03, rel=0.05)
+    # Without a reference, the clean record is not warned of (first differences left
+    # 23 and 71 mV after smoothing on the first two, over the warning's 5 mV).
+    from telesurg_ident.diagnose import NOISY_INPUT_V
+
+    est = reconstruct_input(replace(clean, ref=None), supply_v=13.8)
+    assert (est.noise_left_v or 0.0) < NOISY_INPUT_V
+
+
 def test_noise_on_the_recorded_position_costs_the_input_only_kp_times_it(
     pi_record: Recording,
 ) -> None:
