@@ -31,6 +31,8 @@ __all__ = [
     "SETTINGS_RANGES",
     "Excitation",
     "Settings",
+    "absent_levels",
+    "absent_notes",
     "at_edge",
     "cannot_decide",
     "check_range",
@@ -442,10 +444,16 @@ def absent_levels(fit: Fit, settings: Settings) -> list[str]:
     a stand-in for some other misfit, not a measurement). Each member of a pair is
     judged on its own: a pair whose one member has no level is the other member under
     another name (benchmark seed 2134: a position band at 0 V beside a breakaway)."""
+    return list(absent_notes(fit, settings))
+
+
+def absent_notes(fit: Fit, settings: Settings) -> dict[str, str]:
+    """:func:`absent_levels` with each effect's reason in words
+    (:meth:`~telesurg_env.effects.Effect.absent_note`), by effect."""
     if fit.spec.nominal != "paper":
-        return []
+        return {}
     k1 = 1.0 / fit.beta["inv_k1"] if fit.beta.get("inv_k1") else math.inf
-    out = []
+    out = {}
     for e in fit.spec.effects:
         cls = EFFECTS[e]
         if not cls.amplitudes:
@@ -454,7 +462,7 @@ def absent_levels(fit: Fit, settings: Settings) -> list[str]:
         if max(level.values()) < settings.min_level_v or any(
             level[c] < settings.min_level_v for c in cls.essential
         ):
-            out.append(e)
+            out[e] = cls.absent_note(level, settings.min_level_v)
     return out
 
 

@@ -31,7 +31,7 @@ from telesurg_env.effects import EFFECTS
 from telesurg_env.params import AxisParams
 from telesurg_ident.encoder import EncoderTest
 from telesurg_ident.models import Fit, ModelSpec, Signals, effect_params, physical
-from telesurg_ident.select import Settings, is_nested, segment_gain
+from telesurg_ident.select import Settings, absent_notes, is_nested, segment_gain
 
 __all__ = [
     "FoundEffect",
@@ -190,7 +190,8 @@ def rejection(r: Judged, min_gain: float, settings: Settings) -> str:
         edge = [k for k in r.at_edge if k != "level"]
         parts = [f"{', '.join(edge)} at the end of its search range"] if edge else []
         if "level" in r.at_edge:
-            parts.append(f"a friction level under {settings.min_level_v:g} V")
+            notes = absent_notes(r.fit, settings) if r.fit is not None else {}
+            parts += list(notes.values()) or [f"a friction level under {settings.min_level_v:g} V"]
         return "; ".join(parts)
     if not r.heldout_gain >= min_gain:
         return (

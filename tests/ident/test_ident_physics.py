@@ -435,6 +435,21 @@ def test_a_fit_at_the_edge_of_its_search_range_is_flagged() -> None:
     # Friction that differs by direction needs both sides: one way only is an offset.
     one_way = AsymmetricFriction(positive_v=0.2, negative_v=0.0)
     assert at_edge(true_fit(one_way), sig, Settings()) == ["level"]
+    # ... and the verdict says so in those words, with the levels (a new user read "a
+    # friction level under 0.1 V" beside 76 % of the error explained).
+    from telesurg_ident.verdict import Judged, rejection
+
+    row = Judged(
+        spec=true_fit(one_way).spec, fit=true_fit(one_way), loss_heldout=np.zeros(1), bic=0.0
+    )
+    row.heldout_gain, row.gain_ci, row.at_edge = 0.76, (0.64, 0.82), ["level"]
+    said = rejection(row, 0.02, Settings())
+    assert "one way only (positive 0.2 V, negative 0 V" in said and "offset of the drive" in said
+    flat_asym = AsymmetricFriction(positive_v=0.05, negative_v=0.0)
+    row.fit = true_fit(flat_asym)
+    assert "a friction level under 0.1 V (asymmetric_friction: positive 0.05 V" in rejection(
+        row, 0.02, Settings()
+    )
     both = AsymmetricFriction(positive_v=1.2, negative_v=0.15)
     assert at_edge(true_fit(both), sig, Settings()) == []
     # Each member of a pair on its own: a position band at 0 V beside a 1.2 V breakaway
