@@ -2,7 +2,8 @@
 
 Each case ``i`` (seed ``--first-seed + i``, 2000 by default) draws every nuisance a
 real recording has (:class:`telesurg_ident.generator.Nuisances`: the independent
-plant or the project's simulator, a hard or smooth Coulomb law, the axis, 100 Hz-1 kHz,
+plant or the project's simulator, a hard or smooth Coulomb law, the screw's relation,
+the axis, 100 Hz-1 kHz,
 20-120 s, 0-0.1 V of noise on the recorded input, 1 um-0.375 mm encoders and position
 noise, PI gains Kp 30-300 and Ki 0-500 stated or not, ±30 % mismatch of D, mass and
 deadzone), then one

@@ -172,7 +172,7 @@ class Effect:
     def absent_note(cls, levels_v: dict[str, float], min_level_v: float) -> str:
         """Why a fit with these friction ``levels_v`` (V, by amplitude column) is not
         this effect, in words, when a level is under ``min_level_v``."""
-        low = ", ".join(f"{c} {v:.2g} V" for c, v in levels_v.items() if v < min_level_v)
+        low = ", ".join(f"{c} {v + 0.0:.3g} V" for c, v in levels_v.items() if v < min_level_v)
         return f"a friction level under {min_level_v:g} V ({cls.name}: {low})"
 
     @classmethod
@@ -413,12 +413,14 @@ class AsymmetricFriction(Effect):
     @classmethod
     def absent_note(cls, levels_v: dict[str, float], min_level_v: float) -> str:
         (lo_c, lo), (hi_c, hi) = sorted(levels_v.items(), key=lambda kv: kv[1])
+        if lo >= min_level_v:
+            return ""
         if hi < min_level_v:
             return super().absent_note(levels_v, min_level_v)
         # A new user's record (asymmetric 0.5 / 1.5 V) came out 0.09 / 1.15 V: the
         # deadzone's threshold, which is fitted, took the level both sides share.
         return (
-            f"friction one way only ({hi_c} {hi:.3g} V, {lo_c} {lo:.2g} V, under "
+            f"friction one way only ({hi_c} {hi:.3g} V, {lo_c} {lo + 0.0:.3g} V, under "
             f"{min_level_v:g} V): the same as an offset of the drive (or, on z, of the "
             "weight), so not reported as friction; a threshold fitted higher than the "
             "deadzone's can hold a level both directions share"

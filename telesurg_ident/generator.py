@@ -14,7 +14,8 @@ integrating PI spends much of its time).
 With :class:`Nuisances` (drawn by :meth:`Nuisances.draw`) every departure a real
 recording has is drawn instead: the independent implementation of the plant
 (:mod:`telesurg_ident.independent`) or the project's simulator, a smooth or hard
-Coulomb law, the axis, the sample rate, the duration, noise on the recorded input and
+Coulomb law, the screw's relation (the back-driven one or the paper's equation both
+ways), the axis, the sample rate, the duration, noise on the recorded input and
 position, the encoder's resolution, the PI's gains (stated or not), and mismatches of
 D, mass and deadzone. The effects' parameters come from their plug-ins' samplers.
 """

@@ -192,14 +192,22 @@ def closed_loop_independent(
                 vm = kb * v + math.copysign(span, over)
             if volts != 0.0:
                 cmd_dir = 1.0 if volts > 0 else -1.0
-            if thread.paper and vm == 0.0 and abs(v) < STICK_BAND_M_S:
-                v_new = 0.0  # at rest the deadzone's static friction holds the weight
+            if (
+                thread.paper
+                and not driven
+                and abs(v) < (SMOOTH_SCALE_M_S if smooth else STICK_BAND_M_S)
+            ):
+                # At rest, undriven, the deadzone's static friction holds the weight (the
+                # smooth law's rest is its velocity scale: under tanh friction alone a
+                # carriage coasting down would settle at a creep, not stop).
+                v_new = 0.0
             elif smooth:
                 d = 1.0 if v >= 0 else -1.0
                 f = _friction(fr, abs(v), d, x) * math.tanh(v / SMOOTH_SCALE_M_S)
                 v_new = thread.step(v, vm, f)
             elif abs(v) < STICK_BAND_M_S:
-                # Breakaway: raising against K3 g, lowering against the thread's lock.
+                # Breakaway: raising against K3 g, lowering against the thread's lock
+                # (with the paper's screw, lowering with the weight: g_lower is K3 g).
                 up, down = vm - thread.g_raise, vm - thread.g_lower
                 d = 1.0 if up > 0 else (-1.0 if down < 0 else 0.0)
                 f0 = _friction(fr, 0.0, d, x) if d != 0.0 else 0.0

@@ -79,7 +79,7 @@ class InputEstimate:
         is no reference for a law: :func:`smoothed_input`).
     noise_rms_v : float
         Noise on the recorded input (V RMS): the loop law's residual, or, without a
-        law, a robust estimate from the sample-to-sample differences.
+        law, a robust estimate from its second differences (:func:`input_noise_v`).
     kp_v_m, ki_v_m_s : float or None
         The loop law's gains (fitted, or as given).
     lag_samples : int or None
@@ -115,7 +115,9 @@ def input_noise_v(u: np.ndarray) -> float:
     encoder steps and jumps are outliers the median passes over. (First differences
     took the slope for noise: on 55 noise-free benchmark records they read a median of
     14.7 mV and up to 123 mV, against 0.23 and 3.9 mV; on their noisy twins they were
-    off by a median of 26 %, second differences by 0.8 %.)"""
+    off by a median of 26 %, second differences by 0.8 %.) An isolated step makes two
+    outliers of a second difference, not one, so the median passes over steps in up to
+    about a quarter of the samples, and content near the Nyquist frequency weighs more."""
     d = np.diff(np.asarray(u, dtype=np.float64), n=2)
     if d.size == 0:
         return 0.0

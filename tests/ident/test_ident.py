@@ -766,11 +766,14 @@ def test_benchmark_rows_rescore_to_the_answer_the_fit_gave(tmp_path: Path) -> No
     kept = pickle.loads((case_rows / "2015.pkl").read_bytes())
     assert kept["settings"] == {"min_gain": 0.2, "fit_loss_power": 1.0}
     assert bench.rescore(case_rows)["rows_made_with"] == [kept["settings"]]
-    # --drop-ref: the same case diagnosed from t, u and x alone (6 mV of noise on u, so
-    # it is smoothed, not read through the loop law); the twin test is the generator's.
-    with pytest.warns(UserWarning, match="Give the loop's reference"):
+    # --drop-ref: the same case diagnosed from t, u and x alone (6.4 mV of noise on u,
+    # read as 6.6 mV, so it is smoothed, not read through the loop law, and 3 mV are left:
+    # under the warning's 5 mV); the twin test is the generator's.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         dropped = bench.one_case(2015, None, drop_ref=True)
     assert kept["rows"] is not None and dropped["input_method"] == "smoothed"
+    assert not [w for w in caught if "u is used" in str(w.message)]
 
 
 def test_benchmark_settings_flag_changes_fields_and_refuses_what_is_not_one() -> None:

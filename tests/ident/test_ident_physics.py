@@ -552,8 +552,8 @@ def test_the_independent_screw_coasts_down_to_its_analytic_speed(relation: str) 
 def test_the_paper_screw_departs_from_the_back_driven_one_only_where_the_weight_acts() -> None:
     """Under the same PI and reference, the paper's screw changes the z record by
     millimetres (the carriage creeps down while coasting: 18 mm here) and on x, which
-    carries no weight, only by where the thread's lock stops a decelerating carriage
-    (0.11 mm here: 11 counts)."""
+    carries no weight, by a tenth of a millimetre (0.11 mm here, 11 counts: where the
+    thread's lock stops a decelerating carriage, and the back-driven K1 and K2)."""
     ref = np.clip(np.sin(np.arange(8001) * 1e-3 * 2 * np.pi * 0.3) * 0.04, -1, 1)
     runs = {}
     for axis in ("x", "z"):
@@ -564,6 +564,80 @@ def test_the_paper_screw_departs_from_the_back_driven_one_only_where_the_weight_
             )[1]
     assert np.max(np.abs(runs["z", "paper"] - runs["z", "back_driven"])) > 5e-3
     assert 0.0 < np.max(np.abs(runs["x", "paper"] - runs["x", "back_driven"])) < 5e-4
+
+
+def test_the_independent_screw_breaks_away_down_against_its_own_weight_term() -> None:
+    """A P-only loop ramping its command at 1 V/s through a Coulomb friction of 8.6 V on
+    z: the carriage starts down where ``|V - g| > f``, with ``g`` the weight's term
+    lowering, ``K3 g`` on the paper's screw and ``K3 g_b`` (< 0) on the back-driven one,
+    so the paper's starts ``(K3 g - K3 g_b) / (1 V/s)`` = 0.122 s sooner; up, both at
+    ``f + K3 g`` (and each a fixed 11 ms after its threshold: the first 1 um count)."""
+    from telesurg_env.effects import CoulombFriction
+
+    p = paper_axis("z").with_(encoder_sectors_per_rev=1250)  # 1 um
+    dt = 1e-3
+    t = np.arange(12001) * dt
+    start = {}
+    for relation in ("back_driven", "paper"):
+        for sign in (-1.0, 1.0):
+            ref = sign * 0.01 * t  # Kp 100: the command ramps at 1 V/s while x sits at 0
+            _, x = closed_loop_independent(
+                p,
+                [CoulombFriction(level_v=8.6)],
+                ref,
+                dt,
+                kp_v_m=100.0,
+                ki_v_m_s=0.0,
+                resolution_m=1e-6,
+                screw=relation,
+            )
+            start[relation, sign] = t[np.flatnonzero(x != 0.0)[0]]
+    lead = start["back_driven", -1.0] - start["paper", -1.0]
+    assert lead == pytest.approx(p.gravity_v - p.gravity_back_v, abs=2e-3)
+    assert start["back_driven", 1.0] == start["paper", 1.0]
+    assert start["paper", 1.0] - (8.6 + p.gravity_v) == pytest.approx(
+        start["paper", -1.0] - (8.6 - p.gravity_v), abs=2e-3
+    )
+
+
+@pytest.mark.parametrize("law", ["hard", "smooth"])
+@pytest.mark.parametrize("relation", ["back_driven", "paper"])
+def test_the_independent_screw_holds_an_undriven_carriage_at_rest(relation: str, law: str) -> None:
+    """After a move down on z that ends inside the deadzone (a P-only loop, Coulomb
+    friction 0.5 V, over the weight's 0.11 V), the carriage stays where it stopped:
+    the thread's lock holds it, or on the paper's screw the deadzone's static friction
+    (under the tanh law alone it would creep on at about 0.2 mm/s)."""
+    from telesurg_env.effects import CoulombFriction
+
+    p = paper_axis("z").with_(encoder_sectors_per_rev=1250)  # 1 um
+    t = np.arange(10001) * 1e-3
+    ref = np.where(t > 0.1, -0.01, 0.0)  # Kp 600: -6 V, then inside the 5 V deadzone
+    _, x = closed_loop_independent(
+        p,
+        [CoulombFriction(level_v=0.5)],
+        ref,
+        1e-3,
+        kp_v_m=600.0,
+        ki_v_m_s=0.0,
+        resolution_m=1e-6,
+        friction_law=law,
+        screw=relation,
+    )
+    assert x[2000] < -1e-3  # it moved
+    assert x[-1] == x[2000]
+
+
+def test_the_screw_is_drawn_after_every_other_nuisance() -> None:
+    """Drawing the screw last kept every other draw of each benchmark seed as it was
+    before it existed (so its cases and tables stay comparable): two seeds pinned."""
+    from telesurg_ident.generator import Nuisances
+
+    a = Nuisances.draw(np.random.default_rng([2116, 1]))
+    b = Nuisances.draw(np.random.default_rng([2124, 1]))
+    assert (a.plant, a.screw, a.axis, a.rate_hz) == ("telesurg", "back_driven", "y", 1000.0)
+    assert a.kp_v_m == 87.24728672461455 and a.deadzone_mismatch == -0.12533694438223977
+    assert (b.plant, b.screw, b.axis, b.rate_hz) == ("independent", "paper", "y", 500.0)
+    assert b.kp_v_m == 198.5669540668261 and b.deadzone_mismatch == 0.0002685978957583379
 
 
 def test_the_independent_plant_names_a_screw_it_does_not_know() -> None:
