@@ -58,6 +58,14 @@ LINEAR_BETTER = 0.98
 #: benchmark's 125 records that reconstruct_input reads through a law, but for each
 #: record's last sample, which its logger repeats).
 OUTLIER_SIGMAS = 8.0
+#: A fitted integral at the record's first sample is taken as 0 (a controller started
+#: from its reset) when 0 raises the law's cost by under chi-squared's 95 % point for one
+#: parameter: the data cannot tell them apart. Estimated from noisy samples it comes out
+#: a fraction of a millivolt off, and with no PWM-off run to reset it that offset lasts
+#: the whole record: a new user's sines (20 mV of noise, gains given) had 0.12 mV,
+#: which moved every start of motion through the deadzone enough that the true
+#: friction's replay lost 25 times its loss under the clean input.
+ZERO_INTEGRAL_CHI2 = 3.84
 OUTLIER_MIN = 5
 OUTLIER_SHARE = 5e-4
 
@@ -254,7 +262,7 @@ def _exact_law(
     # Kp, Ki (unless given), the integral at the first sample, the limit.
     free = np.array([2, 3] if known else [0, 1, 2, 3])
 
-    def fit(mask: np.ndarray, p0: np.ndarray) -> np.ndarray:
+    def fit(mask: np.ndarray, p0: np.ndarray, free: np.ndarray = free) -> np.ndarray:
         on = ~mask
         full = p0.copy()
 
@@ -288,6 +296,17 @@ def _exact_law(
             break
         mask = again
     law = pi_law(e, mask, dt, p[0], p[1], p[3], supply_v, p[2])[0]
+    if p[2] != 0.0:
+        # The integral at the first sample: 0 (a reset) unless the data say otherwise
+        # (ZERO_INTEGRAL_CHI2), the other free parameters refitted with it held.
+        p0 = p.copy()
+        p0[2] = 0.0
+        p0 = fit(mask, p0, free[free != 2])
+        law0 = pi_law(e, mask, dt, p0[0], p0[1], p0[3], supply_v, 0.0)[0]
+        on = ~mask
+        rise = _robust_cost((law0 - u)[on], scale) - _robust_cost((law - u)[on], scale)
+        if rise < ZERO_INTEGRAL_CHI2:
+            p, law = p0, law0
     return law, mask, (float(p[0]), float(p[1]))
 
 

@@ -212,6 +212,32 @@ def test_noise_on_the_recorded_input_is_removed_through_the_loop_law(
     assert np.sqrt(np.mean((est.u - clean)[np.abs(clean) > 1.0] ** 2)) < 0.1 * noise_v
 
 
+def test_the_loop_laws_first_integral_is_a_reset_unless_the_record_says_otherwise() -> None:
+    """A new user's sines (z, Kp 100, Ki 50, 10 um, 20 mV on u, gains given) have no
+    PWM-off run to reset the integrator: its value at the first sample, fitted from the
+    noisy samples, was 0.12 mV off, for the whole record. A record that starts with the
+    controller gets it at exactly 0; one cut from the middle of a run keeps its fitted
+    integral (a volt or more, which 0 would miss by far)."""
+    from telesurg_ident.resim import closed_loop
+
+    rng = np.random.default_rng(12)
+    t = np.arange(30001) * 1e-3
+    f, a = np.array([0.05, 0.13, 0.31, 0.7]), np.array([0.05, 0.025, 0.012, 0.006])
+    ref = (a * np.sin(2 * np.pi * f * t[:, None] + rng.uniform(0, 2 * np.pi, 4))).sum(1)
+    p = paper_axis("z").with_(encoder_sectors_per_rev=125)
+    clean, x = closed_loop(p, [], ref, 1e-3, kp_v_m=100.0, ki_v_m_s=50.0)
+    noisy = clean + rng.normal(0.0, 0.02, clean.size)
+    ctrl = {"kind": "pi", "kp_v_m": 100.0, "ki_v_m_s": 50.0}
+    est = reconstruct_input(Recording(t, noisy, x, ref, controller=ctrl), supply_v=13.8)
+    assert est.method == "loop_law"
+    assert np.sqrt(np.mean((est.u - clean) ** 2)) < 1e-5
+    cut = slice(12000, None)  # the integral is then -1.14 V
+    mid = Recording(t[cut] - t[12000], noisy[cut], x[cut], ref[cut], controller=ctrl)
+    est = reconstruct_input(mid, supply_v=13.8)
+    assert est.method == "loop_law"
+    assert np.sqrt(np.mean((est.u - clean[cut]) ** 2)) < 5e-4
+
+
 def test_smoothing_keeps_ramps_and_jumps_and_averages_the_noise() -> None:
     """:func:`smoothed_input`, the input without a reference: a ramp comes back as it
     was, a jump stays at its sample (the window never reaches across one), and white
