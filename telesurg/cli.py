@@ -18,15 +18,29 @@ import warnings
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import NoReturn, TextIO
+from typing import Any, NoReturn, TextIO
 
 from telesurg_env.io import check_writable
 
 __all__ = ["build_parser", "main"]
 
 
+#: A value that reads as a negative number, so that ``--kp -inf`` or ``--kp -1e3`` is the
+#: option's value (then refused by its range check, naming the range) and not taken
+#: for an unknown option. Python 3.11's argparse knows only ``-5`` and ``-.5``, and
+#: said "--kp: expected one argument" for those.
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.I)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with usage errors on one line, like every other error of the CLI."""
+    """argparse with usage errors on one line, like every other error of the CLI, and
+    every negative number (``-1e3``, ``-inf``) read as a value."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # (argparse's own matcher, a private attribute: it decides whether "-x" is an
+        # option or a value; no option of the CLI looks like a number.)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
