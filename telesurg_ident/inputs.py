@@ -35,6 +35,7 @@ as recorded, 1 smoothed). The choice, the gains and the noise travel in
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -208,6 +209,34 @@ def _robust_cost(r: np.ndarray, scale: float) -> float:
     return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
 
 
+def _robust_fit(
+    residual: Callable[[np.ndarray], np.ndarray],
+    jacobian: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray],
+    scale: float,
+    x_scale: np.ndarray,
+) -> np.ndarray:
+    """The loop law's parameters by scipy's bounded robust least squares (soft-L1 at
+    ``scale``, at most 30 evaluations) from ``x0``. The sparse trust-region solver
+    (lsmr) works in a 2-D subspace, and with a single free parameter (the clamp's
+    limit alone, once the gains are given and the first integral is held at 0) its
+    bounded step raised scipy's ``IndexError`` (a new user's record): one parameter
+    takes the exact solver."""
+    res = least_squares(
+        residual,
+        x0,
+        jac=jacobian,
+        bounds=bounds,
+        loss="soft_l1",
+        f_scale=scale,
+        x_scale=x_scale,
+        max_nfev=30,
+        tr_solver="lsmr" if x0.size > 1 else "exact",
+    )
+    return res.x
+
+
 def _exact_law(
     u: np.ndarray,
     e: np.ndarray,
@@ -272,19 +301,15 @@ def _exact_law(
                 e, mask, dt, full[0], full[1], full[3], supply_v, full[2], False, jacobian
             )
 
-        res = least_squares(
-            lambda q: (run(q, False)[0] - u)[on],
-            np.clip(p0[free], lo[free] + 1e-12, hi[free] - 1e-12),
-            jac=lambda q: run(q, True)[2][on][:, free],
-            bounds=(lo[free], hi[free]),
-            loss="soft_l1",
-            f_scale=scale,
-            x_scale=np.maximum(np.abs(p0[free]), 1.0),
-            max_nfev=30,
-            tr_solver="lsmr",
-        )
         out = p0.copy()
-        out[free] = res.x
+        out[free] = _robust_fit(
+            lambda q: (run(q, False)[0] - u)[on],
+            lambda q: run(q, True)[2][on][:, free],
+            np.clip(p0[free], lo[free] + 1e-12, hi[free] - 1e-12),
+            (lo[free], hi[free]),
+            scale,
+            np.maximum(np.abs(p0[free]), 1.0),
+        )
         return out
 
     p = np.array([start[0], start[1], start[2], supply_v])

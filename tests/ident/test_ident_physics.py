@@ -238,6 +238,47 @@ def test_the_loop_laws_first_integral_is_a_reset_unless_the_record_says_otherwis
     assert np.sqrt(np.mean((est.u - clean[cut]) ** 2)) < 5e-4
 
 
+def test_the_loop_laws_fit_of_a_single_parameter_takes_a_bounded_step() -> None:
+    """Once the gains are given and the first integral is held at 0, the law's robust
+    least squares has one free parameter (the clamp's limit). scipy's sparse solver
+    (lsmr) takes its bounded steps in a 2-D subspace and raised an ``IndexError`` when
+    the step left the trust region: a new user's 60 s ramps (Kp 500, Ki 1500, gains
+    given) crashed ``telesurg diagnose`` with a traceback. A one-parameter problem whose
+    optimum is far from the start, and one at a bound, are solved; two parameters as
+    before."""
+    from telesurg_ident.inputs import _robust_fit
+
+    w = np.array([1.0, 0.5, 0.25])
+    one = _robust_fit(
+        lambda q: w * (q[0] - 50.0),
+        lambda q: w[:, None],
+        np.array([0.5]),
+        (np.array([0.0]), np.array([100.0])),
+        0.1,
+        np.array([1.0]),
+    )
+    assert one == pytest.approx([50.0], abs=1e-6)
+    edge = _robust_fit(
+        lambda q: w * (q[0] - 500.0),
+        lambda q: w[:, None],
+        np.array([0.5]),
+        (np.array([0.0]), np.array([100.0])),
+        0.1,
+        np.array([1.0]),
+    )
+    assert edge == pytest.approx([100.0], abs=1e-6)
+    a = np.array([[1.0, 0.2], [0.3, 1.0], [0.5, 0.5]])
+    two = _robust_fit(
+        lambda q: a @ (q - np.array([3.0, -2.0])),
+        lambda q: a,
+        np.array([0.5, 0.5]),
+        (np.array([-10.0, -10.0]), np.array([10.0, 10.0])),
+        0.1,
+        np.array([1.0, 1.0]),
+    )
+    assert two == pytest.approx([3.0, -2.0], abs=1e-4)
+
+
 def test_smoothing_keeps_ramps_and_jumps_and_averages_the_noise() -> None:
     """:func:`smoothed_input`, the input without a reference: a ramp comes back as it
     was, a jump stays at its sample (the window never reaches across one), and white
