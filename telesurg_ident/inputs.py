@@ -59,6 +59,10 @@ LINEAR_BETTER = 0.98
 #: benchmark's 125 records that reconstruct_input reads through a law, but for each
 #: record's last sample, which its logger repeats).
 OUTLIER_SIGMAS = 8.0
+#: The exact law is fitted again at its own residual's spread when that is under this
+#: share of the scale it was fitted at (the linear law's spread): see
+#: :func:`reconstruct_input`.
+REFIT_SPREAD_SHARE = 0.5
 #: A fitted integral at the record's first sample is taken as 0 (a controller started
 #: from its reset) when 0 raises the law's cost by under chi-squared's 95 % point for one
 #: parameter: the data cannot tell them apart. Estimated from noisy samples it comes out
@@ -200,6 +204,12 @@ def _stretch_mean(v: np.ndarray, seg: np.ndarray, use: np.ndarray, n_seg: int) -
     stretch has none)."""
     count = np.maximum(np.bincount(seg[use], minlength=n_seg), 1)
     return (np.bincount(seg[use], v[use], minlength=n_seg) / count)[seg]
+
+
+def _spread(r: np.ndarray) -> float:
+    """The robust spread of residuals ``r`` (1.4826 times their median absolute value:
+    the standard deviation for Gaussian noise), at least 1 uV."""
+    return max(1.4826 * float(np.median(np.abs(r))), 1e-6)
 
 
 def _robust_cost(r: np.ndarray, scale: float) -> float:
@@ -421,6 +431,19 @@ def reconstruct_input(
         u_ex, off_ex, (kp_ex, ki_ex) = _exact_law(
             u, e, off, dt, supply_v, (kp, ki, float(c[0])), known, scale
         )
+        # The robust loss's scale is the linear law's residual spread. Where that law
+        # cannot follow the loop (an integrator clamped for long), it is volts, the
+        # soft-L1 fit is then nearly least squares and can stop short: a new user's
+        # Kp 500 / Ki 1500 loop was fitted at 530 / 1394 (R^2 77 %, the noisy record
+        # used), from Ki 698. Refitted from there at the exact law's own spread it is
+        # 500 / 1500 (R^2 99.99 %); kept if it explains the record better at that scale.
+        spread = _spread((u - u_ex)[~off_ex])
+        if spread < REFIT_SPREAD_SHARE * scale:
+            again = _exact_law(u, e, off, dt, supply_v, (kp_ex, ki_ex, float(c[0])), known, spread)
+            if _robust_cost((u - again[0])[~again[1]], spread) < _robust_cost(
+                (u - u_ex)[~off_ex], spread
+            ):
+                u_ex, off_ex, (kp_ex, ki_ex) = again
         variants = [(u_ex, off_ex, kp_ex, ki_ex), (u_lin, off, kp, ki)]
         chosen: tuple[InputEstimate, float] | None = None
         for u_hat, off_v, kp_v, ki_v in variants:

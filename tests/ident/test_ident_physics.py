@@ -238,6 +238,35 @@ def test_the_loop_laws_first_integral_is_a_reset_unless_the_record_says_otherwis
     assert np.sqrt(np.mean((est.u - clean[cut]) ** 2)) < 5e-4
 
 
+def test_a_stiff_loops_unknown_gains_are_refitted_at_the_laws_own_spread() -> None:
+    """Kp 500 / Ki 1500 (beyond the benchmark's gains), 50 mV on u, gains not given,
+    dwell moves then a sine then a triangle (a new user's reference): the integrator
+    sits clamped for long, so the linear law (a constant per stretch) starts the
+    exact law at Ki 1185 with a residual spread of volts, and the soft-L1 fit at that
+    scale stopped at 572 / 1185 (R^2 79 %: the noisy record used). Refitted from there
+    at the exact law's own spread it is the loop, and its output is within a
+    millivolt of the clean input."""
+    from telesurg_ident.resim import closed_loop
+
+    rng = np.random.default_rng(2)
+    n = 30000
+    t = np.arange(n) * 1e-3
+    third = n // 3
+    levels = np.repeat(rng.uniform(-0.08, 0.08, 20), rng.integers(1000, 3000, 20))[:third]
+    phase = (t % 6.0) / 6.0
+    triangle = 0.06 * np.where(phase < 0.5, 4 * phase - 1, 3 - 4 * phase)
+    sine = 0.05 * np.sin(2 * np.pi * 0.4 * t)
+    ref = np.r_[levels, sine[third : 2 * third], triangle[2 * third :]]
+    p = paper_axis("z").with_(encoder_sectors_per_rev=125)
+    clean, x = closed_loop(p, [], ref, 1e-3, kp_v_m=500.0, ki_v_m_s=1500.0)
+    noisy = clean + rng.normal(0.0, 0.05, clean.size)
+    est = reconstruct_input(Recording(t, noisy, x, ref), supply_v=13.8)
+    assert est.method == "loop_law"
+    assert est.kp_v_m == pytest.approx(500.0, rel=1e-3)
+    assert est.ki_v_m_s == pytest.approx(1500.0, rel=1e-3)
+    assert np.sqrt(np.mean((est.u - clean) ** 2)) < 1e-3
+
+
 def test_the_loop_laws_fit_of_a_single_parameter_takes_a_bounded_step() -> None:
     """Once the gains are given and the first integral is held at 0, the law's robust
     least squares has one free parameter (the clamp's limit). scipy's sparse solver
