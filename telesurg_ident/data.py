@@ -153,8 +153,12 @@ def _validate(
         big = np.flatnonzero(np.abs(v) > ABSURD)
         if big.size:
             # Time stamps from a clock (Unix seconds, 1.7e9 in 2024) are the usual cause
-            # for t: the record's own time is what the fit needs.
-            hint = ": clock time stamps? Give the time since the record's start, t - t[0]"
+            # for t: the record's own time is what the fit needs. A t that starts near 0
+            # and still grows that far is in a smaller unit (us, ns).
+            if abs(float(t[0])) < 1e-3 * abs(float(v[big[0]])):
+                hint = ": t in microseconds or nanoseconds? It must be in seconds"
+            else:
+                hint = ": clock time stamps? Give the time since the record's start, t - t[0]"
             raise DataError(
                 f"{name}: column '{col}' is {v[big[0]]:.3g} at data row {int(big[0]) + 1}, "
                 f"beyond any plausible value (|{col}| <= {ABSURD:g} in SI units)"
@@ -175,7 +179,10 @@ def _validate(
     if bad.size:
         raise DataError(
             f"{name}: column 't' is irregularly sampled at data row {int(bad[0]) + 2}: step "
-            f"{dt[bad[0]]:g} s against a median of {med:g} s (tolerance {SAMPLING_TOLERANCE:.0%})"
+            f"{dt[bad[0]]:g} s against a median of {med:g} s (tolerance {SAMPLING_TOLERANCE:.0%}); "
+            "the model holds each u over its sample period, so resample the record onto a "
+            "regular grid (u held from sample to sample, x and ref interpolated) or log at "
+            "a fixed rate"
         )
     if require_motion and float(np.ptp(x)) <= 0:
         raise DataError(f"{name}: column 'x' never moves: the data cannot identify a plant")
@@ -289,9 +296,17 @@ def load_csv(path: Path) -> Recording:
                 raise DataError(f"{path}: empty file") from None
             missing = [c for c in ("t", "u", "x") if c not in header]
             if missing:
+                # A semicolon or tab file reads as one column (a decimal comma with it).
+                sep = next((c for c in (";", "\t") if len(header) == 1 and c in header[0]), None)
+                hint = (
+                    f": its separator is {'a tab' if sep == chr(9) else repr(sep)}, and the "
+                    "columns must be separated by commas (decimal points, not commas)"
+                    if sep
+                    else ""
+                )
                 raise DataError(
                     f"{path}: missing column(s) {missing}; the header is {header} (a "
-                    "comma-separated file whose first line names its columns: t,u,x[,ref])"
+                    "comma-separated file whose first line names its columns: t,u,x[,ref])" + hint
                 )
             twice = sorted({c for c in ("t", "u", "x", "ref") if header.count(c) > 1})
             if twice:

@@ -67,7 +67,7 @@ def test_a_csv_with_a_byte_order_mark_loads_the_same(tmp_path: Path) -> None:
         ("t,u,x", (9, "0.009,nan,0.0"), r"column 'u' has a NaN or infinite value at data row 10"),
         ("t,u,x", (9, "0.009,1.0,inf"), r"column 'x' has a NaN or infinite value at data row 10"),
         ("t,u,x", (10, "0.009,1.0,0.0"), r"column 't' is not strictly increasing at data row 11"),
-        ("t,u,x", (10, "0.0105,1.0,0.0"), r"irregularly sampled at data row 11"),
+        ("t,u,x", (10, "0.0105,1.0,0.0"), r"irregularly sampled at data row 11.*resample"),
         ("t,u,x,x", None, r"column\(s\) \['x'\] named more than once"),
         ("t,u,x", (7, "0.007,1.0,0.0,5.0"), r"data row 8 has 4 cells, the header 3"),
     ],
@@ -84,6 +84,16 @@ def test_bad_csvs_name_the_column_and_row(
         rows[edit[0]] = edit[1]
     with pytest.raises(DataError, match=match):
         load_recording(write_csv(tmp_path / "r.csv", header, rows))
+
+
+@pytest.mark.parametrize(("sep", "named"), [(";", "';'"), ("\t", "a tab")])
+def test_a_file_with_another_separator_is_told_so(tmp_path: Path, sep: str, named: str) -> None:
+    """Semicolons (a spreadsheet with decimal commas) or tabs read as one column: the
+    error says which separator the file has and that commas are needed."""
+    rows = [r.replace(",", sep) for r in good_rows()]
+    path = write_csv(tmp_path / "r.csv", sep.join("tux"), rows)
+    with pytest.raises(DataError, match=f"its separator is {named}, and the columns must be"):
+        load_recording(path)
 
 
 def test_too_few_samples_no_motion_and_no_reversal(tmp_path: Path) -> None:
@@ -341,6 +351,9 @@ def pi_csv(tmp_path: Path, name: str = "r.csv", *, t_scale: float = 1.0, u_scale
         ({"t_scale": 1000.0}, r"column 't' steps by 1 s .*: is t in ms"),
         ({"x_scale": 1000.0}, r"column 'x' spans .* m on a 0.4 m travel: is x in mm"),
         ({"t_offset": 1.7e9}, r"column 't' is 1.7e\+09 .*clock time stamps\? .*t - t\[0\]"),
+        # Starting at 0 and still past 1e6: a smaller unit, not a clock (a new user's
+        # microseconds were asked for t - t[0]).
+        ({"t_scale": 1e6}, r"column 't' is .*: t in microseconds or nanoseconds\? It must be in"),
     ],
 )
 def test_cli_unit_errors_stop_before_any_fit(
