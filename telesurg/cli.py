@@ -810,10 +810,15 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument(
         "--json",
         default=None,
-        help="write the result as JSON here (checked for writability before the fit)",
+        help=(
+            "write the result as JSON here (missing folders on its path are created; "
+            "checked for writability before the fit)"
+        ),
     )
     dg.add_argument(
-        "--report", default=None, help="write diagnosis.md and PNG plots to this folder"
+        "--report",
+        default=None,
+        help="write diagnosis.md and PNG plots to this folder (created if missing)",
     )
     dg.set_defaults(func=_diagnose)
     for sp in (d, r, t, tu, lb, dg):
