@@ -17,8 +17,9 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -67,44 +68,66 @@ FAMILIES: dict[str, Callable[[], None]] = {
 }
 
 
-def _run(name: str) -> tuple[str, float]:
+def _run(job: tuple[str, Callable[[], None]]) -> tuple[str, float]:
+    name, workload = job
     start = time.perf_counter()
-    FAMILIES[name]()
+    workload()
     return name, time.perf_counter() - start
 
 
-def warm(families: tuple[str, ...] = tuple(FAMILIES), workers: int | None = None) -> dict:
+def warm(
+    families: tuple[str, ...] | None = None,
+    workers: int | None = None,
+    *,
+    known: Mapping[str, Callable[[], None]] = FAMILIES,
+) -> dict:
     """Compile (or load) each family in its own process, ``workers`` at a time (default:
-    one per family, at most the CPUs); returns each family's seconds.
+    one per family, at most the CPUs); returns each family's seconds. ``families`` are
+    names in ``known`` (default: all of them), the workloads by family: this module's
+    :data:`FAMILIES`, or a layer above's that adds its own (:mod:`telesurg.warmup` adds
+    the identification's kernels; module-level functions, so a spawned process finds
+    them by name).
 
     Processes are spawned, not forked: a fork of a process that has started numba's
     threads would not have them."""
-    unknown = sorted(set(families) - set(FAMILIES))
+    families = tuple(known) if families is None else families
+    unknown = sorted(set(families) - set(known))
     if unknown:
-        raise ValueError(f"unknown kernel families {unknown}; known: {list(FAMILIES)}")
+        raise ValueError(f"unknown kernel families {unknown}; known: {list(known)}")
     if workers is None:
         workers = min(len(families), os.cpu_count() or 1)
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        return dict(pool.map(_run, families))
+        return dict(pool.map(_run, [(name, known[name]) for name in families]))
 
 
-def main(argv: list[str] | None = None) -> int:
+def _summary(workload: Callable[[], None]) -> str:
+    """A workload's docstring's first sentence, without its reST literals."""
+    return re.split(r"[.](?:\s|$)", workload.__doc__ or "")[0].replace("``", "").strip()
+
+
+def main(
+    argv: list[str] | None = None,
+    *,
+    known: Mapping[str, Callable[[], None]] = FAMILIES,
+    prog: str = "python -m telesurg_env.warmup",
+) -> int:
+    """The command line of :func:`warm` over the families ``known`` (each described by
+    its workload's docstring)."""
     parser = argparse.ArgumentParser(
-        prog="python -m telesurg_env.warmup",
-        description="Compile the plant's numba kernels into their cache ahead of first use, "
+        prog=prog,
+        description="Compile the numba kernels into their cache ahead of first use, "
         "one process per kernel family, side by side (about 12 s a family on a fresh "
         "install; a family already cached only loads).",
     )
+    described = "; ".join(f"{name} ({_summary(fn)})" for name, fn in known.items())
     parser.add_argument(
         "--family",
         action="append",
-        choices=list(FAMILIES),
-        help="a family to compile (repeatable; default: all): single (the single env's "
-        "step), batched (the batched env's step and reset), replay (the identification's "
-        "replay)",
+        choices=list(known),
+        help=f"a family to compile (repeatable; default: all): {described}",
     )
     parser.add_argument(
         "--workers",
@@ -114,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
-        seconds = warm(tuple(args.family or FAMILIES), args.workers)
+        seconds = warm(tuple(args.family or known), args.workers, known=known)
     except ValueError as err:
         parser.error(str(err))
     for name, s in seconds.items():

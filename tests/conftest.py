@@ -44,11 +44,12 @@ settings.load_profile("telesurg")
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Before the test workers start (this runs first in the controller: xdist starts
     its workers last), compile the plant's kernels once, a process per kernel family
-    side by side (:mod:`telesurg_env.warmup`), instead of in every worker one after the
-    other. A cached kernel only loads (about 1.5 s for all)."""
+    side by side (:mod:`telesurg.warmup`: the plant's families and the identification's),
+    instead of in every worker one after the other. A cached kernel only loads (about
+    1.5 s for all)."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
-    from telesurg_env.warmup import warm
+    from telesurg.warmup import warm
 
     warm()

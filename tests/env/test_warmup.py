@@ -73,3 +73,46 @@ def test_the_command_line_names_every_family(capsys: pytest.CaptureFixture[str])
         main(["--workers", "0"])
     assert ended.value.code == 2
     assert "workers must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_the_top_layer_adds_the_identifications_kernels(capsys: pytest.CaptureFixture[str]) -> None:
+    """``python -m telesurg.warmup`` warms the plant's families and the identification's
+    (its loop law and regression kernels, which a new user's first diagnosis compiled:
+    20 s against 6-10 s), each timed, and its --help names every one."""
+    from telesurg import warmup as top
+
+    assert set(top.FAMILIES) == {*FAMILIES, "identification"}
+    seconds = top.warm()
+    assert set(seconds) == set(top.FAMILIES)
+    assert all(0.0 <= s < 60.0 for s in seconds.values())
+    with pytest.raises(SystemExit) as ended:
+        top.main(["--help"])
+    assert ended.value.code == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in top.FAMILIES) and "python -m telesurg.warmup" in out
+    with pytest.raises(ValueError, match=r"unknown kernel families \['identification'\]"):
+        warm(("identification",))  # not a plant family: the plant layer knows none above
+
+
+@pytest.mark.slow
+def test_the_identification_family_leaves_the_loop_law_in_the_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Warmed into an empty cache, the loop law (``baselines.pi.pi_law``) is loaded by a
+    later process, not compiled."""
+    from telesurg import warmup as top
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "warm"))
+    top.warm(("identification",), workers=1)
+    probe = (
+        "import numpy as np\n"
+        "from baselines.pi import pi_law\n"
+        "e = np.zeros(10); m = np.zeros(10, dtype=np.bool_)\n"
+        "pi_law(e, m, 1e-3, 1.0, 1.0, 13.8, 13.8, 0.0)\n"
+        "s = pi_law.stats\n"
+        "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out == ["1", "0"]
