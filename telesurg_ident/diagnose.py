@@ -143,6 +143,11 @@ def _check_model(model: Any) -> None:
 #: A fitted K1 this many times above or below the axis's own is not a mismatch of D or
 #: the mass (the benchmark draws +-30 %) but a unit error of the recorded input.
 PLAUSIBLE_K1_FACTOR = 5.0
+#: A weight fitted under this share of the given axis's (its K3 g, the benchmark's mass
+#: mismatch is +-30 %), with a threshold nearer another of the paper's axes', is a hint
+#: that the record is of that axis (a new user's x record diagnosed as z: 0.00007 V and
+#: 3.00 V, against z's 0.112 V and 5 V, and no word of it).
+OTHER_AXIS_WEIGHT_SHARE = 0.1
 #: The linear model's derivative filter cutoff when none is given (Hz), or a fifth of
 #: the Nyquist frequency if lower: EMPS's motion lives under 10 Hz, its encoder's
 #: quantisation above.
@@ -461,6 +466,7 @@ class Diagnoser:
         self.estimator_ = est
         if paper and physically_valid(nominal):
             self._check_k1(recording, nominal)
+            self._check_axis(recording, nominal)
             # A single-channel encoder counts every coasting after a reversal backwards,
             # which a friction would otherwise be fitted to explain: when the nominal's
             # own coasting says the record has one, every candidate (the nominal too)
@@ -620,6 +626,32 @@ class Diagnoser:
             )
             self.warnings_.append(w)
             warnings.warn(w, UserWarning, stacklevel=3)
+
+    def _check_axis(self, recording: Recording, nominal: Fit) -> None:
+        """Warn when the nominal's weight and threshold look like another of the paper's
+        axes than the one given: a weight under :data:`OTHER_AXIS_WEIGHT_SHARE` of the
+        axis's own, and a threshold nearer a horizontal axis's (only an axis with a
+        weight can tell: x and y carry none, and their thresholds overlap z's within
+        the mismatches a real axis has)."""
+        own = self._axis.gravity_v
+        if not own > 0.0 or "gravity_v" in nominal.theta:
+            return
+        phys = physical(nominal.beta, "paper", nominal.theta)
+        dz = nominal.theta["deadzone_v"]
+        if abs(phys.k3g_v) >= OTHER_AXIS_WEIGHT_SHARE * own:
+            return
+        near = min(("x", "y"), key=lambda a: abs(paper_axis(a).deadzone_v - dz))
+        if abs(paper_axis(near).deadzone_v - dz) >= abs(self._axis.deadzone_v - dz):
+            return
+        w = (
+            f"{recording.name}: the fitted weight term K3 g is {phys.k3g_v:.2g} V and the "
+            f"threshold {dz:.3g} V, against the {self._axis.name} axis's {own:.3g} V and "
+            f"{self._axis.deadzone_v:g} V: is this a record of the {near} axis (no weight, "
+            f"a {paper_axis(near).deadzone_v:g} V threshold)? Give --axis {near} (or its "
+            "parameters)"
+        )
+        self.warnings_.append(w)
+        warnings.warn(w, UserWarning, stacklevel=3)
 
     def _check_lag(self, recording: Recording, extended: Fit) -> None:
         """Warn of an extended model (the one reported) whose lag sits at an end of its

@@ -16,6 +16,7 @@ import pytest
 
 from telesurg.cli import main
 from telesurg_env.effects import EFFECTS
+from telesurg_env.params import paper_axis
 from telesurg_ident.data import DataError, Recording, load_recording
 from telesurg_ident.diagnose import Diagnoser, NotFittedError
 from telesurg_ident.generator import HiddenCase, Nuisances, make_case
@@ -646,6 +647,25 @@ def test_a_one_sided_friction_on_a_horizontal_axis_hints_at_the_axis() -> None:
     assert "--axis z" in AsymmetricFriction.hint(one_way, paper_axis("x"))
     assert AsymmetricFriction.hint(one_way, paper_axis("z")) == ""
     assert AsymmetricFriction.hint({"positive_v": 1.2, "negative_v": 0.6}, paper_axis("y")) == ""
+
+
+def test_an_x_record_diagnosed_as_z_hints_at_the_axis() -> None:
+    """A record of the x axis (no weight, a 3 V threshold) diagnosed with z's constants
+    fits a weight of about 0 and a 3 V threshold: a warning asks whether it is x (a new
+    user's went unwarned). The same record as x, and a z record as z, get none."""
+    from telesurg_ident.generator import Nuisances, make_case
+
+    def hints(axis: str, base: str) -> list[str]:
+        nz = Nuisances(axis=axis, duration_s=20.0, rate_hz=500.0, resolution_m=1e-5)
+        rec = make_case(3, effect=None, reference="point_to_point", nuisances=nz).recording
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            d = Diagnoser(base_params=paper_axis(base), resimulate_closed_loop=False).fit(rec)
+        return [w for w in d.warnings_ if "is this a record of the" in w]
+
+    (hint,) = hints("x", "z")
+    assert "the x axis" in hint and "--axis x" in hint and "z axis's 0.112 V and 5 V" in hint
+    assert hints("x", "x") == [] and hints("z", "z") == []
 
 
 def test_headers_with_units_and_capitals_are_read_and_wrong_units_stopped(
