@@ -437,8 +437,11 @@ def reconstruct_input(
         # Kp 500 / Ki 1500 loop was fitted at 530 / 1394 (R^2 77 %, the noisy record
         # used), from Ki 698. Refitted from there at the exact law's own spread it is
         # 500 / 1500 (R^2 99.99 %); kept if it explains the record better at that scale.
+        # (Gains given, only the first integral and the limit are fitted, and the first
+        # fit holds: refitted, benchmark seed 2105's input came out further from the
+        # clean one, 1.25 mV near the threshold against 1.02.)
         spread = _spread((u - u_ex)[~off_ex])
-        if spread < REFIT_SPREAD_SHARE * scale:
+        if not known and spread < REFIT_SPREAD_SHARE * scale:
             again = _exact_law(u, e, off, dt, supply_v, (kp_ex, ki_ex, float(c[0])), known, spread)
             if _robust_cost((u - again[0])[~again[1]], spread) < _robust_cost(
                 (u - u_ex)[~off_ex], spread
