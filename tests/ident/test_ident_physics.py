@@ -278,24 +278,16 @@ def test_the_loop_laws_fit_of_a_single_parameter_takes_a_bounded_step() -> None:
     from telesurg_ident.inputs import _robust_fit
 
     w = np.array([1.0, 0.5, 0.25])
-    one = _robust_fit(
-        lambda q: w * (q[0] - 50.0),
-        lambda q: w[:, None],
-        np.array([0.5]),
-        (np.array([0.0]), np.array([100.0])),
-        0.1,
-        np.array([1.0]),
-    )
-    assert one == pytest.approx([50.0], abs=1e-6)
-    edge = _robust_fit(
-        lambda q: w * (q[0] - 500.0),
-        lambda q: w[:, None],
-        np.array([0.5]),
-        (np.array([0.0]), np.array([100.0])),
-        0.1,
-        np.array([1.0]),
-    )
-    assert edge == pytest.approx([100.0], abs=1e-6)
+    for target, found in ((50.0, 50.0), (500.0, 100.0)):  # inside, and beyond the bound
+        one = _robust_fit(
+            lambda q, target=target: w * (q[0] - target),
+            lambda q: w[:, None],
+            np.array([0.5]),
+            (np.array([0.0]), np.array([100.0])),
+            0.1,
+            np.array([1.0]),
+        )
+        assert one == pytest.approx([found], abs=1e-6)
     a = np.array([[1.0, 0.2], [0.3, 1.0], [0.5, 0.5]])
     two = _robust_fit(
         lambda q: a @ (q - np.array([3.0, -2.0])),
