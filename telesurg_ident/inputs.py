@@ -427,7 +427,7 @@ def reconstruct_input(
             scale = 1.4826 * np.median(np.abs(r[use])) + 1e-12
             use = use & (np.abs(r) <= 5.0 * scale)
         u_lin = np.where(off, 0.0, np.clip(law, -supply_v, supply_v))
-        scale = max(1.4826 * float(np.median(np.abs((u - u_lin)[~off]))), 1e-6)
+        scale = _spread((u - u_lin)[~off])
         u_ex, off_ex, (kp_ex, ki_ex) = _exact_law(
             u, e, off, dt, supply_v, (kp, ki, float(c[0])), known, scale
         )
