@@ -63,6 +63,10 @@ OUTLIER_SIGMAS = 8.0
 #: share of the scale it was fitted at (the linear law's spread): see
 #: :func:`reconstruct_input`.
 REFIT_SPREAD_SHARE = 0.5
+#: With the gains unknown and the law still under ``Settings.input_min_r2``, it is
+#: fitted again from these multiples of the linear law's Ki: see
+#: :func:`reconstruct_input`.
+KI_RESTARTS = (2.0, 4.0)
 #: A fitted integral at the record's first sample is taken as 0 (a controller started
 #: from its reset) when 0 raises the law's cost by under chi-squared's 95 % point for one
 #: parameter: the data cannot tell them apart. Estimated from noisy samples it comes out
@@ -210,6 +214,12 @@ def _spread(r: np.ndarray) -> float:
     """The robust spread of residuals ``r`` (1.4826 times their median absolute value:
     the standard deviation for Gaussian noise), at least 1 uV."""
     return max(1.4826 * float(np.median(np.abs(r))), 1e-6)
+
+
+def _r2(u: np.ndarray, law: np.ndarray, off: np.ndarray) -> float:
+    """The share of the recorded input's variance (PWM on) that ``law`` explains."""
+    on = ~off
+    return 1.0 - float(np.var((u - law)[on])) / (float(np.var(u[on])) or 1.0)
 
 
 def _robust_cost(r: np.ndarray, scale: float) -> float:
@@ -428,25 +438,42 @@ def reconstruct_input(
             use = use & (np.abs(r) <= 5.0 * scale)
         u_lin = np.where(off, 0.0, np.clip(law, -supply_v, supply_v))
         scale = _spread((u - u_lin)[~off])
-        u_ex, off_ex, (kp_ex, ki_ex) = _exact_law(
-            u, e, off, dt, supply_v, (kp, ki, float(c[0])), known, scale
-        )
-        # The robust loss's scale is the linear law's residual spread. Where that law
-        # cannot follow the loop (an integrator clamped for long), it is volts, the
-        # soft-L1 fit is then nearly least squares and can stop short: a new user's
-        # Kp 500 / Ki 1500 loop was fitted at 530 / 1394 (R^2 77 %, the noisy record
-        # used), from Ki 698. Refitted from there at the exact law's own spread it is
-        # 500 / 1500 (R^2 99.99 %); kept if it explains the record better at that scale.
-        # (Gains given, only the first integral and the limit are fitted, and the first
-        # fit holds: refitted, benchmark seed 2105's input came out further from the
-        # clean one, 1.25 mV near the threshold against 1.02.)
-        spread = _spread((u - u_ex)[~off_ex])
-        if not known and spread < REFIT_SPREAD_SHARE * scale:
-            again = _exact_law(u, e, off, dt, supply_v, (kp_ex, ki_ex, float(c[0])), known, spread)
-            if _robust_cost((u - again[0])[~again[1]], spread) < _robust_cost(
-                (u - u_ex)[~off_ex], spread
-            ):
-                u_ex, off_ex, (kp_ex, ki_ex) = again
+        c0 = float(c[0])
+
+        def exact(ki0: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+            """The exact law from the linear law's Kp and ``ki0``, refitted at its own
+            spread where that is far under the linear law's."""
+            fitted = _exact_law(u, e, off, dt, supply_v, (kp, ki0, c0), known, scale)  # noqa: B023
+            # The robust loss's scale is the linear law's residual spread. Where that
+            # law cannot follow the loop (an integrator clamped for long), it is volts,
+            # the soft-L1 fit is then nearly least squares and can stop short: a new
+            # user's Kp 500 / Ki 1500 loop was fitted at 530 / 1394 (R^2 77 %, the
+            # noisy record used), from Ki 698. Refitted from there at the exact law's
+            # own spread it is 500 / 1500 (R^2 99.99 %); kept if it explains the record
+            # better at that scale. (Gains given, only the first integral and the limit
+            # are fitted, and the first fit holds: refitted, benchmark seed 2105's input
+            # came out further from the clean one, 1.25 mV near the threshold against
+            # 1.02.)
+            spread = _spread((u - fitted[0])[~fitted[1]])
+            if not known and spread < REFIT_SPREAD_SHARE * scale:  # noqa: B023
+                kp1, ki1 = fitted[2]
+                again = _exact_law(u, e, off, dt, supply_v, (kp1, ki1, c0), known, spread)  # noqa: B023
+                if _robust_cost((u - again[0])[~again[1]], spread) < _robust_cost(
+                    (u - fitted[0])[~fitted[1]], spread
+                ):
+                    fitted = again
+            return fitted
+
+        u_ex, off_ex, (kp_ex, ki_ex) = exact(ki)
+        if not known and _r2(u, u_ex, off_ex) < settings.input_min_r2:
+            # Still not the law: the gain fit may sit in a local minimum (a new user's
+            # Kp 500 / Ki 1500 loop at 504 / 436, R^2 58 %, from the linear law's Ki
+            # 376; from twice or four times that Ki, 500 / 1500). A law that explains
+            # the record better from a larger Ki is kept.
+            for factor in KI_RESTARTS:
+                trial = exact(ki * factor)
+                if _r2(u, trial[0], trial[1]) > _r2(u, u_ex, off_ex):
+                    u_ex, off_ex, (kp_ex, ki_ex) = trial
         variants = [(u_ex, off_ex, kp_ex, ki_ex), (u_lin, off, kp, ki)]
         chosen: tuple[InputEstimate, float] | None = None
         for u_hat, off_v, kp_v, ki_v in variants:

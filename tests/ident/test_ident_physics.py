@@ -238,17 +238,19 @@ def test_the_loop_laws_first_integral_is_a_reset_unless_the_record_says_otherwis
     assert np.sqrt(np.mean((est.u - clean[cut]) ** 2)) < 5e-4
 
 
-def test_a_stiff_loops_unknown_gains_are_refitted_at_the_laws_own_spread() -> None:
+@pytest.mark.parametrize("seed", [2, 0])
+def test_a_stiff_loops_unknown_gains_are_found_from_a_poor_start(seed: int) -> None:
     """Kp 500 / Ki 1500 (beyond the benchmark's gains), 50 mV on u, gains not given,
     dwell moves then a sine then a triangle (a new user's reference): the integrator
     sits clamped for long, so the linear law (a constant per stretch) starts the
-    exact law at Ki 1185 with a residual spread of volts, and the soft-L1 fit at that
-    scale stopped at 572 / 1185 (R^2 79 %: the noisy record used). Refitted from there
-    at the exact law's own spread it is the loop, and its output is within a
-    millivolt of the clean input."""
+    exact law poorly, with a residual spread of volts. Seed 2: from Ki 1185 the
+    soft-L1 fit at that scale stopped at 572 / 1185 (R^2 79 %: the noisy record used);
+    refitted at the exact law's own spread it is the loop. Seed 0: from Ki 150 it
+    stopped at 504 / 150 (R^2 44 %); from four times that Ki it is the loop. Its
+    output is then within a millivolt of the clean input."""
     from telesurg_ident.resim import closed_loop
 
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     n = 30000
     t = np.arange(n) * 1e-3
     third = n // 3
