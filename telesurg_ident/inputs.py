@@ -469,8 +469,9 @@ def reconstruct_input(
             # Still not the law: the gain fit may sit in a local minimum (a new user's
             # Kp 500 / Ki 1500 loop at 504 / 436, R^2 58 %, from the linear law's Ki
             # 376; from twice or four times that Ki, 500 / 1500). A law that explains
-            # the record better from a larger Ki is kept.
-            for factor in KI_RESTARTS:
+            # the record better from a larger Ki is kept. (From a Ki of 0 or below,
+            # a multiple is the same start: nothing to try.)
+            for factor in KI_RESTARTS if ki > 0.0 else ():
                 trial = exact(ki * factor)
                 if _r2(u, trial[0], trial[1]) > _r2(u, u_ex, off_ex):
                     u_ex, off_ex, (kp_ex, ki_ex) = trial
