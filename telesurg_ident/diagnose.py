@@ -418,8 +418,7 @@ class Diagnoser:
                         "breakaway). Give the loop's reference (a ref column) if it had "
                         "one"
                     )
-                self.warnings_.append(w)
-                warnings.warn(w, UserWarning, stacklevel=2)
+                self._warn(w, 2)
             if validation is not None:
                 validation = replace(validation, u=self._input(validation).u)
         else:
@@ -587,8 +586,7 @@ class Diagnoser:
             min_gain=self._min_gain,
         )
         if verdict.weight_note:
-            self.warnings_.append(f"{recording.name}: {verdict.weight_note}")
-            warnings.warn(self.warnings_[-1], UserWarning, stacklevel=2)
+            self._warn(f"{recording.name}: {verdict.weight_note}", 2)
         self.verdict_ = verdict
         self.undecidable_ = undecidable
         self.nominal_ = nominal_row
@@ -607,10 +605,15 @@ class Diagnoser:
             self._check_lag(recording, self.extended_.fit)
         for e in self.effects_:
             if e.name in EFFECTS and (why := EFFECTS[e.name].hint(e.params, self._axis)):
-                self.warnings_.append(f"{recording.name}: {why}")
-                warnings.warn(f"{recording.name}: {why}", UserWarning, stacklevel=2)
+                self._warn(f"{recording.name}: {why}", 2)
         self.closed_loop_ = self._closed_loop(ho_rec) if self.resimulate_closed_loop else None
         return self
+
+    def _warn(self, text: str, stacklevel: int) -> None:
+        """Keep ``text`` in ``warnings_`` and issue it as a ``UserWarning``,
+        ``stacklevel`` counted from the caller (as :func:`warnings.warn` would)."""
+        self.warnings_.append(text)
+        warnings.warn(text, UserWarning, stacklevel=stacklevel + 1)
 
     def _check_k1(self, recording: Recording, nominal: Fit) -> None:
         """Warn of a fitted K1 that says u is not in volts."""
@@ -624,8 +627,7 @@ class Diagnoser:
                 f"times the {self._axis.name} axis's {k1_axis:.3g}: is u in volts "
                 "(not a duty cycle or a fraction of the supply)?"
             )
-            self.warnings_.append(w)
-            warnings.warn(w, UserWarning, stacklevel=3)
+            self._warn(w, 3)
 
     def _check_axis(self, recording: Recording, nominal: Fit) -> None:
         """Warn when the nominal's weight and threshold look like another of the paper's
@@ -650,8 +652,7 @@ class Diagnoser:
             f"a {paper_axis(near).deadzone_v:g} V threshold)? Give --axis {near} (or its "
             "parameters)"
         )
-        self.warnings_.append(w)
-        warnings.warn(w, UserWarning, stacklevel=3)
+        self._warn(w, 3)
 
     def _check_lag(self, recording: Recording, extended: Fit) -> None:
         """Warn of an extended model (the one reported) whose lag sits at an end of its
@@ -672,8 +673,7 @@ class Diagnoser:
             "either the axis is slower or faster than the search covers, or an effect no "
             "candidate has distorts it; effects found may stand in for the lag"
         )
-        self.warnings_.append(w)
-        warnings.warn(w, UserWarning, stacklevel=3)
+        self._warn(w, 3)
 
     def _undecidable(self, raw_h: Signals) -> dict[str, str]:
         """Each candidate the data cannot decide, with the reason (the fit data's
