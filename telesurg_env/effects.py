@@ -330,10 +330,12 @@ class StribeckFriction(Effect):
     @classmethod
     def polish_grid(cls) -> dict[str, tuple[float, ...]]:
         # The breakaway is what the regression cannot see: 0.5-4 V above the running
-        # level, over a decade of Stribeck velocities.
+        # level, over a decade of Stribeck velocities, a factor of about 1.6 apart (at
+        # 4, 10 and 25 mm/s benchmark seed 2001's 8.3 mm/s curve was polished from the
+        # 4 mm/s start, stayed there, and was named Coulomb friction).
         return {
             "breakaway_excess": (0.5, 1.0, 2.0, 3.0, 4.0),
-            "stribeck_velocity_m_s": (0.004, 0.01, 0.025),
+            "stribeck_velocity_m_s": (0.004, 0.0065, 0.01, 0.016, 0.025),
         }
 
     @classmethod

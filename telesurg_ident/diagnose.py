@@ -481,6 +481,8 @@ class Diagnoser:
         single_theta: dict[str, dict[str, float]] = {}
         #: Each friction family's simplest member's fit (judged first).
         simplest: dict[str, Fit] = {}
+        #: The nominal's polished fit (judged before any candidate).
+        nominal_fits: list[Fit] = []
 
         def judge(spec: ModelSpec) -> Judged:
             # Pairs keep their members' nonlinear parameters from the single fits.
@@ -505,8 +507,15 @@ class Diagnoser:
             if paper and (est.state_dependent(spec) or spec == nominal_spec):
                 family = EFFECTS[spec.effects[0]].family if len(spec.effects) == 1 else None
                 fit, motion = est.polished(
-                    raw_f, fit, fixed_here, f_eff, simplest.get(family) if family else None
+                    raw_f,
+                    fit,
+                    fixed_here,
+                    f_eff,
+                    simplest.get(family) if family else None,
+                    nominal=nominal_fits[0] if nominal_fits else None,
                 )
+                if spec == nominal_spec:
+                    nominal_fits.append(fit)
             if len(spec.effects) == 1:
                 cls = EFFECTS[spec.effects[0]]
                 if cls.family is not None and len(cls.amplitudes) == 1 and physically_valid(fit):

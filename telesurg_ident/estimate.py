@@ -97,9 +97,11 @@ class Estimator:
         fixed: dict[str, float],
         f_eff: float,
         simplest: Fit | None,
+        nominal: Fit | None = None,
     ) -> tuple[Fit, Replay | None]:
         """A candidate's regression ``fit`` refined on its own motion (:meth:`refine`);
-        a single effect's also profiled over its held values (:meth:`profile`); the
+        a single effect's also profiled over its held values (:meth:`profile`, from the
+        ``nominal``'s fit too); the
         nominal and a single effect that asks for it (``Effect.polish_on_motion``) then
         started from its friction family's ``simplest`` member's fit if that simulates
         better (:meth:`nested_start`) and polished on the simulated travel
@@ -109,7 +111,7 @@ class Estimator:
         first = fit
         fit, motion = self.refine(raw, fit, fixed, f_eff)
         if len(spec.effects) == 1:
-            fit, motion = self.profile(raw, fit, motion, fixed, f_eff)
+            fit, motion = self.profile(raw, fit, motion, fixed, f_eff, nominal)
         # (Singles only: a pair starts from its members' polished parameters. The
         # nominal's threshold is polished the same way, or every polished candidate
         # would gain what the polish gains, effect or not.)
@@ -232,10 +234,20 @@ class Estimator:
         motion: Replay | None,
         fixed: dict[str, float],
         f_eff: float,
+        nominal: Fit | None = None,
     ) -> tuple[Fit, Replay | None]:
         """``fit``, or the best (simulated travel) of the fits redone with the effect's
         :meth:`~telesurg_env.effects.Effect.profile_grid` values held, each regressed
-        and refined on its own motion."""
+        and refined on its own motion, and of the ``nominal``'s fit (its K1, weight and
+        threshold) with each of those values, at the nominal's lag and at ``fixed``'s
+        (the axis's own).
+
+        The regression with a current limit in the model judges it on a motion that
+        does not have it yet and may bend the weight to fit (fresh seed 3013: a 9.4 A
+        limit regressed with a third of the weight, then polished to 15.8 A and named
+        nothing, where the nominal's own K1 and weight with that limit beat the
+        truth's loss). The effect nests the nominal, so the nominal's fit is a start
+        the candidate owes it."""
         grid = EFFECTS[fit.spec.effects[0]].profile_grid()
         if not grid:
             return fit, motion
@@ -248,6 +260,20 @@ class Estimator:
             trial, trial_motion = self.refine(raw, trial, held, f_eff, budget=fit.sse)
             if trial_motion is not None and trial.sse < fit.sse:
                 fit, motion = trial, trial_motion
+            if nominal is None or not physically_valid(nominal):
+                continue
+            values = dict(zip(grid, combo, strict=True))
+            shared = {k: v for k, v in nominal.theta.items() if k in fit.theta}
+            lags = dict.fromkeys((nominal.theta["tau_s"], fixed.get("tau_s", math.nan)))
+            for tau in (t for t in lags if math.isfinite(t)):
+                start = replace(
+                    fit,
+                    beta={**nominal.beta},
+                    theta={**fit.theta, **shared, **values, "tau_s": tau},
+                )
+                sse, sig = self.scored(raw, start, budget=fit.sse)
+                if sse < fit.sse:
+                    fit, motion = replace(start, sse=sse), sig.motion
         return fit, motion
 
     def nested_start(

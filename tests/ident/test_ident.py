@@ -464,6 +464,12 @@ def benchmark_case(seed: int, effect: str | None) -> tuple[Nuisances, HiddenCase
         pytest.param(2014, "encoder_direction_error", None, marks=pytest.mark.slow),
         # A 9 A limit the regression alone put at its grid's 16 A (named nothing).
         pytest.param(2037, "current_limit", None, marks=pytest.mark.slow),
+        # A 9.4 A limit whose regression bent the weight to a third, polished to 15.8 A
+        # and named nothing: found from the nominal's own K1 and weight (a fresh seed).
+        (3013, "current_limit", ("limit_a", 0.5)),
+        # An 8.3 mm/s Stribeck curve polished from the 4 mm/s start and named Coulomb
+        # friction while the velocity grid was 4, 10 and 25 mm/s.
+        (2001, "stribeck_friction", ("stribeck_velocity_m_s", 0.002)),
         (2015, None, None),
     ],
 )
