@@ -167,6 +167,8 @@ def pi_law(
     integral_v: float = 0.0,
     hold: bool = False,
     jacobian: bool = False,
+    conditional: bool = False,
+    integrate_first: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:class:`PIController`'s output (V, before it is normalised) over a whole record
     of tracking errors ``err_m``, one per period, with its PWM off where ``off`` is
@@ -178,6 +180,13 @@ def pi_law(
     output ``Kp e + w`` saturated to the supply, and while off the output 0 and the
     integral reset (``hold=True`` keeps it instead, for a loop that freezes its
     integrator). ``integral_v`` is ``w`` before the first period (0 from a reset).
+    ``conditional=True`` is another loop's anti-windup, conditional integration (Astrom
+    and Hagglund, *Advanced PID Control*, 2006, section 3.5): the integral is not
+    advanced in a period whose output before the advance, ``Kp e + w``, is saturated
+    with the error pushing it further (the clamp still applies); :class:`PIController`
+    does not do this. ``integrate_first=False`` is another loop's order: the output
+    ``Kp e + w`` with the integral before this period's advance, then the advance
+    (:class:`PIController` advances first).
 
     Returns ``(u, w, jac)``: the output and the integral contribution after each
     period, and with ``jacobian`` the output's derivatives by ``(Kp, Ki, integral_v,
@@ -201,14 +210,33 @@ def pi_law(
             u[k] = 0.0
             w_out[k] = w
             continue
+        v0 = kp_v_m * e + w
+        if not integrate_first:
+            # The output from the integral as it was, and its derivatives with it.
+            if v0 > supply_v:
+                u[k] = supply_v
+            elif v0 < -supply_v:
+                u[k] = -supply_v
+            else:
+                u[k] = v0
+                if jacobian:
+                    jac[k, 0] = e
+                    jac[k, 1] = dw_ki
+                    jac[k, 2] = dw_w0
+                    jac[k, 3] = dw_lim
         pre = w + ki_v_m_s * e * dt
-        if pre > integrator_limit_v:
+        if conditional and ((v0 > supply_v and e > 0.0) or (v0 < -supply_v and e < 0.0)):
+            pass  # held: w and its derivatives as they were
+        elif pre > integrator_limit_v:
             w, dw_ki, dw_w0, dw_lim = integrator_limit_v, 0.0, 0.0, 1.0
         elif pre < -integrator_limit_v:
             w, dw_ki, dw_w0, dw_lim = -integrator_limit_v, 0.0, 0.0, -1.0
         else:
             w = pre
             dw_ki += e * dt
+        if not integrate_first:
+            w_out[k] = w
+            continue
         v = kp_v_m * e + w
         if v > supply_v:
             u[k] = supply_v

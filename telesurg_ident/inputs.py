@@ -75,6 +75,16 @@ KI_RESTARTS = (2.0, 4.0)
 #: which moved every start of motion through the deadzone enough that the true
 #: friction's replay lost 25 times its loss under the clean input.
 ZERO_INTEGRAL_CHI2 = 3.84
+#: The loop laws tried: the first, and where it does not explain the record the
+#: others, the one that explains it with the smallest residual kept. The project's PI
+#: (the integrator advanced, clamped at its limit, then the output), conditional
+#: integration (the integrator held while the output saturates with the error pushing
+#: it further: Astrom and Hagglund, *Advanced PID Control*, 2006, section 3.5), that
+#: with the output taken before the advance ("output first"), and the clamp in that
+#: order. A new user's loops with conditional integration, output first, were read as
+#: no law at all (R^2 98 %, or 99.99 % with a correlated residual), and their noisy
+#: input used as recorded.
+LAWS = ("clamp", "conditional", "conditional, output first", "clamp, output first")
 OUTLIER_MIN = 5
 OUTLIER_SHARE = 5e-4
 
@@ -118,6 +128,10 @@ class InputEstimate:
     #: The noise left in ``u`` after smoothing (``method`` "smoothed": the noise over
     #: the square root of the window's samples); None for the other methods.
     noise_left_v: float | None = None
+    #: The fitted law's anti-windup: "clamp" (the integrator clamped at its limit, the
+    #: project's PI) or "conditional" (held while the output saturates); None without
+    #: a law.
+    anti_windup: str | None = None
 
     def summary(self) -> dict[str, object]:
         """The JSON-able description (every field but the signal)."""
@@ -266,6 +280,8 @@ def _exact_law(
     start: tuple[float, float, float],
     known: bool,
     scale: float,
+    conditional: bool = False,
+    integrate_first: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
     """The loop law itself (:func:`baselines.pi.pi_law`: the integrator clamped at
     its limit, the output saturated, the integrator reset while the PWM is off),
@@ -280,22 +296,48 @@ def _exact_law(
     in order along the record: the PWM off (the output 0, the integrator reset), or
     the controller running through it (a PI passing slowly through zero, or a loop
     that never switches off), whichever explains the run and the stretch after it
-    better. Returns the law's output, the off mask it used and the gains."""
+    better. ``conditional``, ``integrate_first``: another loop's anti-windup and
+    order (see :func:`baselines.pi.pi_law`). Returns the law's output, the off mask it used
+    and the gains."""
     n = u.size
     runs = _runs(off)
     running = np.zeros(n, dtype=np.bool_)
+
+    def law(
+        err: np.ndarray,
+        mask: np.ndarray,
+        kp: float,
+        ki: float,
+        limit: float,
+        w0: float,
+        jacobian: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return pi_law(
+            err,
+            mask,
+            dt,
+            kp,
+            ki,
+            limit,
+            supply_v,
+            w0,
+            False,
+            jacobian,
+            conditional,
+            integrate_first,
+        )
 
     def decide(kp: float, ki: float, limit: float, w0: float) -> np.ndarray:
         mask = np.zeros(n, dtype=np.bool_)
         w, pos = w0, 0
         for j, (a, b) in enumerate(runs):
             if a > pos:
-                w = float(pi_law(e[pos:a], running[pos:a], dt, kp, ki, limit, supply_v, w)[1][-1])
+                w = float(law(e[pos:a], running[pos:a], kp, ki, limit, w)[1][-1])
             stop = runs[j + 1][0] if j + 1 < len(runs) else n
             trial = np.zeros(stop - a, dtype=np.bool_)
             trial[: b - a] = True
-            u_off, w_off, _ = pi_law(e[a:stop], trial, dt, kp, ki, limit, supply_v, w)
-            u_on, w_on, _ = pi_law(e[a:stop], running[a:stop], dt, kp, ki, limit, supply_v, w)
+            u_off, w_off, _ = law(e[a:stop], trial, kp, ki, limit, w)
+            u_on, w_on, _ = law(e[a:stop], running[a:stop], kp, ki, limit, w)
             target = u[a:stop]
             if _robust_cost(u_on - target, scale) < _robust_cost(u_off - target, scale):
                 w = float(w_on[b - a - 1])
@@ -317,9 +359,7 @@ def _exact_law(
 
         def run(q: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             full[free] = q
-            return pi_law(
-                e, mask, dt, full[0], full[1], full[3], supply_v, full[2], False, jacobian
-            )
+            return law(e, mask, full[0], full[1], full[3], full[2], jacobian)
 
         out = p0.copy()
         out[free] = _robust_fit(
@@ -340,19 +380,19 @@ def _exact_law(
         if np.array_equal(again, mask):
             break
         mask = again
-    law = pi_law(e, mask, dt, p[0], p[1], p[3], supply_v, p[2])[0]
+    out = law(e, mask, p[0], p[1], p[3], p[2])[0]
     if p[2] != 0.0:
         # The integral at the first sample: 0 (a reset) unless the data say otherwise
         # (ZERO_INTEGRAL_CHI2), the other free parameters refitted with it held.
         p0 = p.copy()
         p0[2] = 0.0
         p0 = fit(mask, p0, free[free != 2])
-        law0 = pi_law(e, mask, dt, p0[0], p0[1], p0[3], supply_v, 0.0)[0]
+        out0 = law(e, mask, p0[0], p0[1], p0[3], 0.0)[0]
         on = ~mask
-        rise = _robust_cost((law0 - u)[on], scale) - _robust_cost((law - u)[on], scale)
+        rise = _robust_cost((out0 - u)[on], scale) - _robust_cost((out - u)[on], scale)
         if rise < ZERO_INTEGRAL_CHI2:
-            p, law = p0, law0
-    return law, mask, (float(p[0]), float(p[1]))
+            p, out = p0, out0
+    return out, mask, (float(p[0]), float(p[1]))
 
 
 def reconstruct_input(
@@ -403,6 +443,41 @@ def reconstruct_input(
                 f"{1e3 * sigma0:.1f} mV of noise)"
             ),
         )
+    # The loop's own anti-windup first (an integrator clamped at its limit); where
+    # that law does not explain the record, conditional integration (the integrator
+    # held while the output saturates), another loop's common one: a new user's loops
+    # with it had their noisy input used as recorded, and frictions missed.
+    # (The one of them with the smallest residual: conditional integration with the
+    # output first is near the other order, a period's advance of the integral apart,
+    # and both can pass.)
+    first, failed = _law_estimate(rec, u, sigma0, kp_v_m, ki_v_m_s, supply_v, settings, LAWS[0])
+    if not failed:
+        return first
+    others = [
+        _law_estimate(rec, u, sigma0, kp_v_m, ki_v_m_s, supply_v, settings, law)[0]
+        for law in LAWS[1:]
+    ]
+    read = [o for o in others if o.method == "loop_law"]
+    return min(read, key=lambda o: o.noise_rms_v) if read else first
+
+
+def _law_estimate(
+    rec: Recording,
+    u: np.ndarray,
+    sigma0: float,
+    kp_v_m: float | None,
+    ki_v_m_s: float | None,
+    supply_v: float,
+    settings: Settings,
+    law: str,
+) -> tuple[InputEstimate, bool]:
+    """:func:`reconstruct_input`'s loop law of kind ``law`` (one of :data:`LAWS`).
+    Returns the estimate and whether a law was fitted that does not explain the record
+    (the recorded input used for that reason)."""
+    conditional = law.startswith("conditional")
+    integrate_first = not law.endswith("output first")
+    anti_windup = law
+    kind = (conditional, integrate_first)
     dt = rec.dt
     min_len = max(3, int(round(settings.input_off_min_s / dt)))
     off = _off_runs(u, max(4.0 * sigma0, 1e-9), min_len)
@@ -443,7 +518,8 @@ def reconstruct_input(
         def exact(ki0: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
             """The exact law from the linear law's Kp and ``ki0``, refitted at its own
             spread where that is far under the linear law's."""
-            fitted = _exact_law(u, e, off, dt, supply_v, (kp, ki0, c0), known, scale)  # noqa: B023
+            start = (kp, ki0, c0)  # noqa: B023 (used at once)
+            fitted = _exact_law(u, e, off, dt, supply_v, start, known, scale, *kind)  # noqa: B023
             # The robust loss's scale is the linear law's residual spread. Where that
             # law cannot follow the loop (an integrator clamped for long), it is volts,
             # the soft-L1 fit is then nearly least squares and can stop short: a new
@@ -457,7 +533,8 @@ def reconstruct_input(
             spread = _spread((u - fitted[0])[~fitted[1]])
             if not known and spread < REFIT_SPREAD_SHARE * scale:  # noqa: B023
                 kp1, ki1 = fitted[2]
-                again = _exact_law(u, e, off, dt, supply_v, (kp1, ki1, c0), known, spread)  # noqa: B023
+                start = (kp1, ki1, c0)  # noqa: B023 (used at once)
+                again = _exact_law(u, e, off, dt, supply_v, start, known, spread, *kind)  # noqa: B023
                 if _robust_cost((u - again[0])[~again[1]], spread) < _robust_cost(
                     (u - fitted[0])[~fitted[1]], spread
                 ):
@@ -501,7 +578,7 @@ def reconstruct_input(
                 "too few samples with the PWM on and the output under the supply to fit a "
                 "loop law: the recorded input is used as it is"
             ),
-        )
+        ), False
     known_law = (best.kp_v_m, best.ki_v_m_s, best.lag_samples, best.r2)
     if best.noise_rms_v < settings.input_exact_v:
         return InputEstimate(
@@ -510,7 +587,8 @@ def reconstruct_input(
             best.noise_rms_v,
             *known_law,
             reason="a PI law reproduces the recorded input exactly: used as recorded",
-        )
+            anti_windup=anti_windup,
+        ), False
     r2 = best.r2 or 0.0
     law = (
         f"a PI law u = Kp (ref - x) + Ki int(ref - x) (Kp {best.kp_v_m:.4g}, Ki "
@@ -547,7 +625,8 @@ def reconstruct_input(
                 "anti-windup, another controller) and the residual is not noise: the "
                 "recorded input is used as it is"
             ),
-        )
+            anti_windup=anti_windup,
+        ), True
     return InputEstimate(
         best.u,
         "loop_law",
@@ -555,7 +634,9 @@ def reconstruct_input(
         *known_law,
         reason=(
             f"the recorded input carries {best.noise_rms_v * 1e3:.1f} mV RMS of white noise "
-            "about a PI law, whose output is used instead (noise on u misplaces samples "
-            "across the deadzone threshold)"
+            f"about a PI law ({law}), whose "
+            "output is used instead (noise on u misplaces samples across the deadzone "
+            "threshold)"
         ),
-    )
+        anti_windup=anti_windup,
+    ), False

@@ -62,3 +62,52 @@ def test_its_jacobian_is_the_derivative_of_its_output(hard_record) -> None:
         same = np.abs(num - jac[:, i]) < 1e-6 * max(1.0, np.max(np.abs(num)))
         assert same.mean() > 0.99, i
         assert np.any(jac[:, i] != 0.0), i
+
+
+def _other_loop(e: np.ndarray, kp: float, ki: float, dt: float, supply: float, first: bool):
+    """Another loop's PI, written out: conditional integration (no advance while the
+    output before it is saturated with the error pushing further), the integrator
+    clamped at the supply, the output from the integral after (``first``) or before
+    its advance."""
+    w, out = 0.0, np.empty(e.size)
+    for k, ek in enumerate(e):
+        before = kp * ek + w
+        held = (before > supply and ek > 0) or (before < -supply and ek < 0)
+        after = w if held else min(max(w + ki * ek * dt, -supply), supply)
+        out[k] = min(max(kp * ek + (after if first else w), -supply), supply)
+        w = after
+    return out
+
+
+@pytest.mark.parametrize("first", [True, False])
+def test_conditional_integration_is_that_loops_law(hard_record, first: bool) -> None:
+    ref, _, x, dt = hard_record
+    e = (ref - x)[:-1]
+    off = np.zeros(e.size, dtype=bool)
+    law = pi_law(e, off, dt, 120.0, 400.0, 13.8, 13.8, 0.0, False, False, True, first)[0]
+    assert np.max(np.abs(law - _other_loop(e, 120.0, 400.0, dt, 13.8, first))) < 1e-12
+    # A different law from the project's clamp on this record (its jumps saturate).
+    clamp = pi_law(e, off, dt, 120.0, 400.0, 13.8, 13.8, 0.0)[0]
+    assert np.max(np.abs(law - clamp)) > 1.0
+
+
+@pytest.mark.parametrize("first", [True, False])
+def test_conditional_integrations_jacobian_is_its_derivative(hard_record, first: bool) -> None:
+    ref, u, x, dt = hard_record
+    e = (ref - x)[:-1]
+    off = u[:-1] == 0.0
+    off[:150] = False
+    p = np.array([120.0, 400.0, 0.3, 9.0])
+
+    def law(q: np.ndarray, jacobian: bool = False) -> tuple:
+        return pi_law(e, off, dt, q[0], q[1], q[3], 13.8, q[2], False, jacobian, True, first)
+
+    jac = law(p, True)[2]
+    for i, h in enumerate((1e-4, 1e-4, 1e-6, 1e-6)):
+        hi, lo = p.copy(), p.copy()
+        hi[i] += h
+        lo[i] -= h
+        num = (law(hi)[0] - law(lo)[0]) / (2 * h)
+        same = np.abs(num - jac[:, i]) < 1e-6 * max(1.0, np.max(np.abs(num)))
+        assert same.mean() > 0.99, i
+        assert np.any(jac[:, i] != 0.0), i

@@ -269,6 +269,44 @@ def test_a_stiff_loops_unknown_gains_are_found_from_a_poor_start(seed: int) -> N
     assert np.sqrt(np.mean((est.u - clean) ** 2)) < 1e-3
 
 
+@pytest.mark.parametrize(
+    ("first", "kind"), [(True, "conditional"), (False, "conditional, output first")]
+)
+def test_another_loops_anti_windup_is_read_through_its_own_law(first: bool, kind: str) -> None:
+    """A new user's PI held its integrator while the output saturated (conditional
+    integration) and took its output before the integrator's advance; the project's
+    clamp law left R^2 98 % (or 99.99 % with a correlated residual), so its noisy
+    input was used as recorded and frictions were missed. The loop law of that kind is
+    tried where the clamp does not explain the record, and gives the clean command
+    back to under the 30 mV of noise. (With the gains given: not given, on a
+    record that saturates this much, the linear law starts the gains' fit at Ki 13 for
+    the loop's 1000, and the law is not found.)"""
+    from baselines.pi import pi_law
+
+    rng = np.random.default_rng(5)
+    n = 30000
+    t = np.arange(n) * 1e-3
+    ref = np.repeat(rng.uniform(-0.1, 0.1, 12), n // 12)
+    # The tracking error of a carriage that moves at up to 0.2 m/s towards each target
+    # (the law's input; the input stage needs no plant).
+    x = np.zeros(n)
+    for k in range(1, n):
+        x[k] = x[k - 1] + np.clip(ref[k - 1] - x[k - 1], -2e-4, 2e-4) * (k % 7 != 0)
+    x = np.round(x / 1e-5) * 1e-5
+    off = np.zeros(n, dtype=bool)
+    clean = pi_law(ref - x, off, 1e-3, 400.0, 1000.0, 13.8, 13.8, 0.0, False, False, True, first)[0]
+    noisy = clean + rng.normal(0.0, 0.03, n)
+    ctrl = {"kind": "pi", "kp_v_m": 400.0, "ki_v_m_s": 1000.0}
+    est = reconstruct_input(Recording(t, noisy, x, ref, controller=ctrl), supply_v=13.8)
+    assert est.method == "loop_law", est.reason
+    assert est.anti_windup == kind
+    # Half the noise or less, and most samples within a millivolt or two (with the
+    # output first one stretch keeps an integral 12 mV off).
+    assert np.sqrt(np.mean((est.u - clean) ** 2)) < 0.5 * 0.03
+    assert np.median(np.abs(est.u - clean)) < 2e-3
+    assert np.mean(np.abs(clean) >= 13.8) > 0.01, "the record saturates"
+
+
 def test_the_loop_laws_fit_of_a_single_parameter_takes_a_bounded_step() -> None:
     """Once the gains are given and the first integral is held at 0, the law's robust
     least squares has one free parameter (the clamp's limit). scipy's sparse solver
