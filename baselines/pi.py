@@ -211,19 +211,9 @@ def pi_law(
             w_out[k] = w
             continue
         v0 = kp_v_m * e + w
-        if not integrate_first:
-            # The output from the integral as it was, and its derivatives with it.
-            if v0 > supply_v:
-                u[k] = supply_v
-            elif v0 < -supply_v:
-                u[k] = -supply_v
-            else:
-                u[k] = v0
-                if jacobian:
-                    jac[k, 0] = e
-                    jac[k, 1] = dw_ki
-                    jac[k, 2] = dw_w0
-                    jac[k, 3] = dw_lim
+        # The integral the output is taken from, and its derivatives: as it was (the
+        # output first) or after this period's advance.
+        out_w, out_ki, out_w0, out_lim = w, dw_ki, dw_w0, dw_lim
         pre = w + ki_v_m_s * e * dt
         if conditional and ((v0 > supply_v and e > 0.0) or (v0 < -supply_v and e < 0.0)):
             pass  # held: w and its derivatives as they were
@@ -234,10 +224,9 @@ def pi_law(
         else:
             w = pre
             dw_ki += e * dt
-        if not integrate_first:
-            w_out[k] = w
-            continue
-        v = kp_v_m * e + w
+        if integrate_first:
+            out_w, out_ki, out_w0, out_lim = w, dw_ki, dw_w0, dw_lim
+        v = kp_v_m * e + out_w
         if v > supply_v:
             u[k] = supply_v
         elif v < -supply_v:
@@ -246,8 +235,8 @@ def pi_law(
             u[k] = v
             if jacobian:
                 jac[k, 0] = e
-                jac[k, 1] = dw_ki
-                jac[k, 2] = dw_w0
-                jac[k, 3] = dw_lim
+                jac[k, 1] = out_ki
+                jac[k, 2] = out_w0
+                jac[k, 3] = out_lim
         w_out[k] = w
     return u, w_out, jac

@@ -148,7 +148,8 @@ def _validate(
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
             raise DataError(
-                f"{name}: column '{col}' has a NaN or infinite value at data row {int(bad[0]) + 1}"
+                f"{name}: column '{col}' has a NaN or infinite value at data row "
+                f"{int(bad[0]) + 1}: drop the row, or fill it from its neighbours"
             )
         big = np.flatnonzero(np.abs(v) > ABSURD)
         if big.size:
@@ -171,7 +172,8 @@ def _validate(
     if bad.size:
         raise DataError(
             f"{name}: column 't' is not strictly increasing at data row {int(bad[0]) + 2} "
-            f"({t[bad[0]]:g} then {t[bad[0] + 1]:g})"
+            f"({t[bad[0]]:g} then {t[bad[0] + 1]:g}): drop repeated samples and sort the "
+            "rows by time"
         )
     med = float(np.median(dt))
     dev = np.abs(dt - med) / med
@@ -334,8 +336,17 @@ def load_csv(path: Path) -> Recording:
                         data[col].append(float(row[i]))
                     except (ValueError, IndexError):
                         cell = row[i] if i < len(row) else ""
+                        # A row of units under the header (a logger's export) is the
+                        # usual cause on the first row: units go in the header.
+                        units = (
+                            f" (a row of units under the header? Remove it; units may "
+                            f"go in the header's names, e.g. '{col} [s]')"
+                            if row_no == 1
+                            else ""
+                        )
                         raise DataError(
-                            f"{path}: data row {row_no}, column '{col}': {cell!r} is not a number"
+                            f"{path}: data row {row_no}, column '{col}': {cell!r} is not a "
+                            f"number{units}"
                         ) from None
     except (UnicodeDecodeError, csv.Error) as err:
         # A binary or mis-encoded file: say so, with the file's name.

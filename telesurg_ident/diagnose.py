@@ -418,6 +418,15 @@ class Diagnoser:
                         "breakaway). Give the loop's reference (a ref column) if it had "
                         "one"
                     )
+                else:
+                    # With a reference the law was fitted and did not explain u: what
+                    # a user can do about it.
+                    w += (
+                        ". Effects that turn on the starts of motion may be missed or "
+                        "named wrong: log the command before its noise if the logger can, "
+                        "or check --kp/--ki if given (the law tried: a PI with its "
+                        "integrator clamped or held while the output saturates)"
+                    )
                 self._warn(w, 2)
             if validation is not None:
                 validation = replace(validation, u=self._input(validation).u)

@@ -65,9 +65,10 @@ def test_a_csv_with_a_byte_order_mark_loads_the_same(tmp_path: Path) -> None:
     [
         ("t,u", None, r"missing column\(s\) \['x'\]"),
         ("t,u,x", (5, "0.005,abc,0.0"), r"data row 6, column 'u': 'abc' is not a number"),
-        ("t,u,x", (9, "0.009,nan,0.0"), r"column 'u' has a NaN or infinite value at data row 10"),
+        ("t,u,x", (0, "s,V,m"), r"data row 1, column 't': 's' is not a number \(a row of units"),
+        ("t,u,x", (9, "0.009,nan,0.0"), r"'u' has a NaN or infinite value at data row 10: drop"),
         ("t,u,x", (9, "0.009,1.0,inf"), r"column 'x' has a NaN or infinite value at data row 10"),
-        ("t,u,x", (10, "0.009,1.0,0.0"), r"column 't' is not strictly increasing at data row 11"),
+        ("t,u,x", (10, "0.009,1.0,0.0"), r"not strictly increasing at data row 11.*drop repeated"),
         ("t,u,x", (10, "0.0105,1.0,0.0"), r"irregularly sampled at data row 11.*resample"),
         ("t,u,x,x", None, r"column\(s\) \['x'\] named more than once"),
         ("t,u,x", (7, "0.007,1.0,0.0,5.0"), r"data row 8 has 4 cells, the header 3"),
