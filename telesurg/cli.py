@@ -401,7 +401,7 @@ def _diagnose(args: argparse.Namespace) -> int:
     if args.kp is not None:
         for name, gain, top in (("--kp", args.kp, MAX_KP_V_M), ("--ki", args.ki, MAX_KI_V_M_S)):
             if not 0 <= gain <= top:
-                raise ValueError(f"{name} must be a gain in [0, {top:g}], got {gain!r}")
+                raise ValueError(f"{name} must be a gain in [0, {top:.0f}], got {gain!r}")
         if rec.ref is None:
             # The gains serve the loop law and the closed-loop re-simulation, both of which
             # need the reference the loop tracked.

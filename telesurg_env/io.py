@@ -76,6 +76,8 @@ def check_writable(path: Path | str, flag: str, *, directory: bool) -> None:
     except OSError as err:
         # The reason without the probe file's own name (a temporary file of ours).
         why = err.strerror or str(err)
-        raise ValueError(f"{flag} {path}: cannot write in {probe} ({why})") from None
+        raise ValueError(
+            f"{flag} {path}: cannot create a file in {probe} (the system says: {why})"
+        ) from None
     if not directory and path.exists() and not os.access(path, os.W_OK):
         raise ValueError(f"{flag} {path}: the file exists and is not writable")

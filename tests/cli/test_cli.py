@@ -287,11 +287,11 @@ def test_diagnose_outputs_and_binary_files_fail_before_the_fit(
         (["--validate", str(csv_path), "--json", str(csv_path)], "is the DATA file"),
         # Gains that no loop has: a unit slip or a typo, said before the fit.
         (["--kp", "inf", "--ki", "150"], "--kp must be a gain in [0, 100000]"),
-        (["--kp", "55", "--ki", "1e300"], "--ki must be a gain in [0, 1e+06]"),
+        (["--kp", "55", "--ki", "1e300"], "--ki must be a gain in [0, 1000000]"),
         # A negative number is the option's value, whatever its notation (argparse
         # alone reads "-inf" and "-1e3" as unknown options: "expected one argument").
         (["--kp", "-inf", "--ki", "150"], "--kp must be a gain in [0, 100000], got -inf"),
-        (["--kp", "55", "--ki", "-1e3"], "--ki must be a gain in [0, 1e+06], got -1000"),
+        (["--kp", "55", "--ki", "-1e3"], "--ki must be a gain in [0, 1000000], got -1000"),
         (["--kp", "-5", "--ki", "150"], "--kp must be a gain in [0, 100000], got -5"),
     ):
         assert main(["diagnose", str(csv_path), *flags]) == 2
