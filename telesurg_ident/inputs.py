@@ -84,7 +84,13 @@ ZERO_INTEGRAL_CHI2 = 3.84
 #: order. A new user's loops with conditional integration, output first, were read as
 #: no law at all (R^2 98 %, or 99.99 % with a correlated residual), and their noisy
 #: input used as recorded.
-LAWS = ("clamp", "conditional", "conditional, output first", "clamp, output first")
+#: Each by its name: ``(conditional, integrate_first)`` of :func:`baselines.pi.pi_law`.
+LAWS: dict[str, tuple[bool, bool]] = {
+    "clamp": (False, True),
+    "conditional": (True, True),
+    "conditional, output first": (True, False),
+    "clamp, output first": (False, False),
+}
 OUTLIER_MIN = 5
 OUTLIER_SHARE = 5e-4
 
@@ -128,8 +134,8 @@ class InputEstimate:
     #: The noise left in ``u`` after smoothing (``method`` "smoothed": the noise over
     #: the square root of the window's samples); None for the other methods.
     noise_left_v: float | None = None
-    #: The fitted law's anti-windup: "clamp" (the integrator clamped at its limit, the
-    #: project's PI) or "conditional" (held while the output saturates); None without
+    #: The fitted law's kind, a name of :data:`LAWS` ("clamp" is the project's PI:
+    #: the integrator clamped at its limit, advanced before the output); None without
     #: a law.
     anti_windup: str | None = None
 
@@ -443,19 +449,17 @@ def reconstruct_input(
                 f"{1e3 * sigma0:.1f} mV of noise)"
             ),
         )
-    # The loop's own anti-windup first (an integrator clamped at its limit); where
-    # that law does not explain the record, conditional integration (the integrator
-    # held while the output saturates), another loop's common one: a new user's loops
-    # with it had their noisy input used as recorded, and frictions missed.
-    # (The one of them with the smallest residual: conditional integration with the
-    # output first is near the other order, a period's advance of the integral apart,
-    # and both can pass.)
-    first, failed = _law_estimate(rec, u, sigma0, kp_v_m, ki_v_m_s, supply_v, settings, LAWS[0])
+    # The project's law first; where it does not explain the record, the other
+    # loops' (LAWS), the one with the smallest residual kept: the two orders of
+    # conditional integration are a period's advance of the integral apart, and both
+    # can pass.
+    own, *other_laws = LAWS
+    first, failed = _law_estimate(rec, u, sigma0, kp_v_m, ki_v_m_s, supply_v, settings, own)
     if not failed:
         return first
     others = [
         _law_estimate(rec, u, sigma0, kp_v_m, ki_v_m_s, supply_v, settings, law)[0]
-        for law in LAWS[1:]
+        for law in other_laws
     ]
     read = [o for o in others if o.method == "loop_law"]
     return min(read, key=lambda o: o.noise_rms_v) if read else first
@@ -474,10 +478,8 @@ def _law_estimate(
     """:func:`reconstruct_input`'s loop law of kind ``law`` (one of :data:`LAWS`).
     Returns the estimate and whether a law was fitted that does not explain the record
     (the recorded input used for that reason)."""
-    conditional = law.startswith("conditional")
-    integrate_first = not law.endswith("output first")
     anti_windup = law
-    kind = (conditional, integrate_first)
+    kind = LAWS[law]
     dt = rec.dt
     min_len = max(3, int(round(settings.input_off_min_s / dt)))
     off = _off_runs(u, max(4.0 * sigma0, 1e-9), min_len)
